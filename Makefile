@@ -22,6 +22,7 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_vision.py
+	$(BIN)/python benchmarks/bench_twin.py
 
 clean:
 	rm -rf $(VENV) runs build *.egg-info

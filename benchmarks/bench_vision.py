@@ -18,8 +18,6 @@ in docs/performance.md between ``<!-- vision-bench -->`` and ``<!-- /vision-benc
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import sys
 import time
 from pathlib import Path
@@ -33,14 +31,10 @@ from star_twin.vision.camera import CameraModel
 from star_twin.vision.estimator import LinearEstimator
 from star_twin.vision.target import square_corners_nominal
 
-REPO = Path(__file__).resolve().parent.parent
-DOC = REPO / "docs" / "performance.md"
-BEGIN, END = "<!-- vision-bench -->", "<!-- /vision-bench -->"
-DOC_INTRO = """# Performance
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _doc import DOC, REPO, machine, write_section  # noqa: E402
 
-Measured figures for star-twin, each section written by the benchmark named in it
-(rerun the benchmark to refresh its section; do not edit between the markers by hand).
-"""
+SECTION = "vision-bench"
 
 
 def angles_from_R_nc(R: np.ndarray) -> np.ndarray:
@@ -131,24 +125,6 @@ def _max_err(fn, images, poses) -> tuple[float, float]:
     return float(e[:, :3].max()), float(e[:, 3:].max())
 
 
-def machine() -> str:
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    try:
-        load = f"; load average {os.getloadavg()[0]:.2f} at start (shared machine)"
-    except OSError:
-        load = ""
-    return (f"{cpu}, {os.cpu_count()} cores, no GPU; Python {platform.python_version()}, "
-            f"numpy {np.__version__}, OpenCV {cv2.__version__} (default {cv2.getNumThreads()} "
-            f"threads){load}")
-
-
 def _one_round(frames, images, est, ocv, ocv_default, default_threads):
     rows = []                                   # (label, times)
 
@@ -233,23 +209,6 @@ def table(r: dict) -> str:
     return "\n".join(lines)
 
 
-def write_section(text: str, path: Path = DOC) -> None:
-    """Replace (or add) only the marked vision section of docs/performance.md."""
-    block = f"{BEGIN}\n{text}\n{END}"
-    if path.exists():
-        doc = path.read_text()
-        if BEGIN in doc and END in doc:
-            head, rest = doc.split(BEGIN, 1)
-            _, tail = rest.split(END, 1)
-            doc = head + block + tail
-        else:
-            doc = doc.rstrip("\n") + "\n\n" + block + "\n"
-    else:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        doc = DOC_INTRO + "\n" + block + "\n"
-    path.write_text(doc)
-
-
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--frames", type=int, default=2000, help="timed frames per pipeline (>= 1000)")
@@ -267,7 +226,7 @@ def main(argv=None) -> int:
     t = table(r)
     print(t)
     if a.write:
-        write_section(t)
+        write_section(SECTION, t)
         print(f"\nwrote {DOC.relative_to(REPO)}", file=sys.stderr)
     return 0
 

@@ -198,9 +198,12 @@ def run_sim(scenario: Scenario, cfg: FlightConfig, gains: Gains, out_dir: Path |
     twin.disturbances = [Disturbance(np.array(d["force_fixed_n"]), np.array(d["point_body_m"]),
                                      d["t_start"], d["t_end"]) for d in scenario.disturbances]
     fc = make_flight_computer(cfg, gains, scenario.estimator, scenario.subpixel)
-    camera, rates, thrusters = SimCamera(twin), SimRateSensor(twin), SimThrusters(twin)
+    # The camera renders a full image only when the recording keeps one (every
+    # image_every-th frame); the flight code needs the scan strips alone.
+    camera = SimCamera(twin, full_every=image_every if rrd else 0)
+    rates, thrusters = SimRateSensor(twin), SimThrusters(twin)
     loop = ControlLoop(fc, camera, rates, thrusters, scenario.reference)
-    book = RunBook(out, fc, rrd, image_every, world=_world_for_recorder(twin, cfg, fc))
+    book = RunBook(out, fc, rrd, 1, world=_world_for_recorder(twin, cfg, fc))
     bar = Progress(scenario.name, duration, progress)
     n = int(round(duration / cfg.period_s))
     wall0 = time.perf_counter()

@@ -10,7 +10,7 @@ import mujoco
 import numpy as np
 
 from star_twin.ports import Frame, Rates, ThrusterState
-from star_twin.twin.gl import make_renderer
+from star_twin.twin.gl import OffscreenRenderer
 from star_twin.config import clamp_rpm
 from star_twin.twin.plant import Twin
 
@@ -22,12 +22,28 @@ class SimCamera:
 
     Video model: gray = gain * render + offset + N(0, noise_std), optional Gaussian
     blur, clipped to 0..255 (``PlantParams.video_*``).
+
+    Like the HIL frame grabber, :meth:`grab` delivers the scan strips of every frame
+    and the full image only when asked: on every ``full_every``-th grab (1: always,
+    0: never). Between those it draws just the band of the image that holds the scan
+    lines (the strips are the same pixels as in a full render; tested), which is what
+    makes closed-loop runs fast. Without a scan table every grab is a full image.
+
+    Parameters
+    ----------
+    twin : Twin
+    full_every : int
+        Full image on grabs 1, 1 + n, 1 + 2n, ...; 0 for none (strips only).
     """
 
-    def __init__(self, twin: Twin):
+    def __init__(self, twin: Twin, full_every: int = 1):
+        if int(full_every) < 0:
+            raise ValueError(f"full_every must be >= 0, got {full_every}")
         self.twin = twin
+        self.full_every = int(full_every)
         cols, rows = twin.cfg.resolution_px
-        self._renderer = make_renderer(twin.model, rows, cols)
+        self._shape = (rows, cols)
+        self._renderer = OffscreenRenderer(twin.model, rows, cols)
         for f in _OFF_FLAGS:
             self._renderer.scene.flags[getattr(mujoco.mjtRndFlag, f)] = False
         self._cam = twin.lm.ids["camera"]
@@ -38,37 +54,59 @@ class SimCamera:
         self._opt.geomgroup[0] = 1
         self._opt.sitegroup[:] = 0
         self._flat: np.ndarray | None = None
-        self._rgb = np.empty((rows, cols, 3), np.uint8)
-        self._noise = np.empty((rows, cols), np.float32)
+        self._region: tuple[int, int, int, int] | None = None
+        self._flat_in_region: np.ndarray | None = None
         cv2.setRNGSeed(int(twin.rng.integers(2**31)))
         self.counter = 0
 
     def set_scan_table(self, flat_index: np.ndarray) -> None:
-        self._flat = np.asarray(flat_index, dtype=np.intp)
+        """Scan table: row-major flat pixel indices, shape (N, L), int."""
+        flat = np.asarray(flat_index, dtype=np.intp)
+        rows, cols = self._shape
+        if flat.size == 0 or flat.min() < 0 or flat.max() >= rows * cols:
+            raise ValueError(f"scan table indices must lie in 0..{rows * cols - 1}")
+        r, c = np.divmod(flat, cols)
+        # blur reaches 3 sigma: draw that much more so the strips equal a full image's
+        m = int(np.ceil(3.0 * self.twin.params.video_blur_px)) + 1 if self.twin.params.video_blur_px > 0 else 0
+        c0, r0 = max(int(c.min()) - m, 0), max(int(r.min()) - m, 0)
+        c1, r1 = min(int(c.max()) + 1 + m, cols), min(int(r.max()) + 1 + m, rows)
+        self._flat = flat
+        self._region = (c0, r0, c1, r1)
+        self._flat_in_region = (r - r0) * (c1 - c0) + (c - c0)
 
-    def render_gray(self) -> np.ndarray:
-        """The current view, shape (rows, cols), uint8."""
+    def render_gray(self, region=None) -> np.ndarray:
+        """The current view, shape (rows, cols), uint8; or only ``region``
+        ((col0, row0, col1, row1), px, ends exclusive), shape (row1 - row0, col1 - col0)."""
         p = self.twin.params
-        r = self._renderer
-        r.update_scene(self.twin.data, camera=self._cam, scene_option=self._opt)
-        r.render(out=self._rgb)
-        gray = cv2.cvtColor(self._rgb, cv2.COLOR_RGB2GRAY)
+        rgba = self._renderer.render_rgba(self.twin.data, self._cam, self._opt, region=region)
+        gray = cv2.cvtColor(rgba, cv2.COLOR_RGBA2GRAY)
         if p.video_blur_px > 0:
             gray = cv2.GaussianBlur(gray, (0, 0), p.video_blur_px)
         if p.video_noise_std > 0:
-            cv2.randn(self._noise, p.video_offset, p.video_noise_std)
-            return cv2.convertScaleAbs(cv2.scaleAdd(gray.astype(np.float32), p.video_gain, self._noise))
+            noise = np.empty(gray.shape, np.float32)
+            cv2.randn(noise, p.video_offset, p.video_noise_std)
+            return cv2.convertScaleAbs(cv2.scaleAdd(gray.astype(np.float32), p.video_gain, noise))
         # saturating gain * gray + offset, rounded
         return cv2.convertScaleAbs(gray, alpha=p.video_gain, beta=p.video_offset)
 
     def grab(self) -> Frame:
         self.counter += 1
+        if self._flat is None:
+            return Frame(t=self.twin.time, image=self.render_gray(), counter=self.counter)
+        if self.full_every and (self.counter - 1) % self.full_every == 0:
+            img = self.render_gray()
+            return Frame(t=self.twin.time, image=img, strips=np.take(img.reshape(-1), self._flat),
+                         counter=self.counter)
+        band = self.render_gray(self._region)
+        return Frame(t=self.twin.time, strips=np.take(band.reshape(-1), self._flat_in_region),
+                     counter=self.counter)
+
+    def grab_full(self) -> Frame:
+        """A full image now (and its strips, when there is a scan table)."""
+        self.counter += 1
         img = self.render_gray()
         strips = np.take(img.reshape(-1), self._flat) if self._flat is not None else None
         return Frame(t=self.twin.time, image=img, strips=strips, counter=self.counter)
-
-    def grab_full(self) -> Frame:
-        return self.grab()
 
     def close(self) -> None:
         self._renderer.close()

@@ -1,0 +1,74 @@
+"""The twin's camera: strips drawn as a band equal a full render's; full images on a schedule."""
+import numpy as np
+import pytest
+
+from star_twin.config import load_config
+from star_twin.twin.devices import SimCamera
+from star_twin.twin.params import PlantParams
+from star_twin.twin.plant import Twin
+from star_twin.vision.scans import build_scan_table
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return load_config()
+
+
+def _poses(n, seed=3):
+    rng = np.random.default_rng(seed)
+    return [np.concatenate([rng.uniform(-0.02, 0.02, 3), rng.uniform(-0.02, 0.02, 3)]) for _ in range(n)]
+
+
+@pytest.mark.parametrize("blur", [0.0, 1.5])
+def test_band_strips_equal_full_image_strips(cfg, blur):
+    tw = Twin(cfg, PlantParams(video_blur_px=blur))
+    band, full = SimCamera(tw, full_every=0), SimCamera(tw, full_every=1)
+    flat = build_scan_table(cfg).flat_index
+    band.set_scan_table(flat)
+    full.set_scan_table(flat)
+    c0, r0, c1, r1 = band._region
+    assert (c1 - c0) * (r1 - r0) < 0.5 * 640 * 480          # the band is the smaller draw
+    for x_b in [np.zeros(6)] + _poses(6):
+        tw.set_body_state(x_b)
+        fb, ff = band.grab(), full.grab()
+        assert fb.image is None and ff.image is not None
+        np.testing.assert_array_equal(fb.strips, np.take(ff.image.reshape(-1), flat))
+        np.testing.assert_array_equal(fb.strips, ff.strips)
+        assert 0 < fb.strips.min() < 60 and fb.strips.max() > 180   # black board and white squares seen
+
+
+def test_region_render_equals_the_crop_of_the_full_render(cfg):
+    tw = Twin(cfg)
+    cam = SimCamera(tw)
+    tw.set_body_state(_poses(1, seed=9)[0])
+    img = cam.render_gray()
+    for region in [(0, 0, 640, 480), (100, 50, 101, 51), (300, 200, 640, 480), (0, 400, 37, 480)]:
+        c0, r0, c1, r1 = region
+        np.testing.assert_array_equal(cam.render_gray(region), img[r0:r1, c0:c1])
+    for bad in [(0, 0, 641, 480), (10, 10, 10, 20), (-1, 0, 5, 5)]:
+        with pytest.raises(ValueError, match="region"):
+            cam.render_gray(bad)
+
+
+def test_full_images_come_on_schedule(cfg):
+    tw = Twin(cfg)
+    flat = build_scan_table(cfg).flat_index
+    for n, expect in [(1, [1, 1, 1, 1, 1, 1]), (3, [1, 0, 0, 1, 0, 0]), (0, [0] * 6)]:
+        cam = SimCamera(tw, full_every=n)
+        cam.set_scan_table(flat)
+        frames = [cam.grab() for _ in range(6)]
+        assert [int(f.image is not None) for f in frames] == expect
+        assert all(f.strips.shape == flat.shape for f in frames)
+        assert [f.counter for f in frames] == [1, 2, 3, 4, 5, 6]
+        assert cam.grab_full().image.shape == (480, 640)      # on request, whatever the schedule
+    no_table = SimCamera(tw, full_every=0).grab()
+    assert no_table.image is not None and no_table.strips is None
+
+
+def test_bad_arguments_are_refused(cfg):
+    tw = Twin(cfg)
+    with pytest.raises(ValueError, match="full_every"):
+        SimCamera(tw, full_every=-1)
+    cam = SimCamera(tw)
+    with pytest.raises(ValueError, match="scan table"):
+        cam.set_scan_table(np.array([[0, 640 * 480]]))
