@@ -34,12 +34,17 @@ class Frame:
         scan table the device was given; ``None`` when only a full image came.
     counter : int
         Frame counter from the device (monotonic, wraps at 2**32).
+    strips_valid : np.ndarray or None
+        Which strips arrived, shape (N,), bool; ``None`` when all did. A strip that
+        did not (its serial message was corrupted) holds zeros and is left out of the
+        estimate.
     """
 
     t: float
     image: np.ndarray | None = None
     strips: np.ndarray | None = None
     counter: int = 0
+    strips_valid: np.ndarray | None = None
 
 
 @dataclass(frozen=True)

@@ -117,7 +117,8 @@ class FlightComputer:
             any fault turns vision control off like a lost target.
         """
         events: list[str] = []
-        e = self.est.from_strips(frame.strips) if frame.strips is not None else self.est.from_image(frame.image)
+        e = (self.est.from_strips(frame.strips, frame.strips_valid) if frame.strips is not None
+             else self.est.from_image(frame.image))
         pqr = rates.pqr - self.bias
         stale = self._last_frame is not None and (
             frame.t <= self._last_frame[0] + 1e-9 or (frame.counter != 0 and frame.counter == self._last_frame[1]))
@@ -140,8 +141,7 @@ class FlightComputer:
             self._lose(events, f"stale frame (counter {frame.counter}, t = {frame.t:.3f} s): no new image")
             return self._off(e.state_body, pqr, e.locked, events, e.edges)
         if not e.locked:
-            self._lose(events, f"target lost: {e.edges_total - e.edges_found} of {e.edges_total} "
-                               f"scans found no edge")
+            self._lose(events, f"target lost: {e.why}")
             return self._off(e.state_body, pqr, False, events, e.edges)
         if self.mode == "lost":
             self._locked_run += 1

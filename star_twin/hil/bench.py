@@ -65,7 +65,7 @@ from star_twin.hil.grabber_protocol import (ALL_CHUNKS, FULL_CHUNK_BYTES, NEW_FR
                                             FullFrameChunk, FullFrameRequest, FullFrameStatus,
                                             ScanTableAssembler, ScanTableChunk, StreamControl,
                                             decode_message, encode_message, full_frame_messages,
-                                            strips_message)
+                                            strips_messages)
 from star_twin.hil.lm629 import LM629Chip, LM629Host
 from star_twin.hil.serial_devices import realtime_priority, restore_priority
 from star_twin.ports import N_THRUSTERS
@@ -301,6 +301,7 @@ class GrabberNode:
         self.table = ScanTableAssembler()
         self.streaming = False
         self.divisor = 1
+        self.strips_per_message = 0
         self.counter = 0
         self.stalled = False
         self.strips_sent = 0
@@ -327,6 +328,7 @@ class GrabberNode:
             return encode_message(self.table.add(msg))
         if isinstance(msg, StreamControl):
             self.streaming, self.divisor = bool(msg.enable), int(msg.divisor)
+            self.strips_per_message = int(msg.strips_per_message)
             return b""
         if isinstance(msg, FullFrameRequest):
             if msg.counter == NEW_FRAME:
@@ -369,8 +371,9 @@ class GrabberNode:
             self._bulk.clear()
             self._bulk.extend(full_frame_messages(image, self.counter, t_us, self.chunk_bytes, 0, ALL_CHUNKS))
         if self.streaming and self.table.complete and self.counter % self.divisor == 0:
-            msg = strips_message(image, self.table.table, self.counter, int(t_us), self.table.table_id)
-            self.endpoint.send_stream(encode_message(msg), now)
+            for msg in strips_messages(image, self.table.table, self.counter, int(t_us), self.table.table_id,
+                                       self.strips_per_message):
+                self.endpoint.send_stream(encode_message(msg), now)
             self.strips_sent += 1
 
     def next_bulk(self, now: float) -> bool:

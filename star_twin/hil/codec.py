@@ -490,19 +490,21 @@ class Endpoint:
     FIFO. The peer answers with an ACK whose payload is the reply (so a request and its
     answer are one round trip). A request that is not acknowledged within
     ``ack_timeout`` (+ its own wire time when ``baud`` is given) is sent again, at most
-    ``max_retries`` times; then it fails, the link is declared lost and the queue is
-    flushed (every queued request gets a :class:`Failed`). DATA sequence numbers
-    count mod 256. A receiver that gets a DATA frame with the seq it accepted last
-    (a retransmission after a lost ACK) answers with the same cached ACK without
+    ``max_retries`` times; then it fails (:class:`Failed`) and the next one goes. On a
+    noisy line that is the occasional unlucky request, not a dead link. DATA sequence
+    numbers count mod 256. A receiver that gets a DATA frame with the seq it accepted
+    last (a retransmission after a lost ACK) answers with the same cached ACK without
     running the handler again, so every request takes effect at most once.
 
     The link is up from the first valid frame and lost when no valid frame arrives
-    for ``link_timeout``, or when a request exhausts its retries. Each side sends a
-    HEARTBEAT whenever it has sent nothing for ``heartbeat_interval``, so an idle but
-    healthy link never times out. ``link_up`` means "frames from the peer arrive":
-    after a one-way failure (our frames lost, the peer's heartbeats still arriving)
-    every exhausted request reports :class:`LinkLost` and the next valid frame
-    :class:`LinkUp`; a host treats every LinkLost as "stop the thrusters".
+    for ``link_timeout``, or when requests have been outstanding for
+    ``request_timeout`` without a single answer (every queued request then gets a
+    :class:`Failed`). Each side sends a HEARTBEAT whenever it has sent nothing for
+    ``heartbeat_interval``, so an idle but healthy link never times out. ``link_up``
+    means "frames from the peer arrive": after a one-way failure (our frames lost,
+    the peer's heartbeats still arriving) the unanswered requests report
+    :class:`LinkLost` and the next valid frame :class:`LinkUp`; a host treats every
+    LinkLost as "stop the thrusters".
 
     Parameters
     ----------
@@ -516,6 +518,10 @@ class Endpoint:
         Wait for an ACK before resending, s.
     link_timeout : float
         No valid frame for this long = link lost, s (default 0.25).
+    request_timeout : float
+        Requests outstanding this long with no answer at all = link lost, s (default
+        1.0: at 1 % of bytes corrupted a 120-byte exchange fails 4 tries in a row
+        about a quarter of the time, 20 in a row about once in 1,400).
     heartbeat_interval : float
         Send a HEARTBEAT after this long without sending anything, s.
     baud : float, optional
@@ -530,18 +536,20 @@ class Endpoint:
 
     def __init__(self, handler: Handler | None = None, *, max_retries: int = 3,
                  ack_timeout: float = 0.05, link_timeout: float = 0.25,
+                 request_timeout: float = 1.0,
                  heartbeat_interval: float = 0.05, baud: float | None = None,
                  max_queue: int = 16, sync_on_start: bool = True) -> None:
         if max_retries < 0:
             raise ValueError("max_retries must be >= 0")
         for name, v in (("ack_timeout", ack_timeout), ("link_timeout", link_timeout),
-                        ("heartbeat_interval", heartbeat_interval)):
+                        ("request_timeout", request_timeout), ("heartbeat_interval", heartbeat_interval)):
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a positive number of seconds, got {v!r}")
         self.handler = handler
         self.max_retries = int(max_retries)
         self.ack_timeout = float(ack_timeout)
         self.link_timeout = float(link_timeout)
+        self.request_timeout = float(request_timeout)
         self.heartbeat_interval = float(heartbeat_interval)
         self.baud = baud
         self.max_queue = max_queue
@@ -553,6 +561,7 @@ class Endpoint:
         self._out = bytearray(DELIMITER)   # a lone 0x00 first: ends any partial frame at the peer
         self._queue: deque[_Pending] = deque()
         self._pending: _Pending | None = None
+        self._unanswered_since: float | None = None   # requests out, none answered since then
         self._next_token = 0
         self._tx_seq = 0
         self._stream_seq = 0
@@ -635,6 +644,9 @@ class Endpoint:
         if self.link_up and self.last_rx_time is not None and now - self.last_rx_time > self.link_timeout:
             self._lose(now, f"no valid frame for {now - self.last_rx_time:.3f} s "
                             f"(link_timeout {self.link_timeout:g} s)", events)
+        if self._unanswered_since is not None and now - self._unanswered_since > self.request_timeout:
+            self._lose(now, f"no request answered for {now - self._unanswered_since:.3f} s "
+                            f"(request_timeout {self.request_timeout:g} s)", events)
         self._pump(now)
         if self.last_tx_time is None or now - self.last_tx_time >= self.heartbeat_interval - 1e-9:
             self._emit(encode_frame(FrameType.HEARTBEAT, self._hb_seq), now)
@@ -668,6 +680,8 @@ class Endpoint:
         p.tries = 1
         p.deadline = self._deadline(now, p.wire)
         self._pending = p
+        if self._unanswered_since is None:
+            self._unanswered_since = now
         self._emit(p.wire, now)
 
     def _retry_or_fail(self, now: float, events: list[Event], why: str) -> None:
@@ -682,9 +696,12 @@ class Endpoint:
         self._pending = None
         events.append(Failed(p.token, p.seq, p.payload,
                              f"{why} after {p.tries} tries (max_retries {self.max_retries})"))
-        self._lose(now, f"retries exhausted for seq {p.seq}", events)
+        if not self._queue:
+            self._unanswered_since = None      # nothing left waiting: not a starving link
+        self._pump(now)
 
     def _lose(self, now: float, reason: str, events: list[Event]) -> None:
+        self._unanswered_since = None
         while self._queue:
             q = self._queue.popleft()
             events.append(Failed(q.token, None, q.payload, f"flushed: link lost ({reason})"))
@@ -730,6 +747,7 @@ class Endpoint:
                 self.stats.stale_acks += 1
                 return
             self._pending = None
+            self._unanswered_since = None      # the peer answers
             if p.ftype == FrameType.DATA:
                 events.append(Reply(p.token, p.seq, p.payload, fr.payload, now - p.first_sent, p.tries))
             self._pump(now)
@@ -741,6 +759,7 @@ class Endpoint:
                 return
             if reason == NackReason.REJECTED and fr.seq == p.seq:
                 self._pending = None
+                self._unanswered_since = None  # refused, but answered
                 text = fr.payload[1:].decode("utf-8", "replace")
                 events.append(Failed(p.token, p.seq, p.payload, f"rejected by peer: {text}"))
                 self._pump(now)

@@ -3,7 +3,10 @@
 The control loop needs only the pixels along the N scan lines (``Frame.strips``,
 shape (N, L)), so the host sends the scan table once (reliable DATA) and the grabber
 then streams ``image.reshape(-1)[flat_index]`` with a frame counter and a time stamp
-as unacknowledged STREAM frames. Full 640 x 480 frames (307,200 bytes) are sent only
+as unacknowledged STREAM frames, cut into STRIPS messages of ``strips_per_message``
+strips each (the host's choice in STREAM_CONTROL; 0 = the whole frame in one). Small
+messages keep a noisy line usable: a corrupted message costs only its own strips,
+which the host marks missing (``Frame.strips_valid``) and the estimator leaves out. Full 640 x 480 frames (307,200 bytes) are sent only
 on request, cut into chunks that fit a codec frame (6 rows = 3,840 bytes each by
 default, 80 chunks). Byte tables: ``hil/PROTOCOL.md``. All integers are big-endian.
 
@@ -24,7 +27,7 @@ from typing import Union
 
 import numpy as np
 
-from star_twin.hil.codec import MAX_PAYLOAD, PayloadError
+from star_twin.hil.codec import MAX_PAYLOAD, PayloadError, max_wire_size
 from star_twin.ports import Frame
 
 MSG_SCAN_TABLE = 0x10
@@ -44,7 +47,8 @@ NEW_FRAME = 0xFFFFFFFF
 ALL_CHUNKS = 0xFFFF
 
 _TABLE_HDR = struct.Struct(">BHBHHHHHH")     # id, table_id, form, cols, rows, n, l, first, count
-_STRIPS_HDR = struct.Struct(">BHIQHH")       # id, table_id, counter, t_us, n, l
+_STRIPS_HDR = struct.Struct(">BHIQHHH")      # id, table_id, counter, t_us, n, l, first
+_STREAM_CONTROL = struct.Struct(">BBBH")     # id, enable, divisor, strips_per_message
 _CHUNK_HDR = struct.Struct(">BIQHHHHI")      # id, counter, t_us, cols, rows, chunk, n_chunks, offset
 #: Largest N * L a STRIPS message can carry.
 MAX_STRIP_PIXELS = MAX_PAYLOAD - _STRIPS_HDR.size
@@ -97,10 +101,20 @@ class ScanTableChunk:
 
 @dataclass(frozen=True)
 class StreamControl:
-    """Start/stop strip streaming; send every ``divisor``-th video frame (host -> grabber)."""
+    """Start/stop strip streaming (host -> grabber, DATA).
+
+    Attributes
+    ----------
+    enable : bool
+    divisor : int
+        Send every ``divisor``-th video frame, 1..255.
+    strips_per_message : int
+        Strips per STRIPS message, 0..65535; 0 = the whole frame in one message.
+    """
 
     enable: bool = True
     divisor: int = 1
+    strips_per_message: int = 0
 
 
 @dataclass(frozen=True)
@@ -141,7 +155,7 @@ class FullFrameStatus:
 
 @dataclass(frozen=True)
 class Strips:
-    """One frame's scan strips (grabber -> host, STREAM).
+    """Strips ``first .. first + count - 1`` of one frame (grabber -> host, STREAM).
 
     Attributes
     ----------
@@ -152,9 +166,11 @@ class Strips:
     t_us : int
         Exposure time stamp, grabber clock, us (u64).
     n, l : int
-        Strip array shape.
+        The whole frame's strip array shape (N, L).
+    first : int
+        Index of the first strip carried.
     pixels : bytes
-        ``n * l`` uint8 pixels, strip-major.
+        ``count * l`` uint8 pixels, strip-major.
     """
 
     table_id: int
@@ -162,16 +178,43 @@ class Strips:
     t_us: int
     n: int
     l: int
+    first: int
     pixels: bytes
 
     @property
+    def count(self) -> int:
+        """Strips carried."""
+        return len(self.pixels) // self.l
+
+    @property
     def array(self) -> np.ndarray:
-        """Strips, shape (N, L), uint8 (read-only view)."""
-        return np.frombuffer(self.pixels, dtype=np.uint8).reshape(self.n, self.l)
+        """The strips carried, shape (count, L), uint8 (read-only view)."""
+        return np.frombuffer(self.pixels, dtype=np.uint8).reshape(self.count, self.l)
+
+
+@dataclass(frozen=True)
+class StripsFrame:
+    """One frame's strips as the host assembled them.
+
+    Attributes
+    ----------
+    counter, t_us : int
+        As in :class:`Strips`.
+    strips : np.ndarray
+        Shape (N, L), uint8; zeros where a strip did not arrive.
+    valid : np.ndarray
+        Shape (N,), bool: the strips that arrived.
+    """
+
+    counter: int
+    t_us: int
+    strips: np.ndarray
+    valid: np.ndarray
 
     def to_frame(self, t: float) -> Frame:
         """``ports.Frame`` with strips set; ``t`` = time stamp on the caller's clock, s."""
-        return Frame(t=t, strips=self.array.copy(), counter=self.counter)
+        return Frame(t=t, strips=self.strips, counter=self.counter,
+                     strips_valid=None if self.valid.all() else self.valid.copy())
 
 
 @dataclass(frozen=True)
@@ -306,12 +349,89 @@ def take_strips(image: np.ndarray, flat_index: np.ndarray) -> np.ndarray:
     return np.asarray(image, dtype=np.uint8).reshape(-1)[flat_index]
 
 
-def strips_message(image: np.ndarray, flat_index: np.ndarray, counter: int, t_us: int,
-                   table_id: int = 0) -> Strips:
-    """Grabber side: the STRIPS message for one image, shape (rows, cols) uint8."""
+def interleaved_order(n: int) -> np.ndarray:
+    """A permutation of 0..n-1 in which every prefix samples the whole range evenly
+    (golden-ratio sequence), shape (n,). The host sends its scan table in this order,
+    so that a frame cut short (its last messages lost) still covers every edge of the
+    target, not just the first squares' (scan tables list the scans edge by edge)."""
+    phi = (5 ** 0.5 - 1) / 2
+    return np.argsort((np.arange(n) * phi) % 1.0, kind="stable")
+
+
+def strips_frame_bytes(n: int, l: int, per_message: int = 1) -> int:
+    """Bytes on the wire (COBS, CRC, delimiters; worst case) of one frame's STRIPS
+    messages: N strips of L pixels, ``per_message`` strips each (0: all in one)."""
+    per = n if per_message <= 0 else min(int(per_message), n)
+    full, rest = divmod(n, per)
+    return full * max_wire_size(_STRIPS_HDR.size + per * l) + (max_wire_size(_STRIPS_HDR.size + rest * l) if rest else 0)
+
+
+def strips_messages(image: np.ndarray, flat_index: np.ndarray, counter: int, t_us: int,
+                    table_id: int = 0, per_message: int = 0) -> list[Strips]:
+    """Grabber side: the STRIPS messages for one image, shape (rows, cols) uint8, in
+    strip order, ``per_message`` strips each (0: all in one)."""
     s = take_strips(image, flat_index)
-    return Strips(table_id & 0xFFFF, counter & 0xFFFFFFFF, int(t_us), s.shape[0], s.shape[1],
-                  s.tobytes())
+    n, l = s.shape
+    step = n if per_message <= 0 else int(per_message)
+    return [Strips(table_id & 0xFFFF, counter & 0xFFFFFFFF, int(t_us), n, l, k, s[k:k + step].tobytes())
+            for k in range(0, n, step)]
+
+
+class StripsAssembler:
+    """Host side: STRIPS messages -> :class:`StripsFrame`, keeping what arrives.
+
+    The grabber sends a frame's messages in strip order, so a frame is done when all
+    its strips are in, when its last strip arrives, or when a message of a newer frame
+    does; the strips of messages lost on the way are marked missing. :meth:`flush`
+    hands out the frame in progress as it is (the host's deadline). Messages of another
+    table or shape, of a frame already done, or out of range are ignored.
+
+    Parameters
+    ----------
+    table_id : int
+    n, l : int
+        Strip array shape (N, L).
+    """
+
+    def __init__(self, table_id: int, n: int, l: int) -> None:
+        self.table_id, self.n, self.l = int(table_id), int(n), int(l)
+        self._cur: tuple[int, int, np.ndarray, np.ndarray] | None = None   # counter, t_us, strips, valid
+        self._done: int | None = None                                       # counter of the last frame out
+
+    def add(self, msg: Strips) -> list[StripsFrame]:
+        """Take one message; the frames it completed (0, 1 or 2), oldest first."""
+        if (msg.table_id, msg.n, msg.l) != (self.table_id, self.n, self.l) or msg.first + msg.count > self.n \
+                or len(msg.pixels) % self.l or msg.counter == self._done:
+            return []
+        out = []
+        if self._cur is not None and self._cur[0] != msg.counter:
+            out.append(self.flush())
+        if self._cur is None:
+            self._cur = (msg.counter, msg.t_us, np.zeros((self.n, self.l), np.uint8), np.zeros(self.n, bool))
+        _, _, strips, valid = self._cur
+        strips[msg.first:msg.first + msg.count] = msg.array
+        valid[msg.first:msg.first + msg.count] = True
+        if valid.all() or msg.first + msg.count == self.n:
+            out.append(self.flush())
+        return out
+
+    @property
+    def in_progress(self) -> bool:
+        """Some of a frame has arrived, and it is not done."""
+        return self._cur is not None
+
+    @property
+    def counter(self) -> int | None:
+        """Counter of the frame in progress (None when there is none)."""
+        return None if self._cur is None else self._cur[0]
+
+    def flush(self) -> StripsFrame | None:
+        """The frame in progress, with what has arrived of it; None when there is none."""
+        if self._cur is None:
+            return None
+        c, t_us, strips, valid = self._cur
+        self._cur, self._done = None, c
+        return StripsFrame(c, t_us, strips, valid)
 
 
 def full_frame_messages(image: np.ndarray, counter: int, t_us: int,
@@ -401,7 +521,10 @@ def encode_message(msg: Message) -> bytes:
     elif isinstance(msg, StreamControl):
         if not 1 <= msg.divisor <= 255:
             raise ValueError(f"divisor must be 1..255, got {msg.divisor}")
-        out = bytes((MSG_STREAM_CONTROL, int(bool(msg.enable)), msg.divisor))
+        if not 0 <= msg.strips_per_message <= 0xFFFF:
+            raise ValueError(f"strips_per_message must be 0..65535, got {msg.strips_per_message}")
+        out = _STREAM_CONTROL.pack(MSG_STREAM_CONTROL, int(bool(msg.enable)), msg.divisor,
+                                   msg.strips_per_message)
     elif isinstance(msg, FullFrameRequest):
         out = struct.pack(">BIHH", MSG_FULL_REQUEST, msg.counter, msg.first, msg.n_chunks)
     elif isinstance(msg, TableStatus):
@@ -409,9 +532,11 @@ def encode_message(msg: Message) -> bytes:
     elif isinstance(msg, FullFrameStatus):
         out = struct.pack(">BIHH", MSG_FULL_STATUS, msg.counter, msg.n_chunks, msg.chunk_bytes)
     elif isinstance(msg, Strips):
-        if len(msg.pixels) != msg.n * msg.l:
-            raise ValueError(f"{len(msg.pixels)} pixels for a {msg.n}x{msg.l} strip array")
-        out = _STRIPS_HDR.pack(MSG_STRIPS, msg.table_id, msg.counter, msg.t_us, msg.n, msg.l) + msg.pixels
+        if msg.l == 0 or len(msg.pixels) % msg.l or not msg.pixels or msg.first + msg.count > msg.n:
+            raise ValueError(f"{len(msg.pixels)} pixels from strip {msg.first} do not fit a "
+                             f"{msg.n}x{msg.l} strip array")
+        out = _STRIPS_HDR.pack(MSG_STRIPS, msg.table_id, msg.counter, msg.t_us, msg.n, msg.l,
+                               msg.first) + msg.pixels
     elif isinstance(msg, FullFrameChunk):
         out = _CHUNK_HDR.pack(MSG_FULL_CHUNK, msg.counter, msg.t_us, msg.cols, msg.rows, msg.chunk,
                               msg.n_chunks, msg.offset) + msg.pixels
@@ -438,10 +563,11 @@ def decode_message(payload: bytes) -> Message:
         if mid == MSG_SCAN_TABLE:
             return _decode_table(p)
         if mid == MSG_STREAM_CONTROL:
-            _length(p, 3)
-            if not 1 <= p[2] <= 255 or p[1] > 1:
+            _length(p, _STREAM_CONTROL.size)
+            _, enable, divisor, per = _STREAM_CONTROL.unpack(p)
+            if not 1 <= divisor <= 255 or enable > 1:
                 raise PayloadError("STREAM_CONTROL needs enable 0/1 and divisor 1..255")
-            return StreamControl(bool(p[1]), p[2])
+            return StreamControl(bool(enable), divisor, per)
         if mid == MSG_FULL_REQUEST:
             _length(p, 9)
             return FullFrameRequest(*struct.unpack(">BIHH", p)[1:])
@@ -453,9 +579,12 @@ def decode_message(payload: bytes) -> Message:
             _length(p, 9)
             return FullFrameStatus(*struct.unpack(">BIHH", p)[1:])
         if mid == MSG_STRIPS:
-            _, tid, counter, t_us, n, l = _STRIPS_HDR.unpack_from(p)
-            _length(p, _STRIPS_HDR.size + n * l)
-            return Strips(tid, counter, t_us, n, l, p[_STRIPS_HDR.size:])
+            _, tid, counter, t_us, n, l, first = _STRIPS_HDR.unpack_from(p)
+            pix = p[_STRIPS_HDR.size:]
+            if l == 0 or not pix or len(pix) % l or first + len(pix) // l > n:
+                raise PayloadError(f"STRIPS of {len(pix)} pixels from strip {first} do not fit "
+                                   f"a {n}x{l} strip array")
+            return Strips(tid, counter, t_us, n, l, first, pix)
         if mid == MSG_FULL_CHUNK:
             _, counter, t_us, cols, rows, k, nk, off = _CHUNK_HDR.unpack_from(p)
             pix = p[_CHUNK_HDR.size:]

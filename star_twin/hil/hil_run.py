@@ -39,7 +39,8 @@ from star_twin.control.gains import Gains
 from star_twin.control.loop import ControlLoop
 from star_twin.errors import UserError
 from star_twin.hil.bench import send_rpm_feed
-from star_twin.hil.codec import max_wire_size, wire_time_s
+from star_twin.hil.codec import BITS_PER_BYTE, lowest_standard_baud, max_wire_size, wire_time_s
+from star_twin.hil.grabber_protocol import strips_frame_bytes
 from star_twin.hil.serial_devices import (DEFAULT_BRIDGE_BAUD, DEFAULT_GRABBER_BAUD, LINK_LOST,
                                           SerialBridge, SerialFrameGrabber, check_baud,
                                           realtime_priority, restore_priority)
@@ -94,19 +95,22 @@ class HilResult:
     metrics: dict
 
 
-def link_budget_check(period_s: float, grabber_baud: int, bridge_baud: int, n: int, l: int) -> None:
+def link_budget_check(period_s: float, grabber_baud: int, bridge_baud: int, n: int, l: int,
+                      strips_per_message: int = 1) -> None:
     """Refuse line rates that cannot carry one cycle's traffic (``hil/PROTOCOL.md`` sec. 9).
 
     Raises
     ------
     UserError
-        The STRIPS frame takes more than 80 % of the period, or the bridge's cycle
-        exchange (SET_VELOCITIES + CYCLE_STATUS, READ_ADC + ADC) more than 50 %.
+        One frame's STRIPS messages take more than 80 % of the period, or the bridge's
+        cycle exchange (SET_VELOCITIES + CYCLE_STATUS, READ_ADC + ADC) more than 50 %.
     """
-    strips = wire_time_s(max_wire_size(19 + n * l), grabber_baud)
+    nbytes = strips_frame_bytes(n, l, strips_per_message)
+    strips = wire_time_s(nbytes, grabber_baud)
     if strips > 0.8 * period_s:
-        raise UserError(f"frame-grabber baud {grabber_baud}: one STRIPS frame ({max_wire_size(19 + n * l)} bytes) "
-                        f"takes {strips * 1e3:.0f} ms of the {period_s * 1e3:.0f} ms period; use 460800 or more")
+        need = lowest_standard_baud(nbytes * BITS_PER_BYTE / (0.8 * period_s))
+        raise UserError(f"frame-grabber baud {grabber_baud}: one frame's STRIPS messages ({nbytes} bytes) "
+                        f"take {strips * 1e3:.0f} ms of the {period_s * 1e3:.0f} ms period; use {need} or more")
     exch = wire_time_s(max_wire_size(34) + max_wire_size(72) + max_wire_size(1) + max_wire_size(15), bridge_baud)
     if exch > 0.5 * period_s:
         raise UserError(f"bridge baud {bridge_baud}: one cycle's exchanges take {exch * 1e3:.0f} ms of the "

@@ -34,13 +34,15 @@ Safety (``hil/PROTOCOL.md`` sec. 5):
 - Every RPM goes through ``SetVelocities.from_rpm`` (``lm629.rpm_to_velocity_word``):
   clamped to +-min(cfg.rpm_limit, 3200) RPM, NaN -> 0, +-inf -> +-limit. No code path
   here builds a velocity word any other way.
-- On ``LinkLost`` (no valid frame for 250 ms, retries exhausted, or the port itself
-  failing, e.g. a USB adapter pulled out or a pty closed) and on ``Failed`` for a
-  velocity command, the thruster adapter *trips*: it commands zero at once (sent even
+- On ``LinkLost`` (no valid frame for 250 ms, no request answered for 1 s, or the
+  port itself failing, e.g. a USB adapter pulled out or a pty closed) the thruster
+  adapter *trips*: it commands zero at once (sent even
   though the link may be down: the bridge's own 250 ms watchdog covers the case where
   it does not arrive), reports ``"link lost"`` in every ``ThrusterState.faults`` while
   tripped, and turns every later ``command_rpm`` into zero until :meth:`SerialBridge.rearm`
-  (the operator's re-enable) after the link is back.
+  (the operator's re-enable) after the link is back. A velocity command that fails
+  all its tries (a noisy line) is counted (``stats.failed_commands``) and sent again
+  unless a newer one is waiting: speeds are absolute, so a repeat is harmless.
 - A grabber that sends no frame within ``grab_timeout_s`` makes :meth:`grab` return a
   frame with the last counter and time stamp and black strips (all 0): the flight code
   sees a stale frame with no edge, declares the target lost and resets the thrusters
@@ -76,8 +78,9 @@ from star_twin.hil.bridge_protocol import (AdcReading, CycleStatus, RateScale, R
 from star_twin.hil.codec import (STANDARD_BAUDS, Endpoint, Event, Failed, LinkError, LinkLost,
                                  LinkUp, PayloadError, Reply, Streamed, max_wire_size, wire_time_s)
 from star_twin.hil.grabber_protocol import (FullFrameAssembler, FullFrameChunk, FullFrameRequest,
-                                            FullFrameStatus, StreamControl, Strips, TableStatus,
-                                            decode_message, encode_message, scan_table_messages)
+                                            FullFrameStatus, StreamControl, Strips, StripsAssembler,
+                                            StripsFrame, TableStatus, decode_message, encode_message,
+                                            interleaved_order, scan_table_messages, strips_frame_bytes)
 from star_twin.hil.lm629 import CLOCK_HZ, COUNTS_PER_REV, LM629Host, velocity_word_to_rpm
 from star_twin.ports import N_THRUSTERS, Frame, Rates, ThrusterState
 
@@ -88,6 +91,11 @@ DEFAULT_BRIDGE_BAUD = 115_200
 LINK_LOST = "link lost"
 #: ``SerialThrusters.read`` asks for a fresh status when the newest is this many periods old.
 STALE_PERIODS = 3.0
+#: A strips frame in progress has lost its last messages when it is this much later
+#: than its line time and has received nothing for TAIL_QUIET_S, s (the I/O thread
+#: ticks every 5 ms).
+TAIL_LATE_S = 0.015
+TAIL_QUIET_S = 0.010
 
 
 class PortOpenError(UserError):
@@ -224,6 +232,12 @@ class LinkCounters:
         Frame-grabber only: grabs that got no new frame in time (black frame given).
     rate_timeouts : int
         Bridge only: A/D reads that got no reply in time (last rates given).
+    partial_frames, strips_missing : int
+        Frame-grabber only: frames handed out with strips missing (their messages were
+        lost), and how many strips that was in all.
+    failed_commands : int
+        Bridge only: velocity commands that were not acknowledged after every retry
+        (the next command replaces them; see :class:`SerialBridge`).
     bad_replies : int
         Replies that did not decode.
     write_errors : int
@@ -238,6 +252,9 @@ class LinkCounters:
     links_lost: int = 0
     grab_timeouts: int = 0
     rate_timeouts: int = 0
+    partial_frames: int = 0
+    strips_missing: int = 0
+    failed_commands: int = 0
     bad_replies: int = 0
     write_errors: int = 0
 
@@ -301,6 +318,13 @@ class SerialLink:
             tok = self.ep.send(payload, time.monotonic())
             self._flush()
             return tok
+
+    def unread(self) -> int:
+        """Bytes received by the port that the I/O thread has not read yet (0 on error)."""
+        try:
+            return int(self.ser.in_waiting) if self.port_ok else 0
+        except (serial.SerialException, OSError, TypeError):
+            return 0
 
     def wait(self, predicate: Callable[[], bool], timeout: float) -> bool:
         """Wait (``cond`` held by the caller or not) until ``predicate()`` or timeout, s."""
@@ -444,12 +468,18 @@ class SerialFrameGrabber:
     period_s : float
         Control period, s; sets the default ``grab_timeout_s``.
     grab_timeout_s : float, optional
-        Longest wait in :meth:`grab` for a new frame, s (default ``0.6 * period_s``).
+        Longest wait in :meth:`grab` for a new frame, s (default ``0.6 * period_s`` plus
+        the line time of one strips frame, so that a grab at any phase gets a whole one).
     setup_timeout_s : float
         Longest wait for each set-up reply (scan table, stream control), s.
     divisor : int
         Send strips every ``divisor``-th video frame (1: the grabber's video rate is
         the control rate).
+    strips_per_message : int
+        Strips per STRIPS message (0: a whole frame in one). The default 1 costs 60 %
+        more bytes than one message per frame, but a corrupted message then loses one
+        strip, not the frame: at 1 % of bytes corrupted about half the strips of every
+        frame arrive, against none (``hil/PROTOCOL.md`` sec. 9).
     realtime : bool
         Run the I/O thread at real-time priority.
 
@@ -464,10 +494,12 @@ class SerialFrameGrabber:
     def __init__(self, port: str, baud: int = DEFAULT_GRABBER_BAUD, *,
                  image_shape: tuple[int, int] = (480, 640), period_s: float = 0.1,
                  grab_timeout_s: float | None = None, setup_timeout_s: float = 2.0,
-                 divisor: int = 1, realtime: bool = False) -> None:
+                 divisor: int = 1, strips_per_message: int = 1, realtime: bool = False) -> None:
         self.baud = check_baud(baud, f"{port}: frame-grabber baud")
+        self.strips_per_message = int(strips_per_message)
         self.image_shape = (int(image_shape[0]), int(image_shape[1]))
         self.period_s = float(period_s)
+        self._grab_timeout_given = grab_timeout_s
         self.grab_timeout_s = 0.6 * self.period_s if grab_timeout_s is None else float(grab_timeout_s)
         #: Monotonic time by which :meth:`grab` must return whatever the timeout, s (the
         #: control loop sets it each step, so that a late start does not make a late step).
@@ -484,7 +516,10 @@ class SerialFrameGrabber:
         self.last_arrival: float | None = None
         self._table_id = 0
         self._shape: tuple[int, int] | None = None
-        self._newest: tuple[Strips, float] | None = None
+        self._asm: StripsAssembler | None = None
+        self._order: np.ndarray | None = None     # wire position -> caller's strip index
+        self._first_part_rx = self._last_part_rx = 0.0
+        self._newest: tuple[StripsFrame, float] | None = None
         self._returned: int | None = None        # counter of the last frame handed out
         self._last_counter = 0
         self._last_t: float | None = None
@@ -505,13 +540,16 @@ class SerialFrameGrabber:
                     self.stats.bad_replies += 1
                     continue
                 if isinstance(msg, Strips):
-                    if msg.table_id == self._table_id and (msg.n, msg.l) == self._shape:
+                    if self._asm is not None and msg.table_id == self._table_id and (msg.n, msg.l) == self._shape:
                         self.clock.update(msg.t_us, now,
                                           wire_time_s(max_wire_size(len(ev.payload)), self.baud))
-                        self._newest = (msg, now)
-                        self.last_arrival = now
+                        if self._asm.counter != msg.counter:
+                            self._first_part_rx = now
+                        self._last_part_rx = now
+                        for f in self._asm.add(msg):
+                            self._take(f, now)
                 elif isinstance(msg, FullFrameChunk) and self._full is not None \
-                        and msg.counter == self._full_counter:
+                        and self._full_counter is not None and self._is_full_frame(msg.counter):
                     self._full_last_rx = now
                     try:
                         img = self._full.add(msg)
@@ -531,6 +569,36 @@ class SerialFrameGrabber:
                 self.stats.links_lost += 1
             elif isinstance(ev, LinkUp):
                 self.link_lost = False
+
+    def _tail_lost(self) -> bool:
+        """The frame in progress has lost its last messages: it is done as it is (cond
+        held). That is when it is overdue (its first message came more than its line
+        time + TAIL_LATE_S ago), nothing of it has come for TAIL_QUIET_S, and no bytes
+        wait unread in the port. A frame still arriving is never cut short: if it
+        misses this grab, the next one takes it whole."""
+        if self._asm is None or not self._asm.in_progress:
+            return False
+        now = time.monotonic()
+        if now - self._first_part_rx < self.frame_wire_s() + TAIL_LATE_S or now - self._last_part_rx < TAIL_QUIET_S:
+            return False
+        if self.link.unread():
+            return False                       # bytes wait in the port: our reader is late, not the line
+        self._take(self._asm.flush(), self._last_part_rx)
+        return True
+
+    def _is_full_frame(self, counter: int) -> bool:
+        """Whether a FULL_CHUNK with this counter belongs to the frame asked for (cond
+        held). The grabber promises the next frame's counter; if that video frame is
+        dropped (its renderer busy), a later one carries the image: the first chunk
+        within 16 frames of the promise fixes the counter."""
+        if self._full.counter is None and 0 <= (counter - self._full_counter) % 2**32 < 16:
+            self._full_counter = counter
+        return counter == self._full_counter
+
+    def _take(self, f: StripsFrame, now: float) -> None:
+        """A finished frame becomes the newest (cond held)."""
+        self._newest = (f, now)
+        self.last_arrival = now
 
     # ---- helpers
     def _request(self, msg, timeout: float, what: str):
@@ -574,21 +642,33 @@ class SerialFrameGrabber:
         with self.link.cond:
             self._table_id = (self._table_id + 1) & 0xFFFF
             self._shape = (int(idx.shape[0]), int(idx.shape[1])) if idx.ndim == 2 else None
+            self._asm = StripsAssembler(self._table_id, *self._shape) if self._shape else None
             self._newest = None
             self._returned = None
-        msgs = scan_table_messages(idx, self.image_shape, table_id=self._table_id)
+        # the table goes out interleaved (frames cut short still cover the whole target);
+        # frames are put back in the caller's order in grab()
+        self._order = interleaved_order(idx.shape[0]) if idx.ndim == 2 else None
+        msgs = scan_table_messages(idx[self._order] if self._order is not None else idx, self.image_shape,
+                                   table_id=self._table_id)
         status = None
         for m in msgs:
             status = self._request(m, self.setup_timeout_s, "SCAN_TABLE")
         if not isinstance(status, TableStatus) or not status.complete or status.table_id != self._table_id:
             raise DeviceError(f"frame grabber on {self.link.port_name}: scan table not accepted ({status})")
-        self._request(StreamControl(True, self.divisor), self.setup_timeout_s, "STREAM_CONTROL")
+        if self._grab_timeout_given is None:
+            self.grab_timeout_s = 0.6 * self.period_s + self.frame_wire_s()
+        self._request(StreamControl(True, self.divisor, self.strips_per_message), self.setup_timeout_s,
+                      "STREAM_CONTROL")
 
     def grab(self) -> Frame:
         """The newest strips frame not yet returned.
 
         Waits at most ``grab_timeout_s`` for one, and never past :attr:`give_up_at`
-        when that is set. Without one (grabber stalled or link down) it returns a frame
+        when that is set. A frame is done when its last strip arrives, or when nothing
+        more of it comes while it is overdue (its last messages were lost: :meth:`_tail_lost`).
+        Strips whose messages were lost are zeros, marked in ``Frame.strips_valid``
+        (counted in ``stats.partial_frames``, ``stats.strips_missing``). Without any frame (grabber
+        stalled or link down) it returns a frame
         that repeats the last counter and time stamp, with black strips, shape (N, L)
         zeros: the flight code sees a stale frame (and no edge), declares the target
         lost and resets the thrusters (counted in ``stats.grab_timeouts``).
@@ -606,14 +686,23 @@ class SerialFrameGrabber:
         if self.give_up_at is not None:
             wait = min(wait, self.give_up_at - time.monotonic())
         t_call = time.monotonic()
-        got = self.link.wait(fresh, max(0.0, wait))
+        end = t_call + max(0.0, wait)
+        while not self.link.wait(lambda: fresh() or self._tail_lost(), min(max(0.0, end - time.monotonic()),
+                                                                          TAIL_QUIET_S)):
+            if time.monotonic() >= end:
+                break
         self.last_wait_s = time.monotonic() - t_call
         with self.link.cond:
-            if got and fresh():
+            if fresh():
                 msg, rx = self._newest
+                if not msg.valid.all():
+                    self.stats.partial_frames += 1
+                    self.stats.strips_missing += int((~msg.valid).sum())
                 self._returned = msg.counter
                 self._last_counter = msg.counter
-                frame = msg.to_frame(self.clock.host(msg.t_us, rx))
+                strips, valid = np.empty_like(msg.strips), np.empty_like(msg.valid)
+                strips[self._order], valid[self._order] = msg.strips, msg.valid
+                frame = StripsFrame(msg.counter, msg.t_us, strips, valid).to_frame(self.clock.host(msg.t_us, rx))
                 self._last_t = frame.t
                 return frame
             self.stats.grab_timeouts += 1
@@ -629,7 +718,8 @@ class SerialFrameGrabber:
         Parameters
         ----------
         timeout_s : float, optional
-            Give up after this long, s (default: twice the frame's wire time + 2 s).
+            Give up after this long, s (default: twice the frame's wire time on the
+            share of the line the strips leave free, + 2 s).
 
         Returns
         -------
@@ -651,7 +741,7 @@ class SerialFrameGrabber:
         with self.link.cond:
             self._full_counter = st.counter
             self._full_last_rx = time.monotonic()
-        wire = wire_time_s(st.n_chunks * max_wire_size(st.chunk_bytes + 25), self.baud)
+        wire = wire_time_s(st.n_chunks * max_wire_size(st.chunk_bytes + 25), self.baud) / (1.0 - self._strips_share())
         t_end = time.monotonic() + (2 * wire + 2.0 if timeout_s is None else timeout_s)
         quiet = 0.3 + 4 * wire_time_s(max_wire_size(st.chunk_bytes + 25), self.baud)
         try:
@@ -667,10 +757,11 @@ class SerialFrameGrabber:
                     return asm.to_frame(img, self.clock.host(asm.t_us, time.monotonic()))
                 with self.link.cond:
                     idle = time.monotonic() - self._full_last_rx
-                    missing = self._full.missing() if self._full.counter == st.counter else list(range(st.n_chunks))
+                    counter = self._full_counter
+                    missing = self._full.missing() if self._full.counter == counter else list(range(st.n_chunks))
                 if idle > quiet:                 # chunks lost: ask again for the missing runs
                     for first, n in _runs(missing):
-                        self._request(FullFrameRequest(st.counter, first, n), self.setup_timeout_s,
+                        self._request(FullFrameRequest(counter, first, n), self.setup_timeout_s,
                                       "FULL_REQUEST (resend)")
                     with self.link.cond:
                         self._full_last_rx = time.monotonic()
@@ -678,6 +769,16 @@ class SerialFrameGrabber:
             with self.link.cond:
                 self._full = None
                 self._full_counter = None
+
+    def frame_wire_s(self) -> float:
+        """Line time of one strips frame (all its STRIPS messages), s; 0 before a scan table."""
+        if self._shape is None:
+            return 0.0
+        return wire_time_s(strips_frame_bytes(*self._shape, self.strips_per_message), self.baud)
+
+    def _strips_share(self) -> float:
+        """Fraction of the line the strips stream takes, at most 0.9."""
+        return min(0.9, self.frame_wire_s() / (self.period_s * self.divisor))
 
     def close(self) -> None:
         """Stop streaming (best effort) and close the port."""
@@ -780,6 +881,8 @@ class SerialBridge:
         self._waiting: set[int] = set()        # tokens a caller waits on (others are not kept)
         self._vel_token: int | None = None
         self._vel_next: SetVelocities | None = None
+        self._vel_last: SetVelocities | None = None
+        self._t_command = -float("inf")        # when _command last ran, monotonic s
         self._status: deque[tuple[CycleStatus, float]] = deque(maxlen=64)
         self._prev_fault_set: frozenset[str] = frozenset()
         self._faults: list[str] = []
@@ -826,9 +929,11 @@ class SerialBridge:
                     self._replies[ev.token] = ev
                 if ev.token == self._vel_token:
                     self._vel_token = None
-                    if not self.tripped:
-                        self._faults.append(f"bridge: velocity command failed ({ev.reason})")
-                    self._trip(f"velocity command failed: {ev.reason}", now)
+                    self.stats.failed_commands += 1
+                    if self._vel_next is None and self.link_up and self.link.port_ok \
+                            and not ev.reason.startswith("flushed"):
+                        self._vel_next = self._vel_last      # not acknowledged: again, unless newer
+                    self._send_next_velocity()
             elif isinstance(ev, LinkLost):
                 self.link_up = False
                 self.stats.links_lost += 1
@@ -875,6 +980,8 @@ class SerialBridge:
         if self.tripped:
             rpm = np.zeros(N_THRUSTERS)        # on a lost link the adapter itself stops
         req = SetVelocities.from_rpm(rpm, self.clock_hz, self.counts_per_rev, self.rpm_limit)
+        self._vel_last = req
+        self._t_command = time.monotonic()
         self.commanded_rpm = np.array([velocity_word_to_rpm(w, self.clock_hz, self.counts_per_rev)
                                        for w in req.words])
         if self._vel_token is None:
@@ -998,7 +1105,10 @@ class SerialThrusters:
     previous one is still in flight, only the newest command is kept and sent when it
     is answered. ``read`` returns the newest CYCLE_STATUS (in the control loop: the
     reply to the previous cycle's command) without waiting, unless it is older than
-    :data:`STALE_PERIODS` control periods, when it asks for a fresh one (READ_STATUS).
+    :data:`STALE_PERIODS` control periods and no command went out in that time (no
+    loop running), when it asks for a fresh one (READ_STATUS). In a running loop a
+    stale status (its replies lost on a noisy line) is returned as it is: its ``t``
+    says how old it is.
     """
 
     def __init__(self, bridge: SerialBridge) -> None:
@@ -1037,7 +1147,10 @@ class SerialThrusters:
         now = time.monotonic()
         with b.link.cond:
             stale = not b._status or now - b._status[-1][1] > STALE_PERIODS * b.period_s
-        if stale and not b.tripped and b.link.port_ok:
+            # In a running loop (commands flowing) the next command's reply brings a fresh
+            # status; a noisy line that lost a few is no reason to block the loop.
+            commanding = now - b._t_command < STALE_PERIODS * b.period_s
+        if stale and not commanding and not b.tripped and b.link.port_ok:
             b._refresh()
         with b.link.cond:
             if b._status:

@@ -56,6 +56,7 @@ class SimCamera:
         self._flat: np.ndarray | None = None
         self._region: tuple[int, int, int, int] | None = None
         self._flat_in_region: np.ndarray | None = None
+        self._noise = np.empty((rows, cols), np.float32)
         cv2.setRNGSeed(int(twin.rng.integers(2**31)))
         self.counter = 0
 
@@ -83,9 +84,12 @@ class SimCamera:
         if p.video_blur_px > 0:
             gray = cv2.GaussianBlur(gray, (0, 0), p.video_blur_px)
         if p.video_noise_std > 0:
-            noise = np.empty(gray.shape, np.float32)
-            cv2.randn(noise, p.video_offset, p.video_noise_std)
-            return cv2.convertScaleAbs(cv2.scaleAdd(gray.astype(np.float32), p.video_gain, noise))
+            # noise for the whole image, whatever is drawn: the same seed then gives the
+            # same pixels (and the same run) with or without full images
+            cv2.randn(self._noise, p.video_offset, p.video_noise_std)
+            c0, r0, c1, r1 = region or (0, 0, self._shape[1], self._shape[0])
+            return cv2.convertScaleAbs(cv2.scaleAdd(gray.astype(np.float32), p.video_gain,
+                                                    self._noise[r0:r1, c0:c1]))
         # saturating gain * gray + offset, rounded
         return cv2.convertScaleAbs(gray, alpha=p.video_gain, beta=p.video_offset)
 

@@ -6,7 +6,11 @@ preliminary method of appendix A (eq. A.1-A.6): averages of edge motions, each
 scaled so that a pure motion along its own degree of freedom reads true.
 
 Any scan without its edge means target lost (sec. 3.4): the estimate is then NaN
-and ``locked`` is False; nothing is raised.
+and ``locked`` is False; nothing is raised. A scan whose strip never arrived (a
+corrupted serial message, ``Frame.strips_valid``) is left out instead: the estimate
+is then the least-squares one over the scans present (eq. 2.20 on those rows of H),
+as long as they still tell the six degrees of freedom apart (condition number of
+their H at most ``MAX_CONDITION``).
 """
 from __future__ import annotations
 
@@ -18,7 +22,8 @@ from star_twin.config import FlightConfig
 from star_twin.vision.camera import CameraModel
 from star_twin.vision.edges import EdgeFinder, EdgeResult
 from star_twin.vision.scans import ScanTable, build_scan_table
-from star_twin.vision.sensitivity import Sensitivity, compute_sensitivity
+from star_twin.vision.sensitivity import (MAX_CONDITION, Sensitivity, compute_sensitivity,
+                                         scaled_condition, subset_pinv)
 from star_twin.vision.target import EDGE_NAMES
 
 @dataclass(frozen=True)
@@ -33,13 +38,19 @@ class Estimate:
         [x, y, z, roll, pitch, yaw], shape (6,), m and rad; NaN when not locked.
     edges : EdgeResult
     locked : bool
-        Every scan found its edge.
+        Every scan present found its edge, and the scans present determine the pose.
+    missing : int
+        Scans whose strip did not arrive (left out), 0 on a whole frame.
+    why : str
+        Why not locked ("" when locked).
     """
 
     state_camera: np.ndarray
     state_body: np.ndarray
     edges: EdgeResult
     locked: bool
+    missing: int = 0
+    why: str = ""
 
     @property
     def edges_found(self) -> int:
@@ -76,16 +87,51 @@ class LinearEstimator:
     def _matrices(self) -> tuple[np.ndarray, np.ndarray]:
         return self.sens.H_pinv, self.sens.M
 
-    def from_strips(self, strips: np.ndarray) -> Estimate:
-        """Estimate from scan strips, shape (N, L) uint8."""
+    def _unusable(self, present: np.ndarray) -> str:
+        """Why the scans ``present`` (bool (N,)) cannot give a pose; "" when they can."""
+        cond = scaled_condition(self.sens.H[present], self.cfg.range_m)
+        return "" if cond <= MAX_CONDITION else f"their H has condition number {cond:.3g} > {MAX_CONDITION:g}"
+
+    def _subset_matrices(self, present: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """[to camera; to body] over the scans ``present`` (bool (N,)), shapes (6, n_S)."""
+        H_pinv_S = subset_pinv(self.sens.H, present)
+        # eq. 2.23 over the present scans
+        return H_pinv_S, self.sens.T @ H_pinv_S
+
+    def from_strips(self, strips: np.ndarray, valid: np.ndarray | None = None) -> Estimate:
+        """Estimate from scan strips, shape (N, L) uint8.
+
+        ``valid`` (bool, shape (N,)) marks the strips that arrived; the others are left
+        out (module docstring). None: all arrived.
+        """
         edges = self.finder.find(strips)
-        if not edges.all_found:
-            return Estimate(np.full(6, np.nan), np.full(6, np.nan), edges, False)
-        # eq. 2.16: edge deviations from their nominal positions
-        delta_e = edges.position_px - self.e0
-        # eq. 2.20 and eq. 2.23, stacked: [H_pinv; M] delta_e
-        x = self._both @ delta_e
-        return Estimate(x[:6], x[6:], edges, True)
+        nan = np.full(6, np.nan)
+        if valid is None or bool(np.all(valid)):
+            if not edges.all_found:
+                return Estimate(nan, nan, edges, False,
+                                why=f"{edges.found.size - int(edges.found.sum())} of {edges.found.size} "
+                                    "scans found no edge")
+            # eq. 2.16: edge deviations from their nominal positions
+            delta_e = edges.position_px - self.e0
+            # eq. 2.20 and eq. 2.23, stacked: [H_pinv; M] delta_e
+            x = self._both @ delta_e
+            return Estimate(x[:6], x[6:], edges, True)
+        present = np.asarray(valid, bool).reshape(-1)
+        if present.shape != edges.found.shape:
+            raise ValueError(f"valid: expected shape {edges.found.shape}, got {np.shape(valid)}")
+        missing = int(present.size - present.sum())
+        lost = present & ~edges.found
+        if lost.any():
+            return Estimate(nan, nan, edges, False, missing,
+                            f"{int(lost.sum())} of {int(present.sum())} scans present found no edge")
+        why = self._unusable(present)
+        if why:
+            return Estimate(nan, nan, edges, False, missing,
+                            f"only {present.size - missing} of {present.size} scan strips arrived ({why})")
+        to_camera, to_body = self._subset_matrices(present)
+        # eq. 2.16 over the present scans
+        delta_e = edges.position_px[present] - self.e0[present]
+        return Estimate(to_camera @ delta_e, to_body @ delta_e, edges, True, missing)
 
     def from_image(self, image: np.ndarray) -> Estimate:
         """Estimate from a full frame, shape (rows, cols) uint8."""
@@ -123,10 +169,18 @@ class DirectEstimator(LinearEstimator):
     name = "direct"
 
     def _matrices(self) -> tuple[np.ndarray, np.ndarray]:
-        edge = self.scans.edge
+        return self._subset_matrices(np.ones(self.scans.n, bool))
+
+    def _unusable(self, present: np.ndarray) -> str:
+        gone = [EDGE_NAMES[k] for k in range(len(EDGE_NAMES)) if not present[self.scans.edge == k].any()]
+        return f"no scan left on edge {', '.join(gone)}" if gone else super()._unusable(present)
+
+    def _subset_matrices(self, present: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The sums over the scans present (each edge averaged over its present scans)."""
+        edge = self.scans.edge[present]
         counts = np.bincount(edge, minlength=len(EDGE_NAMES))
-        H_b = self.sens.H @ np.linalg.inv(self.sens.T)       # edge px per body unit
-        W = np.zeros((6, self.scans.n))
+        H_b = self.sens.H[present] @ np.linalg.inv(self.sens.T)   # edge px per body unit
+        W = np.zeros((6, edge.size))
         for i, weights in enumerate(_APPENDIX_A.values()):
             row = np.array(weights, float)[edge] / counts[edge]   # the /4n, /2n averages
             W[i] = row / (row @ H_b[:, i])                        # proportionality constant

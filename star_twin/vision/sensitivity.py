@@ -98,6 +98,23 @@ class Sensitivity:
     condition_number: float
 
 
+def scaled_condition(H: np.ndarray, range_m: float) -> float:
+    """Condition number of H (shape (n, 6)) with the translation columns scaled by the
+    range (unit-free); inf when H has fewer than 6 rows or is rank-deficient."""
+    if H.shape[0] < 6:
+        return float("inf")
+    sv = np.linalg.svd(H * np.array([range_m] * 3 + [1.0] * 3), compute_uv=False)
+    return float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
+
+
+def subset_pinv(H: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """(H_S^T H_S)^-1 H_S^T of the rows ``rows`` (bool, shape (N,)) of H, shape (6, n_S):
+    eq. 2.20 over the scans that are present."""
+    H_S = H[rows]
+    # eq. 2.20 (least squares over the present rows)
+    return np.linalg.solve(H_S.T @ H_S, H_S.T)
+
+
 def compute_sensitivity(cfg: FlightConfig, scans: ScanTable | None = None,
                         cam: CameraModel | None = None) -> Sensitivity:
     """Compute H, H_pinv, T and M once for a configuration.
@@ -112,9 +129,7 @@ def compute_sensitivity(cfg: FlightConfig, scans: ScanTable | None = None,
     cam = cam or CameraModel.from_config(cfg)
     scans = scans or build_scan_table(cfg, cam)
     H = sensitivity_matrix(scans, cam)
-    scale = np.array([cfg.range_m] * 3 + [1.0] * 3)          # metres of translation ~ range
-    sv_scaled = np.linalg.svd(H * scale, compute_uv=False)
-    cond = float(sv_scaled[0] / sv_scaled[-1]) if sv_scaled[-1] > 0 else float("inf")
+    cond = scaled_condition(H, cfg.range_m)                    # metres of translation ~ range
     if not np.isfinite(cond) or cond > MAX_CONDITION:
         raise ConfigError(
             f"{cfg.source}: the sensitivity matrix H is (nearly) rank-deficient (condition "

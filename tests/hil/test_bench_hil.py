@@ -262,26 +262,34 @@ def test_one_percent_of_frames_corrupted_the_loop_goes_on(tmp_path):
     assert len(read_log(tmp_path / "hil" / "log.csv")["t"]) == 60
 
 
-def test_one_percent_of_bytes_corrupted_fails_safe(tmp_path):
-    """1 % of all bytes: a 3.5 kB STRIPS frame then never arrives intact (0.99**3482) and
-    a bridge exchange only 30 % of the time, so retries run out and the link is declared
-    lost: no crash, errors counted, every thruster stopped, non-zero result."""
-    sc = _scenario(tmp_path, 8.0)
+def test_one_percent_of_bytes_corrupted_the_loop_goes_on(tmp_path):
+    """1 % of all bytes, both links, both ways, from t = 1.5 s: no crash, errors counted,
+    the loop goes on to the end. A strip arrives whole about half the time (one per
+    STRIPS message) and the estimator uses those present; a bridge exchange succeeds
+    about 30 % of the time per try, and failed commands are sent again."""
+    sc = _scenario(tmp_path, 10.0)
     with BenchProcess(CFG, sc) as bench:
         def hook(k, t):
             if k == 15:
                 bench.set_corruption(0.01, "byte", seed=3)
 
-        with pytest.raises(LinkLostError) as err:
-            _run(bench, sc, tmp_path / "hil", rrd=False, on_step=hook)
-        time.sleep(0.4)                                   # the bridge watchdog covers lost stops
+        res = _run(bench, sc, tmp_path / "hil", rrd=False, on_step=hook)
+        corrupted = bench.stats()["corrupted"]
         snap = bench.snapshot()
-    m = err.value.metrics
-    assert m["timing"]["crc_errors"] > 0
-    assert m["timing"]["grab_timeouts"] > 0                # strips lost: black frames, target lost
-    assert np.all(err.value.commanded_rpm == 0.0)
-    assert np.all(snap.target_words == 0) or snap.motor_off.all()
-    assert np.all(np.abs(snap.shaft_rpm) < 50.0)
+    m, tm = res.metrics, res.metrics["timing"]
+    log = read_log(tmp_path / "hil" / "log.csv")
+    assert len(log["t"]) == 100                                      # flown to the end
+    assert "stopped" not in m
+    assert corrupted > 1000
+    assert tm["crc_errors"] + tm["frame_grabber"]["framing_errors"] + tm["bridge"]["framing_errors"] > 100
+    assert tm["frame_grabber"]["partial_frames"] > 50 and tm["frame_grabber"]["strips_missing"] > 1000
+    assert tm["bridge"]["links_lost"] == tm["frame_grabber"]["links_lost"] == 0
+    after = log["t"] >= 2.0
+    locked = log["locked"][after] == 1
+    assert locked.mean() >= 0.5, locked.mean()                       # pose measured most of the time
+    assert m["lock_lost"] <= 5, m["events"]
+    assert m["dof"]["y"]["settling_time_s"] is not None, m["dof"]["y"]   # and the y step still flown
+    assert np.all(np.abs(snap.shaft_rpm) <= THRUSTER_RPM_LIMIT * 1.05)
 
 
 def test_grabber_stall_loses_target_and_resets_thrusters(tmp_path):
@@ -303,7 +311,7 @@ def test_grabber_stall_loses_target_and_resets_thrusters(tmp_path):
     lost = [t for t, x in texts if x.startswith(("target lost", "stale frame")) and "thrusters reset" in x
             and t >= 5.2]
     assert lost and lost[0] <= 5.6, texts
-    assert any(x == "vision control engaged" and t > 6.1 for t, x in texts)          # back after
+    assert any(x == "vision control engaged" and t > 6.1 for t, x in texts), "\n".join(map(str, texts + [m["timing"]]))
     assert all(np.all(w == 0) for w in seen["words"])                                # thrusters reset
     log = read_log(tmp_path / "hil" / "log.csv")
     stalled = (log["t"] >= 5.5) & (log["t"] <= 6.0)
@@ -367,7 +375,7 @@ def test_cli_bench_then_hil_then_sigterm(tmp_path):
     (["hil", "y_step", "--frame-grabber", "/dev/null", "--bridge", "/dev/null", "--baud", "12345"],
      "not a standard rate"),
     (["hil", "y_step", "--frame-grabber", "/dev/null", "--bridge", "/dev/null", "--baud", "9600"],
-     "STRIPS frame"),
+     "STRIPS messages"),
     (["bench", "--only", "thrusters"], "invalid choice"),
     (["bench", "--ports-file", "/nonexistent-dir/ports.json"], "not writable"),
 ])

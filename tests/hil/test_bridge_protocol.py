@@ -337,9 +337,12 @@ def test_one_way_failure_fails_the_host_commands_and_trips_the_bridge():
     t = run_cycles(b, 0.0, 50, [1000] * 8)
     b.cut = "to_bridge"                                      # host frames lost, bridge's still arrive
     run_cycles(b, t + 0.01, 60, [1000] * 8)
-    assert b.node.core.failsafe_active
+    assert b.node.core.failsafe_active                       # the bridge stops by itself (250 ms)
     assert [e for e in b.host_events if isinstance(e, Failed)]
-    assert any("retries exhausted" in e.reason for e in b.host_events if isinstance(e, LinkLost))
+    assert not [e for e in b.host_events if isinstance(e, LinkLost)]   # 0.6 s: not yet on the host
+    run_cycles(b, t + 0.61, 60, [1000] * 8)
+    (lost,) = [e for e in b.host_events if isinstance(e, LinkLost)]
+    assert "no request answered" in lost.reason and lost.t - t <= 1.1
 
 
 def test_rejected_request_comes_back_as_failed():

@@ -390,30 +390,48 @@ def test_lost_ack_is_retried_and_the_handler_runs_once():
 
 
 @pytest.mark.parametrize("retries", [0, 1, 3, 5])
-def test_retries_are_bounded_then_link_lost(retries):
+def test_retries_are_bounded_then_the_next_request_goes(retries):
     host, dev, calls = echo_pair(max_retries=retries)
     w = Wire(host, dev)
     host.send(b"warm", 0.0)
     w.run(0.0, 0.01)                                      # link up both ways
     sent = []
-    w.rule_ab = lambda fr: sent.append(fr) or "drop"      # host -> device now dead
+    w.rule_ab = lambda fr: (sent.append(fr) or "drop") if fr.payload == b"lost" else None
     host.send(b"lost", 0.02)
-    host.send(b"queued", 0.02)
+    host.send(b"next", 0.02)
     w.run(0.02, 0.02 + (retries + 1) * 0.05 + 0.1)
-    failed = of(w.events_a, Failed)
-    assert [f.request for f in failed] == [b"lost", b"queued"]
-    assert "after" in failed[0].reason and "flushed" in failed[1].reason
+    (failed,) = of(w.events_a, Failed)
+    assert failed.request == b"lost" and f"after {retries + 1} tries" in failed.reason
     assert host.stats.retries == retries
     tries = [fr for fr in sent if fr.type == FrameType.DATA]
     assert len(tries) == retries + 1 and len({fr.seq for fr in tries}) == 1
-    (lost,) = of(w.events_a, LinkLost)                    # device heartbeats still arrive:
-    assert "retries exhausted" in lost.reason             # this is the retry limit, not silence
-    assert lost.t == pytest.approx(0.02 + (retries + 1) * host.ack_timeout, abs=2e-3)
-    assert calls == [b"warm"]
-    # the device's heartbeats still arrive, so the link is reported up again at once:
-    # a one-way failure shows as LinkLost per exhausted request, then LinkUp.
+    # one unlucky request is not a lost link: the next one is sent and answered
+    assert [r.payload for r in of(w.events_a, Reply)] == [b"re:warm", b"re:next"]
+    assert calls == [b"warm", b"next"] and not of(w.events_a, LinkLost) and host.link_up
+
+
+def test_requests_unanswered_for_request_timeout_lose_the_link():
+    """A one-way failure (host -> device dead, the device's heartbeats still arriving):
+    requests keep failing; after request_timeout with no answer the link is lost and
+    the queue flushed, then the next valid frame reports it up again."""
+    host, dev, calls = echo_pair(request_timeout=0.6)
+    w = Wire(host, dev)
+    host.send(b"warm", 0.0)
+    w.run(0.0, 0.01)
+    w.rule_ab = lambda fr: "drop" if fr.type in (FrameType.DATA, FrameType.SYNC) else None
+    t = 0.02
+    for k in range(10):                                   # one request per 0.1 s period
+        host.send(b"cmd%d" % k, t)
+        w.run(t, t + 0.1)
+        t += 0.1
+    (lost,) = of(w.events_a, LinkLost)
+    assert "no request answered" in lost.reason
+    assert lost.t == pytest.approx(0.02 + 0.6, abs=0.02)
+    assert host.link_up                                   # heartbeats still arrive: LinkUp again
     ups = [e for e in w.events_a if isinstance(e, (LinkUp, LinkLost))]
-    assert [type(e) for e in ups][-2:] == [LinkLost, LinkUp] and ups[-1].t >= lost.t
+    assert [type(e) for e in ups][-2:] == [LinkLost, LinkUp]
+    assert calls == [b"warm"]
+    assert any("flushed: link lost" in f.reason for f in of(w.events_a, Failed))
 
 
 def test_rejected_payload_is_not_retried():

@@ -99,28 +99,83 @@ def test_scan_table_validation():
 # --------------------------------------------------------------------------- strips
 
 def test_strips_are_the_scan_pixels(image, flat_index):
-    msg = g.strips_message(image, flat_index, counter=41, t_us=1_234_567, table_id=7)
+    (msg,) = g.strips_messages(image, flat_index, counter=41, t_us=1_234_567, table_id=7)
     assert np.array_equal(msg.array, image.reshape(-1)[flat_index])
     p = g.encode_message(msg)
-    assert len(p) == 19 + 84 * L
+    assert len(p) == 21 + 84 * L
     back = g.decode_message(p)
-    assert back == msg
-    frame = back.to_frame(t=12.5)
-    assert isinstance(frame, Frame) and frame.image is None
+    assert back == msg and back.first == 0 and back.count == 84
+    (f,) = g.StripsAssembler(7, 84, L).add(back)
+    frame = f.to_frame(t=12.5)
+    assert isinstance(frame, Frame) and frame.image is None and frame.strips_valid is None
     assert frame.strips.shape == (84, L) and frame.strips.dtype == np.uint8
     assert frame.counter == 41 and frame.t == 12.5
     assert np.array_equal(frame.strips, g.take_strips(image, flat_index))
 
 
+@pytest.mark.parametrize("per", [1, 2, 5, 84, 100])
+def test_strips_cut_into_messages_reassemble(image, flat_index, per):
+    msgs = g.strips_messages(image, flat_index, 3, 99, table_id=2, per_message=per)
+    assert len(msgs) == -(-84 // min(per, 84))
+    assert [m.first for m in msgs] == list(range(0, 84, min(per, 84)))
+    asm = g.StripsAssembler(2, 84, L)
+    out = [f for m in msgs for f in asm.add(g.decode_message(g.encode_message(m)))]
+    assert len(out) == 1 and out[0].valid.all() and out[0].t_us == 99
+    assert np.array_equal(out[0].strips, g.take_strips(image, flat_index))
+    assert asm.flush() is None
+
+
+def test_lost_messages_leave_their_strips_missing(image, flat_index):
+    s = g.take_strips(image, flat_index)
+    asm = g.StripsAssembler(0, 84, L)
+    f1 = g.strips_messages(image, flat_index, 1, 10, per_message=1)
+    f2 = g.strips_messages(image, flat_index, 2, 20, per_message=1)
+    lost = {0, 7, 8, 83}
+    done = [f for m in f1 if m.first not in lost for f in asm.add(m)]
+    assert done == []                                   # last strip lost: still open
+    done = asm.add(f2[0])                               # the next frame starts: frame 1 is done
+    assert len(done) == 1
+    f = done[0]
+    assert f.counter == 1 and set(np.flatnonzero(~f.valid)) == lost
+    assert np.all(f.strips[sorted(lost)] == 0)
+    np.testing.assert_array_equal(f.strips[f.valid], s[f.valid])
+    frame = f.to_frame(1.0)
+    np.testing.assert_array_equal(frame.strips_valid, f.valid)
+    # a late message of a frame already done is ignored, as are other tables and shapes
+    assert asm.add(f1[0]) == []
+    assert asm.add(g.Strips(5, 2, 20, 84, L, 1, bytes(L))) == []
+    assert asm.add(g.Strips(0, 2, 20, 84, L + 1, 1, bytes(L + 1))) == []
+    # the last strip closes a frame at once; flush hands out one in progress
+    assert [x.counter for x in asm.add(f2[83])] == [2]
+    asm.add(g.Strips(0, 3, 30, 84, L, 5, f1[5].pixels))
+    f3 = asm.flush()
+    assert f3.counter == 3 and f3.valid.sum() == 1 and f3.valid[5]
+    assert asm.flush() is None
+
+
+def test_strips_messages_are_validated():
+    with pytest.raises(ValueError):
+        g.encode_message(g.Strips(0, 0, 0, 4, 3, 3, bytes(6)))          # strips 3..4 of 4
+    with pytest.raises(ValueError):
+        g.encode_message(g.Strips(0, 0, 0, 4, 3, 0, bytes(5)))          # not whole strips
+    good = g.encode_message(g.Strips(0, 0, 0, 4, 3, 1, bytes(6)))
+    # short by a byte, no pixels, l = 0, first = 3 (strips 3..4 of 4)
+    for bad in (good[:-1], good[:21], good[:17] + b"\x00\x00" + good[19:], good[:19] + b"\x00\x03" + good[21:]):
+        with pytest.raises(PayloadError):
+            g.decode_message(bad)
+
+
 def test_strips_over_the_codec_stream(image, flat_index):
     grabber, host = Endpoint(sync_on_start=False), Endpoint(sync_on_start=False)
     for k in range(5):
-        grabber.send_stream(g.encode_message(g.strips_message(image, flat_index, k, 1000 * k)), 0.0)
+        for m in g.strips_messages(image, flat_index, k, 1000 * k, per_message=4):
+            grabber.send_stream(g.encode_message(m), 0.0)
     wire = grabber.take_output()
     events = host.receive(wire[:7000], 0.0) + host.receive(wire[7000:], 0.0)
-    got = [g.decode_message(e.payload) for e in events if isinstance(e, Streamed)]
-    assert [m.counter for m in got] == list(range(5))
-    assert all(np.array_equal(m.array, image.reshape(-1)[flat_index]) for m in got)
+    asm = g.StripsAssembler(0, 84, L)
+    got = [f for e in events if isinstance(e, Streamed) for f in asm.add(g.decode_message(e.payload))]
+    assert [f.counter for f in got] == list(range(5))
+    assert all(np.array_equal(f.strips, image.reshape(-1)[flat_index]) for f in got)
 
 
 # --------------------------------------------------------------------------- full frames
@@ -167,7 +222,8 @@ def test_odd_sizes_and_bad_chunks():
         g.decode_message(g.encode_message(g.FullFrameChunk(0, 0, 4, 4, 0, 1, 10, bytes(10))))
 
 
-@pytest.mark.parametrize("msg", [g.StreamControl(True, 3), g.StreamControl(False, 1),
+@pytest.mark.parametrize("msg", [g.StreamControl(True, 3), g.StreamControl(False, 1), g.StreamControl(True, 1, 1),
+                                 g.StreamControl(True, 2, 65535),
                                  g.FullFrameRequest(), g.FullFrameStatus(9, 80, 3840),
                                  g.TableStatus(3, 12, False)])
 def test_small_messages_round_trip(msg):
@@ -189,19 +245,22 @@ def test_decoder_raises_only_link_errors_on_garbage():
 
 def test_grabber_link_budget_matches_protocol_md(flat_index, image):
     """Numbers quoted in hil/PROTOCOL.md, section "Link budget"."""
-    payload = len(g.encode_message(g.strips_message(image, flat_index, 0, 0)))
-    per_frame = max_wire_size(payload)
+    whole = max_wire_size(len(g.encode_message(g.strips_messages(image, flat_index, 0, 0)[0])))
+    parts = g.strips_messages(image, flat_index, 0, 0, per_message=1)
+    one = max_wire_size(len(g.encode_message(parts[0])))
     hb = max_wire_size(0)
-    assert (payload, per_frame, hb) == (3463, 3482, 6)
-    # 10 Hz: one grabber heartbeat fits between strips (50 ms interval); 30 Hz: none
-    bits_10 = (per_frame + hb) * 10 * 10
-    bits_30 = per_frame * 30 * 10
-    assert (bits_10, bits_30) == (348_800, 1_044_600)
-    assert lowest_standard_baud(bits_10) == 460_800
-    assert lowest_standard_baud(bits_30) == 1_500_000
-    assert bits_30 / 1_500_000 == pytest.approx(0.696, abs=1e-3)
-    assert [lowest_standard_baud(2 * b) for b in (bits_10, bits_30)] == [921_600, 3_000_000]
-    assert wire_time_s(per_frame, 460_800) == pytest.approx(0.0756, abs=1e-4)
+    assert (whole, one, len(parts) * one, hb) == (3484, 68, 5712, 6)
+    # one message per frame (0) and one per strip (1, the host's default); 10 Hz: one
+    # grabber heartbeat fits between frames (50 ms interval); 30 Hz: none
+    for per_frame, b10, b30 in [(whole, 349_000, 1_045_200), (len(parts) * one, 571_800, 1_713_600)]:
+        assert ((per_frame + hb) * 10 * 10, per_frame * 30 * 10) == (b10, b30)
+    assert [lowest_standard_baud(b) for b in (349_000, 1_045_200, 571_800, 1_713_600)] == \
+        [460_800, 1_500_000, 921_600, 2_000_000]
+    assert wire_time_s(whole, 921_600) == pytest.approx(0.0378, abs=1e-4)
+    assert wire_time_s(5712, 921_600) == pytest.approx(0.0620, abs=1e-4)
+    # at 1 % of bytes corrupted: a whole-frame message is intact with probability 6e-16,
+    # a one-strip message with 0.50
+    assert 0.99 ** whole == pytest.approx(6.2e-16, rel=0.01) and 0.99 ** one == pytest.approx(0.505, abs=1e-3)
     # full frame, for set-up only
     total = sum(max_wire_size(len(g.encode_message(c))) for c in g.full_frame_messages(image, 0, 0))
     assert total == 310_880
@@ -216,8 +275,15 @@ def test_real_strips_frame_fits_the_budget(flat_index):
     worst = np.full((ROWS, COLS), 7, dtype=np.uint8)             # no zeros: COBS worst case
     ep = Endpoint(sync_on_start=False)
     ep.take_output()                                          # the one-off 0x00 after opening
-    ep.send_stream(g.encode_message(g.strips_message(worst, flat_index, 0xFFFFFFFF, 2 ** 64 - 1)), 0.0)
+    ep.send_stream(g.encode_message(g.strips_messages(worst, flat_index, 0xFFFFFFFF, 2 ** 64 - 1)[0]), 0.0)
     wire = ep.take_output()
-    assert len(wire) <= 3482
+    assert len(wire) <= 3484
     (fr,) = Decoder().feed(wire)
     assert fr.type == FrameType.STREAM
+
+
+def test_interleaved_order_covers_every_edge_early():
+    order = g.interleaved_order(84)
+    assert sorted(order) == list(range(84))
+    edges = order // 7                                   # the thesis table: 12 edges x 7 scans
+    assert len(set(edges[:18])) == 12 and len(set(edges[:6])) == 6

@@ -31,11 +31,12 @@ def _grabber(bench, **kw):
 
 
 def _fresh(cam, tries=10):
-    """The next real (not black) frame."""
+    """The next real, whole frame (not black; not cut short, as the first frames after
+    the stream starts can be while the bench's renderer warms up)."""
     for _ in range(tries):
         n = cam.stats.grab_timeouts
         f = cam.grab()
-        if cam.stats.grab_timeouts == n:
+        if cam.stats.grab_timeouts == n and f.strips_valid is None:
             return f
     raise AssertionError("no frame from the grabber")
 

@@ -37,6 +37,26 @@ def test_band_strips_equal_full_image_strips(cfg, blur):
         assert 0 < fb.strips.min() < 60 and fb.strips.max() > 180   # black board and white squares seen
 
 
+def test_with_video_noise_the_same_seed_gives_the_same_strips_either_way(cfg):
+    """Noise is drawn for the whole image in both modes: a run is the same with or
+    without full images (star-twin run with and without run.rrd)."""
+    flat = build_scan_table(cfg).flat_index
+    params = PlantParams(video_noise_std=2.0)
+    strips = {}
+    for n in (0, 1, 3):
+        tw = Twin(cfg, params, seed=5)
+        cam = SimCamera(tw, full_every=n)
+        cam.set_scan_table(flat)
+        frames = []
+        for x_b in _poses(4, seed=11):
+            tw.set_body_state(x_b)
+            frames.append(cam.grab().strips)
+        strips[n] = np.array(frames)
+    np.testing.assert_array_equal(strips[0], strips[1])
+    np.testing.assert_array_equal(strips[0], strips[3])
+    assert len(np.unique(strips[0][0] - strips[0][0].min())) > 30           # noise there
+
+
 def test_region_render_equals_the_crop_of_the_full_render(cfg):
     tw = Twin(cfg)
     cam = SimCamera(tw)

@@ -212,3 +212,66 @@ def test_direct_y_decoupled_from_yaw():
     d = DirectEstimator(BASE)
     H_b = d.sens.H @ np.linalg.inv(d.sens.T)
     assert abs(d._to_body[1] @ H_b[:, 5]) < 0.05          # m of y per rad of body yaw
+
+
+# ----------------------------------------------------------- strips that did not arrive
+
+@pytest.mark.parametrize("name", ["linear", "direct"])
+def test_missing_strips_are_left_out(renders, name):
+    """Half the strips lost at random (zeros, as a corrupted link delivers them): the
+    estimate over the rest stays within 2.5x the whole-frame error bound."""
+    cfg, poses, images = renders
+    est = ESTIMATORS[name](cfg)
+    rng = np.random.default_rng(4)
+    worst = 0.0
+    for x, img in zip(poses, images):
+        strips = est.finder.strips(img).copy()
+        valid = rng.random(est.scans.n) < 0.5
+        strips[~valid] = 0
+        e = est.from_strips(strips, valid)
+        whole = est.from_image(img)
+        if name == "direct" and not e.locked:
+            assert "no scan left on edge" in e.why           # a whole edge lost: refused
+            continue
+        assert e.locked and e.missing == int((~valid).sum()), e.why
+        if name == "linear":
+            worst = max(worst, float(np.max(np.abs(e.state_camera - x))))
+        else:                                                  # ignores cross-coupling: vs its own
+            np.testing.assert_allclose(e.state_body, whole.state_body, atol=3e-3)
+    assert worst <= 2.5 * 1.0e-3, worst
+
+
+def test_all_strips_valid_is_the_whole_frame_estimate(renders):
+    cfg, poses, images = renders
+    est = LinearEstimator(cfg)
+    s = est.finder.strips(images[0])
+    a, b = est.from_strips(s), est.from_strips(s, np.ones(est.scans.n, bool))
+    np.testing.assert_array_equal(a.state_body, b.state_body)
+    assert b.missing == 0 and b.locked
+
+
+def test_too_few_strips_lose_the_target_with_the_reason():
+    est = LinearEstimator(BASE)
+    s = est.finder.strips(render_target(BASE, np.zeros(6)))
+    valid = np.zeros(est.scans.n, bool)
+    valid[:5] = True                                           # fewer rows than unknowns
+    e = est.from_strips(s, valid)
+    assert not e.locked and np.all(np.isnan(e.state_body))
+    assert "only 5 of 84 scan strips arrived" in e.why and "condition number" in e.why
+    # only one square's edges: the pose is not determined
+    sq = np.isin(est.scans.edge, [0, 1])
+    e = est.from_strips(s, sq)
+    assert not e.locked and "condition number" in e.why
+
+
+def test_a_present_strip_without_its_edge_is_still_target_lost():
+    est = LinearEstimator(BASE)
+    s = est.finder.strips(render_target(BASE, np.zeros(6))).copy()
+    valid = np.ones(est.scans.n, bool)
+    valid[:10] = False
+    s[:10] = 0
+    s[20] = 255                                                # arrived, but all white: no edge
+    e = est.from_strips(s, valid)
+    assert not e.locked and e.why == "1 of 74 scans present found no edge"
+    with pytest.raises(ValueError, match="valid"):
+        est.from_strips(s, valid[:-1])
