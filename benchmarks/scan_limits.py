@@ -28,9 +28,11 @@ from star_twin.synth import render_target
 from star_twin.vision.estimator import LinearEstimator
 from star_twin.vision.target import EDGE_NAMES
 
-REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _doc import REPO, write_section  # noqa: E402
+
 DOC = REPO / "docs" / "vision.md"
-BEGIN, END = "<!-- scan-limits -->", "<!-- /scan-limits -->"
+SECTION = "scan-limits"
 NAMES = ("x (forward)", "y (right)", "z (down)", "roll", "pitch", "yaw")
 GRID = 2.5e-4            # m or rad
 TOL = 1e-6
@@ -130,18 +132,6 @@ def table(rows: list[dict], cfg) -> str:
     return "\n".join(out)
 
 
-def write_section(text: str, path: Path = DOC) -> None:
-    block = f"{BEGIN}\n{text}\n{END}"
-    doc = path.read_text() if path.exists() else ""
-    if BEGIN in doc and END in doc:
-        head, rest = doc.split(BEGIN, 1)
-        _, tail = rest.split(END, 1)
-        doc = head + block + tail
-    else:
-        doc = doc.rstrip("\n") + "\n\n" + block + "\n"
-    path.write_text(doc)
-
-
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--config", help="flight configuration TOML (default config/flight.toml)")
@@ -154,7 +144,7 @@ def main(argv=None) -> int:
     t = table(compute(cfg), cfg)
     print(t)
     if a.write:
-        write_section(t)
+        write_section(SECTION, t, DOC)
         print(f"\nwrote {DOC.relative_to(REPO)}", file=sys.stderr)
     return 0
 

@@ -18,10 +18,11 @@ that thread:
 call                            blocks for
 ==============================  =========================================================
 ``SerialFrameGrabber.grab``     until a frame newer than the last one returned, at most
-                                ``grab_timeout_s`` (default 0.6 control period) and never
-                                past ``give_up_at`` (set by the control loop)
+                                ``grab_timeout_s`` (default 0.6 control period + one
+                                frame's line time) and never past ``give_up_at`` (set
+                                by the control loop)
 ``SerialFrameGrabber.grab_full``  the full-frame transfer (3.4 s at 921,600 baud alone,
-                                about 5 s beside the 10 Hz strips)
+                                about 9 s beside the 10 Hz strips)
 ``SerialBridge.rates.read``     one READ_ADC round trip (28 bytes: 2.4 ms at 115,200 baud),
                                 at most ``reply_wait_s``
 ``SerialBridge.thrusters.*``    never, except ``read`` when its newest status is older
@@ -476,7 +477,7 @@ class SerialFrameGrabber:
         Send strips every ``divisor``-th video frame (1: the grabber's video rate is
         the control rate).
     strips_per_message : int
-        Strips per STRIPS message (0: a whole frame in one). The default 1 costs 60 %
+        Strips per STRIPS message (0: a whole frame in one). The default 1 costs 64 %
         more bytes than one message per frame, but a corrupted message then loses one
         strip, not the frame: at 1 % of bytes corrupted about half the strips of every
         frame arrive, against none (``hil/PROTOCOL.md`` sec. 9).

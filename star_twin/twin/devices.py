@@ -59,6 +59,7 @@ class SimCamera:
         self._noise = np.empty((rows, cols), np.float32)
         cv2.setRNGSeed(int(twin.rng.integers(2**31)))
         self.counter = 0
+        self._grabs = 0
 
     def set_scan_table(self, flat_index: np.ndarray) -> None:
         """Scan table: row-major flat pixel indices, shape (N, L), int."""
@@ -95,9 +96,10 @@ class SimCamera:
 
     def grab(self) -> Frame:
         self.counter += 1
+        self._grabs += 1
         if self._flat is None:
             return Frame(t=self.twin.time, image=self.render_gray(), counter=self.counter)
-        if self.full_every and (self.counter - 1) % self.full_every == 0:
+        if self.full_every and (self._grabs - 1) % self.full_every == 0:
             img = self.render_gray()
             return Frame(t=self.twin.time, image=img, strips=np.take(img.reshape(-1), self._flat),
                          counter=self.counter)
