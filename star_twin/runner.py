@@ -140,12 +140,12 @@ class RunBook:
                 self.rec.log_event(r.t, f, "error")
         if self.rec:
             self.rec.log_state(r.t, r.ref, o.meas, true_state, o.thrust, r.thrusters.rpm, o.locked)
-            if r.frame.image is not None:
-                pts, found, seg = scan_overlay(self.fc.est, o.edges)
-                # the scan lines are fixed: log them with the first image only
-                self.rec.log_camera(r.t, r.frame.image, pts, found,
-                                    scan_segments_px=None if self._scans_logged else seg)
-                self._scans_logged = True
+            pts, found, seg = scan_overlay(self.fc.est, o.edges)
+            # the edges every frame, the image when the camera gave one; the scan lines
+            # are fixed: log them once
+            self.rec.log_camera(r.t, r.frame.image, pts, found,
+                                scan_segments_px=None if self._scans_logged else seg)
+            self._scans_logged = True
 
     def finish(self, name: str, reference, extra: dict, end_effector_body_m=None) -> dict:
         """Close the files, compute metrics.json from the log as written; ``self.final_log``."""

@@ -498,8 +498,9 @@ class Endpoint:
 
     The link is up from the first valid frame and lost when no valid frame arrives
     for ``link_timeout``, or when requests have been outstanding for
-    ``request_timeout`` without a single answer (every queued request then gets a
-    :class:`Failed`). Each side sends a HEARTBEAT whenever it has sent nothing for
+    ``request_timeout`` without a single answer, counted from the first unanswered
+    one until a poll finds nothing asked (every queued request then gets a
+    :class:`Failed`; the one in flight keeps its retries). Each side sends a HEARTBEAT whenever it has sent nothing for
     ``heartbeat_interval``, so an idle but healthy link never times out. ``link_up``
     means "frames from the peer arrive": after a one-way failure (our frames lost,
     the peer's heartbeats still arriving) the unanswered requests report
@@ -637,6 +638,8 @@ class Endpoint:
     def poll(self, now: float) -> list[Event]:
         """Handle retransmission timeouts, link timeout and heartbeats at time ``now``."""
         events: list[Event] = []
+        if self._pending is None and not self._queue:
+            self._unanswered_since = None      # nothing asked any more: not a starving link
         p = self._pending
         if p is not None and now >= p.deadline:
             self.stats.timeouts += 1
@@ -696,8 +699,6 @@ class Endpoint:
         self._pending = None
         events.append(Failed(p.token, p.seq, p.payload,
                              f"{why} after {p.tries} tries (max_retries {self.max_retries})"))
-        if not self._queue:
-            self._unanswered_since = None      # nothing left waiting: not a starving link
         self._pump(now)
 
     def _lose(self, now: float, reason: str, events: list[Event]) -> None:

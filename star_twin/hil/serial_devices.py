@@ -519,6 +519,8 @@ class SerialFrameGrabber:
         self._shape: tuple[int, int] | None = None
         self._asm: StripsAssembler | None = None
         self._order: np.ndarray | None = None     # wire position -> caller's strip index
+        self._unorder: np.ndarray | None = None   # caller's strip index -> wire position
+        self._frame_wire_s = 0.0
         self._first_part_rx = self._last_part_rx = 0.0
         self._newest: tuple[StripsFrame, float] | None = None
         self._returned: int | None = None        # counter of the last frame handed out
@@ -649,6 +651,9 @@ class SerialFrameGrabber:
         # the table goes out interleaved (frames cut short still cover the whole target);
         # frames are put back in the caller's order in grab()
         self._order = interleaved_order(idx.shape[0]) if idx.ndim == 2 else None
+        self._unorder = np.argsort(self._order) if self._order is not None else None
+        self._frame_wire_s = wire_time_s(strips_frame_bytes(*self._shape, self.strips_per_message),
+                                         self.baud) if self._shape else 0.0
         msgs = scan_table_messages(idx[self._order] if self._order is not None else idx, self.image_shape,
                                    table_id=self._table_id)
         status = None
@@ -701,9 +706,9 @@ class SerialFrameGrabber:
                     self.stats.strips_missing += int((~msg.valid).sum())
                 self._returned = msg.counter
                 self._last_counter = msg.counter
-                strips, valid = np.empty_like(msg.strips), np.empty_like(msg.valid)
-                strips[self._order], valid[self._order] = msg.strips, msg.valid
-                frame = StripsFrame(msg.counter, msg.t_us, strips, valid).to_frame(self.clock.host(msg.t_us, rx))
+                u = self._unorder                   # back to the caller's strip order
+                frame = Frame(t=self.clock.host(msg.t_us, rx), strips=msg.strips[u], counter=msg.counter,
+                              strips_valid=None if msg.valid.all() else msg.valid[u])
                 self._last_t = frame.t
                 return frame
             self.stats.grab_timeouts += 1
@@ -773,9 +778,7 @@ class SerialFrameGrabber:
 
     def frame_wire_s(self) -> float:
         """Line time of one strips frame (all its STRIPS messages), s; 0 before a scan table."""
-        if self._shape is None:
-            return 0.0
-        return wire_time_s(strips_frame_bytes(*self._shape, self.strips_per_message), self.baud)
+        return self._frame_wire_s
 
     def _strips_share(self) -> float:
         """Fraction of the line the strips stream takes, at most 0.9."""
@@ -908,6 +911,7 @@ class SerialBridge:
 
     # ---- I/O thread (cond held)
     def _on_events(self, events: list, now: float) -> None:
+        resend = False
         for ev in events:
             if isinstance(ev, Reply):
                 if ev.token in self._waiting:
@@ -930,17 +934,25 @@ class SerialBridge:
                     self._replies[ev.token] = ev
                 if ev.token == self._vel_token:
                     self._vel_token = None
-                    self.stats.failed_commands += 1
-                    if self._vel_next is None and self.link_up and self.link.port_ok \
-                            and not ev.reason.startswith("flushed"):
-                        self._vel_next = self._vel_last      # not acknowledged: again, unless newer
-                    self._send_next_velocity()
+                    if ev.reason.startswith("rejected"):
+                        # the bridge refuses it: sending it again would not help
+                        self._faults.append(f"bridge: velocity command rejected ({ev.reason})")
+                    elif ev.seq is not None:                 # all tries failed (not flushed)
+                        self.stats.failed_commands += 1
+                        resend = True
             elif isinstance(ev, LinkLost):
                 self.link_up = False
                 self.stats.links_lost += 1
                 self._trip(ev.reason, now)
             elif isinstance(ev, LinkUp):
                 self.link_up = True
+        # After the whole batch, so that a LinkLost in it (trip: zero) wins over the
+        # re-send of a command that failed all its tries (speeds are absolute, a repeat
+        # is harmless); a newer command waiting goes instead.
+        if self._vel_token is None:
+            if resend and self._vel_next is None and not self.tripped and self.link_up and self.link.port_ok:
+                self._vel_next = self._vel_last
+            self._send_next_velocity()
 
     def _take_status(self, st: CycleStatus, now: float, wire_s: float) -> None:
         if self._status and st.t_us <= self._status[-1][0].t_us:

@@ -109,7 +109,7 @@ class OffscreenRenderer:
         else:
             raise UserError(f"{INSTALL_HINT} (tried {'; '.join(errors)})")
 
-    def render_rgba(self, data, camera_id: int, option, region=None, out: np.ndarray | None = None) -> np.ndarray:
+    def render_rgba(self, data, camera_id: int, option, region=None) -> np.ndarray:
         """Draw ``data`` through fixed camera ``camera_id`` with visual ``option``.
 
         Parameters
@@ -117,8 +117,6 @@ class OffscreenRenderer:
         region : (col0, row0, col1, row1), optional
             Draw and read back only this rectangle of the image, px, row 0 at the top,
             ends exclusive; its pixels equal those of the full image. Default: all.
-        out : np.ndarray, optional
-            Destination, the shape of the result.
 
         Returns
         -------
@@ -136,6 +134,9 @@ class OffscreenRenderer:
         mj.mjv_updateScene(self.model, data, option, None, self.camera, mj.mjtCatBit.mjCAT_ALL, self.scene)
         if region is not None:
             for cam in self.scene.camera:           # the frustum of the rectangle alone
+                if cam.frustum_width == 0:          # fovy camera: MuJoCo takes the width from
+                    # the viewport's aspect, which the rectangle would change
+                    cam.frustum_width = 0.5 * self.width / self.height * (cam.frustum_top - cam.frustum_bottom)
                 left, span = cam.frustum_center - cam.frustum_width, 2.0 * cam.frustum_width
                 bottom, tall = cam.frustum_bottom, cam.frustum_top - cam.frustum_bottom
                 cam.frustum_center = left + span * (c0 + c1) / (2.0 * self.width)
@@ -153,9 +154,7 @@ class OffscreenRenderer:
         GL.glPixelStorei(GL.GL_PACK_ALIGNMENT, 1)
         up = np.empty((h, w, 4), np.uint8)
         GL.glReadPixels(c0, y0, w, h, GL.GL_RGBA, GL.GL_UNSIGNED_BYTE, up)
-        out = np.empty_like(up) if out is None else out
-        out[:] = up[::-1]
-        return out
+        return up[::-1]                             # a view: row 0 at the top
 
     def close(self) -> None:
         """Free the MuJoCo and GL contexts (idempotent; also on garbage collection)."""

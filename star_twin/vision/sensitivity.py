@@ -137,8 +137,7 @@ def compute_sensitivity(cfg: FlightConfig, scans: ScanTable | None = None,
             f"of freedom. With target.centre_raise_m = {cfg.centre_raise_m:g} the centre square "
             f"barely moves differently from the outer ones, so X_c translation looks like yaw "
             f"and Y_c translation like pitch (thesis sec. 2.3.2); raise the centre square")
-    # eq. 2.20
-    H_pinv = np.linalg.solve(H.T @ H, H.T)
+    H_pinv = subset_pinv(H, np.ones(H.shape[0], bool))             # eq. 2.20
     T = transform_T(cfg.camera_body_m)
     # eq. 2.23
     M = T @ H_pinv

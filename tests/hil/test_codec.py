@@ -434,6 +434,28 @@ def test_requests_unanswered_for_request_timeout_lose_the_link():
     assert any("flushed: link lost" in f.reason for f in of(w.events_a, Failed))
 
 
+def test_a_caller_that_resends_each_failure_still_sees_the_link_lost():
+    """One request at a time, sent again whenever it fails (as the bridge adapter does
+    with velocity commands): the failures do not reset the unanswered time."""
+    host, dev, calls = echo_pair(request_timeout=1.0)
+    w = Wire(host, dev)
+    host.send(b"warm", 0.0)
+    w.run(0.0, 0.01)
+    w.rule_ab = lambda fr: "drop" if fr.type in (FrameType.DATA, FrameType.SYNC) else None
+    host.send(b"cmd", 0.02)
+    t, resent = 0.02, 0
+    while t < 3.0 and not of(w.events_a, LinkLost):
+        w.step(t)                                         # 1 ms ticks; the re-send at once
+        t += 0.001
+        failed = sum(1 for f in of(w.events_a, Failed) if f.request == b"cmd")
+        if failed > resent:                               # the caller's re-send
+            resent = failed
+            host.send(b"cmd", t)
+    lost = of(w.events_a, LinkLost)
+    assert resent >= 4 and lost and "no request answered" in lost[0].reason
+    assert lost[0].t == pytest.approx(1.02, abs=0.03)
+
+
 def test_rejected_payload_is_not_retried():
     def handler(payload, now):
         raise PayloadError("unknown message 0x42")
