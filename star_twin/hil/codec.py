@@ -500,8 +500,9 @@ class Endpoint:
     for ``link_timeout``, or when requests have been outstanding for
     ``request_timeout`` without a single answer, counted from the first unanswered
     one until a poll finds nothing asked (every queued request then gets a
-    :class:`Failed`; the one in flight keeps its retries). Each side sends a HEARTBEAT whenever it has sent nothing for
-    ``heartbeat_interval``, so an idle but healthy link never times out. ``link_up``
+    :class:`Failed`; the one in flight keeps its retries). Each side sends a
+    HEARTBEAT whenever it has sent nothing for ``heartbeat_interval``, so an idle but
+    healthy link never times out. ``link_up``
     means "frames from the peer arrive": after a one-way failure (our frames lost,
     the peer's heartbeats still arriving) the unanswered requests report
     :class:`LinkLost` and the next valid frame :class:`LinkUp`; a host treats every

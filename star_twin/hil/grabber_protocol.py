@@ -6,7 +6,8 @@ then streams ``image.reshape(-1)[flat_index]`` with a frame counter and a time s
 as unacknowledged STREAM frames, cut into STRIPS messages of ``strips_per_message``
 strips each (the host's choice in STREAM_CONTROL; 0 = the whole frame in one). Small
 messages keep a noisy line usable: a corrupted message costs only its own strips,
-which the host marks missing (``Frame.strips_valid``) and the estimator leaves out. Full 640 x 480 frames (307,200 bytes) are sent only
+which the host marks missing (``Frame.strips_valid``) and the estimator leaves out.
+Full 640 x 480 frames (307,200 bytes) are sent only
 on request, cut into chunks that fit a codec frame (6 rows = 3,840 bytes each by
 default, 80 chunks). Byte tables: ``hil/PROTOCOL.md``. All integers are big-endian.
 
@@ -211,10 +212,15 @@ class StripsFrame:
     strips: np.ndarray
     valid: np.ndarray
 
-    def to_frame(self, t: float) -> Frame:
-        """``ports.Frame`` with strips set; ``t`` = time stamp on the caller's clock, s."""
-        return Frame(t=t, strips=self.strips, counter=self.counter,
-                     strips_valid=None if self.valid.all() else self.valid.copy())
+    def to_frame(self, t: float, order: np.ndarray | None = None) -> Frame:
+        """``ports.Frame`` with strips set; ``t`` = time stamp on the caller's clock, s.
+
+        ``order`` (shape (N,)): the frame's strip i is row ``order[i]`` here (a table
+        sent in another order, :func:`interleaved_order`); default: the same order.
+        """
+        u = slice(None) if order is None else order
+        return Frame(t=t, strips=self.strips[u], counter=self.counter,
+                     strips_valid=None if self.valid.all() else self.valid[u].copy())
 
 
 @dataclass(frozen=True)

@@ -41,8 +41,8 @@ from star_twin.errors import UserError
 from star_twin.hil.bench import send_rpm_feed
 from star_twin.hil.codec import BITS_PER_BYTE, lowest_standard_baud, max_wire_size, wire_time_s
 from star_twin.hil.grabber_protocol import strips_frame_bytes
-from star_twin.hil.serial_devices import (DEFAULT_BRIDGE_BAUD, DEFAULT_GRABBER_BAUD, LINK_LOST,
-                                          SerialBridge, SerialFrameGrabber, check_baud,
+from star_twin.hil.serial_devices import (DEFAULT_BRIDGE_BAUD, DEFAULT_GRABBER_BAUD, DEFAULT_STRIPS_PER_MESSAGE,
+                                          LINK_LOST, SerialBridge, SerialFrameGrabber, check_baud,
                                           realtime_priority, restore_priority)
 from star_twin.runner import Progress, RunBook, default_out_dir, make_flight_computer, recorder_geometry
 from star_twin.scenario import Scenario
@@ -96,7 +96,7 @@ class HilResult:
 
 
 def link_budget_check(period_s: float, grabber_baud: int, bridge_baud: int, n: int, l: int,
-                      strips_per_message: int = 1) -> None:
+                      strips_per_message: int = DEFAULT_STRIPS_PER_MESSAGE) -> None:
     """Refuse line rates that cannot carry one cycle's traffic (``hil/PROTOCOL.md`` sec. 9).
 
     Raises

@@ -91,6 +91,8 @@ DEFAULT_BRIDGE_BAUD = 115_200
 #: Fault string the thruster adapter reports while tripped by a lost link.
 LINK_LOST = "link lost"
 #: ``SerialThrusters.read`` asks for a fresh status when the newest is this many periods old.
+#: Strips per STRIPS message the host asks for (``hil/PROTOCOL.md`` sec. 9).
+DEFAULT_STRIPS_PER_MESSAGE = 1
 STALE_PERIODS = 3.0
 #: A strips frame in progress has lost its last messages when it is this much later
 #: than its line time and has received nothing for TAIL_QUIET_S, s (the I/O thread
@@ -495,7 +497,8 @@ class SerialFrameGrabber:
     def __init__(self, port: str, baud: int = DEFAULT_GRABBER_BAUD, *,
                  image_shape: tuple[int, int] = (480, 640), period_s: float = 0.1,
                  grab_timeout_s: float | None = None, setup_timeout_s: float = 2.0,
-                 divisor: int = 1, strips_per_message: int = 1, realtime: bool = False) -> None:
+                 divisor: int = 1, strips_per_message: int = DEFAULT_STRIPS_PER_MESSAGE,
+                 realtime: bool = False) -> None:
         self.baud = check_baud(baud, f"{port}: frame-grabber baud")
         self.strips_per_message = int(strips_per_message)
         self.image_shape = (int(image_shape[0]), int(image_shape[1]))
@@ -671,12 +674,12 @@ class SerialFrameGrabber:
 
         Waits at most ``grab_timeout_s`` for one, and never past :attr:`give_up_at`
         when that is set. A frame is done when its last strip arrives, or when nothing
-        more of it comes while it is overdue (its last messages were lost: :meth:`_tail_lost`).
-        Strips whose messages were lost are zeros, marked in ``Frame.strips_valid``
-        (counted in ``stats.partial_frames``, ``stats.strips_missing``). Without any frame (grabber
-        stalled or link down) it returns a frame
-        that repeats the last counter and time stamp, with black strips, shape (N, L)
-        zeros: the flight code sees a stale frame (and no edge), declares the target
+        more of it comes while it is overdue (its last messages were lost:
+        :meth:`_tail_lost`). Strips whose messages were lost are zeros, marked in
+        ``Frame.strips_valid`` (counted in ``stats.partial_frames``,
+        ``stats.strips_missing``). Without any frame (grabber stalled or link down) it
+        returns a frame that repeats the last counter and time stamp, with black strips,
+        shape (N, L) zeros: the flight code sees a stale frame (and no edge), declares the target
         lost and resets the thrusters (counted in ``stats.grab_timeouts``).
 
         Returns
@@ -706,9 +709,7 @@ class SerialFrameGrabber:
                     self.stats.strips_missing += int((~msg.valid).sum())
                 self._returned = msg.counter
                 self._last_counter = msg.counter
-                u = self._unorder                   # back to the caller's strip order
-                frame = Frame(t=self.clock.host(msg.t_us, rx), strips=msg.strips[u], counter=msg.counter,
-                              strips_valid=None if msg.valid.all() else msg.valid[u])
+                frame = msg.to_frame(self.clock.host(msg.t_us, rx), self._unorder)   # caller's order
                 self._last_t = frame.t
                 return frame
             self.stats.grab_timeouts += 1

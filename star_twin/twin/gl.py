@@ -1,4 +1,4 @@
-"""MuJoCo offscreen rendering: GL back end and a lean colour-only read-back.
+"""MuJoCo offscreen rendering: the GL back end, and drawing a rectangle of the image alone.
 
 MUJOCO_GL defaults to ``egl`` when unset (``star_twin.twin`` sets it on import). The GL
 context class is chosen here explicitly, so rendering works even when mujoco was
