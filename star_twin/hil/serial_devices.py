@@ -26,8 +26,9 @@ call                            blocks for
 ``SerialBridge.rates.read``     one READ_ADC round trip (28 bytes: 2.4 ms at 115,200 baud),
                                 at most ``reply_wait_s``
 ``SerialBridge.thrusters.*``    never, except ``read`` when its newest status is older
-                                than 3 control periods (outside a running control loop:
-                                one or two READ_STATUS round trips, at most ~25 ms)
+                                than 3 control periods and no command went out in that
+                                time (no loop running): one or two READ_STATUS round
+                                trips, ~25 ms, at most 0.5 s when replies are late
 ==============================  =========================================================
 
 Safety (``hil/PROTOCOL.md`` sec. 5):
@@ -91,6 +92,9 @@ DEFAULT_BRIDGE_BAUD = 115_200
 #: Fault string the thruster adapter reports while tripped by a lost link.
 LINK_LOST = "link lost"
 #: ``SerialThrusters.read`` asks for a fresh status when the newest is this many periods old.
+#: Longest wait for each READ_STATUS reply when ``thrusters.read`` refreshes outside a
+#: running loop, s (the codec's 4 tries of 50 ms, and a margin for a stalled machine).
+REFRESH_WAIT_S = 0.25
 #: Strips per STRIPS message the host asks for (``hil/PROTOCOL.md`` sec. 9).
 DEFAULT_STRIPS_PER_MESSAGE = 1
 STALE_PERIODS = 3.0
@@ -1072,10 +1076,12 @@ class SerialBridge:
 
     def _refresh(self) -> None:
         """Fresh speeds outside the loop: READ_STATUS, and a second one 20 ms later when
-        the window to the previous status would exceed three periods (blocks ~25 ms)."""
+        the window to the previous status would exceed three periods (blocks ~25 ms;
+        with late replies up to 2 x REFRESH_WAIT_S: no loop is waiting, and a status
+        given up on too soon would report speeds from before the last command)."""
         for k in range(2):
             tok = self._ask(ReadStatus())
-            if tok is None or self._await(tok, self.reply_wait_s) is None:
+            if tok is None or self._await(tok, REFRESH_WAIT_S) is None:
                 return
             with self.link.cond:
                 w = self._window()
