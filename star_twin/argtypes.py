@@ -4,6 +4,8 @@ from __future__ import annotations
 import argparse
 import math
 
+from star_twin.schema import MAX_DURATION_S
+
 
 def positive_int(text: str) -> int:
     """An integer >= 1."""
@@ -48,4 +50,16 @@ def non_negative_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
     if v < 0:
         raise argparse.ArgumentTypeError(f"{text} must be >= 0")
+    return v
+
+
+def duration_arg(text: str) -> float:
+    """A run length, s: finite, > 0 and at most MAX_DURATION_S (the scenario files' cap).
+
+    The lower bound of one control period depends on the configuration and is
+    checked where the run starts (:func:`star_twin.scenario.run_duration`).
+    """
+    v = positive_float(text)
+    if v > MAX_DURATION_S:
+        raise argparse.ArgumentTypeError(f"{text}: allowed: up to {MAX_DURATION_S:g} s")
     return v

@@ -13,7 +13,7 @@ import time
 import numpy as np
 
 from star_twin.errors import UserError
-from star_twin.argtypes import float_in, non_negative_int, positive_float, positive_int
+from star_twin.argtypes import duration_arg, float_in, non_negative_int, positive_int
 
 
 def _floats(a) -> list:
@@ -94,7 +94,7 @@ def cmd_run(args) -> int:
     cfg, gains = _load_common(args.config, args.gains)
     sc = load_scenario(args.scenario)
     res = run_sim(sc, cfg, gains, args.out, args.duration, rrd=not args.no_rrd,
-                  image_every=args.image_every)
+                  image_every=args.image_every, force=args.force)
     m = res.metrics
     print(f"{sc.name}: lock lost {m['lock_lost']}x, thrust saturation {m['thrust_saturation_frac']:.1%}, "
           f"real-time factor {m['real_time_factor']:.1f}x")
@@ -118,8 +118,12 @@ def cmd_render(args) -> int:
 
     from pathlib import Path
 
-    if Path(args.out).is_dir():
-        raise UserError(f"--out {args.out}: is a folder; allowed: a .png (or .npy) file path")
+    out = Path(args.out)
+    if out.suffix.lower() not in (".png", ".npy"):
+        raise UserError(f"--out {args.out}: allowed: a file path ending in .png (or .npy)")
+    if out.is_dir() or (out.exists() and not out.is_file()):
+        raise UserError(f"--out {args.out}: is a folder or not a regular file; allowed: a .png "
+                        "(or .npy) file path")
     cfg = load_config(args.config)
     params = PlantParams(video_noise_std=args.noise)
     twin = Twin(cfg, params, seed=args.seed)
@@ -149,7 +153,7 @@ def cmd_demo(args) -> int:
     from star_twin.scenario import load_scenario
 
     cfg, gains = _load_common()
-    res = run_sim(load_scenario("x_step"), cfg, gains, args.out)
+    res = run_sim(load_scenario("x_step"), cfg, gains, args.out, force=args.force)
     m = res.metrics["dof"]["x"]
     st = "never" if m["settling_time_s"] is None else f"{m['settling_time_s']:.1f} s"
     noise = "-" if m["noise_pp"] is None else f"{m['noise_pp'] * 1e3:.2f} mm"
@@ -186,8 +190,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", help="run folder (default runs/<scenario>-<timestamp>/)")
     r.add_argument("--gains", help="gain file (default config/gains.toml)")
     r.add_argument("--config", help="flight configuration (default config/flight.toml)")
-    r.add_argument("--duration", type=positive_float, metavar="S", help="override the length, s")
+    r.add_argument("--duration", type=duration_arg, metavar="S",
+                   help="override the length, s (one control period to 3600)")
     r.add_argument("--no-rrd", action="store_true", help="do not write run.rrd")
+    r.add_argument("--force", action="store_true",
+                   help="replace the run already in --out (else that is refused)")
     r.add_argument("--image-every", type=positive_int, default=5, metavar="N",
                    help="record every N-th camera image in run.rrd (default 5)")
     r.set_defaults(func=cmd_run)
@@ -217,6 +224,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     d = sub.add_parser("demo", help="the main job: fly the X-step scenario and show the plots")
     d.add_argument("--out", help="output folder")
+    d.add_argument("--force", action="store_true", help="replace the run already in --out")
     d.set_defaults(func=cmd_demo)
     return p
 

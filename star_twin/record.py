@@ -430,7 +430,7 @@ _MSG_HEADER = struct.Struct("<QQ")   # message kind, payload length (bytes)
 def complete_prefix_length(path) -> int | None:
     """Length of the longest prefix of an .rrd file made of whole messages.
 
-    Walks the 0.41 stream framing (12-byte file header, then per message a
+    Walks the RRF2 stream framing of rerun 0.41 to 0.46 (12-byte file header, then per message a
     little-endian u64 kind and u64 payload length; kind 0 is the footer).
 
     Parameters
@@ -482,6 +482,12 @@ def read_back(path, *, timeline: str = TIMELINE, static: bool = False,
               salvage: bool = True) -> dict[str, int]:
     """Count the rows logged per entity in a recording, with rerun's own reader.
 
+    Whether the file is truncated is decided from the file itself
+    (:func:`complete_prefix_length` against its size), never from rerun's
+    reader failing or not: rerun 0.41 fails on a cut-off last message, 0.46
+    skips it with a warning of its own, and this function behaves the same on
+    both. A truncated file is read through its complete prefix only.
+
     Parameters
     ----------
     path : str or Path
@@ -492,8 +498,8 @@ def read_back(path, *, timeline: str = TIMELINE, static: bool = False,
         Count the static rows (logged once, e.g. ``world/target``) instead.
     salvage : bool
         If the file ends in a partially written message (a run killed while
-        writing), read its complete prefix instead of failing (a
-        ``RuntimeWarning`` says so).
+        writing), read its complete prefix (a ``RuntimeWarning`` says so);
+        if False, such a file raises :class:`InputError`.
 
     Returns
     -------
@@ -505,28 +511,31 @@ def read_back(path, *, timeline: str = TIMELINE, static: bool = False,
     Raises
     ------
     star_twin.errors.InputError
-        Missing file, or not a readable rerun recording.
+        Missing file, not a readable rerun recording, or (``salvage=False``)
+        a truncated one.
     """
     p = Path(path)
     if not p.is_file():
-        raise InputError(f"{p}: recording not found")
+        raise InputError(f"{p}: recording not found" + (" (it is a folder)" if p.is_dir() else ""))
+    size = p.stat().st_size
+    n = complete_prefix_length(p)
+    if n is None or n <= _RRD_HEADER_LEN:
+        raise InputError(f"{p}: not a readable rerun recording (no RRF2 stream header or no "
+                         f"complete message in its {size} bytes)")
     try:
-        return _count_chunks(p, timeline, static)
-    except (RuntimeError, ValueError, OSError) as err:
-        first_err = err
-    n = complete_prefix_length(p) if salvage else None
-    if n is not None and _RRD_HEADER_LEN < n < p.stat().st_size:
+        if n == size:
+            return _count_chunks(p, timeline, static)
+        if not salvage:
+            raise InputError(f"{p}: truncated recording: only the first {n} of {size} bytes are "
+                             "whole messages (run killed while writing?)")
         with tempfile.TemporaryDirectory() as tmp:
             cut = Path(tmp) / p.name
             with open(p, "rb") as src, open(cut, "wb") as dst:
                 dst.write(src.read(n))
-            try:
-                counts = _count_chunks(cut, timeline, static)
-            except (RuntimeError, ValueError, OSError):
-                counts = None
-        if counts is not None:
-            warnings.warn(f"{p}: truncated recording (run killed while writing?); "
-                          f"read its first {n} of {p.stat().st_size} bytes", RuntimeWarning, stacklevel=2)
-            return counts
-    msg = str(first_err).strip().splitlines()[0] if str(first_err).strip() else type(first_err).__name__
-    raise InputError(f"{p}: not a readable rerun recording ({msg})")
+            counts = _count_chunks(cut, timeline, static)
+    except (RuntimeError, ValueError, OSError) as err:
+        msg = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise InputError(f"{p}: not a readable rerun recording ({msg})") from None
+    warnings.warn(f"{p}: truncated recording (run killed while writing?); "
+                  f"read its first {n} of {size} bytes", RuntimeWarning, stacklevel=2)
+    return counts

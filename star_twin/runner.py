@@ -9,7 +9,6 @@ import json
 import sys
 import time
 from dataclasses import dataclass, field
-from datetime import datetime
 from pathlib import Path
 
 import numpy as np
@@ -21,8 +20,9 @@ from star_twin.control.loop import ControlLoop, LoopRecord
 from star_twin.control.mixer import Mixer
 from star_twin.frames import R_nb_from_angles, quat_wxyz_from_R
 from star_twin.metrics import run_metrics
+from star_twin.rundir import default_run_dir, mark_finished, mark_started, prepare_run_dir
 from star_twin.runlog import DOFS, CsvLog, read_log
-from star_twin.scenario import Scenario
+from star_twin.scenario import Scenario, run_duration
 from star_twin.vision.estimator import ESTIMATORS
 
 
@@ -82,21 +82,13 @@ class RunResult:
 
 
 def default_out_dir(name: str) -> Path:
-    return Path("runs") / f"{name}-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
+    """``runs/<safe name>-<timestamp>`` (:func:`star_twin.rundir.default_run_dir`)."""
+    return default_run_dir(name)
 
 
-def prepare_out_dir(out_dir, name: str) -> Path:
-    """The run folder (created); a path that exists and is not a folder is refused."""
-    from star_twin.errors import UserError
-
-    out = Path(out_dir) if out_dir else default_out_dir(name)
-    if out.exists() and not out.is_dir():
-        raise UserError(f"--out {out}: exists and is not a folder")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise UserError(f"--out {out}: cannot create the folder ({e.strerror})") from None
-    return out
+def prepare_out_dir(out_dir, name: str, force: bool = False) -> Path:
+    """The run folder, created and holding no other run (:func:`star_twin.rundir.prepare_run_dir`)."""
+    return prepare_run_dir(out_dir, name, force=force)
 
 
 class RunBook:
@@ -185,14 +177,21 @@ def end_effector_std(log: dict, point_body: np.ndarray, t_from: float) -> float 
 
 def run_sim(scenario: Scenario, cfg: FlightConfig, gains: Gains, out_dir: Path | None = None,
             duration_s: float | None = None, rrd: bool = True, progress: bool = True,
-            image_every: int = 1) -> RunResult:
-    """Fly a scenario in the twin in lockstep (as fast as the machine allows)."""
+            image_every: int = 1, force: bool = False) -> RunResult:
+    """Fly a scenario in the twin in lockstep (as fast as the machine allows).
+
+    The run folder gets ``run.json`` with ``finished: false`` first, ``true`` once
+    metrics.json and the plots are written (:mod:`star_twin.rundir`). ``force``
+    replaces a run already in ``out_dir`` (else that is refused).
+    """
     from star_twin.plots import plot_response, plot_thrust
     from star_twin.twin.devices import SimCamera, SimRateSensor, SimThrusters
     from star_twin.twin.plant import Disturbance, Twin
 
-    out = prepare_out_dir(out_dir, scenario.name)
-    duration = duration_s or scenario.duration_s
+    duration = run_duration(scenario, duration_s, cfg.period_s)
+    out = prepare_out_dir(out_dir, scenario.name, force)
+    mark_started(out, kind="sim", scenario=scenario.name, scenario_file=str(scenario.path),
+                 duration_s=duration, config=cfg.source, gains=gains.source)
     twin = Twin(cfg, scenario.params, seed=scenario.seed)
     twin.reset(scenario.initial_body_offset)
     twin.disturbances = [Disturbance(np.array(d["force_fixed_n"]), np.array(d["point_body_m"]),
@@ -240,6 +239,7 @@ def run_sim(scenario: Scenario, cfg: FlightConfig, gains: Gains, out_dir: Path |
     log = book.final_log
     plots = [plot_response(log, out / "response.png", f"{scenario.name}: state and command"),
              plot_thrust(log, out / "thrust.png", f"{scenario.name}: thrusters")]
+    mark_finished(out)
     return RunResult(out, metrics, plots)
 
 

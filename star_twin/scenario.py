@@ -13,8 +13,8 @@ import numpy as np
 
 from star_twin.config import REPO_ROOT
 from star_twin.control.reference import DOF_INDEX, Reference
-from star_twin.errors import ConfigError
-from star_twin.schema import Field, parse_table, read_toml
+from star_twin.errors import ConfigError, UserError
+from star_twin.schema import MAX_DURATION_S, Field, parse_table, read_bounded, read_toml
 from star_twin.twin.params import PlantParams, apply_overrides
 
 SCENARIOS_DIR = REPO_ROOT / "scenarios"
@@ -26,21 +26,21 @@ _DOF = Field("str", choices=tuple(DOF_INDEX))
 _SCENARIO = {
     "name": Field("str"),
     "description": Field("str", ""),
-    "duration_s": Field("float", lo=0.1, hi=3600.0),
+    "duration_s": Field("float", lo=0.1, hi=MAX_DURATION_S),
     "seed": Field("int", 0, lo=0, hi=2**31 - 1),
     "estimator": Field("str", "linear", choices=("linear", "direct")),
     "subpixel": Field("bool", True),
     "initial_body_offset": Field("floats", [0.0] * 6, length=6, lo=-0.5, hi=0.5),
 }
-_STEP = {"dof": _DOF, "t": Field("float", lo=0.0, hi=3600.0), "value": Field("float", lo=-0.5, hi=0.5)}
-_RAMP = {"dof": _DOF, "t_start": Field("float", lo=0.0, hi=3600.0),
-         "t_end": Field("float", lo=0.0, hi=3600.0), "value": Field("float", lo=-0.5, hi=0.5)}
-_WAYPOINT = {"t": Field("float", lo=0.0, hi=3600.0), "state": Field("floats", length=6, lo=-0.5, hi=0.5)}
+_STEP = {"dof": _DOF, "t": Field("float", lo=0.0, hi=MAX_DURATION_S), "value": Field("float", lo=-0.5, hi=0.5)}
+_RAMP = {"dof": _DOF, "t_start": Field("float", lo=0.0, hi=MAX_DURATION_S),
+         "t_end": Field("float", lo=0.0, hi=MAX_DURATION_S), "value": Field("float", lo=-0.5, hi=0.5)}
+_WAYPOINT = {"t": Field("float", lo=0.0, hi=MAX_DURATION_S), "state": Field("floats", length=6, lo=-0.5, hi=0.5)}
 _REFERENCE = {"offset": Field("floats", [0.0] * 6, length=6, lo=-0.5, hi=0.5),
               "teleop_file": Field("str", "")}
 _DISTURBANCE = {"force_fixed_n": Field("floats", length=3, lo=-1e4, hi=1e4),
                 "point_body_m": Field("floats", [0.0] * 3, length=3, lo=-5.0, hi=5.0),
-                "t_start": Field("float", 0.0, lo=0.0, hi=3600.0),
+                "t_start": Field("float", 0.0, lo=0.0, hi=MAX_DURATION_S),
                 "t_end": Field("float", 1e9, lo=0.0, hi=1e9)}
 _END_EFFECTOR = {"point_body_m": Field("floats", length=3, lo=-5.0, hi=5.0)}
 _BOUND = {"min": Field("float", None, lo=-1e12, hi=1e12), "max": Field("float", None, lo=-1e12, hi=1e12)}
@@ -93,8 +93,8 @@ def _read_teleop(path: Path, where: str) -> np.ndarray:
     if not path.is_file():
         raise ConfigError(f"{where}: teleop file {path} not found (or not a file)")
     try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as e:
+        text = read_bounded(path, 10_000_000, "a teleop CSV").decode("utf-8")
+    except UnicodeDecodeError as e:
         raise ConfigError(f"{path}: cannot read the teleop CSV ({e.__class__.__name__}); "
                           f"allowed: UTF-8 text") from None
     rows = []
@@ -188,8 +188,27 @@ def load_scenario(name_or_path: str | Path, base_params: PlantParams | None = No
                     end_effector_body_m=ee, acceptance=acc)
 
 
+def run_duration(scenario: Scenario, override_s: float | None, period_s: float,
+                 option: str = "--duration") -> float:
+    """The length to fly, s: ``override_s`` (the command line) or the scenario's own.
+
+    Raises
+    ------
+    UserError
+        An override that is not finite, shorter than one control period
+        (``period_s``), or longer than :data:`MAX_DURATION_S`.
+    """
+    if override_s is None:
+        return float(scenario.duration_s)
+    d = float(override_s)
+    if not (period_s <= d <= MAX_DURATION_S):
+        raise UserError(f"{option} {override_s:g}: allowed: {period_s:g} s (one control period) "
+                        f"to {MAX_DURATION_S:g} s")
+    return d
+
+
 def all_scenarios() -> list[Path]:
     return sorted(SCENARIOS_DIR.glob("*.toml"))
 
 
-__all__ = ["Scenario", "load_scenario", "resolve", "all_scenarios"]
+__all__ = ["Scenario", "load_scenario", "resolve", "run_duration", "all_scenarios"]

@@ -8,6 +8,8 @@ file, the dotted key and what is allowed.
 from __future__ import annotations
 
 import math
+import os
+import stat
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,6 +18,8 @@ from typing import Any, Callable
 from star_twin.errors import ConfigError
 
 _MISSING = object()
+#: The longest run a scenario file or the command line may ask for, s.
+MAX_DURATION_S = 3600.0
 
 
 @dataclass(frozen=True)
@@ -166,20 +170,49 @@ def parse_sections(schema: dict[str, dict[str, Field]], data: dict, where: str,
     return out
 
 
+#: Largest configuration, gain, scenario or override file read, bytes.
+MAX_TOML_BYTES = 1_000_000
+
+
+def read_bounded(path: str | Path, limit: int, what: str, error=ConfigError) -> bytes:
+    """The bytes of a regular file of at most ``limit`` bytes (one-line ``error`` otherwise).
+
+    Devices (``/dev/zero``), FIFOs and folders are refused before they are opened,
+    so nothing can hang or fill the memory. ``error`` is the UserError subclass raised.
+    """
+    ConfigError = error  # noqa: N806 - the class raised below
+    p = Path(path)
+    try:
+        st = os.stat(p)
+    except FileNotFoundError:
+        raise ConfigError(f"{p}: file not found") from None
+    except OSError as e:
+        raise ConfigError(f"{p}: cannot read ({e.strerror})") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise ConfigError(f"{p}: is a directory, expected {what}")
+    if not stat.S_ISREG(st.st_mode):
+        raise ConfigError(f"{p}: not a regular file (a device, FIFO or socket); expected {what}")
+    if st.st_size > limit:
+        raise ConfigError(f"{p}: {st.st_size} bytes; allowed: {what} of at most {limit} bytes")
+    try:
+        with open(p, "rb") as fh:
+            raw = fh.read(limit + 1)
+    except OSError as e:
+        raise ConfigError(f"{p}: cannot read ({e.strerror})") from None
+    if len(raw) > limit:
+        raise ConfigError(f"{p}: more than {limit} bytes; allowed: {what} of at most {limit} bytes")
+    return raw
+
+
 def read_toml(path: str | Path) -> dict:
     """Read a TOML file; any failure is a one-line ConfigError naming the file."""
     p = Path(path)
-    try:
-        raw = p.read_bytes()
-    except FileNotFoundError:
-        raise ConfigError(f"{p}: file not found") from None
-    except IsADirectoryError:
-        raise ConfigError(f"{p}: is a directory, expected a TOML file") from None
-    except OSError as e:
-        raise ConfigError(f"{p}: cannot read ({e.strerror})") from None
+    raw = read_bounded(p, MAX_TOML_BYTES, "a TOML file")
     try:
         return tomllib.loads(raw.decode("utf-8"))
     except UnicodeDecodeError:
         raise ConfigError(f"{p}: not UTF-8 text, expected a TOML file") from None
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{p}: invalid TOML ({e})") from None
+    except RecursionError:
+        raise ConfigError(f"{p}: invalid TOML (arrays or tables nested too deeply)") from None

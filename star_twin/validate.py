@@ -30,7 +30,8 @@ from datetime import datetime
 from pathlib import Path
 
 from star_twin.errors import ConfigError, UserError
-from star_twin.argtypes import positive_float, positive_int
+from star_twin.argtypes import duration_arg, positive_int
+from star_twin.rundir import prepare_run_dir, safe_name, unfinished
 
 _REPO = Path(__file__).resolve().parent.parent
 _DEFAULT_JOBS = max(1, min(2, os.cpu_count() or 1))
@@ -282,14 +283,6 @@ class SuiteResult:
         return 0 if self.passed else 1
 
 
-def default_out_dir() -> Path:
-    return Path("runs") / f"validate-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
-
-
-def _safe(name: str) -> str:
-    s = re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("._")
-    return s or "scenario"
-
 
 def _prepare(scenarios, gains, config):
     """Load and cross-check every input before any run (UserError on the first problem)."""
@@ -323,7 +316,7 @@ def _prepare(scenarios, gains, config):
 
 
 def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int | None = None,
-              duration_s: float | None = None, stream=None) -> SuiteResult:
+              duration_s: float | None = None, stream=None, force: bool = False) -> SuiteResult:
     """Fly the acceptance suite and write the reports.
 
     Parameters
@@ -340,6 +333,8 @@ def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int |
         Fly every scenario for this long instead of its own duration_s, s.
     stream : file, optional
         Progress lines (default stderr).
+    force : bool
+        Replace a suite or run already in ``out_dir`` (else that is refused).
 
     Returns
     -------
@@ -354,20 +349,20 @@ def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int |
     stream = stream or sys.stderr
     if jobs is not None and jobs < 1:
         raise UserError(f"--jobs {jobs}: allowed: an integer >= 1")
-    if duration_s is not None and not (duration_s > 0 and math.isfinite(duration_s)):
-        raise UserError(f"--duration {duration_s}: allowed: a number > 0 (s)")
     cfg, g, loaded, cpath, csha = _prepare(scenarios, gains, config)
-    out = Path(out_dir) if out_dir else default_out_dir()
-    if out.exists() and not out.is_dir():
-        raise UserError(f"--out {out}: exists and is not a folder")
-    out.mkdir(parents=True, exist_ok=True)
+    from star_twin.scenario import run_duration
+
+    for sc in loaded:                              # the same duration rule as `run`, before any run
+        run_duration(sc, duration_s, cfg.period_s)
+    out = prepare_run_dir(out_dir, "validate", force=force)
+    _check_writable(out)
     jobs = min(jobs or _DEFAULT_JOBS, len(loaded))
     results, used = [], set()
     for sc in loaded:
-        d = _safe(sc.name)
+        d = safe_name(sc.name)
         k = 2
         while d in used:
-            d, k = f"{_safe(sc.name)}-{k}", k + 1
+            d, k = f"{safe_name(sc.name)}-{k}", k + 1
         used.add(d)
         results.append(ScenarioResult(sc.name, sc.path, out / d))
     suite = SuiteResult(out, results, g.source, g.sha256, g.text, cpath, csha, datetime.now(),
@@ -391,6 +386,8 @@ def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int |
             res.checks = check_acceptance(res.metrics, loaded[i].acceptance, loaded[i].reference)
         else:
             res.error = r.get("error") or "unknown error"
+            if unfinished(res.out_dir):
+                res.error += " (run unfinished: its partial log.csv is kept, run.json says finished false)"
             res.traceback = r.get("traceback", "")
         done[0] += 1
         n_bad = sum(not c.passed for c in res.checks)
@@ -409,6 +406,16 @@ def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int |
           f"{time.monotonic() - t0:.1f} s", file=stream, flush=True)
     suite.report_md, suite.report_html = write_reports(suite)
     return suite
+
+
+def _check_writable(out: Path) -> None:
+    """Refuse, before any run, a report folder that cannot be written to."""
+    probe = out / ".write-test"
+    try:
+        probe.write_text("")
+        probe.unlink()
+    except OSError as e:
+        raise UserError(f"--out {out}: cannot write there ({e.strerror})") from None
 
 
 def _run_pool(jobs_list: list, n: int, finish, retry: bool = True) -> list[int]:
@@ -548,13 +555,13 @@ def write_reports(suite: SuiteResult) -> tuple[Path, Path]:
         res = "PASS" if r.passed else "FAIL"
         checks = "-" if r.error else f"{sum(c.passed for c in r.checks)}/{len(r.checks)}"
         rel = _rel(r.out_dir, out)
-        h.append(f"<tr><td><a href='#{e(_safe(r.name))}'>{e(r.name)}</a></td><td class='{res}'>{res}"
+        h.append(f"<tr><td><a href='#{e(safe_name(r.name))}'>{e(r.name)}</a></td><td class='{res}'>{res}"
                  f"</td><td>{checks}</td><td>{r.elapsed_s:.1f} s</td>"
                  f"<td><a href='{e(rel)}/'>{e(rel)}/</a></td></tr>")
     h.append("</table>")
     for r in suite.results:
         res = "PASS" if r.passed else "FAIL"
-        h += [f"<h2 id='{e(_safe(r.name))}'>{e(r.name)}: <span class='{res}'>{res}</span></h2>",
+        h += [f"<h2 id='{e(safe_name(r.name))}'>{e(r.name)}: <span class='{res}'>{res}</span></h2>",
               f"<p>Scenario file <code>{e(str(r.path))}</code>, run folder "
               f"<code>{e(_rel(r.out_dir, out))}/</code>.</p>"]
         if r.error:
@@ -637,7 +644,7 @@ def _md_extra(r: ScenarioResult, suite: SuiteResult | None = None) -> list[str]:
 def cmd_validate(args) -> int:
     """``star-twin validate``: 0 all pass, 1 any fail (UserError -> 2 through the CLI)."""
     suite = run_suite(args.scenarios or None, args.gains, args.config, args.out, args.jobs,
-                      args.duration)
+                      args.duration, force=args.force)
     print(f"{'PASS' if suite.passed else 'FAIL'}: {sum(r.passed for r in suite.results)}/"
           f"{len(suite.results)} scenarios passed; report {suite.report_md} and {suite.report_html}")
     for r in suite.results:
@@ -658,8 +665,10 @@ def add_validate_parser(sub) -> argparse.ArgumentParser:
     v.add_argument("--out", help="report folder (default runs/validate-<timestamp>/)")
     v.add_argument("--jobs", type=positive_int, default=None, metavar="N",
                    help=f"parallel processes (default min(2, CPUs) = {_DEFAULT_JOBS})")
-    v.add_argument("--duration", type=positive_float, default=None, metavar="S",
-                   help="fly every scenario for S seconds instead of its own duration")
+    v.add_argument("--duration", type=duration_arg, default=None, metavar="S",
+                   help="fly every scenario for S seconds instead of its own duration (<= 3600)")
+    v.add_argument("--force", action="store_true",
+                   help="replace the suite already in --out (its reports and run files)")
     v.set_defaults(func=cmd_validate)
     return v
 

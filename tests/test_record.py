@@ -5,13 +5,14 @@ import struct
 import subprocess
 import sys
 import textwrap
+import warnings
 
 import numpy as np
 import pytest
 import rerun as rr
 
 from star_twin.errors import InputError
-from star_twin.record import DOFS, RunRecorder, read_back
+from star_twin.record import DOFS, RunRecorder, complete_prefix_length, read_back
 
 N_STEPS = 30
 NAN_STEPS = {4, 11, 25}          # target lost: meas is all NaN
@@ -149,7 +150,11 @@ def test_killed_run_is_readable(tmp_path):
     path = tmp_path / "killed.rrd"
     proc = subprocess.run([sys.executable, "-c", _KILLED, str(path), "12"], timeout=60)
     assert proc.returncode == 7
-    counts = read_back(path)
+    # Killed after a flush: no footer, but every message whole, so it is not truncated.
+    assert complete_prefix_length(path) == path.stat().st_size
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        counts = read_back(path, salvage=False)
     assert counts["camera/image"] == 6
     assert counts["state/x/meas"] == 12
     assert counts["events"] == 1
@@ -159,8 +164,15 @@ def test_killed_run_is_readable(tmp_path):
     cut.write_bytes(path.read_bytes() + struct.pack("<QQ", 2, 10_000) + b"\0" * 100)
     with pytest.warns(RuntimeWarning, match="truncated"):
         assert read_back(cut) == counts
-    with pytest.raises(InputError):
+    with pytest.raises(InputError, match="truncated recording") as err:
         read_back(cut, salvage=False)
+    assert f"first {path.stat().st_size} of {cut.stat().st_size} bytes" in str(err.value)
+
+    # Cut inside a message header (fewer than 16 bytes after the last whole message).
+    cut_header = tmp_path / "cut_header.rrd"
+    cut_header.write_bytes(path.read_bytes() + b"\x02\0\0")
+    with pytest.warns(RuntimeWarning, match="truncated"):
+        assert read_back(cut_header) == counts
 
 
 def test_read_back_errors(tmp_path):

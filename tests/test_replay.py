@@ -1,6 +1,7 @@
 """replay() validates the file and never starts a viewer or server in tests."""
 from __future__ import annotations
 
+import json
 import subprocess
 
 import pytest
@@ -74,8 +75,39 @@ def test_display_launches_viewer_from_venv(valid_rrd, monkeypatch):
 
     monkeypatch.setattr(replay_mod.subprocess, "run", fake_run)
     monkeypatch.setattr(replay_mod, "viewer_executable", lambda: "/venv/bin/rerun")
+    monkeypatch.setattr(replay_mod, "viewer_env", lambda exe=None: envs.append(exe) or {"X": "1"})
+    envs = []
     assert replay(valid_rrd) == 3
     assert calls == [["/venv/bin/rerun", str(valid_rrd.resolve())]]
+    assert envs == ["/venv/bin/rerun"]
+
+
+def test_viewer_env_turns_rerun_analytics_off(tmp_path, monkeypatch):
+    """The real rerun CLI, asked for its analytics config in the env star-twin gives it."""
+    monkeypatch.setenv("STAR_TWIN_RERUN_CONFIG", str(tmp_path / "cfg"))
+    exe = replay_mod.viewer_executable()
+    env = replay_mod.viewer_env(exe)
+    assert env["XDG_CONFIG_HOME"] == str(tmp_path / "cfg")
+    out = subprocess.run([exe, "analytics", "config"], env=env, capture_output=True, text=True,
+                         timeout=60, check=True).stdout
+    config = json.loads(out[out.index("{"):])
+    assert config["analytics_enabled"] is False
+    assert config["config_file_path"].startswith(str(tmp_path / "cfg"))
+    # A second call reuses the folder as it is.
+    assert replay_mod.viewer_env(exe) == env
+
+
+def test_folder_means_its_run_rrd(tmp_path, valid_rrd, no_display, monkeypatch, capsys):
+    _no_subprocess(monkeypatch)
+    run_dir = tmp_path / "run1"
+    run_dir.mkdir()
+    (run_dir / "run.rrd").write_bytes(valid_rrd.read_bytes())
+    assert replay(run_dir) == 0
+    assert str(run_dir / "run.rrd") in capsys.readouterr().out
+    empty = tmp_path / "empty_dir"
+    empty.mkdir()
+    with pytest.raises(InputError, match="folder with no run.rrd"):
+        replay(empty)
 
 
 def test_viewer_executable_is_next_to_python():

@@ -7,6 +7,7 @@ configuration actually in use, and the plant parameters, into the compiled model
 """
 from __future__ import annotations
 
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -45,16 +46,58 @@ class ModelError(UserError):
     """The MJCF file is malformed or lacks a named element."""
 
 
+def _one_line(err: Exception) -> str:
+    """MuJoCo's multi-line message as one line ("line 0" context dropped)."""
+    parts = [x.strip() for x in str(err).strip().splitlines() if x.strip()]
+    parts = [x for x in parts if not x.endswith(", line 0")] or ["unknown error"]
+    return "; ".join(parts)
+
+
+def _includes(path: Path) -> list[Path]:
+    """The files a well-formed MJCF file includes (``<include file=...>``), relative to it."""
+    root = ET.parse(path).getroot()
+    return [path.parent / el.get("file") for el in root.iter("include") if el.get("file")]
+
+
+def _culprit(path: Path, err: Exception, depth: int = 0) -> str:
+    """One line naming the file of a scene that MuJoCo cannot load, and why.
+
+    MuJoCo reports a broken included file as an error of the including scene,
+    with the detail cut to its first line; so each file is checked on its own:
+    well-formed XML first (line and column), then compiled alone (MJCF files
+    here stand alone).
+    """
+    try:
+        incs = _includes(path)
+    except ET.ParseError as e:
+        line, col = e.position
+        return f"{path}: not well-formed XML (line {line}, column {col + 1}: {str(e).split(':')[0]})"
+    except OSError as e:
+        return f"{path}: cannot read ({e.strerror})"
+    for inc in incs:
+        if not inc.is_file():
+            return f"{inc}: file not found (included by {path})"
+        if depth < 4:
+            try:
+                mujoco.MjModel.from_xml_path(str(inc))
+            except ValueError as e2:
+                return _culprit(inc, e2, depth + 1)
+    return f"{path}: MuJoCo cannot load it: {_one_line(err)}"
+
+
 def compile_file(path: str | Path) -> mujoco.MjModel:
-    """Compile an MJCF file; any failure is a one-line ModelError naming the file."""
+    """Compile an MJCF file; any failure is a one-line ModelError naming the broken file.
+
+    For a scene whose included file is broken, the included file is named
+    (:func:`_culprit`), with the full reason on one line.
+    """
     p = Path(path)
     if not p.exists():
         raise ModelError(f"{p}: file not found")
     try:
         return mujoco.MjModel.from_xml_path(str(p))
     except ValueError as e:
-        first = str(e).strip().splitlines()[0] if str(e).strip() else "unknown error"
-        raise ModelError(f"{p}: MuJoCo cannot load it: {first}") from None
+        raise ModelError(_culprit(p, e)) from None
 
 
 def check_names(model: mujoco.MjModel, path: str | Path, required=REQUIRED) -> None:

@@ -100,8 +100,13 @@ def test_video_gain_and_offset_set_day_and_night_levels(cfg):
     from star_twin.twin.devices import SimCamera
     day = SimCamera(Twin(cfg, PlantParams(video_gain=0.85, video_offset=20.0))).render_gray()
     night = SimCamera(Twin(cfg, PlantParams(video_gain=0.45, video_offset=5.0))).render_gray()
-    assert day.min() == 20 and day.max() == 237
-    assert night.min() == 5 and night.max() == 120      # below the 128 threshold: lower it at night
+    # level = offset + gain * rendered level: black (0) -> offset, white (255) -> offset + 255 gain.
+    # The renderer's exact white and black depend on MuJoCo's lighting and llvmpipe's rounding,
+    # which change between versions: a few grey levels of tolerance, not exact pixel values.
+    assert day.min() == pytest.approx(20, abs=3) and day.max() == pytest.approx(20 + 0.85 * 255, abs=3)
+    assert night.min() == pytest.approx(5, abs=3)
+    assert night.max() == pytest.approx(5 + 0.45 * 255, abs=3)
+    assert night.max() < 128                   # below the 128 threshold: lower it at night
 
 
 def test_thruster_commands_arrive_after_the_command_latency(cfg):
