@@ -213,6 +213,7 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("file", metavar="FILE.rrd")
     rp.set_defaults(func=cmd_replay)
 
+    from star_twin.campaign.cli import add_errormap_parser, add_sweep_parser
     from star_twin.compare import add_compare_parser
     from star_twin.hil.cli import add_bench_parser, add_hil_parser
     from star_twin.validate import add_validate_parser
@@ -221,6 +222,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_compare_parser(sub)
     add_bench_parser(sub)
     add_hil_parser(sub)
+    add_sweep_parser(sub)
+    add_errormap_parser(sub)
 
     d = sub.add_parser("demo", help="the main job: fly the X-step scenario and show the plots")
     d.add_argument("--out", help="output folder")

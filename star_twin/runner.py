@@ -177,12 +177,13 @@ def end_effector_std(log: dict, point_body: np.ndarray, t_from: float) -> float 
 
 def run_sim(scenario: Scenario, cfg: FlightConfig, gains: Gains, out_dir: Path | None = None,
             duration_s: float | None = None, rrd: bool = True, progress: bool = True,
-            image_every: int = 1, force: bool = False) -> RunResult:
+            image_every: int = 1, force: bool = False, plots: bool = True) -> RunResult:
     """Fly a scenario in the twin in lockstep (as fast as the machine allows).
 
     The run folder gets ``run.json`` with ``finished: false`` first, ``true`` once
     metrics.json and the plots are written (:mod:`star_twin.rundir`). ``force``
-    replaces a run already in ``out_dir`` (else that is refused).
+    replaces a run already in ``out_dir`` (else that is refused); ``plots=False``
+    skips the PNGs (campaigns).
     """
     from star_twin.plots import plot_response, plot_thrust
     from star_twin.twin.devices import SimCamera, SimRateSensor, SimThrusters
@@ -237,10 +238,10 @@ def run_sim(scenario: Scenario, cfg: FlightConfig, gains: Gains, out_dir: Path |
              "duration_s": duration, "warnings": twin.warnings()}
     metrics = book.finish(scenario.name, scenario.reference, extra, scenario.end_effector_body_m)
     log = book.final_log
-    plots = [plot_response(log, out / "response.png", f"{scenario.name}: state and command"),
-             plot_thrust(log, out / "thrust.png", f"{scenario.name}: thrusters")]
+    pngs = [plot_response(log, out / "response.png", f"{scenario.name}: state and command"),
+            plot_thrust(log, out / "thrust.png", f"{scenario.name}: thrusters")] if plots else []
     mark_finished(out)
-    return RunResult(out, metrics, plots)
+    return RunResult(out, metrics, pngs)
 
 
 def recorder_geometry(cfg: FlightConfig, fc: FlightComputer) -> dict:

@@ -29,7 +29,8 @@ class Field:
     Parameters
     ----------
     kind : str
-        ``"float"``, ``"int"``, ``"bool"``, ``"str"``, ``"floats"`` (list of numbers),
+        ``"float"``, ``"int"``, ``"bool"``, ``"str"``, ``"strs"`` (list of strings),
+        ``"floats"`` (list of numbers),
         ``"ints"`` or ``"matrix"`` (list of ``length`` lists of ``width`` numbers).
     default : Any
         Value when the key is absent; omit to make the key required.
@@ -58,7 +59,7 @@ class Field:
     def allowed(self) -> str:
         """Human text of what is allowed."""
         parts = {"float": "a number", "int": "an integer", "bool": "true or false",
-                 "str": "a string", "floats": "a list of numbers",
+                 "str": "a string", "strs": "a list of strings", "floats": "a list of numbers",
                  "ints": "a list of integers",
                  "matrix": f"a list of lists of {self.width} numbers"}[self.kind]
         if self.length is not None:
@@ -103,6 +104,12 @@ def check_value(f: Field, value: Any, where: str) -> Any:
         if not isinstance(value, str) or (f.choices and value not in f.choices):
             raise bad()
         out = value
+    elif k == "strs":
+        if not isinstance(value, list) or (f.length is not None and len(value) != f.length):
+            raise bad()
+        if not all(isinstance(x, str) and (not f.choices or x in f.choices) for x in value):
+            raise bad()
+        out = list(value)
     elif k in ("float", "int"):
         if k == "int" and not (isinstance(value, int) and not isinstance(value, bool)):
             raise bad()

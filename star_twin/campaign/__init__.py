@@ -1,0 +1,17 @@
+"""Campaigns: many seeded twin runs over what we do not know about the vehicle, on Dask.
+
+Holds:
+- :mod:`.spec`: sweep files (``sweeps/*.toml``) and the samples they define, each
+  reproducible from the campaign seed and its index (pure, no I/O but reading the file);
+- :mod:`.table`: the results table, one CSV row per run, streamed and resumable;
+- :mod:`.execute`: the worker function and the Dask driver (``distributed.LocalCluster``
+  by default, any scheduler by address);
+- :mod:`.report`: pass probabilities (Wilson intervals), worst samples, histograms and
+  the sensitivity ranking, as report.md and report.html;
+- :mod:`.errormap`: the estimators' error and lock region over a workspace grid;
+- :mod:`.cli`: the ``sweep`` and ``errormap`` subcommands.
+
+May import: the session-level modules (runner, scenario, validate's acceptance check),
+the twin, the flight code's estimators, dask/distributed, numpy, scipy, matplotlib.
+Nothing in vision/, control/, twin/ or hil/ imports this package.
+"""

@@ -1,0 +1,307 @@
+"""Running a campaign on Dask, and the worker function each run is.
+
+:func:`fly_run` is a pure function of its job (a small dict: paths, sample index,
+overrides, seed): it flies one scenario in the twin, headless, checks the scenario's
+envelopes and returns the results-table row. The same job gives the same row (but its
+``elapsed_s`` and ``m:real_time_factor``) on any worker, local or remote.
+
+:func:`run_campaign` submits the runs not yet in the table to a Dask cluster: by default
+a ``distributed.LocalCluster`` of worker processes (one thread each: MuJoCo and its GL
+context stay in one thread), or any running scheduler by address
+(``tcp://host:8786``: SLURM via dask-jobqueue, Kubernetes via dask-kubernetes, ...).
+Rows are streamed to ``results.csv`` as runs finish; Dask does the scheduling.
+"""
+from __future__ import annotations
+
+import functools
+import logging
+import math
+import sys
+import time
+import uuid
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+from star_twin.campaign.spec import Sweep, draw_sample, overrides
+from star_twin.campaign.table import ResultTable, columns, run_key
+from star_twin.errors import UserError
+
+
+def metric_keys() -> list[str]:
+    """Every metric a run reports, as acceptance keys (``x.settling_time_s``, ``lock_lost``)."""
+    from star_twin.runlog import DOFS
+    from star_twin.scenario import DOF_METRICS, RUN_METRICS
+
+    return [f"{d}.{m}" for d in DOFS for m in DOF_METRICS] + list(RUN_METRICS)
+
+
+def envelope_keys(sweep: Sweep) -> list[str]:
+    """``<scenario>/<key>`` for every envelope of every scenario of the sweep."""
+    keys = []
+    for path in sweep.scenarios:
+        sc = _scenario(path)
+        keys += [f"{sc.name}/{k}" for k in sc.acceptance]
+    return keys
+
+
+def header(sweep: Sweep) -> list[str]:
+    return columns(sweep.columns, envelope_keys(sweep), metric_keys())
+
+
+# ------------------------------------------------------------------------------ worker
+@functools.lru_cache(maxsize=None)
+def _config(path: str | None):
+    from star_twin.config import load_config
+
+    return load_config(path)
+
+
+@functools.lru_cache(maxsize=None)
+def _gains(path: str):
+    from star_twin.control.gains import load_gains
+
+    return load_gains(path)
+
+
+@functools.lru_cache(maxsize=None)
+def _scenario(path: str):
+    from star_twin.scenario import load_scenario
+
+    return load_scenario(path)
+
+
+def margin(checks) -> float | None:
+    """Smallest normalised distance to a bound over a run's checks (< 0: outside).
+
+    For a max bound: (max - v) / max(|max|, 1e-9); for a min bound: (v - min) / ...;
+    a check with no measured value counts as -1. None when there are no checks.
+    """
+    out = []
+    for c in checks:
+        if c.measured is None:
+            out.append(-1.0)
+            continue
+        if c.max is not None:
+            out.append((c.max - c.measured) / max(abs(c.max), 1e-9))
+        if c.min is not None:
+            out.append((c.measured - c.min) / max(abs(c.min), 1e-9))
+    return min(out) if out else None
+
+
+def fly_run(job: dict) -> dict:
+    """Fly one run of a campaign and return its results-table row.
+
+    Parameters
+    ----------
+    job : dict
+        index (int), scenario (path), gains (path), config (path or None),
+        overrides ({PlantParams field: value}), seed (int or None: the scenario's),
+        duration (s or None), out (run folder), params ({column: value}).
+
+    Returns
+    -------
+    dict
+        The row (:mod:`star_twin.campaign.table` columns); status ``error`` with the
+        reason when the run failed.
+    """
+    from star_twin.runner import run_sim
+    from star_twin.twin.params import apply_overrides
+    from star_twin.validate import check_acceptance, metric_value
+
+    t0 = time.monotonic()
+    sc = _scenario(job["scenario"])
+    row = {"index": job["index"], "scenario": sc.name, "gains": job["gains"],
+           "seed": sc.seed if job["seed"] is None else job["seed"], **job["params"]}
+    try:
+        params = apply_overrides(sc.params, job["overrides"], f"sample {job['index']}")
+        flown = replace(sc, params=params, seed=row["seed"])
+        res = run_sim(flown, _config(job["config"]), _gains(job["gains"]), Path(job["out"]),
+                      job["duration"], rrd=False, progress=False, force=True, plots=False)
+    except Exception as e:  # noqa: BLE001 - a failed run is a row of the table
+        text = str(e).strip().splitlines()[0] if str(e).strip() else ""
+        row.update(status="error", passed=False, error=f"{type(e).__name__}: {text}",
+                   elapsed_s=time.monotonic() - t0)
+        return row
+    checks = check_acceptance(res.metrics, sc.acceptance, sc.reference)
+    row.update(status="ok", passed=all(c.passed for c in checks), margin=margin(checks), error="",
+               elapsed_s=time.monotonic() - t0)
+    for c in checks:
+        row[f"pass:{sc.name}/{c.key}"] = c.passed
+    for k in metric_keys():
+        v = metric_value(res.metrics, k)
+        row[f"m:{k}"] = float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else None
+    return row
+
+
+def jobs_of(sweep: Sweep, out: Path, done: set | frozenset = frozenset(),
+            samples: list[int] | None = None) -> list[dict]:
+    """The jobs of a campaign (each sample on each scenario and gain file), less ``done``."""
+    from star_twin.twin.params import PlantParams
+
+    jobs = []
+    for i in (range(sweep.n_samples) if samples is None else samples):
+        s = draw_sample(sweep, i)
+        for path in sweep.scenarios:
+            sc = _scenario(path)
+            ov = overrides(sc.params if sc.params is not None else PlantParams(), sweep, s)
+            for k, g in enumerate(sweep.gains):
+                if (i, sc.name, str(g)) in done:
+                    continue
+                jobs.append({"index": i, "scenario": path, "gains": str(g),
+                             "config": None if sweep.config is None else str(sweep.config),
+                             "overrides": ov, "seed": s.seed, "duration": sweep.duration_s,
+                             "params": dict(zip(sweep.columns, s.values)),
+                             "out": str(out / "runs" / f"{i:05d}-{sc.name}-g{k}")})
+    return jobs
+
+
+# ------------------------------------------------------------------------------ driver
+class CampaignProgress:
+    """One progress line on stderr: runs done, failures, errors, rate and time left."""
+
+    def __init__(self, total: int, stream=None, every_s: float = 2.0):
+        self.total, self.stream, self.every_s = total, stream or sys.stderr, every_s
+        self.done = self.failed = self.errors = 0
+        self.t0 = time.monotonic()
+        self._last = -math.inf
+        self._tty = hasattr(self.stream, "isatty") and self.stream.isatty()
+
+    def add(self, row: dict) -> None:
+        self.done += 1
+        self.errors += row.get("status") == "error"
+        self.failed += row.get("status") == "ok" and not row.get("passed")
+        now = time.monotonic()
+        if now - self._last >= self.every_s or self.done == self.total:
+            self._last = now
+            self.stream.write(("\r" if self._tty else "") + self.line() + ("" if self._tty else "\n"))
+            self.stream.flush()
+
+    def line(self) -> str:
+        el = time.monotonic() - self.t0
+        rate = self.done / el if el > 0 else 0.0
+        left = (self.total - self.done) / rate if rate > 0 else float("nan")
+        eta = "?" if not math.isfinite(left) else (f"{left / 60:.1f} min" if left > 90 else f"{left:.0f} s")
+        n = len(str(self.total))
+        return (f"sweep: [{self.done:{n}d}/{self.total}] {self.failed} failed, {self.errors} errors, "
+                f"{rate * 3600:.0f} runs/h, {eta} left")
+
+    def close(self) -> None:
+        if self._tty:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+@dataclass
+class CampaignResult:
+    out_dir: Path
+    rows: list[dict]
+    ran: int
+    wall_s: float
+    where: str
+
+
+def _client(workers: int, scheduler: str | None):
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        try:
+            return Client(scheduler, timeout="20s"), None, f"scheduler {scheduler}"
+        except (OSError, TimeoutError, ValueError) as e:
+            raise UserError(f"--scheduler {scheduler}: cannot connect ({str(e).splitlines()[0]}); "
+                            "allowed: the address of a running Dask scheduler, tcp://host:port") from None
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                           dashboard_address=None, silence_logs=logging.ERROR)
+    return Client(cluster), cluster, f"local cluster of {workers} worker process{'es' * (workers != 1)}"
+
+
+def dask_map(fn, jobs: list, *, workers: int, scheduler: str | None, on_result, label: str,
+             stream=None) -> str:
+    """Run ``fn(job)`` for every job on Dask; call ``on_result(result)`` as each comes back.
+
+    The one place this project schedules work: a ``distributed.LocalCluster`` of
+    ``workers`` processes (one thread each), or the scheduler at ``scheduler``. Results
+    arrive in completion order; on any exception (Ctrl-C included) the remaining tasks
+    are cancelled and the cluster is closed before it propagates.
+
+    Returns
+    -------
+    str
+        Where the jobs ran, in words.
+    """
+    from distributed import as_completed
+
+    client, cluster, where = _client(workers, scheduler)
+    stream = stream or sys.stderr
+    tag = uuid.uuid4().hex[:8]
+    futures = []
+    try:
+        futures = [client.submit(fn, j, key=f"star-twin-{label}-{tag}-{i}", pure=False)
+                   for i, j in enumerate(jobs)]
+        for fut in as_completed(futures):
+            on_result(fut.result())
+    finally:
+        for f in futures:
+            f.cancel()
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    return where
+
+
+def run_campaign(sweep: Sweep, out: str | Path, *, workers: int = 2, scheduler: str | None = None,
+                 resume: bool = False, stream=None) -> CampaignResult:
+    """Fly every run of the campaign that the table lacks, on Dask, streaming the rows.
+
+    Parameters
+    ----------
+    sweep : Sweep
+    out : str or Path
+        Campaign folder: ``results.csv``, ``runs/<index>-<scenario>-g<k>/``.
+    workers : int
+        Worker processes of the local cluster (ignored with ``scheduler``).
+    scheduler : str, optional
+        Address of a running Dask scheduler.
+    resume : bool
+        Keep the complete rows of an existing ``results.csv`` and fly the rest.
+    stream : file, optional
+        Progress lines (default stderr).
+
+    Returns
+    -------
+    CampaignResult
+    """
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--out {out}: exists and is not a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise UserError(f"--out {out}: cannot create the folder ({e.strerror})") from None
+    table = ResultTable.open(out / "results.csv", header(sweep), resume)
+    done = {run_key(r) for r in table.rows}
+    jobs = jobs_of(sweep, out, done)
+    stream = stream or sys.stderr
+    t0 = time.monotonic()
+    where = "nothing left to fly"
+    try:
+        if jobs:
+            print(f"sweep {sweep.name}: {len(jobs)} runs to fly ({len(done)} already in {table.path})",
+                  file=stream, flush=True)
+            bar = CampaignProgress(len(jobs), stream)
+
+            def keep(row: dict) -> None:
+                table.add(row)
+                bar.add(row)
+
+            try:
+                where = dask_map(fly_run, jobs, workers=workers, scheduler=scheduler, on_result=keep,
+                                 label="sweep", stream=stream)
+            finally:
+                bar.close()
+    finally:
+        table.close()
+    return CampaignResult(out, table.rows, len(jobs), time.monotonic() - t0, where)
+
+
+__all__ = ["fly_run", "jobs_of", "run_campaign", "dask_map", "CampaignResult", "CampaignProgress", "header",
+           "metric_keys", "envelope_keys", "margin"]

@@ -1,0 +1,250 @@
+"""The campaign report: pass probabilities, worst samples, histograms, sensitivity.
+
+One model (:func:`summarise`, plain dicts) rendered twice: to Markdown and to HTML
+(every text escaped). Written as ``report.md``, ``report.html``, ``summary.json`` and
+``histograms.png`` in the campaign folder.
+"""
+from __future__ import annotations
+
+import html
+import json
+import math
+import shlex
+from pathlib import Path
+
+import numpy as np
+
+from star_twin.campaign.table import as_float
+
+Z95 = 1.959963984540054          # two-sided 95 % normal quantile
+
+
+def wilson(k: int, n: int, z: float = Z95) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion k/n (95 % by default); (0, 1) for n = 0."""
+    if n == 0:
+        return 0.0, 1.0
+    p = k / n
+    den = 1.0 + z * z / n
+    mid = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return max(0.0, mid - half), min(1.0, mid + half)
+
+
+def _prob(passed: list[bool]) -> dict:
+    k, n = int(sum(passed)), len(passed)
+    lo, hi = wilson(k, n)
+    return {"passed": k, "n": n, "p": (k / n) if n else None, "ci95": [lo, hi]}
+
+
+def sensitivity(rows: list[dict], param_columns: list[str]) -> list[dict]:
+    """Rank the uncertain parameters by how they drive failures.
+
+    For each parameter column: Spearman rank correlation with failure (1 failed, 0
+    passed) and with the run's margin (smallest normalised distance to a bound), over
+    the runs that flew. Sorted by |rho_failure|, then |rho_margin|.
+    """
+    from scipy.stats import spearmanr
+
+    ok = [r for r in rows if r.get("status") == "ok"]
+    fail = np.array([0.0 if r.get("passed") in ("1", True) else 1.0 for r in ok])
+    marg = np.array([as_float(r.get("margin")) for r in ok])
+    out = []
+    for c in param_columns:
+        x = np.array([as_float(r.get(c)) for r in ok])
+        entry = {"parameter": c, "rho_failure": None, "p_failure": None, "rho_margin": None,
+                 "p_margin": None}
+        if len(x) >= 3 and np.ptp(x) > 0:
+            if np.ptp(fail) > 0:
+                rho, pv = spearmanr(x, fail)
+                entry.update(rho_failure=float(rho), p_failure=float(pv))
+            good = np.isfinite(marg)
+            if good.sum() >= 3 and np.ptp(marg[good]) > 0:
+                rho, pv = spearmanr(x[good], marg[good])
+                entry.update(rho_margin=float(rho), p_margin=float(pv))
+        out.append(entry)
+    key = lambda e: (-abs(e["rho_failure"] or 0.0), -abs(e["rho_margin"] or 0.0))  # noqa: E731
+    return sorted(out, key=key)
+
+
+def refly_command(sweep_path: Path, row: dict, out: Path) -> str:
+    """The exact command that re-flies one run of the campaign, with its recording."""
+    parts = ["star-twin", "sweep", str(sweep_path), "--sample", str(row["index"]),
+             "--scenario", str(row["scenario"]), "--out",
+             str(out / "refly" / f"{int(row['index']):05d}-{row['scenario']}")]
+    return " ".join(shlex.quote(p) for p in parts)
+
+
+def summarise(sweep, rows: list[dict], out: Path) -> dict:
+    """The report's model: every figure the Markdown and HTML show."""
+    ok = lambda r: r.get("passed") in ("1", True)  # noqa: E731
+    by_scen: dict[str, list[dict]] = {}
+    for r in rows:
+        by_scen.setdefault(str(r["scenario"]), []).append(r)
+    scen = {s: _prob([ok(r) for r in rs]) for s, rs in sorted(by_scen.items())}
+    env = {}
+    for k in (c for c in (rows[0] if rows else {}) if c.startswith("pass:")):
+        name = k[len("pass:"):]
+        rs = by_scen.get(name.split("/", 1)[0], [])
+        env[name] = _prob([r.get(k) in ("1", True) for r in rs])
+    by_sample: dict[int, bool] = {}
+    for r in rows:
+        by_sample[int(r["index"])] = by_sample.get(int(r["index"]), True) and ok(r)
+    errors = [r for r in rows if r.get("status") == "error"]
+    worst = sorted(rows, key=lambda r: (r.get("status") == "ok", as_float(r.get("margin"))
+                                        if math.isfinite(as_float(r.get("margin"))) else -1e9))[:5]
+    n_exp = sweep.n_samples * len(sweep.scenarios) * len(sweep.gains)
+    all_env_ok = all(e["p"] is not None and e["p"] >= sweep.min_pass_probability for e in env.values())
+    return {
+        "sweep": sweep.name, "sweep_file": str(sweep.path), "samples": sweep.n_samples,
+        "runs": len(rows), "runs_expected": n_exp, "errors": len(errors),
+        "min_pass_probability": sweep.min_pass_probability,
+        "overall": _prob(list(by_sample.values())), "scenarios": scen, "envelopes": env,
+        "passed": bool(env) and all_env_ok and len(rows) == n_exp,
+        "worst": [{"index": int(r["index"]), "scenario": r["scenario"], "status": r.get("status"),
+                   "margin": as_float(r.get("margin")), "error": r.get("error") or "",
+                   "failed": [k[5:] for k in r if k.startswith("pass:") and r[k] in ("0", False)],
+                   "params": {c: as_float(r.get(c)) for c in sweep.columns},
+                   "command": refly_command(sweep.path, r, out)} for r in worst],
+        "sensitivity": sensitivity(rows, sweep.columns),
+    }
+
+
+def _fmt(v, nd: int = 3) -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "-"
+    return f"{v:.{nd}g}" if isinstance(v, float) else str(v)
+
+
+def _pct(pr: dict) -> str:
+    if pr["p"] is None:
+        return "- (no runs)"
+    return f"{pr['p']:.0%} ({pr['passed']}/{pr['n']}; 95 % CI {pr['ci95'][0]:.0%}-{pr['ci95'][1]:.0%})"
+
+
+def histograms(sweep, rows: list[dict], path: Path) -> Path | None:
+    """One histogram per envelope metric (runs that flew), with its bounds; a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from star_twin.campaign.execute import _scenario
+
+    panels = []
+    for sp in sweep.scenarios:
+        sc = _scenario(sp)
+        for key, b in sc.acceptance.items():
+            vals = np.array([as_float(r.get(f"m:{key}")) for r in rows if r["scenario"] == sc.name])
+            panels.append((f"{sc.name}: {key}", vals[np.isfinite(vals)], b))
+    panels = panels[:16]
+    if not panels:
+        return None
+    n = len(panels)
+    cols = min(4, n)
+    nrows = math.ceil(n / cols)
+    fig, axes = plt.subplots(nrows, cols, figsize=(4.0 * cols, 3.0 * nrows), squeeze=False)
+    for ax, (title, vals, b) in zip(axes.flat, panels):
+        if len(vals):
+            ax.hist(vals, bins=min(20, max(5, len(vals) // 3)), color="#4a78b5")
+        for lim, lab in ((b.get("min"), "min"), (b.get("max"), "max")):
+            if lim is not None:
+                ax.axvline(lim, color="#c0392b", ls="--", label=lab)
+        ax.set_title(f"{title} ({len(vals)} runs)", fontsize=9)
+        ax.tick_params(labelsize=8)
+    for ax in list(axes.flat)[n:]:
+        ax.axis("off")
+    fig.suptitle(f"{sweep.name}: envelope metrics (dashed: bounds)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def to_markdown(s: dict, hist: Path | None) -> str:
+    L = [f"# Campaign {s['sweep']}: {'PASS' if s['passed'] else 'FAIL'}", "",
+         f"Sweep file `{s['sweep_file']}`: {s['samples']} samples, {s['runs']} of "
+         f"{s['runs_expected']} runs in the table, {s['errors']} errors. Pass rule: every "
+         f"envelope's pass probability >= {s['min_pass_probability']:.0%}.", "",
+         f"All scenarios of a sample pass: {_pct(s['overall'])}", "",
+         "## Pass probability per scenario", "", "| scenario | pass probability |", "|---|---|"]
+    L += [f"| {k} | {_pct(v)} |" for k, v in s["scenarios"].items()]
+    L += ["", "## Pass probability per envelope", "", "| envelope | pass probability | verdict |",
+          "|---|---|---|"]
+    L += [f"| {k} | {_pct(v)} | {'ok' if v['p'] is not None and v['p'] >= s['min_pass_probability'] else 'BELOW'} |"
+          for k, v in s["envelopes"].items()]
+    L += ["", "## What drives the failures", "",
+          "Spearman rank correlation of each uncertain parameter with failure (1 = failed) and "
+          "with the margin to the nearest bound.", "",
+          "| parameter | rho (failure) | p | rho (margin) | p |", "|---|---|---|---|---|"]
+    L += [f"| `{e['parameter']}` | {_fmt(e['rho_failure'], 2)} | {_fmt(e['p_failure'], 2)} | "
+          f"{_fmt(e['rho_margin'], 2)} | {_fmt(e['p_margin'], 2)} |" for e in s["sensitivity"]]
+    L += ["", "## Worst runs", ""]
+    for w in s["worst"]:
+        why = w["error"] or (", ".join(w["failed"]) if w["failed"] else "passed")
+        ps = ", ".join(f"{k}={_fmt(v)}" for k, v in w["params"].items())
+        L += [f"- sample {w['index']} on {w['scenario']}: margin {_fmt(w['margin'])}; {why}; {ps}",
+              f"  - re-fly: `{w['command']}`"]
+    if hist is not None:
+        L += ["", "## Histograms", "", f"![envelope metrics]({hist.name})"]
+    return "\n".join(L) + "\n"
+
+
+def to_html(s: dict, hist: Path | None) -> str:
+    e = html.escape
+    row = lambda *cells: "<tr>" + "".join(f"<td>{e(str(c))}</td>" for c in cells) + "</tr>"  # noqa: E731
+    H = ["<!doctype html><html><head><meta charset='utf-8'>",
+         f"<title>Campaign {e(s['sweep'])}</title><style>body{{font-family:sans-serif;max-width:70em;"
+         "margin:1em auto}td,th{border:1px solid #ccc;padding:2px 6px}table{border-collapse:collapse}"
+         ".BELOW,.FAIL{color:#c0392b;font-weight:bold}.ok,.PASS{color:#1e8449}</style></head><body>",
+         f"<h1>Campaign {e(s['sweep'])}: <span class='{'PASS' if s['passed'] else 'FAIL'}'>"
+         f"{'PASS' if s['passed'] else 'FAIL'}</span></h1>",
+         f"<p>Sweep file <code>{e(s['sweep_file'])}</code>: {s['samples']} samples, {s['runs']} of "
+         f"{s['runs_expected']} runs, {s['errors']} errors. Pass rule: every envelope's pass "
+         f"probability &ge; {s['min_pass_probability']:.0%}.</p>",
+         f"<p>All scenarios of a sample pass: {e(_pct(s['overall']))}</p>",
+         "<h2>Pass probability per scenario</h2><table><tr><th>scenario</th><th>pass probability</th></tr>"]
+    H += [row(k, _pct(v)) for k, v in s["scenarios"].items()]
+    H += ["</table><h2>Pass probability per envelope</h2><table><tr><th>envelope</th>"
+          "<th>pass probability</th><th>verdict</th></tr>"]
+    for k, v in s["envelopes"].items():
+        verdict = "ok" if v["p"] is not None and v["p"] >= s["min_pass_probability"] else "BELOW"
+        H.append(f"<tr><td>{e(k)}</td><td>{e(_pct(v))}</td><td class='{verdict}'>{verdict}</td></tr>")
+    H += ["</table><h2>What drives the failures</h2><p>Spearman rank correlation with failure and "
+          "with the margin to the nearest bound.</p><table><tr><th>parameter</th><th>rho (failure)</th>"
+          "<th>p</th><th>rho (margin)</th><th>p</th></tr>"]
+    H += [row(x["parameter"], _fmt(x["rho_failure"], 2), _fmt(x["p_failure"], 2),
+              _fmt(x["rho_margin"], 2), _fmt(x["p_margin"], 2)) for x in s["sensitivity"]]
+    H += ["</table><h2>Worst runs</h2><ul>"]
+    for w in s["worst"]:
+        why = w["error"] or (", ".join(w["failed"]) if w["failed"] else "passed")
+        H.append(f"<li>sample {w['index']} on {e(str(w['scenario']))}: margin {e(_fmt(w['margin']))}; "
+                 f"{e(why)}<br>re-fly: <code>{e(w['command'])}</code></li>")
+    H.append("</ul>")
+    if hist is not None:
+        H.append(f"<h2>Histograms</h2><img src='{e(hist.name)}' alt='envelope metrics'>")
+    return "\n".join(H + ["</body></html>"]) + "\n"
+
+
+def _finite(o):
+    """JSON-able copy: non-finite floats become None."""
+    if isinstance(o, dict):
+        return {k: _finite(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_finite(v) for v in o]
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    return o
+
+
+def write_report(sweep, rows: list[dict], out: Path) -> dict:
+    """Write report.md, report.html, summary.json and histograms.png; return the model."""
+    s = summarise(sweep, rows, out)
+    hist = histograms(sweep, rows, out / "histograms.png")
+    (out / "report.md").write_text(to_markdown(s, hist), encoding="utf-8")
+    (out / "report.html").write_text(to_html(s, hist), encoding="utf-8")
+    (out / "summary.json").write_text(json.dumps(_finite(s), indent=2, allow_nan=False),
+                                      encoding="utf-8")
+    return s
+
+
+__all__ = ["wilson", "sensitivity", "summarise", "write_report", "refly_command", "histograms"]

@@ -1,0 +1,259 @@
+"""Sweep files and their samples.
+
+A sweep file names the scenarios, the gain file(s), distributions over
+:class:`star_twin.twin.params.PlantParams` fields, the number of samples and a
+campaign seed. Sample ``i`` draws its values from ``numpy.random.default_rng([seed, i])``
+alone, so any sample can be re-flown by its index, on any machine, in any order.
+
+Example (``sweeps/pre_pool.toml``)::
+
+    [sweep]
+    name = "pre_pool"
+    scenarios = ["x_step", "y_step"]
+    gains = ["config/gains.toml"]       # relative to the repository or the sweep file
+    samples = 50
+    seed = 2026
+    min_pass_probability = 0.8
+    vary_seed = true                    # each sample flies its own noise seed
+
+    [[vary]]
+    field = "drag_diag"                 # a PlantParams field
+    dist = "uniform"                    # uniform | normal | choice | grid
+    low = 0.7
+    high = 1.3
+    mode = "scale"                      # scale: times the scenario's value; set: the value
+
+``grid`` values are crossed: the campaign flies ``samples`` random draws at every
+combination of the grid values (sample ``i`` is at combination ``i % n_grid``).
+"""
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from star_twin.config import REPO_ROOT
+from star_twin.errors import ConfigError
+from star_twin.schema import Field, parse_table, read_toml
+from star_twin.twin.params import SCHEMA as PARAM_SCHEMA
+from star_twin.twin.params import PlantParams, apply_overrides
+
+SWEEPS_DIR = REPO_ROOT / "sweeps"
+DISTRIBUTIONS = ("uniform", "normal", "choice", "grid")
+_SWEEP = {
+    "name": Field("str"),
+    "description": Field("str", ""),
+    "scenarios": Field("strs"),
+    "gains": Field("strs", ["config/gains.toml"]),
+    "config": Field("str", ""),
+    "samples": Field("int", lo=1, hi=100_000),
+    "seed": Field("int", 0, lo=0, hi=2**31 - 1),
+    "min_pass_probability": Field("float", 0.9, lo=0.0, hi=1.0),
+    "vary_seed": Field("bool", True),
+    "duration_s": Field("float", 0.0, lo=0.0, hi=3600.0),
+}
+_VARY = {
+    "field": Field("str", choices=tuple(sorted(PARAM_SCHEMA))),
+    "dist": Field("str", choices=DISTRIBUTIONS),
+    "mode": Field("str", "set", choices=("set", "scale")),
+    "index": Field("int", -1, lo=-1, hi=35),
+    "low": Field("float", None), "high": Field("float", None),
+    "mean": Field("float", None), "std": Field("float", None, lo=0.0),
+    "min": Field("float", None), "max": Field("float", None),
+    "values": Field("floats", None),
+}
+_NUMERIC = {k for k, f in PARAM_SCHEMA.items() if f.kind in ("float", "int", "floats")}
+
+
+@dataclass(frozen=True)
+class Vary:
+    """One uncertain parameter: a PlantParams field (or one element of it) and its law."""
+
+    field: str
+    dist: str
+    mode: str = "set"
+    index: int = -1                 # element of a list field; -1: every element
+    low: float | None = None
+    high: float | None = None
+    mean: float | None = None
+    std: float | None = None
+    min: float | None = None
+    max: float | None = None
+    values: tuple | None = None
+
+    @property
+    def column(self) -> str:
+        """The results-table column: ``p.<field>`` or ``p.<field>[k]``, with ``*`` for scale."""
+        el = f"[{self.index}]" if self.index >= 0 else ""
+        return f"p.{self.field}{el}{'*' if self.mode == 'scale' else ''}"
+
+    def draw(self, rng: np.random.Generator) -> float:
+        """One random value (not for grid laws)."""
+        if self.dist == "uniform":
+            return float(rng.uniform(self.low, self.high))
+        if self.dist == "normal":
+            v = float(rng.normal(self.mean, self.std))
+            return float(np.clip(v, -np.inf if self.min is None else self.min,
+                                 np.inf if self.max is None else self.max))
+        if self.dist == "choice":
+            return float(self.values[int(rng.integers(len(self.values)))])
+        raise ValueError(f"{self.dist} is not a random law")
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """A parsed sweep file (paths resolved)."""
+
+    path: Path
+    name: str
+    description: str
+    scenarios: tuple[str, ...]
+    gains: tuple[Path, ...]
+    config: Path | None
+    samples: int
+    seed: int
+    min_pass_probability: float
+    vary_seed: bool
+    duration_s: float | None
+    vary: tuple[Vary, ...]
+
+    @property
+    def grid(self) -> list[tuple[float, ...]]:
+        """The combinations of the grid laws' values (one empty tuple without any)."""
+        return list(itertools.product(*[v.values for v in self.vary if v.dist == "grid"]))
+
+    @property
+    def n_samples(self) -> int:
+        return self.samples * len(self.grid)
+
+    @property
+    def columns(self) -> list[str]:
+        return [v.column for v in self.vary]
+
+
+@dataclass(frozen=True)
+class Sample:
+    """Sample ``index``: the drawn value of each :class:`Vary` (in order) and its seed."""
+
+    index: int
+    values: tuple[float, ...]
+    seed: int | None             # the scenario's noise seed; None: the scenario's own
+
+
+def _resolve(p: str, sweep_file: Path, what: str, where: str) -> Path:
+    for base in (sweep_file.parent, REPO_ROOT):
+        q = (base / p).resolve()
+        if q.is_file():
+            return q
+    raise ConfigError(f"{where}: {what} {p!r} not found (relative to {sweep_file.parent} or {REPO_ROOT})")
+
+
+def _check_vary(v: dict, where: str) -> None:
+    d = v["dist"]
+    need = {"uniform": ("low", "high"), "normal": ("mean", "std"), "choice": ("values",),
+            "grid": ("values",)}[d]
+    for k in need:
+        if v[k] is None:
+            raise ConfigError(f"{where}.{k}: required for dist = {d!r}")
+    if d == "uniform" and not v["low"] <= v["high"]:
+        raise ConfigError(f"{where}: low {v['low']:g} is above high {v['high']:g}")
+    if d in ("choice", "grid") and not v["values"]:
+        raise ConfigError(f"{where}.values: give at least one value")
+    if v["field"] not in _NUMERIC:
+        raise ConfigError(f"{where}.field: {v['field']!r} is not a number; allowed: "
+                          + ", ".join(sorted(_NUMERIC)))
+    f = PARAM_SCHEMA[v["field"]]
+    if v["index"] >= 0 and (f.kind != "floats" or v["index"] >= (f.length or 0)):
+        raise ConfigError(f"{where}.index: {v['field']} has no element {v['index']}")
+
+
+def load_sweep(path: str | Path) -> Sweep:
+    """Read and validate a sweep file (a name in ``sweeps/`` or a path); one-line ConfigError."""
+    p = Path(path)
+    if p.suffix == "" and not p.exists():
+        p = SWEEPS_DIR / f"{p.name}.toml"
+    raw = read_toml(p)
+    w = str(p)
+    extra = set(raw) - {"sweep", "vary"}
+    if extra:
+        raise ConfigError(f"{w}: unknown section [{sorted(extra)[0]}]; allowed: [sweep], [[vary]]")
+    if "sweep" not in raw:
+        raise ConfigError(f"{w}: missing section [sweep]")
+    s = parse_table(_SWEEP, raw["sweep"], f"{w}: sweep")
+    if not s["scenarios"]:
+        raise ConfigError(f"{w}: sweep.scenarios: name at least one scenario")
+    if not s["gains"]:
+        raise ConfigError(f"{w}: sweep.gains: name at least one gain file")
+    from star_twin.scenario import resolve
+
+    scen = []
+    for name in s["scenarios"]:
+        try:
+            scen.append(str(resolve(name)))
+        except ConfigError as e:
+            raise ConfigError(f"{w}: sweep.scenarios: {e}") from None
+    vraw = raw.get("vary", [])
+    if not isinstance(vraw, list):
+        raise ConfigError(f"{w}: vary: expected [[vary]] tables")
+    vary = []
+    for i, item in enumerate(vraw):
+        where = f"{w}: vary[{i}]"
+        v = parse_table(_VARY, item, where)
+        _check_vary(v, where)
+        vary.append(Vary(**{**v, "values": None if v["values"] is None else tuple(v["values"])}))
+    cols = [v.column for v in vary]
+    if len(set(cols)) != len(cols):
+        raise ConfigError(f"{w}: vary: the same parameter twice ({sorted(c for c in cols if cols.count(c) > 1)[0]})")
+    sweep = Sweep(path=p.resolve(), name=s["name"], description=s["description"],
+                  scenarios=tuple(scen),
+                  gains=tuple(_resolve(g, p, "gain file", f"{w}: sweep.gains") for g in s["gains"]),
+                  config=_resolve(s["config"], p, "config", f"{w}: sweep.config") if s["config"] else None,
+                  samples=s["samples"], seed=s["seed"], min_pass_probability=s["min_pass_probability"],
+                  vary_seed=s["vary_seed"], duration_s=s["duration_s"] or None,
+                  vary=tuple(vary))
+    if sweep.n_samples > 100_000:
+        raise ConfigError(f"{w}: {sweep.n_samples} samples (grid x samples); allowed: at most 100000")
+    # every sample's parameters must be valid: check the extremes of each law on the defaults
+    for i in range(min(sweep.n_samples, 8)):
+        apply_sample(PlantParams(), sweep, draw_sample(sweep, i), where=f"{w}: sample {i}")
+    return sweep
+
+
+def draw_sample(sweep: Sweep, index: int) -> Sample:
+    """Sample ``index`` (0-based) of the campaign: the same values wherever it is drawn."""
+    if not 0 <= index < sweep.n_samples:
+        raise ConfigError(f"sample {index}: allowed: 0..{sweep.n_samples - 1}")
+    rng = np.random.default_rng([sweep.seed, index])
+    seed = int(rng.integers(0, 2**31 - 1)) if sweep.vary_seed else None
+    grid = iter(sweep.grid[index % len(sweep.grid)])
+    values = tuple(float(next(grid)) if v.dist == "grid" else v.draw(rng) for v in sweep.vary)
+    return Sample(index, values, seed)
+
+
+def overrides(base: PlantParams, sweep: Sweep, sample: Sample) -> dict:
+    """The PlantParams fields a sample changes: {field: value} (lists as lists)."""
+    out: dict = {}
+    for v, x in zip(sweep.vary, sample.values):
+        cur = out.get(v.field, getattr(base, v.field))
+        if isinstance(cur, (tuple, list)):
+            cur = list(cur)
+            idx = range(len(cur)) if v.index < 0 else [v.index]
+            for k in idx:
+                cur[k] = cur[k] * x if v.mode == "scale" else x
+        else:
+            cur = cur * x if v.mode == "scale" else x
+            if PARAM_SCHEMA[v.field].kind == "int":
+                cur = int(round(cur))
+        out[v.field] = cur
+    return out
+
+
+def apply_sample(base: PlantParams, sweep: Sweep, sample: Sample, where: str = "sample") -> PlantParams:
+    """``base`` with the sample's values, range-checked as any override file (ConfigError)."""
+    return apply_overrides(base, overrides(base, sweep, sample), where)
+
+
+__all__ = ["Sweep", "Vary", "Sample", "load_sweep", "draw_sample", "overrides", "apply_sample",
+           "SWEEPS_DIR", "DISTRIBUTIONS"]

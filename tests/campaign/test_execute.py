@@ -1,0 +1,160 @@
+"""Campaigns on Dask: a real local cluster, a real scheduler and worker on loopback, a kill."""
+from __future__ import annotations
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from star_twin.campaign.execute import run_campaign
+from star_twin.campaign.spec import load_sweep
+
+TINY = """
+[sweep]
+name = "tiny"
+scenarios = ["y_step"]
+samples = {n}
+seed = 7
+duration_s = 2.0
+min_pass_probability = 0.5
+[[vary]]
+field = "drag_diag"
+dist = "uniform"
+low = 0.7
+high = 1.3
+mode = "scale"
+[[vary]]
+field = "thrust_gain"
+dist = "choice"
+values = [0.8, 1.0, 1.2]
+"""
+WALL = ("elapsed_s", "m:real_time_factor")        # wall-clock columns: differ run to run
+
+
+def _sweep(tmp_path, n=4):
+    p = tmp_path / "tiny.toml"
+    p.write_text(TINY.format(n=n))
+    return p
+
+
+def _rows(path):
+    with open(path, newline="") as fh:
+        return sorted(({k: v for k, v in r.items() if k not in WALL} for r in csv.DictReader(fh)),
+                      key=lambda r: int(r["index"]))
+
+
+def _cli(args, **kw):
+    return subprocess.run([sys.executable, "-m", "star_twin.cli", *args], capture_output=True,
+                          text=True, **kw)
+
+
+@pytest.fixture
+def loopback_cluster(tmp_path):
+    """A real `dask scheduler` and `dask worker` on 127.0.0.1, started as a user would."""
+    dask = Path(sys.executable).with_name("dask")
+    sfile = tmp_path / "scheduler.json"
+    procs = [subprocess.Popen([str(dask), "scheduler", "--host", "127.0.0.1", "--port", "0",
+                               "--no-dashboard", "--scheduler-file", str(sfile)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        for _ in range(300):
+            if sfile.exists() and sfile.stat().st_size > 0:
+                break
+            time.sleep(0.1)
+        import json
+
+        address = json.loads(sfile.read_text())["address"]
+        assert address.startswith("tcp://127.0.0.1:")
+        procs.append(subprocess.Popen([str(dask), "worker", address, "--nworkers", "1", "--nthreads", "1",
+                                       "--no-dashboard", "--host", "127.0.0.1"],
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        yield address
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+
+
+def test_same_seeds_same_numbers_on_a_local_cluster_and_on_a_loopback_scheduler(tmp_path, loopback_cluster):
+    sweep_file = _sweep(tmp_path)
+    local = run_campaign(load_sweep(sweep_file), tmp_path / "local", workers=2)
+    assert local.ran == 4 and "local cluster of 2" in local.where
+    p = _cli(["sweep", str(sweep_file), "--scheduler", loopback_cluster, "--out", str(tmp_path / "remote")],
+             timeout=300)
+    assert p.returncode in (0, 1), p.stderr[-3000:]
+    assert f"on scheduler {loopback_cluster}" in p.stdout
+    a, b = _rows(tmp_path / "local" / "results.csv"), _rows(tmp_path / "remote" / "results.csv")
+    assert len(a) == 4 and all(r["status"] == "ok" for r in a)
+    assert a == b                                        # every metric, bit for bit
+    assert len({r["m:y.max_abs_error"] for r in a}) == 4     # and the samples did differ
+    for name in ("report.md", "report.html", "summary.json", "histograms.png"):
+        assert (tmp_path / "remote" / name).stat().st_size > 100
+
+
+def test_a_killed_campaign_loses_nothing_finished_and_resume_flies_the_rest(tmp_path):
+    sweep_file = _sweep(tmp_path, n=8)
+    out = tmp_path / "c"
+    proc = subprocess.Popen([sys.executable, "-m", "star_twin.cli", "sweep", str(sweep_file), "--out",
+                             str(out), "--workers", "1"], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    table = out / "results.csv"
+    try:
+        deadline = time.monotonic() + 240
+        while time.monotonic() < deadline:
+            if table.exists() and len(table.read_text().splitlines()) >= 3:      # header + 2 rows
+                break
+            assert proc.poll() is None, "the campaign ended before it could be killed"
+            time.sleep(0.2)
+        os.killpg(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait(timeout=30)
+    kept = _rows(table)
+    assert 2 <= len(kept) < 8
+    p = _cli(["sweep", str(sweep_file), "--out", str(out)], timeout=300)
+    assert p.returncode == 2 and "--resume" in p.stderr and len(p.stderr.strip().splitlines()) == 1
+    p = _cli(["sweep", str(sweep_file), "--out", str(out), "--resume", "--workers", "2"], timeout=300)
+    assert p.returncode in (0, 1), p.stderr[-3000:]
+    assert f"{8 - len(kept)} runs to fly ({len(kept)} already in" in p.stderr
+    rows = _rows(table)
+    assert [int(r["index"]) for r in rows] == list(range(8))
+    assert [r for r in rows if int(r["index"]) in {int(k["index"]) for k in kept}] == kept
+    # what resumed is what a clean campaign gives
+    clean = run_campaign(load_sweep(sweep_file), tmp_path / "clean", workers=2)
+    assert _rows(tmp_path / "clean" / "results.csv") == rows and clean.ran == 8
+
+
+def test_refly_reproduces_a_row_with_a_recording(tmp_path):
+    sweep_file = _sweep(tmp_path, n=3)
+    run_campaign(load_sweep(sweep_file), tmp_path / "c", workers=1)
+    row = _rows(tmp_path / "c" / "results.csv")[2]
+    out = tmp_path / "again"
+    p = _cli(["sweep", str(sweep_file), "--sample", "2", "--scenario", "y_step", "--out", str(out)],
+             timeout=300)
+    assert p.returncode == 0, p.stderr
+    import json
+
+    m = json.loads((out / "metrics.json").read_text())
+    assert repr(m["dof"]["y"]["max_abs_error"]) == row["m:y.max_abs_error"]
+    assert (out / "run.rrd").exists() and (out / "response.png").exists()
+
+
+def test_sweep_exit_codes_follow_min_pass_probability(tmp_path):
+    sweep_file = _sweep(tmp_path, n=2)
+    strict = tmp_path / "strict.toml"
+    strict.write_text(sweep_file.read_text().replace("duration_s = 2.0", "duration_s = 0.5"))
+    p = _cli(["sweep", str(strict), "--out", str(tmp_path / "s"), "--workers", "1"], timeout=300)
+    # a 0.5 s run ends before the y step settles: that envelope fails in every sample
+    assert p.returncode == 1 and "BELOW y_step/y.settling_time_s" in p.stdout, p.stdout + p.stderr
+    lax = tmp_path / "lax.toml"
+    lax.write_text(strict.read_text().replace("min_pass_probability = 0.5", "min_pass_probability = 0.0"))
+    p = _cli(["sweep", str(lax), "--out", str(tmp_path / "l"), "--workers", "1"], timeout=300)
+    assert p.returncode == 0 and p.stdout.startswith("PASS"), p.stdout + p.stderr

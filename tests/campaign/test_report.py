@@ -1,0 +1,36 @@
+"""Campaign statistics: the Wilson interval and the sensitivity ranking."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from star_twin.campaign.report import sensitivity, wilson
+
+
+def test_wilson_against_the_closed_form_and_known_values():
+    assert wilson(0, 4) == pytest.approx((0.0, 0.48990), abs=1e-4)
+    assert wilson(4, 4) == pytest.approx((0.51010, 1.0), abs=1e-4)
+    lo, hi = wilson(45, 50)
+    assert lo == pytest.approx(0.7864, abs=1e-3) and hi == pytest.approx(0.9565, abs=1e-3)
+    assert wilson(0, 0) == (0.0, 1.0)
+    # always contains the point estimate and lies in [0, 1]
+    for k, n in [(1, 3), (7, 9), (50, 100), (999, 1000)]:
+        lo, hi = wilson(k, n)
+        assert 0 <= lo <= k / n <= hi <= 1
+        assert hi - lo < 2 * 1.96 * math.sqrt(0.25 / n) + 1e-9
+
+
+def test_sensitivity_ranks_the_parameter_that_drives_failures_first():
+    rng = np.random.default_rng(0)
+    rows = []
+    for i in range(60):
+        drag, noise = rng.uniform(0.7, 1.3), rng.uniform(0.5, 1.5)
+        margin = 0.3 - (drag - 0.7) + 0.02 * rng.normal()            # high drag fails
+        rows.append({"status": "ok", "passed": "1" if margin > 0 else "0", "margin": repr(margin),
+                     "p.drag": repr(drag), "p.noise": repr(noise)})
+    ranked = sensitivity(rows, ["p.noise", "p.drag"])
+    assert ranked[0]["parameter"] == "p.drag"
+    assert ranked[0]["rho_failure"] > 0.6 and ranked[0]["rho_margin"] < -0.9
+    assert abs(ranked[1]["rho_failure"]) < 0.4

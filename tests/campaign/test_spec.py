@@ -1,0 +1,110 @@
+"""Sweep files: validation (one-line errors) and samples reproducible by index."""
+from __future__ import annotations
+
+import pytest
+
+from star_twin.campaign.spec import apply_sample, draw_sample, load_sweep, overrides
+from star_twin.errors import ConfigError
+from star_twin.twin.params import PlantParams
+
+BASE = """
+[sweep]
+name = "t"
+scenarios = ["y_step"]
+samples = 6
+seed = 11
+[[vary]]
+field = "drag_diag"
+dist = "uniform"
+low = 0.7
+high = 1.3
+mode = "scale"
+[[vary]]
+field = "thrust_gain"
+dist = "normal"
+mean = 1.0
+std = 0.1
+min = 0.8
+max = 1.2
+[[vary]]
+field = "drag_diag"
+index = 5
+dist = "choice"
+values = [500.0, 900.0]
+"""
+
+
+def _write(tmp_path, text, name="s.toml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def test_samples_are_reproducible_by_index_in_any_order(tmp_path):
+    sw = load_sweep(_write(tmp_path, BASE))
+    forward = [draw_sample(sw, i) for i in range(sw.n_samples)]
+    backward = [draw_sample(sw, i) for i in reversed(range(sw.n_samples))][::-1]
+    assert forward == backward
+    assert len({s.values for s in forward}) == sw.n_samples          # draws differ
+    assert len({s.seed for s in forward}) == sw.n_samples            # and so do noise seeds
+    other = load_sweep(_write(tmp_path, BASE.replace("seed = 11", "seed = 12"), "o.toml"))
+    assert draw_sample(other, 0) != forward[0]
+    for s in forward:
+        d, g, c = s.values
+        assert 0.7 <= d <= 1.3 and 0.8 <= g <= 1.2 and c in (500.0, 900.0)
+
+
+def test_overrides_scale_set_and_index(tmp_path):
+    sw = load_sweep(_write(tmp_path, BASE))
+    s = draw_sample(sw, 3)
+    base = PlantParams()
+    ov = overrides(base, sw, s)
+    want = [v * s.values[0] for v in base.drag_diag]
+    want[5] = s.values[2]                                            # set after the scale
+    assert ov["drag_diag"] == pytest.approx(want)
+    assert ov["thrust_gain"] == s.values[1]
+    p = apply_sample(base, sw, s)
+    assert p.drag_diag == pytest.approx(tuple(want)) and p.thrust_gain == s.values[1]
+
+
+def test_grid_is_crossed_with_the_random_draws(tmp_path):
+    text = BASE.replace("samples = 6", "samples = 2") + """
+[[vary]]
+field = "command_latency_s"
+dist = "grid"
+values = [0.03, 0.05, 0.08]
+"""
+    sw = load_sweep(_write(tmp_path, text))
+    assert sw.n_samples == 6
+    assert sorted(draw_sample(sw, i).values[3] for i in range(6)) == [0.03, 0.03, 0.05, 0.05, 0.08, 0.08]
+
+
+@pytest.mark.parametrize("change, words", [
+    (("[sweep]", "[sweeps]"), "unknown section [sweeps]"),
+    (('scenarios = ["y_step"]', 'scenarios = ["nope"]'), "scenario not found"),
+    (('scenarios = ["y_step"]', "scenarios = []"), "at least one scenario"),
+    (("samples = 6", "samples = 0"), "sweep.samples"),
+    (('field = "thrust_gain"', 'field = "thrust_gains"'), "vary[1].field"),
+    (('field = "thrust_gain"', 'field = "thruster_mode"'), "is not a number"),
+    (('dist = "uniform"', 'dist = "beta"'), "vary[0].dist"),
+    (("low = 0.7", "low = 1.7"), "low 1.7 is above high 1.3"),
+    (("std = 0.1\n", ""), "vary[1].std: required"),
+    (("index = 5", "index = 6"), "has no element 6"),
+    (("low = 0.7", "low = -5.0"), "drag_diag"),          # a drawn value outside the field's range
+    (("mean = 1.0", 'mean = "x"'), "vary[1].mean"),
+])
+def test_bad_sweep_files_are_one_line_errors(tmp_path, change, words):
+    old, new = change
+    assert old in BASE
+    p = _write(tmp_path, BASE.replace(old, new, 1))
+    with pytest.raises(ConfigError) as err:
+        load_sweep(p)
+    msg = str(err.value)
+    assert "\n" not in msg and str(p) in msg and words in msg, msg
+
+
+def test_shipped_pre_pool_sweep_loads():
+    sw = load_sweep("pre_pool")
+    assert sw.n_samples == 50 and sw.gains and len(sw.vary) >= 5
+    names = {v.field for v in sw.vary}
+    assert {"drag_diag", "thrust_gain", "command_latency_s", "video_noise_std"} <= names
