@@ -102,3 +102,21 @@ def test_fresh_interpreter_import_pulls_in_neither(module):
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr
     assert p.stdout.strip() == "", f"{module} pulled in {p.stdout.strip()}"
+
+
+def _imported_modules(path: Path) -> set[str]:
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            out |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            out.add(node.module)
+    return out
+
+
+@pytest.mark.parametrize("sub", ["vision", "control", "twin", "hil"])
+def test_campaigns_sit_on_top(sub):
+    """Nothing below the session level imports the campaign package or Dask."""
+    bad = [(p.name, m) for p in sorted((PKG / sub).rglob("*.py")) for m in _imported_modules(p)
+           if m.startswith("star_twin.campaign") or m.split(".")[0] in ("dask", "distributed")]
+    assert bad == [], bad

@@ -56,8 +56,10 @@ def grid_row(job: dict) -> list[dict]:
     job: estimator (name), pair ((a, b) axis names), a (the row's value of axis a),
     b_values (list of axis-b values), m and rad units by axis.
     """
+    from star_twin.campaign.execute import one_thread
     from star_twin.vision.estimator import ESTIMATORS
 
+    one_thread()
     cfg, twin, cam = _camera()
     est = ESTIMATORS[job["estimator"]](cfg)
     ia, ib = DOFS.index(job["pair"][0]), DOFS.index(job["pair"][1])

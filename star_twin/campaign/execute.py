@@ -70,6 +70,14 @@ def _scenario(path: str):
     return load_scenario(path)
 
 
+def one_thread() -> None:
+    """In a worker process: OpenCV on one thread (the worker processes share the cores)."""
+    import cv2
+
+    if cv2.getNumThreads() != 1:
+        cv2.setNumThreads(1)
+
+
 def margin(checks) -> float | None:
     """Smallest normalised distance to a bound over a run's checks (< 0: outside).
 
@@ -108,6 +116,7 @@ def fly_run(job: dict) -> dict:
     from star_twin.twin.params import apply_overrides
     from star_twin.validate import check_acceptance, metric_value
 
+    one_thread()
     t0 = time.monotonic()
     sc = _scenario(job["scenario"])
     row = {"index": job["index"], "scenario": sc.name, "gains": job["gains"],
