@@ -26,6 +26,7 @@ import cv2
 import numpy as np
 
 from star_twin.config import load_config
+from star_twin.frames import angles_from_R_nc
 from star_twin.synth import render_target
 from star_twin.vision.camera import CameraModel
 from star_twin.vision.estimator import LinearEstimator
@@ -35,14 +36,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _doc import DOC, REPO, machine, write_section  # noqa: E402
 
 SECTION = "vision-bench"
-
-
-def angles_from_R_nc(R: np.ndarray) -> np.ndarray:
-    """(alpha, beta, gamma) of R = Ry(gamma) Rx(beta) Rz(alpha), inverse of R_nc_from_angles."""
-    beta = np.arcsin(np.clip(-R[1, 2], -1.0, 1.0))
-    alpha = np.arctan2(R[1, 0], R[1, 1])
-    gamma = np.arctan2(R[0, 2], R[2, 2])
-    return np.array([alpha, beta, gamma])
 
 
 class OpenCVPipeline:

@@ -175,8 +175,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--json", action="store_true", help="one JSON object per image")
     e.add_argument("--repeat", type=positive_int, default=0, metavar="N",
                    help="also time the estimate (median of N repeats)")
-    e.add_argument("--estimator", choices=("linear", "direct"), default="linear",
-                   help="linear: M = T H+ (eq. 2.23); direct: appendix A")
+    e.add_argument("--estimator", choices=("linear", "direct", "tracking"), default="linear",
+                   help="linear: M = T H+ (eq. 2.23); direct: appendix A; tracking: chapter 5 "
+                        "(acquires on the first image, then tracks image to image)")
     e.add_argument("--integer", action="store_true", help="thesis integer-pixel edges")
     e.set_defaults(func=cmd_estimate)
 

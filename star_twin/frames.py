@@ -50,6 +50,14 @@ def R_nc_from_angles(alpha: float, beta: float, gamma: float) -> np.ndarray:
     return rot_y(gamma) @ rot_x(beta) @ rot_z(alpha)
 
 
+def angles_from_R_nc(R: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`R_nc_from_angles`: (alpha, beta, gamma), rad, shape (3,)."""
+    beta = np.arcsin(np.clip(-R[1, 2], -1.0, 1.0))
+    alpha = np.arctan2(R[1, 0], R[1, 1])
+    gamma = np.arctan2(R[0, 2], R[2, 2])
+    return np.array([alpha, beta, gamma])
+
+
 def R_nb_from_angles(roll: float, pitch: float, yaw: float) -> np.ndarray:
     """Displaced body axes in the nominal body frame, Rz(yaw) Ry(pitch) Rx(roll)."""
     return rot_z(yaw) @ rot_y(pitch) @ rot_x(roll)

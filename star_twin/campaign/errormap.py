@@ -68,6 +68,8 @@ def grid_row(job: dict) -> list[dict]:
         x = np.zeros(6)
         x[ia], x[ib] = job["a"], b
         twin.set_body_state(x)
+        if hasattr(est, "reset"):
+            est.reset()                          # no prior: each point from its image alone
         e = est.from_image(cam.render_gray())
         err = np.asarray(e.state_body, float) - x
         ok = bool(e.locked) and bool(np.all(np.isfinite(err)))

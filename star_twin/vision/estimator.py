@@ -187,4 +187,8 @@ class DirectEstimator(LinearEstimator):
         return np.linalg.inv(self.sens.T) @ W, W
 
 
-ESTIMATORS = {"linear": LinearEstimator, "direct": DirectEstimator}
+from star_twin.vision.tracking import TrackingEstimator  # noqa: E402  (chapter 5; needs images)
+
+ESTIMATORS = {"linear": LinearEstimator, "direct": DirectEstimator, "tracking": TrackingEstimator}
+#: The fixed-scan estimators of the thesis (they work from scan strips alone).
+FIXED_SCAN = ("linear", "direct")

@@ -9,19 +9,23 @@ from star_twin.campaign.errormap import CSV_COLUMNS, parse_pairs, run_errormap
 from star_twin.errors import UserError
 
 
-def test_error_map_of_both_fixed_scan_estimators(tmp_path):
-    em = run_errormap(["linear", "direct"], tmp_path, points=3, span_m=0.04, pairs="x:y",
+def test_error_map_of_fixed_scan_and_tracking_estimators(tmp_path):
+    em = run_errormap(["linear", "direct", "tracking"], tmp_path, points=3, span_m=0.04, pairs="x:y",
                       workers=1)
     rows = list(csv.DictReader(open(tmp_path / "errormap.csv")))
-    assert list(rows[0]) == CSV_COLUMNS and len(rows) == 2 * 9
+    assert list(rows[0]) == CSV_COLUMNS and len(rows) == 3 * 9
     centre = {r["estimator"]: r for r in rows if float(r["a"]) == 0 and float(r["b"]) == 0}
-    for name, bound_mm in (("linear", 1.0), ("direct", 5.0)):    # appendix A is the coarser
+    for name, bound_mm in (("linear", 1.0), ("direct", 5.0), ("tracking", 1.0)):
         assert centre[name]["locked"] == "1"
         assert float(centre[name]["pos_err_mm"]) < bound_mm
     # 4 cm of y is beyond the fixed scans' reach: lock lost there
     far = [r for r in rows if r["estimator"] == "linear" and abs(float(r["b"])) == 0.04]
     assert far and all(r["locked"] == "0" and r["pos_err_mm"] == "" for r in far)
-    assert {p.name for p in em.pngs} == {"errormap-linear.png", "errormap-direct.png"}
+    # the tracking estimator holds lock over the whole grid, within 2 mm
+    tr = [r for r in rows if r["estimator"] == "tracking"]
+    assert all(r["locked"] == "1" and float(r["pos_err_mm"]) < 2.0 for r in tr)
+    assert {p.name for p in em.pngs} == {"errormap-linear.png", "errormap-direct.png",
+                                         "errormap-tracking.png"}
     assert all(p.stat().st_size > 5000 for p in em.pngs)
     assert any("linear: locked at" in s for s in em.summary_lines())
 
