@@ -208,12 +208,13 @@ class TrackingEstimator:
         used = np.zeros(self.n, bool)
         m = np.full((self.n, 2), np.nan)
         r = np.full(self.n, np.nan)
-        for _ in range(self.passes):
+        for p in range(self.passes):
             uv, nrm, P_c = self.predict(x)
             off = self.scan(image, uv, nrm)
             found = np.isfinite(off)
             m = uv + np.nan_to_num(off)[:, None] * nrm                       # measured points
             used = found.copy()
+            moved = 0.0
             for it in range(self.iterations):
                 if it:
                     uv, nrm, P_c = self.predict(x)
@@ -223,16 +224,23 @@ class TrackingEstimator:
                     med = np.median(r[found]) if found.any() else 0.0
                     mad = 1.4826 * np.median(np.abs(r[found] - med)) if found.any() else 0.0
                     used = found & (np.abs(r - med) <= max(3.0 * mad, 1.0))
+                    moved = float(np.abs(r[used]).max()) if used.any() else 0.0
                 if used.sum() < 6:
                     break
-                # dr/d(delta) = n . d(u,v)/d(delta), eq. 2.9-2.15 at the current points
+                # dr/d(delta) = n . d(u,v)/d(delta), eq. 2.9-2.15 at the current points;
+                # Gauss-Newton step from the 6 x 6 normal equations
                 A = np.einsum("nk,nkj->nj", nrm[used], point_jacobian_px(P_c[used], self.cam))
-                delta, *_ = np.linalg.lstsq(A, r[used], rcond=None)
+                try:
+                    delta = np.linalg.solve(A.T @ A, A.T @ r[used])
+                except np.linalg.LinAlgError:
+                    break
                 x = compose(x, delta)
                 if not np.all(np.isfinite(x)) or np.abs(x[:3]).max() > 0.5 * self.cfg.range_m:
                     break                                                     # diverged
                 if np.abs(delta[:3]).max() < 1e-6 and np.abs(delta[3:]).max() < 1e-6:
                     break
+            if p + 1 < self.passes and moved < 0.5 * self.reach and found.all():
+                break                           # the scans were well centred: no second pass
         uv, nrm, P_c = self.predict(x)
         r = np.einsum("nk,nk->n", nrm, m - uv)
         edges = TrackEdges(used.copy(), np.where(used[:, None], m, np.nan))
