@@ -64,7 +64,12 @@ def make_flight_computer(cfg: FlightConfig, gains: Gains, estimator: str = "line
 
 
 def scan_overlay(est, edges) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Image points (N, 2), found flags (N,) and scan segments (N, 2, 2) for display."""
+    """Image points (N, 2), found flags (N,) and scan segments (N, 2, 2) for display.
+
+    The tracking estimator's scans move: its measured points, and no fixed segments.
+    """
+    if getattr(est, "needs_image", False):
+        return np.nan_to_num(edges.points_px), edges.found.copy(), None
     sc = est.scans
     pos = np.where(edges.found, edges.position_px, sc.nominal_px)
     pts = np.where(sc.is_u[:, None], np.stack([pos, sc.line_px], 1), np.stack([sc.line_px, pos], 1))

@@ -28,7 +28,7 @@ _SCENARIO = {
     "description": Field("str", ""),
     "duration_s": Field("float", lo=0.1, hi=MAX_DURATION_S),
     "seed": Field("int", 0, lo=0, hi=2**31 - 1),
-    "estimator": Field("str", "linear", choices=("linear", "direct")),
+    "estimator": Field("str", "linear", choices=("linear", "direct", "tracking")),
     "subpixel": Field("bool", True),
     "initial_body_offset": Field("floats", [0.0] * 6, length=6, lo=-0.5, hi=0.5),
 }

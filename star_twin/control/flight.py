@@ -117,8 +117,13 @@ class FlightComputer:
             any fault turns vision control off like a lost target.
         """
         events: list[str] = []
-        e = (self.est.from_strips(frame.strips, frame.strips_valid) if frame.strips is not None
-             else self.est.from_image(frame.image))
+        if getattr(self.est, "needs_image", False):        # tracking: its scans move
+            if frame.image is None:
+                raise ValueError("the tracking estimator needs full images; the camera gave strips")
+            e = self.est.from_image(frame.image)
+        else:
+            e = (self.est.from_strips(frame.strips, frame.strips_valid) if frame.strips is not None
+                 else self.est.from_image(frame.image))
         pqr = rates.pqr - self.bias
         stale = self._last_frame is not None and (
             frame.t <= self._last_frame[0] + 1e-9 or (frame.counter != 0 and frame.counter == self._last_frame[1]))

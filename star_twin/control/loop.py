@@ -45,7 +45,8 @@ class ControlLoop:
         self.thrusters = thrusters
         self.reference = reference
         self._faults: tuple = ()
-        camera.set_scan_table(fc.est.scans.flat_index)
+        if not getattr(fc.est, "needs_image", False):   # fixed scans: the strips are enough
+            camera.set_scan_table(fc.est.scans.flat_index)
 
     def step(self, t: float) -> LoopRecord:
         """Run one control period at time t (s, the caller's clock).

@@ -72,6 +72,8 @@ class LinearEstimator:
     """
 
     name = "linear"
+    #: fixed scans: the flight computer may hand it scan strips alone
+    needs_image = False
 
     def __init__(self, cfg: FlightConfig, subpixel: bool | None = None):
         self.cfg = cfg

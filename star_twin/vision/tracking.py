@@ -121,6 +121,8 @@ class TrackingEstimator:
     """
 
     name = "tracking"
+    #: the flight computer must hand it full images (its scan lines follow the target)
+    needs_image = True
 
     def __init__(self, cfg: FlightConfig, subpixel: bool | None = None, reach_px: int = 12,
                  passes: int = 2, iterations: int = 2):
