@@ -58,7 +58,15 @@ class Progress:
 
 def make_flight_computer(cfg: FlightConfig, gains: Gains, estimator: str = "linear",
                          subpixel: bool | None = None) -> FlightComputer:
-    """The flight code as the vehicle runs it."""
+    """The flight code as the vehicle runs it.
+
+    A gain file whose ``[profile]`` names an estimator (and sub-pixel edges) flies
+    those, whatever the scenario asks: the profile is the flight software.
+    """
+    if gains.estimator:
+        estimator = gains.estimator
+    if gains.subpixel is not None:
+        subpixel = gains.subpixel
     est = ESTIMATORS[estimator](cfg, subpixel=subpixel)
     return FlightComputer(est, gains, Mixer(cfg, gains.weights, gains.source), cfg.period_s)
 

@@ -14,6 +14,13 @@ Modes:
   fault (link lost): vision control is off and the thrusters are reset to zero.
   Control re-engages, with fresh compensator memory, after ``reengage_frames``
   consecutive locked, fresh, fault-free frames.
+
+Laws: the thesis's (eq. 3.3 attitude PD on gyro rates, eq. 3.7/3.8 lead on
+translation), or, when the gain file asks for ``profile.law = "modern"``, the modern
+profile's: translation PID on a Kalman observer's position and velocity, with an
+integral that stops integrating on an axis the mixer saturates and is bounded
+(anti-windup); attitude PD on the observer's angles and bias-tracked rates
+(:mod:`star_twin.control.observer`).
 """
 from __future__ import annotations
 
@@ -24,6 +31,7 @@ import numpy as np
 from star_twin.control.compensators import LeadCompensator, pd_attitude
 from star_twin.control.gains import Gains
 from star_twin.control.mixer import Mixer
+from star_twin.control.observer import AttitudeObserver, TranslationObserver
 from star_twin.ports import N_THRUSTERS, Frame, Rates
 
 @dataclass(frozen=True)
@@ -88,6 +96,15 @@ class FlightComputer:
         self.mode = "calibrating"
         self._locked_run = 0
         self._last_frame: tuple[float, int] | None = None
+        self.modern = gains.modern
+        if self.modern is not None:
+            o = self.modern.observer
+            self.obs_t = TranslationObserver(o["mass_kg"], o["drag"], period_s, o["vision_std_m"],
+                                             o["accel_std"])
+            self.obs_a = AttitudeObserver(period_s, o["vision_std_rad"], o["gyro_std"], o["gyro_bias_walk"])
+            self._integral = np.zeros(3)
+            self._force_prev = np.zeros(3)
+            self._sat_prev = np.zeros(6, bool)
 
     def _off(self, meas, rates, locked, events, edges) -> StepOutput:
         z8 = np.zeros(N_THRUSTERS)
@@ -100,6 +117,8 @@ class FlightComputer:
             events.append(f"{reason}; thrusters reset")
         self.mode = "lost"
         self._locked_run = 0
+        if hasattr(self.est, "reset"):
+            self.est.reset()                 # tracking: search the whole image again
 
     def step(self, frame: Frame, rates: Rates, ref: np.ndarray, faults: tuple = ()) -> StepOutput:
         """One control period.
@@ -154,7 +173,15 @@ class FlightComputer:
                 return self._off(e.state_body, pqr, True, events, e.edges)
             self.mode = "engaged"
             self.lead.reset()
+            if self.modern is not None:
+                self.obs_t.reset()
+                self.obs_a.reset(self.bias)
+                self._integral[:] = 0.0
+                self._force_prev[:] = 0.0
+                self._sat_prev[:] = False
             events.append("vision control engaged")
+        if self.modern is not None:
+            return self._modern_step(e, rates, np.asarray(ref, float), events)
         err = np.asarray(ref, float) - e.state_body
         force = self.lead.step(err[:3])                              # eq. 3.8
         # eq. 3.3: the rate term is the gyro rate alone (no reference-rate kick on steps)
@@ -162,4 +189,28 @@ class FlightComputer:
         wrench = np.concatenate([force, torque])
         thrust, rpm, sat = self.mixer.mix(wrench)
         return StepOutput(e.state_body, pqr, wrench, thrust, rpm, True, self.mode, sat,
+                          tuple(events), e.edges)
+
+    def _modern_step(self, e, rates: Rates, ref: np.ndarray, events: list) -> StepOutput:
+        """The modern profile's laws for one engaged period (module docstring)."""
+        g, law = self.gains, self.modern
+        p_hat, v_hat = self.obs_t.update(e.state_body[:3], self._force_prev)
+        th_hat, w_hat = self.obs_a.update(e.state_body[3:], rates.pqr)
+        self.bias = self.obs_a.bias                                   # gyro bias, tracked
+        e_p = ref[:3] - p_hat
+        # anti-windup: no integration on an axis the mixer limited last period, and a bound
+        grow = ~self._sat_prev[:3]
+        self._integral[grow] += e_p[grow] * self.period
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cap = np.where(law.Ki > 0, law.limit_n / law.Ki, 0.0)
+        self._integral = np.clip(self._integral, -cap, cap)
+        # PID on the observer's state: u = Kp e - Kd v_hat + Ki integral(e)
+        force = g.Kp_t * e_p - g.Kd_t * v_hat + law.Ki * self._integral
+        # eq. 3.3 on the observer's angles and bias-tracked rates
+        torque = pd_attitude(ref[3:] - th_hat, -w_hat, g.Kp_a, g.Kd_a)
+        wrench = np.concatenate([force, torque])
+        thrust, rpm, sat = self.mixer.mix(wrench)
+        self._force_prev = (self.mixer.B @ thrust)[:3]              # what the thrusters will give
+        self._sat_prev = np.asarray(sat, bool)
+        return StepOutput(e.state_body, w_hat, wrench, thrust, rpm, True, self.mode, sat,
                           tuple(events), e.edges)

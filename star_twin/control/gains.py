@@ -17,6 +17,32 @@ _LEAD = {**_PD, "a_prime": Field("float", lo=0.0, hi=0.999)}
 _W = Field("float", lo=0.0, hi=1.0)
 _ENGAGE = {"gyro_bias_s": Field("float", 1.0, lo=0.0, hi=60.0),
            "reengage_frames": Field("int", 3, lo=1, hi=100)}
+# The modern profile (opt-in; a gain file without [profile] flies the thesis laws).
+_PROFILE = {"name": Field("str", "thesis"), "law": Field("str", "thesis", choices=("thesis", "modern")),
+            "estimator": Field("str", "", choices=("", "linear", "direct", "tracking")),
+            "subpixel": Field("bool", False)}
+_INTEGRAL = {"Ki": Field("floats", length=3, lo=0.0, hi=1e6),
+             "limit_n": Field("floats", length=3, lo=0.0, hi=1e5)}
+_OBSERVER = {"mass_kg": Field("floats", length=3, lo=1.0, hi=1e5),
+             "drag": Field("floats", length=3, lo=0.0, hi=1e7),
+             "vision_std_m": Field("float", 1e-3, lo=1e-6, hi=1.0),
+             "accel_std": Field("float", 0.02, lo=1e-6, hi=100.0),
+             "vision_std_rad": Field("float", 2e-3, lo=1e-6, hi=1.0),
+             "gyro_std": Field("float", 2e-3, lo=1e-6, hi=1.0),
+             "gyro_bias_walk": Field("float", 2e-4, lo=0.0, hi=1.0)}
+
+
+@dataclass(frozen=True)
+class ModernLaw:
+    """The modern profile's extras (``[integral]``, ``[observer]``), SI units.
+
+    Ki : (3,) N per m s; limit_n : (3,) anti-windup bound on |Ki integral|, N;
+    observer : dict of the ``[observer]`` table (plant model: mass_kg, drag per axis).
+    """
+
+    Ki: np.ndarray
+    limit_n: np.ndarray
+    observer: dict
 
 
 @dataclass(frozen=True)
@@ -33,6 +59,10 @@ class Gains:
     gyro_bias_s: float
     reengage_frames: int
     text: str
+    profile: str = "thesis"
+    estimator: str = ""               # "" : the scenario's
+    subpixel: bool | None = None      # None : the scenario's
+    modern: ModernLaw | None = None   # None : the thesis laws (eq. 3.3, 3.7)
 
     @property
     def sha256(self) -> str:
@@ -44,10 +74,11 @@ def load_gains(path: str | Path | None = None) -> Gains:
     p = Path(path) if path is not None else DEFAULT_GAINS
     raw = read_toml(p)
     where = str(p)
+    allowed = ("translation", "attitude", "mixer", "engage", "profile", "integral", "observer")
     for key in raw:
-        if key not in ("translation", "attitude", "mixer", "engage"):
-            raise ConfigError(f"{where}: unknown section [{key}]; allowed: translation, attitude, mixer, engage")
-    for sec in ("translation", "attitude", "mixer", "engage"):
+        if key not in allowed:
+            raise ConfigError(f"{where}: unknown section [{key}]; allowed: {', '.join(allowed)}")
+    for sec in allowed:
         if sec in raw and not isinstance(raw[sec], dict):
             raise ConfigError(f"{where}: {sec}: expected a table [{sec}], got {type(raw[sec]).__name__}")
     for sec in ("translation", "attitude", "mixer"):
@@ -75,7 +106,23 @@ def load_gains(path: str | Path | None = None) -> Gains:
     weights = parse_table({k: _W for k in ("x", "y", "z", "roll", "pitch", "yaw")},
                           mixer["weights"], f"{where}: mixer.weights")
     eng = parse_table(_ENGAGE, raw.get("engage", {}), f"{where}: engage")
+    prof = parse_table(_PROFILE, raw.get("profile", {}), f"{where}: profile")
+    modern = None
+    if prof["law"] == "modern":
+        for sec in ("integral", "observer"):
+            if sec not in raw:
+                raise ConfigError(f"{where}: profile.law = \"modern\" needs an [{sec}] section")
+        it = parse_table(_INTEGRAL, raw["integral"], f"{where}: integral")
+        modern = ModernLaw(np.array(it["Ki"]), np.array(it["limit_n"]),
+                           parse_table(_OBSERVER, raw["observer"], f"{where}: observer"))
+    else:
+        for sec in ("integral", "observer"):
+            if sec in raw:
+                raise ConfigError(f"{where}: [{sec}] is used only with profile.law = \"modern\"")
     return Gains(source=where,
+                 profile=prof["name"], estimator=prof["estimator"],
+                 subpixel=prof["subpixel"] if "subpixel" in raw.get("profile", {}) else None,
+                 modern=modern,
                  Kp_t=np.array([t[d]["Kp"] for d in "xyz"]), Kd_t=np.array([t[d]["Kd"] for d in "xyz"]),
                  a_prime=np.array([t[d]["a_prime"] for d in "xyz"]),
                  Kp_a=np.array([a[d]["Kp"] for d in ("roll", "pitch", "yaw")]),

@@ -6,13 +6,13 @@ linear drag per axis, from the gain file (an identified vehicle: ``compare --fit
 never from the twin's truth.
 
 - :class:`TranslationObserver`: per axis, a steady-state Kalman filter on
-  [position, velocity] with the commanded force as input and the vision position as
-  measurement. Plant: m v' = F - d v, discretised exactly over one period.
+  [position, velocity, disturbance force] with the commanded force as input and the
+  vision position as measurement. Plant: m v' = F + f_d - d v, discretised exactly.
 - :class:`AttitudeObserver`: per axis, a steady-state Kalman filter on
   [angle, gyro bias] with the gyro rate as input and the vision angle as measurement:
   the gyro bias is tracked in flight, not only measured once at start.
 
-Both are pure numpy; shapes (3,) per call. Imports: numpy only.
+Shapes (3,) per call. Imports: numpy, and scipy.linalg.expm at construction.
 """
 from __future__ import annotations
 
@@ -41,7 +41,13 @@ def steady_kalman_gain(Phi: np.ndarray, H: np.ndarray, Q: np.ndarray, R: float,
 
 
 class TranslationObserver:
-    """Position and velocity of x, y, z from vision and the commanded force.
+    """Position, velocity and disturbance force of x, y, z from vision and the commanded force.
+
+    Per axis the state is [p, v, f_d]: p' = v, m v' = F + f_d - d v, f_d' = w (a slowly
+    varying disturbance: a balance error, a tether, a 12 lb weight). Modelling f_d keeps
+    the position and velocity estimates unbiased under a constant push that the
+    command does not know about; f_d is reported too. Discretised exactly over one
+    period (matrix exponential).
 
     Parameters
     ----------
@@ -50,38 +56,44 @@ class TranslationObserver:
     drag : array_like, shape (3,)
         Linear drag per axis, N s/m.
     period_s : float
-    meas_std_m : array_like, shape (3,)
+    meas_std_m : float or array_like (3,)
         Vision position noise (1 sigma), m.
-    accel_std : array_like, shape (3,)
+    accel_std : float or array_like (3,)
         Unmodelled acceleration (1 sigma), m/s^2: how far the plant model is trusted.
+    force_walk : float
+        Random walk of the disturbance force, N per sqrt(s).
     """
 
-    def __init__(self, mass_kg, drag, period_s: float, meas_std_m, accel_std):
+    def __init__(self, mass_kg, drag, period_s: float, meas_std_m, accel_std, force_walk: float = 5.0):
+        from scipy.linalg import expm
+
         m = np.asarray(mass_kg, float) * np.ones(3)
         d = np.asarray(drag, float) * np.ones(3)
-        T = float(period_s)
         qs = np.asarray(accel_std, float) * np.ones(3)
         rs = np.asarray(meas_std_m, float) * np.ones(3)
+        T = float(period_s)
+        Hm = np.array([[1.0, 0.0, 0.0]])
         self.Phi, self.Gam, self.K = [], [], []
-        Hm = np.array([[1.0, 0.0]])
         for i in range(3):
-            a = d[i] / m[i]
-            ea = np.exp(-a * T)
-            g = (1 - ea) / a if a > 0 else T
-            # exact discretisation of p' = v, m v' = F - d v over one period
-            Phi = np.array([[1.0, g], [0.0, ea]])
-            Gam = np.array([(T - g) / (a * m[i]) if a > 0 else T * T / (2 * m[i]),
-                            g / m[i]])
-            Q = qs[i] ** 2 * np.array([[T ** 4 / 4, T ** 3 / 2], [T ** 3 / 2, T * T]])
-            r = rs[i]
+            A = np.array([[0.0, 1.0, 0.0], [0.0, -d[i] / m[i], 1.0 / m[i]], [0.0, 0.0, 0.0]])
+            B = np.array([0.0, 1.0 / m[i], 0.0])
+            # exact zero-order-hold discretisation: expm([[A, B], [0, 0]] T)
+            E = expm(np.block([[A, B[:, None]], [np.zeros((1, 4))]]) * T)
+            Phi, Gam = E[:3, :3], E[:3, 3]
+            Q = np.diag([qs[i] ** 2 * T ** 4 / 4, qs[i] ** 2 * T * T, force_walk ** 2 * T])
             self.Phi.append(Phi)
             self.Gam.append(Gam)
-            self.K.append(steady_kalman_gain(Phi, Hm, Q, r * r))
+            self.K.append(steady_kalman_gain(Phi, Hm, Q, rs[i] ** 2))
         self.Phi, self.Gam, self.K = np.array(self.Phi), np.array(self.Gam), np.array(self.K)
-        self.z: np.ndarray | None = None                # (3, 2): position, velocity
+        self.z: np.ndarray | None = None                # (3, 3): position, velocity, force
 
     def reset(self) -> None:
         self.z = None
+
+    @property
+    def disturbance_n(self) -> np.ndarray:
+        """Estimated disturbance force per axis, N (zeros before the first update)."""
+        return np.zeros(3) if self.z is None else self.z[:, 2].copy()
 
     def update(self, p_meas: np.ndarray, force_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """One period: predict with last period's force, correct with this frame's position.
@@ -99,7 +111,7 @@ class TranslationObserver:
         """
         p = np.asarray(p_meas, float)
         if self.z is None:
-            self.z = np.stack([p, np.zeros(3)], axis=1)
+            self.z = np.stack([p, np.zeros(3), np.zeros(3)], axis=1)
         else:
             z = np.einsum("aij,aj->ai", self.Phi, self.z) + self.Gam * np.asarray(force_prev, float)[:, None]
             innov = p - z[:, 0]

@@ -50,3 +50,18 @@ def test_gyro_bias_is_tracked_in_flight():
         angle, rate = obs.update(th + rng.normal(0, 2e-3, 3), w + bias + rng.normal(0, 2e-3, 3))
     assert np.all(np.abs(obs.bias - bias) < 2e-3), obs.bias
     assert np.all(np.abs(rate - w) < 6e-3) and np.all(np.abs(angle - th) < 3e-3)
+
+
+def test_a_constant_push_is_estimated_and_leaves_the_velocity_unbiased():
+    m, d, T = np.full(3, 500.0), np.full(3, 400.0), 0.1
+    rng = np.random.default_rng(2)
+    obs = TranslationObserver(m, d, T, meas_std_m=1e-3, accel_std=0.01)
+    push = np.array([0.0, 20.0, -53.4])
+    p, v = np.zeros(3), np.zeros(3)
+    for k in range(900):
+        for _ in range(50):
+            v = v + ((push - d * v) / m) * T / 50
+            p = p + v * T / 50
+        _, v_hat = obs.update(p + rng.normal(0, 1e-3, 3), np.zeros(3))   # commanded force: none
+    np.testing.assert_allclose(obs.disturbance_n, push, atol=4.0)
+    assert np.all(np.abs(v_hat - v) < 2e-3)

@@ -1,0 +1,19 @@
+"""The modern profile in closed loop: integral action nulls the drift the thesis lives with."""
+from __future__ import annotations
+
+from star_twin.config import REPO_ROOT, load_config
+from star_twin.control.gains import load_gains
+from star_twin.runner import run_sim
+from star_twin.scenario import load_scenario
+
+
+def test_modern_profile_nulls_the_12lb_drift_the_thesis_profile_keeps(tmp_path):
+    sc = load_scenario("disturbance_12lb")
+    cfg = load_config()
+    runs = {}
+    for name, gains in (("thesis", load_gains()), ("modern", load_gains(REPO_ROOT / "config" / "modern_gains.toml"))):
+        runs[name] = run_sim(sc, cfg, gains, tmp_path / name, rrd=False, progress=False, plots=False).metrics
+        assert runs[name]["lock_lost"] == 0
+    drift = {k: max(abs(m["dof"][d]["steady_state_error"]) for d in "xyz") for k, m in runs.items()}
+    assert drift["modern"] < 1e-3                         # close to zero under 12 lb
+    assert drift["modern"] < 0.2 * drift["thesis"], drift
