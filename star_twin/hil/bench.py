@@ -66,7 +66,7 @@ from star_twin.hil.grabber_protocol import (ALL_CHUNKS, FULL_CHUNK_BYTES, NEW_FR
                                             ScanTableAssembler, ScanTableChunk, StreamControl,
                                             decode_message, encode_message, full_frame_messages,
                                             strips_messages)
-from star_twin.hil.lm629 import LM629Chip, LM629Host
+from star_twin.hil.lm629 import CLOCK_HZ, LM629Chip, LM629Host
 from star_twin.hil.serial_devices import realtime_priority, restore_priority
 from star_twin.ports import N_THRUSTERS
 
@@ -75,6 +75,8 @@ DEVICES = ("frame_grabber", "bridge")
 #: ``serial_devices.realtime_priority`` default) and of the bench's render process.
 LOOP_PRIORITY = 10
 RENDER_PRIORITY = 5
+#: Output a pty link holds for a host that does not read, s of line time (older is lost).
+MAX_BACKLOG_S = 1.0
 #: ``--only`` choices -> emulated device.
 ONLY = {"camera": "frame_grabber", "bridge": "bridge"}
 
@@ -148,8 +150,8 @@ class PtyLink:
 
     The host opens :attr:`path` (the slave). The bench reads and writes the master,
     non-blocking. Output goes out at ``baud / 10`` bytes per second when ``throttle``
-    is set; what the host does not read is lost when the pty buffer is full, as on a
-    real line.
+    is set; bytes the pty cannot take (the host is slow to read) wait, up to
+    :data:`MAX_BACKLOG_S` of line time, so a clean link never loses a byte.
 
     Parameters
     ----------
@@ -233,12 +235,16 @@ class PtyLink:
                 raise
             k = 0
         if self.throttle:
-            self._budget -= n
-            self.bytes_dropped += n - k        # the wire does not wait for a reader
-            del self.out[:n]
-        else:
-            del self.out[:k]
+            self._budget -= k
+        del self.out[:k]
         self.bytes_out += k
+        # Bytes the pty cannot take yet (the host has not read its buffer) wait here, as
+        # in a USB adapter's and the kernel's buffers: a clean link loses nothing. Only
+        # a host that reads nothing for MAX_BACKLOG_S of line time loses the oldest.
+        excess = len(self.out) - int(MAX_BACKLOG_S * self.bytes_per_s)
+        if excess > 0:
+            del self.out[:excess]
+            self.bytes_dropped += excess
 
     def mute(self, now: float | None = None) -> None:
         """Move no more bytes either way, ports left open (a broken wire)."""
@@ -672,12 +678,15 @@ class Bench:
     realtime : bool
         Run the bench loop at real-time priority (``serial_devices.realtime_priority``),
         so that a loaded machine does not delay frames and replies.
+    clock_hz : float
+        Clock of the emulated LM629s, Hz (``lm629.CLOCK_HZ``: 8 MHz, assumed).
     """
 
     def __init__(self, cfg: FlightConfig, scenario=None, *, only: str | None = None,
                  grabber_baud: int = 921_600, bridge_baud: int = 115_200, throttle: bool = True,
                  ports_file: str | Path | None = None, rate_scale: RateScale = RateScale(),
-                 tick_s: float = 0.002, realtime: bool = False) -> None:
+                 tick_s: float = 0.002, realtime: bool = False, clock_hz: float = CLOCK_HZ) -> None:
+        self.clock_hz = float(clock_hz)
         if only is not None and only not in ONLY:
             raise UserError(f"--only {only!r}: allowed: {', '.join(ONLY)}")
         self.cfg = cfg
@@ -715,6 +724,7 @@ class Bench:
         #: ``on_ready(bench)``, called in the bench thread once the ports are ready.
         self.on_ready: Callable[["Bench"], None] | None = None
         self._truth_buf = None                 # shared-memory truth (BenchProcess)
+        self._ports_written = False
 
     # ---- life cycle
     @property
@@ -873,8 +883,9 @@ class Bench:
         if "bridge" in self.emulate:
             gyro = SimRateSensor(twin)
             scale = self.rate_scale
-            core = BridgeCore([LM629Chip() for _ in range(N_THRUSTERS)], t0=self.t0,
-                              adc=lambda now: rad_s_to_counts(gyro.read().pqr, scale))
+            core = BridgeCore([LM629Chip(self.clock_hz) for _ in range(N_THRUSTERS)], t0=self.t0,
+                              adc=lambda now: rad_s_to_counts(gyro.read().pqr, scale),
+                              clock_hz=self.clock_hz)
             self.bridge = BridgeNode(core)
             self.links["bridge"] = PtyLink("bridge", self.bridge_baud, self.throttle)
             twin.motors = ChipMotors(core.chips, k)
@@ -887,10 +898,8 @@ class Bench:
         self._next_frame = self.cfg.period_s
         self._update_snapshot(self.t0)
         if self.ports_file:
-            self.ports_file.parent.mkdir(parents=True, exist_ok=True)
-            tmp = self.ports_file.with_name(self.ports_file.name + ".tmp")
-            tmp.write_text(json.dumps(self.ports, indent=2) + "\n")
-            os.replace(tmp, self.ports_file)
+            write_ports_file(self.ports_file, self.ports)
+            self._ports_written = True
 
     def _main(self) -> None:
         token = None
@@ -1033,9 +1042,85 @@ class Bench:
             self._feed_sock.close()
         if self._renderer is not None:
             self._renderer.close()
-        if self.ports_file and self.ports_file.exists():
+        if self.ports_file and self._ports_written:
             try:
                 self.ports_file.unlink()
+            except OSError:
+                pass
+
+
+def check_ports_file(path: str | Path) -> Path:
+    """Check that a bench may write its ports file at ``path``.
+
+    A file left by a bench that was killed (SIGKILL: no clean-up) is stale and is
+    overwritten; a file whose ``pid`` is a bench still running is not.
+
+    Raises
+    ------
+    UserError
+        ``path`` is a folder, its folder is missing or not writable, or a running bench
+        owns it.
+    """
+    p = Path(path)
+    if p.is_dir():
+        raise UserError(f"--ports-file {p}: is a folder; allowed: a file path (e.g. ports.json)")
+    if not p.parent.is_dir():
+        raise UserError(f"--ports-file {p}: folder {p.parent} does not exist or is not writable")
+    try:
+        old = json.loads(p.read_text()) if p.is_file() else None
+    except (OSError, ValueError):
+        old = None                              # unreadable or not JSON: not a live bench's
+    pid = old.get("pid") if isinstance(old, dict) else None
+    if isinstance(pid, int) and pid != os.getpid() and _is_bench(pid):
+        raise UserError(f"--ports-file {p}: in use by a running bench (pid {pid}); stop it or "
+                        f"choose another file")
+    return p
+
+
+def _is_bench(pid: int) -> bool:
+    """Whether process ``pid`` runs and looks like a bench (its command line says so)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    try:
+        cmd = Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return True                             # alive, command line unknown: assume it is
+    return b"bench" in cmd
+
+
+def write_ports_file(path: str | Path, ports: dict) -> None:
+    """Write ``ports`` (plus this process's ``pid``) to ``path`` atomically.
+
+    The JSON goes to a temporary file in the same folder, which then replaces ``path``
+    in one step (a reader never sees half a file; a stale file is overwritten); the
+    temporary file is removed whatever fails.
+
+    Raises
+    ------
+    UserError
+        See :func:`check_ports_file`, or the write itself failed (one line naming the
+        file and the reason).
+    """
+    import tempfile
+
+    p = check_ports_file(path)
+    tmp = None
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+        with os.fdopen(fd, "w") as f:
+            f.write(json.dumps({**ports, "pid": os.getpid()}, indent=2) + "\n")
+        os.replace(tmp, p)
+        tmp = None
+    except OSError as err:
+        raise UserError(f"--ports-file {p}: cannot write it ({err.strerror or err})") from None
+    finally:
+        if tmp is not None:
+            try:
+                os.unlink(tmp)
             except OSError:
                 pass
 

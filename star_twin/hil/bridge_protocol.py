@@ -6,7 +6,7 @@ request per DATA frame; the bridge answers in the ACK payload (``hil/PROTOCOL.md
 One control cycle is one round trip: :class:`SetVelocities` (all 8 axes) answered by
 :class:`CycleStatus` (status, RDRV, position of every axis and the 3 A/D channels).
 
-All integers are big-endian. Requests have ids 0x01..0x07, replies 0x81..0x85.
+All integers are big-endian. Requests have ids 0x01..0x04, replies 0x81, 0x82, 0x84.
 
 :class:`BridgeCore` is the bridge firmware as a pure state machine (no I/O, clock
 passed in) over 8 :class:`~star_twin.hil.lm629.LM629Chip`; it stops every motor by
@@ -24,7 +24,7 @@ from typing import Callable, Sequence, Union
 import numpy as np
 
 from star_twin.config import THRUSTER_RPM_LIMIT
-from star_twin.hil.codec import Endpoint, Event, PayloadError
+from star_twin.hil.codec import Endpoint, Event, PayloadError, PeerSync
 from star_twin.hil.lm629 import (CLOCK_HZ, COUNTS_PER_REV, FAULT_BITS, POSITION_SPAN, Cmd,
                                  LM629Chip, LM629Host, Traj, Transaction, TransactionResult,
                                  join32, ltrj, rdrv_to_rpm, rpm_to_velocity_word, split32,
@@ -40,28 +40,20 @@ MSG_TRANSACT = 0x01
 MSG_SET_VELOCITIES = 0x02
 MSG_READ_STATUS = 0x03
 MSG_READ_ADC = 0x04
-MSG_PING = 0x05
-MSG_ESTOP = 0x06
-MSG_RELEASE = 0x07
 # reply ids
 MSG_TRANSACT_REPLY = 0x81
 MSG_CYCLE_STATUS = 0x82
 MSG_ADC = 0x84
-MSG_PONG = 0x85
 
-# CycleStatus.flags / Pong.flags
+# CycleStatus.flags (bits 1 and 3 are reserved: 0)
 FLAG_FAILSAFE = 0x01     # the watchdog stopped the motors since the last status reply
-FLAG_ESTOP = 0x02        # emergency stop latched (until RELEASE)
 FLAG_CLAMPED = 0x04      # a velocity in this request was clamped to the limit
-FLAG_REFUSED = 0x08      # a command in this request was refused (e-stop or relative velocity)
 
 # AxisResult.result
 RESULT_BUSY_TIMEOUT = 0x01
 RESULT_CLAMPED = 0x02
 RESULT_REFUSED = 0x04
 RESULT_NO_AXIS = 0x08
-
-STOP_MODES = ("off", "abrupt", "smooth")
 
 
 # --------------------------------------------------------------------------- rate sensors
@@ -161,29 +153,6 @@ class ReadAdc:
 
 
 @dataclass(frozen=True)
-class Ping:
-    """Application-level heartbeat; returns the bridge clock and flags. Reply: :class:`Pong`."""
-
-
-@dataclass(frozen=True)
-class EmergencyStop:
-    """Stop every motor now and latch: velocity commands are refused until :class:`Release`.
-
-    Attributes
-    ----------
-    mode : str
-        "off" (motor off, coast; default), "abrupt" or "smooth".
-    """
-
-    mode: str = "off"
-
-
-@dataclass(frozen=True)
-class Release:
-    """Clear a latched emergency stop (motors stay stopped until commanded). Reply: CycleStatus."""
-
-
-@dataclass(frozen=True)
 class AxisResult:
     """Result of one :class:`AxisTransaction`.
 
@@ -260,8 +229,6 @@ class CycleStatus:
                 out.append(f"T{i + 1}: {name}")
         if self.flags & FLAG_FAILSAFE:
             out.append("bridge: failsafe stop (no heartbeat)")
-        if self.flags & FLAG_ESTOP:
-            out.append("bridge: emergency stop latched")
         return tuple(out)
 
 
@@ -273,16 +240,8 @@ class AdcReading:
     counts: tuple[int, int, int]
 
 
-@dataclass(frozen=True)
-class Pong:
-    """Bridge clock (us) and FLAG_* bits."""
-
-    t_us: int
-    flags: int
-
-
-BridgeRequest = Union[Transact, SetVelocities, ReadStatus, ReadAdc, Ping, EmergencyStop, Release]
-BridgeReply = Union[TransactReply, CycleStatus, AdcReading, Pong]
+BridgeRequest = Union[Transact, SetVelocities, ReadStatus, ReadAdc]
+BridgeReply = Union[TransactReply, CycleStatus, AdcReading]
 
 
 def rpm_between(prev: CycleStatus, cur: CycleStatus,
@@ -331,12 +290,7 @@ def encode_request(req: BridgeRequest) -> bytes:
         if not 0 <= req.mask <= 0xFF:
             raise ValueError(f"mask {req.mask} is not 8-bit")
         return struct.pack(f">BB{N_AXES}i", MSG_SET_VELOCITIES, req.mask, *req.words)
-    if isinstance(req, EmergencyStop):
-        if req.mode not in STOP_MODES:
-            raise ValueError(f"stop mode must be one of {STOP_MODES}, got {req.mode!r}")
-        return bytes((MSG_ESTOP, STOP_MODES.index(req.mode)))
-    for cls, mid in ((ReadStatus, MSG_READ_STATUS), (ReadAdc, MSG_READ_ADC), (Ping, MSG_PING),
-                     (Release, MSG_RELEASE)):
+    for cls, mid in ((ReadStatus, MSG_READ_STATUS), (ReadAdc, MSG_READ_ADC)):
         if isinstance(req, cls):
             return bytes((mid,))
     raise TypeError(f"not a bridge request: {req!r}")
@@ -381,11 +335,7 @@ def decode_request(payload: bytes) -> BridgeRequest:
             raise PayloadError(f"SET_VELOCITIES must be {2 + 4 * N_AXES} bytes, got {len(p)}")
         vals = struct.unpack(f">BB{N_AXES}i", p)
         return SetVelocities(tuple(vals[2:]), vals[1])
-    if mid == MSG_ESTOP:
-        if len(p) != 2 or p[1] >= len(STOP_MODES):
-            raise PayloadError("ESTOP must be 2 bytes with mode 0..2")
-        return EmergencyStop(STOP_MODES[p[1]])
-    simple = {MSG_READ_STATUS: ReadStatus, MSG_READ_ADC: ReadAdc, MSG_PING: Ping, MSG_RELEASE: Release}
+    simple = {MSG_READ_STATUS: ReadStatus, MSG_READ_ADC: ReadAdc}
     if mid in simple:
         if len(p) != 1:
             raise PayloadError(f"request 0x{mid:02X} takes no data, got {len(p) - 1} bytes")
@@ -411,8 +361,6 @@ def encode_reply(rep: BridgeReply) -> bytes:
         return bytes(out)
     if isinstance(rep, AdcReading):
         return struct.pack(">BQ3H", MSG_ADC, rep.t_us, *rep.counts)
-    if isinstance(rep, Pong):
-        return struct.pack(">BQB", MSG_PONG, rep.t_us, rep.flags)
     raise TypeError(f"not a bridge reply: {rep!r}")
 
 
@@ -462,11 +410,6 @@ def decode_reply(payload: bytes) -> BridgeReply:
         _, t_us, *counts = struct.unpack(">BQ3H", p)
         _check_adc(counts)
         return AdcReading(t_us, tuple(counts))
-    if mid == MSG_PONG:
-        if len(p) != 10:
-            raise PayloadError(f"PONG must be 10 bytes, got {len(p)}")
-        _, t_us, flags = struct.unpack(">BQB", p)
-        return Pong(t_us, flags)
     raise PayloadError(f"unknown bridge reply id 0x{mid:02X}")
 
 
@@ -490,9 +433,8 @@ class BridgeCore:
     until the host commands them again; the next status reply carries FLAG_FAILSAFE.
 
     Safety: every velocity the bridge relays is clamped to the 3200 RPM word
-    (``SetVelocities`` and the velocity word of any LTRJ in a ``Transact``), LTRJ with
-    relative velocity is refused, and while an emergency stop is latched any LTRJ
-    that is not a stop and every ``SetVelocities`` axis is refused.
+    (``SetVelocities`` and the velocity word of any LTRJ in a ``Transact``), and LTRJ
+    with relative velocity is refused.
 
     Parameters
     ----------
@@ -530,16 +472,26 @@ class BridgeCore:
         self.last_heartbeat: float | None = None
         self.failsafe_active = False
         self.failsafe_trips = 0
-        self.estop_latched = False
         self._report_failsafe = False
         self._host = LM629Host(clock_hz, counts_per_rev)
 
     # ---- time and liveness
     def heartbeat(self, now: float) -> None:
-        """The host is alive at ``now`` (call for every valid frame from the host)."""
-        self.tick(now)
+        """The host is alive at ``now`` (call for every valid frame from the host).
+
+        The frame arrived at or before ``now``; the watchdog is not checked first: a
+        firmware never stalls, so a frame that waited in the bench's buffer while the
+        emulator was late came in time (the watchdog runs from :meth:`tick`, which the
+        emulator calls every millisecond or two while no bytes come).
+        """
+        self._advance(now)
         self.last_heartbeat = now
         self.failsafe_active = False
+
+    def new_session(self) -> None:
+        """The host restarted its link (SYNC): a failsafe of the previous session is not
+        reported to the new one (its start-up resets every chip anyway)."""
+        self._report_failsafe = False
 
     def tick(self, now: float) -> None:
         """Advance the chips to ``now``; trip the failsafe if the heartbeat is overdue."""
@@ -581,15 +533,6 @@ class BridgeCore:
             return TransactReply(tuple(self._relay(it) for it in req.items))
         if isinstance(req, ReadAdc):
             return AdcReading(self.t_us, self._adc())
-        if isinstance(req, Ping):
-            return Pong(self.t_us, self._flags(0, consume=False))
-        if isinstance(req, EmergencyStop):
-            self.estop_latched = True
-            self._stop_all(req.mode)
-            return self._cycle_status(0)
-        if isinstance(req, Release):
-            self.estop_latched = False
-            return self._cycle_status(0)
         raise TypeError(f"not a bridge request: {req!r}")
 
     def _adc(self) -> tuple[int, int, int]:
@@ -598,20 +541,15 @@ class BridgeCore:
             raise ValueError(f"adc source gave {c}; need 3 counts in 0..{ADC_MAX}")
         return c
 
-    def _flags(self, extra: int, consume: bool = True) -> int:
+    def _flags(self, extra: int) -> int:
         f = extra | (FLAG_FAILSAFE if self._report_failsafe else 0)
-        f |= FLAG_ESTOP if self.estop_latched else 0
-        if consume:
-            self._report_failsafe = False
+        self._report_failsafe = False
         return f
 
     def _set_velocities(self, req: SetVelocities) -> int:
         extra = 0
         for axis, w in enumerate(req.words):
             if not req.mask & (1 << axis) or self.chips[axis] is None:
-                continue
-            if self.estop_latched:
-                extra |= FLAG_REFUSED
                 continue
             wc = max(-self.velocity_limit_word, min(self.velocity_limit_word, int(w)))
             if wc != w:
@@ -645,9 +583,7 @@ class BridgeCore:
         result = 0
         if t.cmd == Cmd.LTRJ:
             ctrl = t.write[0]
-            is_stop = bool(ctrl & (Traj.MOTOR_OFF | Traj.STOP_ABRUPTLY | Traj.STOP_SMOOTHLY))
-            if (self.estop_latched and not is_stop) or \
-                    (ctrl & Traj.LOAD_VELOCITY and ctrl & Traj.REL_VELOCITY):
+            if ctrl & Traj.LOAD_VELOCITY and ctrl & Traj.REL_VELOCITY:
                 return AxisResult(it.axis, t.cmd, RESULT_REFUSED, chip.read_status())
             if ctrl & Traj.LOAD_VELOCITY:
                 k = 3 if ctrl & Traj.LOAD_ACCEL else 1
@@ -695,11 +631,14 @@ class BridgeNode:
 
     def receive(self, data: bytes, now: float) -> list[Event]:
         """Bytes from the host at ``now``; returns the endpoint's events."""
-        self.core.tick(now)
         n = self.endpoint.stats.rx_frames
         events = self.endpoint.receive(data, now)
         if self.endpoint.stats.rx_frames > n:
             self.core.heartbeat(now)
+        else:
+            self.core.tick(now)
+        if any(isinstance(ev, PeerSync) for ev in events):
+            self.core.new_session()
         return events
 
     def poll(self, now: float) -> list[Event]:

@@ -34,6 +34,12 @@ def _baud(text: str) -> int:
     return v
 
 
+def _clock_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--lm629-clock", type=float_in(1e6, 10e6), default=8e6, metavar="HZ",
+                   help="LM629 clock, Hz (default 8e6: assumed, the thesis does not state it; "
+                        "sets the sample period 2048/clock and so the velocity scaling)")
+
+
 def _check_port(option: str, port: str) -> None:
     """A plain device path must exist (URLs such as ``loop://`` pass through)."""
     if "://" in port:
@@ -47,17 +53,16 @@ def _check_port(option: str, port: str) -> None:
 
 def cmd_bench(args) -> int:
     from star_twin.config import load_config
-    from star_twin.hil.bench import Bench
+    from star_twin.hil.bench import Bench, check_ports_file
     from star_twin.scenario import load_scenario
 
     cfg = load_config(args.config)
     sc = load_scenario(args.scenario) if args.scenario else None
-    ports_file = Path(args.ports_file)
-    parent = ports_file.resolve().parent
-    if not parent.is_dir() or not os.access(parent, os.W_OK):
-        raise UserError(f"--ports-file {args.ports_file}: folder {parent} does not exist or is not writable")
+    ports_file = check_ports_file(args.ports_file)     # before the twin starts: fail fast
+    if not os.access(ports_file.parent, os.W_OK):
+        raise UserError(f"--ports-file {args.ports_file}: folder {ports_file.parent} is not writable")
     bench = Bench(cfg, sc, only=args.only, grabber_baud=args.grabber_baud, bridge_baud=args.bridge_baud,
-                  ports_file=ports_file, realtime=True)
+                  ports_file=ports_file, realtime=True, clock_hz=args.lm629_clock)
 
     def ready(b: Bench) -> None:
         p = b.ports
@@ -96,6 +101,7 @@ def add_bench_parser(sub) -> argparse.ArgumentParser:
                    help="bridge line rate the output is paced at (default 115200)")
     b.add_argument("--corrupt", type=float_in(0.0, 1.0), default=0.0, metavar="RATE",
                    help="fault drill: corrupt this fraction of the bytes on every link")
+    _clock_arg(b)
     b.set_defaults(func=cmd_bench)
     return b
 
@@ -117,11 +123,10 @@ def cmd_hil(args) -> int:
     try:
         res = run_hil(sc, cfg, gains, args.frame_grabber, args.bridge, args.baud, args.out, args.duration,
                       rrd=not args.no_rrd, grabber_baud=args.grabber_baud, bridge_baud=args.bridge_baud,
-                      rpm_feed=args.rpm_feed)
+                      rpm_feed=args.rpm_feed, lm629_clock_hz=args.lm629_clock)
     except HilAbort as err:
-        print(f"star-twin hil: stopped: {err}; thrusters commanded to zero", file=sys.stderr)
-        if err.out_dir is not None:
-            print(f"star-twin hil: partial run in {err.out_dir}/ (log.csv, metrics.json)", file=sys.stderr)
+        where = f"; partial run in {err.out_dir}/" if err.out_dir is not None else ""
+        print(f"star-twin hil: stopped: {err}; thrusters commanded to zero{where}", file=sys.stderr)
         return err.exit_code
     m, tm = res.metrics, res.metrics["timing"]
     print(f"{sc.name} (hil): period p50 {tm['period_p50_s'] * 1e3:.1f} ms, p99 {tm['period_p99_s'] * 1e3:.1f} ms, "
@@ -152,6 +157,7 @@ def add_hil_parser(sub) -> argparse.ArgumentParser:
     h.add_argument("--no-rrd", action="store_true", help="do not write run.rrd")
     h.add_argument("--rpm-feed", metavar="HOST:PORT",
                    help="send the thruster speeds read back to a `bench --only camera` (its rpm_feed)")
+    _clock_arg(h)
     h.set_defaults(func=cmd_hil)
     return h
 

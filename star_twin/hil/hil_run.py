@@ -41,6 +41,7 @@ from star_twin.errors import UserError
 from star_twin.hil.bench import send_rpm_feed
 from star_twin.hil.codec import BITS_PER_BYTE, lowest_standard_baud, max_wire_size, wire_time_s
 from star_twin.hil.grabber_protocol import strips_frame_bytes
+from star_twin.hil.lm629 import CLOCK_HZ
 from star_twin.hil.serial_devices import (DEFAULT_BRIDGE_BAUD, DEFAULT_GRABBER_BAUD, DEFAULT_STRIPS_PER_MESSAGE,
                                           LINK_LOST, SerialBridge, SerialFrameGrabber, check_baud,
                                           realtime_priority, restore_priority)
@@ -126,7 +127,8 @@ def run_hil(scenario: Scenario, cfg: FlightConfig, gains: Gains, frame_grabber_p
             duration_s: float | None = None, truth: Callable[[], np.ndarray] | None = None, *,
             rrd: bool = True, progress: bool = True, grabber_baud: int | None = None,
             bridge_baud: int | None = None, rpm_feed: str | None = None, image_every: int = 1,
-            on_step: Callable[[int, float], None] | None = None, realtime: bool = True) -> HilResult:
+            on_step: Callable[[int, float], None] | None = None, realtime: bool = True,
+            lm629_clock_hz: float = CLOCK_HZ) -> HilResult:
     """Fly a scenario on the serial devices in real time and write the run folder.
 
     Parameters
@@ -162,6 +164,8 @@ def run_hil(scenario: Scenario, cfg: FlightConfig, gains: Gains, frame_grabber_p
     realtime : bool
         Run the loop and the link threads at real-time priority where permitted
         (``SCHED_RR``, else nice -10; ``metrics["timing"]["priority"]`` says which).
+    lm629_clock_hz : float
+        The LM629s' clock, Hz (velocity scaling; ``lm629.CLOCK_HZ``: 8 MHz, assumed).
 
     Returns
     -------
@@ -189,15 +193,16 @@ def run_hil(scenario: Scenario, cfg: FlightConfig, gains: Gains, frame_grabber_p
     priority, token = realtime_priority() if realtime else ("normal", None)
     try:
         return _run(scenario, cfg, gains, fc, frame_grabber_port, bridge_port, gb, bb, out, duration,
-                    truth, rrd, progress, rpm_feed, image_every, on_step, realtime, priority)
+                    truth, rrd, progress, rpm_feed, image_every, on_step, realtime, priority,
+                    lm629_clock_hz)
     finally:
         restore_priority(token)
 
 
 def _run(scenario, cfg, gains, fc, frame_grabber_port, bridge_port, gb, bb, out, duration, truth,
-         rrd, progress, rpm_feed, image_every, on_step, realtime, priority) -> HilResult:
+         rrd, progress, rpm_feed, image_every, on_step, realtime, priority, clock_hz) -> HilResult:
     P = float(cfg.period_s)
-    bridge = SerialBridge(bridge_port, bb, cfg, realtime=realtime)
+    bridge = SerialBridge(bridge_port, bb, cfg, realtime=realtime, clock_hz=clock_hz)
     camera = None
     try:
         cols, rows = cfg.resolution_px
@@ -243,7 +248,7 @@ def _run(scenario, cfg, gains, fc, frame_grabber_port, bridge_port, gb, bb, out,
             book.add(r, x_true)
             if feed is not None:
                 send_rpm_feed(feed, rpm_feed, r.thrusters.rpm)
-            lost = LINK_LOST in r.thrusters.faults or bridge.tripped or camera.link_lost
+            lost = LINK_LOST in r.thrusters.faults or bridge.tripped or camera.t_lost is not None
             end = time.monotonic()
             step_s.append(end - start)
             tlog.write(f"{k},{t:.3f},{start:.6f},{tick[1]:.6f},{camera.last_wait_s:.6f},"

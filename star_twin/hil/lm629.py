@@ -29,6 +29,9 @@ import numpy as np
 from star_twin.config import THRUSTER_RPM_LIMIT, FlightConfig
 from star_twin.config import clamp_rpm as _clamp_rpm
 
+#: LM629 clock, Hz: *assumed* 8 MHz (256 us sample period). The thesis does not state
+#: it; a 6 MHz chip runs the same velocity words at 0.75x the speed. It is a setting
+#: (``star-twin bench --lm629-clock``, ``star-twin hil --lm629-clock``): use your boards'.
 CLOCK_HZ = 8e6
 COUNTS_PER_REV = 2000
 #: Largest velocity or acceleration word the chip accepts.
@@ -87,6 +90,9 @@ class Status(IntFlag):
     MOTOR_OFF = 0x80
 
 
+#: Status bytes a chip may show after RESET and then after RSTI (datasheet SNVS781 p. 12).
+RESET_STATUS = (0x84, 0xC4)
+RSTI_STATUS = (0x80, 0xC0)
 #: Event names of the status bits, bit 7 first.
 STATUS_EVENTS = ((Status.MOTOR_OFF, "motor off"), (Status.BREAKPOINT, "breakpoint reached"),
                  (Status.POSITION_ERROR, "excessive position error"),
@@ -534,12 +540,38 @@ class LM629Host:
     def initialise(self, kp: int = 30, ki: int = 0, kd: int = 100, il: int = 0, ds: int = 0,
                    accel_rpm_s: float = 50_000.0, error_limit: int | None = None,
                    stop_on_error: bool = False) -> list[Transaction]:
-        """Power-up sequence: RESET, filter (+UDF), optional error limit, acceleration,
-        clear interrupts. The motor stays off until the first :meth:`set_velocity`."""
-        seq = self.reset() + self.set_filter(kp, ki, kd, il, ds)
+        """Power-up sequence (datasheet SNVS781 p. 12): RESET, RSTI (clear the reset's
+        flags), then filter (+UDF), optional error limit, acceleration. The motor stays
+        off until the first :meth:`set_velocity`. Check the results with
+        :meth:`check_initialise`: no RSTI comes after the configuration, so a command
+        error it caused stays latched and is seen."""
+        seq = self.reset() + self.clear_interrupts() + self.set_filter(kp, ki, kd, il, ds)
         if error_limit is not None:
             seq += self.set_position_error_limit(error_limit, stop_on_error)
-        return seq + self.set_acceleration(accel_rpm_s) + self.clear_interrupts()
+        return seq + self.set_acceleration(accel_rpm_s)
+
+    @staticmethod
+    def check_initialise(results: Sequence[TransactionResult]) -> list[str]:
+        """Problems in the results of :meth:`initialise`, in order (empty: all good).
+
+        After RESET the status must read 0x84 or 0xC4 (motor off, trajectory complete,
+        breakpoint either way; read once the reset's 1.5 ms busy time is over); after
+        RSTI 0x80 or 0xC0; after every configuration command no command error.
+        """
+        out = []
+        if not results or results[0].cmd != Cmd.RESET:
+            return ["no RESET result"]
+        if results[0].status not in RESET_STATUS:
+            out.append(f"status 0x{results[0].status:02X} after RESET (want 0x84 or 0xC4)")
+        if len(results) < 2 or results[1].cmd != Cmd.RSTI:
+            return out + ["no RSTI result"]
+        if results[1].status not in RSTI_STATUS:
+            out.append(f"status 0x{results[1].status:02X} after RSTI (want 0x80 or 0xC0)")
+        for r in results[2:]:
+            if r.status & Status.COMMAND_ERROR:
+                out.append(f"command error after {Cmd(r.cmd).name} (status 0x{r.status:02X})")
+                break
+        return out
 
     def set_velocity(self, rpm: float) -> list[Transaction]:
         """LTRJ (velocity mode, load velocity, forward bit = sign) + STT. Clamped; NaN -> 0."""
@@ -623,9 +655,10 @@ class LM629Chip:
        loaded acceleration (zero acceleration: it never changes, as on the chip) and
        the desired position integrates it (1/65536-count fixed point).
     2. Filter: e = desired - real position (clipped to 16 bits);
-       u = kp e + kd (e(n') - e(n'-1)) + sum(ki e) (limited to +-il), where n' is
-       sampled every ds + 1 periods; u is clipped to 16 bits and its top 8 bits
-       (sign + 7-bit magnitude) set the PWM duty in steps of 1/128.
+       u = kp e + kd (e(n') - e(n'-1)) + ki (S >> 8) (limited to +-il), where S is
+       the 24-bit sum of e and n' is sampled every ds + 1 periods; u keeps its bottom
+       16 bits (it wraps, as on the chip: ``wrap16``) and its top 8 bits (sign +
+       7-bit magnitude) set the PWM duty in steps of 1/128.
     3. Motor: :class:`MotorModel`, integrated exactly over T; the encoder position is
        the integer part of the shaft angle in counts.
 
@@ -659,14 +692,17 @@ class LM629Chip:
     velocity_window : int
         Samples averaged by :meth:`velocity_rpm`.
     reset_busy_s, command_busy_s : float
-        Busy time after RESET and after any other byte written, s (*chosen*: 1.5 ms,
-        20 us).
+        Busy time after RESET and after the command byte or the second byte of a data
+        word, s (*chosen*: 1.5 ms, 20 us).
+    wrap16 : bool
+        Filter output wraps to 16 bits as on the chip (default); False saturates it.
     """
 
     def __init__(self, clock_hz: float = CLOCK_HZ, counts_per_rev: int = COUNTS_PER_REV,
                  motor: MotorModel | None = None, position_error_limit: int | None = None,
                  velocity_window: int = 16, reset_busy_s: float = 1.5e-3,
-                 command_busy_s: float = 20e-6) -> None:
+                 command_busy_s: float = 20e-6, wrap16: bool = True) -> None:
+        self.wrap16 = bool(wrap16)
         self.clock_hz = float(clock_hz)
         self.counts_per_rev = int(counts_per_rev)
         self.T = sample_period_s(self.clock_hz)
@@ -716,6 +752,7 @@ class LM629Chip:
         self._udf_flag = False
         self._e_prev_d = 0
         self._d_term = 0
+        self.i_sum = 0
         self.i_term = 0
         self.drive = 0.0
         self.rdrv = 0
@@ -853,10 +890,13 @@ class LM629Chip:
 
     def transact(self, txn: Transaction) -> TransactionResult:
         """Run one transaction as a bridge firmware does: wait for not-busy before the
-        command byte and before every data word, then read the status byte.
+        command byte and before every data word (the chip raises busy after the command
+        byte and after the second byte of each word: the handshake is per byte pair),
+        then, once busy is clear, read the status byte.
 
-        Time advances by the busy waits (``command_busy_s`` per byte written, and the
-        RESET time if the chip was resetting).
+        Time advances by the busy waits (``command_busy_s`` per command byte and word,
+        and ``reset_busy_s`` after RESET: the status after a RESET is the one the
+        start-up checks, 0x84 or 0xC4).
         """
         if txn.cmd == Cmd.RDSTAT:
             return TransactionResult(txn.cmd, (), self.read_status())
@@ -869,6 +909,7 @@ class LM629Chip:
         for _ in range(txn.read):
             self.wait_ready()
             words.append(self.read_data())
+        self.wait_ready()
         return TransactionResult(txn.cmd, tuple(words), self.read_status())
 
     def run(self, txns: Iterable[Transaction]) -> list[TransactionResult]:
@@ -1067,13 +1108,19 @@ class LM629Chip:
             self._d_term = e - self._e_prev_d
             self._e_prev_d = e
         if self.motor_off:
+            self.i_sum = 0
             self.i_term = 0
             self.drive = 0.0
         else:
-            if self.ki:
-                self.i_term = max(-self.il, min(self.il, self.i_term + self.ki * e))
+            # The chip's arithmetic (datasheet SNVS781 p. 19-20): the integration sum is
+            # 24 bits; the integral term is ki * (sum >> 8), limited to +-il; the filter
+            # output keeps only the bottom 16 bits of kp e + kd de + integral, so it wraps
+            # (with kp = 30 past |e| = 1,092 counts the drive reverses: integrator and
+            # error wind-up are the host's to avoid). wrap16=False saturates instead.
+            self.i_sum = max(-(1 << 23), min((1 << 23) - 1, self.i_sum + e))
+            self.i_term = max(-self.il, min(self.il, self.ki * (self.i_sum >> 8)))
             u = self.kp * e + self.kd * self._d_term + self.i_term
-            u = max(-0x8000, min(0x7FFF, u))
+            u = to_s16(u) if self.wrap16 else max(-0x8000, min(0x7FFF, u))
             mag = min(abs(u) >> 8, 127)        # top 8 bits: sign + 7-bit PWM magnitude
             self.drive = math.copysign(mag / 128.0, u) if mag else 0.0
         self._udf_flag = False

@@ -74,7 +74,7 @@ import serial
 
 from star_twin.config import THRUSTER_RPM_LIMIT, FlightConfig
 from star_twin.errors import UserError
-from star_twin.hil.bridge_protocol import (AdcReading, CycleStatus, RateScale, ReadAdc, ReadStatus,
+from star_twin.hil.bridge_protocol import (FLAG_FAILSAFE, AdcReading, CycleStatus, RateScale, ReadAdc, ReadStatus,
                                            SetVelocities, Transact, TransactReply, counts_to_rad_s,
                                            decode_reply, encode_request, rpm_between)
 from star_twin.hil.codec import (STANDARD_BAUDS, Endpoint, Event, Failed, LinkError, LinkLost,
@@ -98,6 +98,9 @@ REFRESH_WAIT_S = 0.25
 #: Strips per STRIPS message the host asks for (``hil/PROTOCOL.md`` sec. 9).
 DEFAULT_STRIPS_PER_MESSAGE = 1
 STALE_PERIODS = 3.0
+#: Largest SCAN_TABLE payload the host sends, bytes (8 strips in ARITH form): small
+#: messages, each retried on its own, get a table through 1 % of bytes corrupted.
+TABLE_MESSAGE_BYTES = 80
 #: A strips frame in progress has lost its last messages when it is this much later
 #: than its line time and has received nothing for TAIL_QUIET_S, s (the I/O thread
 #: ticks every 5 ms).
@@ -572,8 +575,8 @@ class SerialFrameGrabber:
             elif isinstance(ev, (Reply, Failed)):
                 self._replies[ev.token] = ev
             elif isinstance(ev, LinkLost):
-                if not self.link_lost:
-                    self.t_lost = now
+                if self.t_lost is None:
+                    self.t_lost = now          # the first loss (a run stops on it)
                 self.link_lost = True
                 self.lost_reason = ev.reason
                 self.stats.links_lost += 1
@@ -612,19 +615,33 @@ class SerialFrameGrabber:
 
     # ---- helpers
     def _request(self, msg, timeout: float, what: str):
-        """Send a request and wait for its reply message (decoded)."""
-        try:
-            tok = self.link.send(encode_message(msg))
-        except LinkError as err:
-            raise DeviceError(f"frame grabber on {self.link.port_name}: {what}: {err}") from None
-        if not self.link.wait(lambda: tok in self._replies, timeout):
-            raise DeviceTimeout(f"frame grabber on {self.link.port_name} did not answer {what} within "
-                                f"{timeout:g} s (wrong port or baud, or not powered?)")
-        with self.link.cond:
-            ev = self._replies.pop(tok)
-        if isinstance(ev, Failed):
-            raise DeviceTimeout(f"frame grabber on {self.link.port_name} did not answer {what} ({ev.reason}; "
-                                f"wrong port or baud, or not powered?)")
+        """Send a set-up request and wait for its reply message (decoded).
+
+        A request that fails all its tries (a noisy line) is sent again until
+        ``timeout`` s have passed: set-up requests are idempotent.
+        """
+        end = time.monotonic() + timeout
+        why = "no answer"
+        while True:
+            left = end - time.monotonic()
+            if left <= 0:
+                raise DeviceTimeout(f"frame grabber on {self.link.port_name} did not answer {what} within "
+                                    f"{timeout:g} s ({why}; wrong port or baud, or not powered?)")
+            try:
+                tok = self.link.send(encode_message(msg))
+            except LinkError as err:
+                raise DeviceError(f"frame grabber on {self.link.port_name}: {what}: {err}") from None
+            got = self.link.wait(lambda: tok in self._replies, left)
+            with self.link.cond:
+                ev = self._replies.pop(tok, None)
+            if not got or ev is None:
+                continue
+            if isinstance(ev, Failed):
+                if ev.reason.startswith("rejected"):
+                    raise DeviceError(f"frame grabber on {self.link.port_name} refused {what} ({ev.reason})")
+                why = ev.reason
+                continue
+            break
         if not ev.payload:
             return None
         try:
@@ -662,7 +679,7 @@ class SerialFrameGrabber:
         self._frame_wire_s = wire_time_s(strips_frame_bytes(*self._shape, self.strips_per_message),
                                          self.baud) if self._shape else 0.0
         msgs = scan_table_messages(idx[self._order] if self._order is not None else idx, self.image_shape,
-                                   table_id=self._table_id)
+                                   table_id=self._table_id, max_payload=TABLE_MESSAGE_BYTES)
         status = None
         for m in msgs:
             status = self._request(m, self.setup_timeout_s, "SCAN_TABLE")
@@ -821,9 +838,9 @@ def _runs(idx: Sequence[int]) -> list[tuple[int, int]]:
 class SerialBridge:
     """The LM629 bridge behind a serial port: ``.thrusters`` and ``.rates``.
 
-    On construction it initialises all 8 axes in one TRANSACT (``LM629Host.initialise``:
-    RESET, filter kp 30 / kd 100, acceleration, clear interrupts; motors stay off) and
-    reads a first status.
+    On construction it initialises the 8 axes, one TRANSACT each (``LM629Host.initialise``:
+    RESET, RSTI, filter kp 30 / kd 100, acceleration; motors stay off; the status bytes
+    checked), and reads a first status.
 
     Parameters
     ----------
@@ -901,18 +918,38 @@ class SerialBridge:
         self.rates = SerialRateSensor(self)
         try:
             if initialise:
-                rep = self._request(Transact.for_all(self.host.initialise(accel_rpm_s=accel_rpm_s)),
-                                    self.setup_timeout_s, "the LM629 start-up TRANSACT")
-                if not isinstance(rep, TransactReply):
-                    raise DeviceError(f"bridge on {port}: unexpected reply to TRANSACT: {rep}")
-                bad = sorted({r.axis for r in rep.results if r.result})
-                if bad:
-                    with self.link.cond:
-                        self._faults += [f"T{a + 1}: start-up transaction not run (result bits set)" for a in bad]
+                self._start_up(accel_rpm_s)
             self._request(ReadStatus(), self.setup_timeout_s, "READ_STATUS")
         except BaseException:
             self.link.close()
             raise
+
+    def _start_up(self, accel_rpm_s: float) -> None:
+        """Initialise the 8 LM629s, one TRANSACT per axis (about 80 bytes each way, so
+        that it gets through a noisy line; each is retried on its own), and check each
+        chip's status bytes (``LM629Host.check_initialise``).
+
+        Raises
+        ------
+        DeviceTimeout
+            An axis's TRANSACT not answered within ``setup_timeout_s``.
+        DeviceError
+            A chip failed its reset checks, or latched a command error.
+        """
+        seq = self.host.initialise(accel_rpm_s=accel_rpm_s)
+        for axis in range(N_THRUSTERS):
+            rep = self._request(Transact.for_axis(axis, seq), self.setup_timeout_s,
+                                f"the LM629 start-up TRANSACT of T{axis + 1}")
+            if not isinstance(rep, TransactReply) or len(rep.results) != len(seq):
+                raise DeviceError(f"bridge on {self.link.port_name}: unexpected reply to the start-up "
+                                  f"TRANSACT of T{axis + 1}: {rep}")
+            if any(r.result for r in rep.results):
+                raise DeviceError(f"bridge on {self.link.port_name}: T{axis + 1}: start-up transaction "
+                                  f"not run (result bits {[r.result for r in rep.results]})")
+            problems = self.host.check_initialise([r.as_result() for r in rep.results])
+            if problems:
+                raise DeviceError(f"bridge on {self.link.port_name}: T{axis + 1} LM629 start-up: "
+                                  f"{'; '.join(problems)}")
 
     # ---- I/O thread (cond held)
     def _on_events(self, events: list, now: float) -> None:
@@ -969,6 +1006,11 @@ class SerialBridge:
         now_faults = st.faults()
         self._faults += [f for f in now_faults if not f.startswith("T") or f not in self._prev_fault_set]
         self._prev_fault_set = frozenset(f for f in now_faults if f.startswith("T"))
+        if st.flags & FLAG_FAILSAFE:
+            # the bridge's watchdog stopped the motors: the host did not keep the link
+            # alive, so it trips too; motors run again only after rearm()
+            self._trip("bridge failsafe: its watchdog stopped the motors (no host frame within "
+                       "its heartbeat timeout)", now)
 
     def _trip(self, reason: str, now: float) -> None:
         """Lost link: command zero now and refuse commands until :meth:`rearm` (cond held)."""
@@ -994,7 +1036,17 @@ class SerialBridge:
             self._vel_next = req               # queue full: keep only the newest
 
     def _command(self, rpm) -> None:
-        """Latest-wins velocity command (cond held)."""
+        """Latest-wins velocity command (cond held).
+
+        First the link timer: after a stall of this process (the I/O thread not run for
+        longer than the link timeout) the link counts as lost before anything is sent,
+        whatever frames wait unread in the port, so a frozen host trips instead of
+        re-commanding motors that the bridge's watchdog has stopped.
+        """
+        now = time.monotonic()
+        gap = self.link.ep.check_gap(now)
+        if gap:
+            self._on_events(gap, now)          # trips: zero from here on
         if self.tripped:
             rpm = np.zeros(N_THRUSTERS)        # on a lost link the adapter itself stops
         req = SetVelocities.from_rpm(rpm, self.clock_hz, self.counts_per_rev, self.rpm_limit)
@@ -1027,16 +1079,27 @@ class SerialBridge:
             return self._replies.pop(tok, None)
 
     def _request(self, req, timeout: float, what: str):
-        tok = self._ask(req)
-        if tok is None:
-            raise DeviceError(f"bridge on {self.link.port_name}: {what}: send queue full")
-        ev = self._await(tok, timeout)
-        if ev is None:
-            raise DeviceTimeout(f"bridge on {self.link.port_name} did not answer {what} within {timeout:g} s "
-                                f"(wrong port or baud, or not powered?)")
-        if isinstance(ev, Failed):
-            raise DeviceTimeout(f"bridge on {self.link.port_name} did not answer {what} ({ev.reason}; "
-                                f"wrong port or baud, or not powered?)")
+        """Send a set-up request until it is answered (a request that fails all its
+        tries on a noisy line is sent again: set-up requests are idempotent), at most
+        ``timeout`` s in all; the decoded reply."""
+        end = time.monotonic() + timeout
+        why = "no answer"
+        while True:
+            left = end - time.monotonic()
+            if left <= 0:
+                raise DeviceTimeout(f"bridge on {self.link.port_name} did not answer {what} within "
+                                    f"{timeout:g} s ({why}; wrong port or baud, or not powered?)")
+            tok = self._ask(req)
+            if tok is None:
+                raise DeviceError(f"bridge on {self.link.port_name}: {what}: send queue full")
+            ev = self._await(tok, left)
+            if isinstance(ev, Failed):
+                if ev.reason.startswith("rejected"):
+                    raise DeviceError(f"bridge on {self.link.port_name} refused {what} ({ev.reason})")
+                why = ev.reason
+                continue
+            if ev is not None:
+                break
         try:
             return decode_reply(ev.payload)
         except PayloadError as err:

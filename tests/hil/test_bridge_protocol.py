@@ -11,12 +11,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from star_twin.config import THRUSTER_RPM_LIMIT
-from star_twin.hil.bridge_protocol import (CYCLE_STATUS_SIZE, FLAG_CLAMPED, FLAG_ESTOP,
-                                           FLAG_FAILSAFE, FLAG_REFUSED, RESULT_CLAMPED,
+from star_twin.hil.bridge_protocol import (CYCLE_STATUS_SIZE, FLAG_CLAMPED,
+                                           FLAG_FAILSAFE, RESULT_CLAMPED,
                                            RESULT_NO_AXIS, RESULT_REFUSED, AdcReading, AxisResult,
                                            AxisTransaction, BridgeCore, BridgeNode, CycleStatus,
-                                           EmergencyStop, Ping, Pong, RateScale, ReadAdc,
-                                           ReadStatus, Release, SetVelocities, Transact,
+                                           RateScale, ReadAdc,
+                                           ReadStatus, SetVelocities, Transact,
                                            TransactReply, counts_to_rad_s, decode_reply,
                                            decode_request, encode_reply, encode_request,
                                            rad_s_to_counts, rpm_between)
@@ -59,15 +59,14 @@ def test_cycle_status_layout():
     assert decode_reply(p) == cs
 
 
-@pytest.mark.parametrize("req", [ReadStatus(), ReadAdc(), Ping(), Release(), EmergencyStop("off"),
-                                 EmergencyStop("abrupt"), EmergencyStop("smooth"),
+@pytest.mark.parametrize("req", [ReadStatus(), ReadAdc(),
                                  Transact.for_axis(0, HOST.initialise()),
                                  Transact.for_all(HOST.set_velocity(-700))])
 def test_request_round_trip(req):
     assert decode_request(encode_request(req)) == req
 
 
-@pytest.mark.parametrize("rep", [AdcReading(5, (1, 2, 4095)), Pong(2 ** 64 - 1, 3),
+@pytest.mark.parametrize("rep", [AdcReading(5, (1, 2, 4095)),
                                  TransactReply((AxisResult(1, 0x0B, 0, 0x84, (0xFFF7,)),
                                                 AxisResult(2, 0x00, RESULT_NO_AXIS, 0)))])
 def test_reply_round_trip(rep):
@@ -215,33 +214,39 @@ def test_no_failsafe_before_the_first_heartbeat():
     assert not core.failsafe_active and core.failsafe_trips == 0
 
 
-def test_emergency_stop_latches_until_release():
-    core = ready_core()
-    core.handle(SetVelocities.from_rpm([1000] * 8), 0.0)
-    core.tick(0.2)
-    cs = core.handle(EmergencyStop("off"), 0.2)
-    assert cs.flags & FLAG_ESTOP and all(s & Status.MOTOR_OFF for s in cs.status)
-    cs = core.handle(SetVelocities.from_rpm([1000] * 8), 0.25)
-    assert cs.flags & FLAG_REFUSED and all(s & Status.MOTOR_OFF for s in cs.status)
-    rep = core.handle(Transact.for_axis(0, HOST.set_velocity(1000)), 0.26)
-    assert rep.results[0].result & RESULT_REFUSED
-    assert core.handle(ReadStatus(), 0.3).status[0] & Status.MOTOR_OFF
-    assert not core.handle(Release(), 0.3).flags & FLAG_ESTOP
-    core.handle(SetVelocities.from_rpm([1000] * 8), 0.31)
-    core.heartbeat(0.45)
-    core.tick(0.6)
-    assert all(abs(c.shaft_rpm - 1000) < 50 for c in core.chips)
-
-
-def test_unfitted_axis_and_adc_source_and_ping():
+def test_unfitted_axis_and_adc_source():
     chips = [LM629Chip() for _ in range(7)] + [None]
     core = BridgeCore(chips, adc=lambda now: (100, 2048, 4000))
     rep = core.handle(Transact.for_all(HOST.read_status()), 0.0)
     assert rep.results[7].result == RESULT_NO_AXIS and rep.results[0].result == 0
     assert core.handle(ReadAdc(), 0.2) == AdcReading(200_000, (100, 2048, 4000))
-    assert core.handle(Ping(), 0.3) == Pong(300_000, 0)
     assert core.handle(ReadStatus(), 0.4).adc == (100, 2048, 4000)
-    assert core.handle(Ping(), 1.0) == Pong(1_000_000, FLAG_FAILSAFE)   # 0.6 s of silence
+    core.tick(1.0)                                            # 0.6 s of silence
+    assert core.handle(ReadStatus(), 1.0).flags & FLAG_FAILSAFE
+
+
+def test_a_request_that_waited_in_the_buffer_is_no_watchdog_trip():
+    """The emulator runs late (no tick for 0.4 s) while a request waits in its buffer:
+    a firmware never stalls, so the request came in time; the host's next SYNC also
+    clears a failsafe of an earlier session."""
+    core = ready_core()
+    core.handle(SetVelocities.from_rpm([500] * 8), 0.0)
+    core.handle(ReadStatus(), 0.4)
+    assert core.failsafe_trips == 0
+    core.tick(0.7)
+    assert core.failsafe_trips == 1
+    node = BridgeNode(core)
+    core._report_failsafe = True
+    host = Endpoint()
+    host.send(encode_request(ReadStatus()), 0.8)               # SYNC first, then the request
+    for k in range(6):
+        node.receive(host.take_output(), 0.8 + 0.01 * k)
+        evs = host.receive(node.take_output(), 0.8 + 0.01 * k)
+        for ev in evs:
+            if isinstance(ev, Reply):
+                assert not decode_reply(ev.payload).flags & FLAG_FAILSAFE
+                return
+    pytest.fail("no reply")
 
 
 def test_transact_reply_parses_with_the_host_driver():

@@ -615,3 +615,28 @@ def test_budget_helpers():
     assert lowest_standard_baud(115200) == 115200
     with pytest.raises(ValueError):
         lowest_standard_baud(1e9)
+
+
+def test_a_gap_longer_than_the_link_timeout_is_a_loss_whatever_is_buffered():
+    """A frozen reader (SIGSTOP) finds frames buffered on resume: they are old, so the
+    link is lost first, and only then up again (the host trips on the loss)."""
+    a, b = Endpoint(), Endpoint(sync_on_start=False)
+    t = 0.0
+    for _ in range(5):                                       # healthy: heartbeats both ways
+        b.receive(a.take_output(), t)
+        a.receive(b.take_output(), t)
+        a.poll(t), b.poll(t)
+        t += 0.05
+    assert a.link_up
+    buffered = b.take_output()                                # b's heartbeat, never read in time
+    for k in range(30):                                       # b keeps talking while a is frozen
+        b.poll(t + 0.05 * k)
+        buffered += b.take_output()
+    events = a.receive(buffered, t + 1.5)                     # a wakes 1.5 s later
+    kinds = [type(e).__name__ for e in events]
+    assert kinds[0] == "LinkLost" and "LinkUp" in kinds, kinds
+    assert a.stats.links_lost == 1
+    # a caller acting from another thread checks first, before the reader has run
+    c = Endpoint()
+    c.receive(encode_frame(FrameType.HEARTBEAT, 0), 0.0)
+    assert c.link_up and c.check_gap(0.2) == [] and isinstance(c.check_gap(0.3)[0], LinkLost)

@@ -14,6 +14,7 @@ from star_twin.hil.lm629 import (Cmd, LM629Chip, LM629Host, MotorModel, Signals,
                                  lfil_control_word, ltrj, parse_position, rdrv_to_rpm,
                                  rpm_to_counts_per_sample, rpm_to_velocity_word,
                                  rpm_to_velocity_words, sample_period_s, split32, status_events,
+                                 TransactionResult,
                                  velocity_word_limit, velocity_word_to_rpm)
 
 PROPS = settings(max_examples=300, deadline=None, database=None)
@@ -166,8 +167,67 @@ def test_words_helpers():
 
 def test_initialise_sequence():
     seq = LM629Host().initialise(error_limit=2000)
-    assert [t.cmd for t in seq] == [Cmd.RESET, Cmd.LFIL, Cmd.UDF, Cmd.LPEI, Cmd.LTRJ, Cmd.RSTI]
-    assert seq[1].write == (0x000F, 30, 0, 100, 0)            # thesis app. B: kp 30, kd 100
+    # datasheet p. 12: RESET, then RSTI; no RSTI after the configuration (it would clear,
+    # unseen, a command error the configuration latched)
+    assert [t.cmd for t in seq] == [Cmd.RESET, Cmd.RSTI, Cmd.LFIL, Cmd.UDF, Cmd.LPEI, Cmd.LTRJ]
+    assert seq[2].write == (0x000F, 30, 0, 100, 0)            # thesis app. B: kp 30, kd 100
+
+
+def test_initialise_status_checks_on_the_emulated_chip():
+    host, chip = LM629Host(), LM629Chip()
+    res = chip.run(host.initialise())
+    assert res[0].status in (0x84, 0xC4) and res[1].status in (0x80, 0xC0)
+    assert host.check_initialise(res) == []
+
+
+def test_initialise_checks_catch_a_bad_reset_and_a_latched_command_error():
+    host = LM629Host()
+    chip = LM629Chip()
+    res = chip.run(host.initialise())
+    bad_reset = [TransactionResult(Cmd.RESET, (), 0x85)] + res[1:]          # still busy
+    assert "after RESET" in host.check_initialise(bad_reset)[0]
+    bad_rsti = res[:1] + [TransactionResult(Cmd.RSTI, (), 0x84)] + res[2:]  # flags not cleared
+    assert "after RSTI" in host.check_initialise(bad_rsti)[0]
+    # a command error during the configuration stays latched and is reported
+    seq = host.initialise()
+    seq[2] = Transaction(Cmd.LFIL, (0x0008, 0x8000))          # kp out of range: command error
+    problems = host.check_initialise(LM629Chip().run(seq))
+    assert problems == ["command error after LFIL (status 0x82)"]
+
+
+def test_filter_output_wraps_to_16_bits_like_the_chip():
+    """kp e keeps its bottom 16 bits: with kp = 30 an error past 1,092 counts reverses
+    the drive (datasheet); the saturating variant (wrap16=False) does not."""
+    for wrap, sign in ((True, -1), (False, 1)):
+        chip = LM629Chip(wrap16=wrap)
+        chip.run(LM629Host().initialise(kd=0))
+        chip.motor_off = False
+        chip.p_des_fx = 1100 << 16                             # 1,100 counts ahead
+        chip.step(chip.T)
+        assert np.sign(chip.drive) == sign, (wrap, chip.drive)
+    chip = LM629Chip()
+    chip.run(LM629Host().initialise(kd=0))
+    chip.motor_off = False
+    chip.p_des_fx = 1000 << 16                                 # below the wrap: full forward drive
+    chip.step(chip.T)
+    assert chip.drive > 0.9
+
+
+def test_integral_term_is_the_24_bit_sum_shifted_8_times_ki_limited_to_il():
+    chip = LM629Chip()
+    chip.run(LM629Host().initialise(kp=0, ki=2, kd=0, il=100))
+    chip.motor_off = False
+    chip.p_des_fx = 10 << 16
+    chip.angle = 0.0
+    chip._omega_max = 0.0                                      # shaft held: e stays 10
+    s0 = chip._samples
+    for _ in range(30):
+        chip.step(chip.T)
+    n = chip._samples - s0
+    assert n >= 29 and chip.i_sum == 10 * n and chip.i_term == 2 * ((10 * n) >> 8)
+    for _ in range(2000):
+        chip.step(chip.T)
+    assert chip.i_term == 100                                  # limited to il
 
 
 # --------------------------------------------------------------------------- emulator
@@ -315,7 +375,7 @@ def test_command_errors(action):
     assert not chip.read_status() & Status.COMMAND_ERROR
 
 
-def test_busy_after_every_byte_and_writes_while_busy_are_lost():
+def test_busy_after_every_command_byte_and_word_and_writes_while_busy_are_lost():
     chip, host = ready_chip()
     chip.wait_ready()
     chip.write_command(Cmd.LPEI)
@@ -328,8 +388,9 @@ def test_busy_after_every_byte_and_writes_while_busy_are_lost():
     assert chip.error_limit == 100
     t0 = chip.time_s
     chip.transact(lfil(kp=1, ki=2, kd=3, il=4))               # transact polls busy itself:
-    # before the command byte (LPEI's word is still busy) and before each of 5 words
-    assert chip.time_s - t0 == pytest.approx(6 * chip.command_busy_s)
+    # before the command byte (LPEI's word is still busy), before each of 5 words (one
+    # busy per byte pair: it rises after the word's second byte), and before the status
+    assert chip.time_s - t0 == pytest.approx(7 * chip.command_busy_s)
     chip.transact(Transaction(Cmd.UDF))
     assert (chip.kp, chip.ki, chip.kd, chip.il) == (1, 2, 3, 4) and chip.ignored_writes == 1
 
