@@ -1074,6 +1074,14 @@ def check_ports_file(path: str | Path) -> Path:
     if isinstance(pid, int) and pid != os.getpid() and _is_bench(pid):
         raise UserError(f"--ports-file {p}: in use by a running bench (pid {pid}); stop it or "
                         f"choose another file")
+    import tempfile
+
+    try:                                        # can a file be made there at all?
+        fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+        os.close(fd)
+        os.unlink(tmp)
+    except OSError as err:
+        raise UserError(f"--ports-file {p}: cannot write it ({err.strerror or err})") from None
     return p
 
 

@@ -153,12 +153,26 @@ def test_y_step_hil_matches_sim(tmp_path):
         words = []
         canary = Canary(60.0)
         with BenchProcess(CFG, sc) as bench:
-            res = _run(bench, sc, out, rrd=True,
-                       on_step=lambda k, t: words.append(bench.snapshot().target_words))
+            try:
+                res = _run(bench, sc, out, rrd=True, on_step=lambda k, t: words.append(bench.snapshot()))
+            except LinkLostError as err:
+                res = err
+            links = bench.stats()["links"]
         stalls = canary.stalls()
+        if isinstance(res, LinkLostError):
+            # a gap longer than the 250 ms link timeout is a lost link by design: only a
+            # stall of the machine may cause one in a clean run
+            worst = max((x[1] for x in stalls), default=0.0)
+            assert worst >= 0.1, f"link lost with no platform stall: {res}; stalls {stalls}"
+            notes.append(f"attempt {attempt + 1}: {res} (platform stall {worst * 1e3:.0f} ms)")
+            continue
         m, tm = res.metrics, res.metrics["timing"]
+        # a clean link is clean, in every run: no byte lost, no CRC error, no failsafe
+        assert all(v["bytes_dropped"] == 0 for v in links.values()), links
+        assert tm["frame_grabber"]["stream_lost"] == tm["bridge"]["stream_lost"] == 0, tm
+        assert words[-1].failsafe_trips == 0 and not any("failsafe" in e["text"] for e in m["events"])
         # no code path commanded a chip past the 3200 RPM word
-        w = np.array(words)
+        w = np.array([x.target_words for x in words])
         assert np.abs(w).max() > 0 and np.abs(w).max() <= velocity_word_limit()
         misses = _misses(out)
         resets = [e for e in m["events"] if "thrusters reset" in e["text"]]
@@ -338,7 +352,8 @@ def test_cli_bench_then_hil_then_sigterm(tmp_path):
             time.sleep(0.1)
         assert ports.exists(), bench.stderr.read() if bench.poll() is not None else "no ports file"
         p = json.loads(ports.read_text())
-        assert set(p) == {"frame_grabber", "bridge"} and all(os.path.exists(v) for v in p.values())
+        assert set(p) == {"frame_grabber", "bridge", "pid"} and p["pid"] == bench.pid
+        assert all(os.path.exists(p[k]) for k in ("frame_grabber", "bridge"))
         r = _cli("hil", "y_step", "--frame-grabber", p["frame_grabber"], "--bridge", p["bridge"],
                  "--out", str(tmp_path / "run"), "--duration", "2", "--no-rrd")
         assert r.returncode == 0, r.stderr
