@@ -25,6 +25,8 @@ from dataclasses import dataclass
 from enum import IntEnum
 from typing import Callable, Union
 
+from cobs import cobs as _cobs
+
 #: Largest payload a frame may carry, bytes.
 MAX_PAYLOAD = 4096
 #: Frame header (type, seq) plus CRC, bytes.
@@ -127,7 +129,7 @@ def crc16_ccitt_false(data: Bytes, crc: int = 0xFFFF) -> int:
 
 
 def cobs_encode(data: Bytes) -> bytes:
-    """Consistent Overhead Byte Stuffing: the result contains no 0x00.
+    """Consistent Overhead Byte Stuffing (the ``cobs`` package): the result has no 0x00.
 
     Parameters
     ----------
@@ -139,19 +141,7 @@ def cobs_encode(data: Bytes) -> bytes:
     bytes
         Encoded bytes, length at most ``n + n // 254 + 1``; no delimiter appended.
     """
-    out = bytearray()
-    parts = bytes(data).split(b"\x00")
-    for k, part in enumerate(parts):
-        last = k == len(parts) - 1
-        while len(part) >= 254:
-            out.append(0xFF)
-            out += part[:254]
-            part = part[254:]
-            if last and not part:
-                return bytes(out)          # a full block may end the data: no 0x01 after it
-        out.append(len(part) + 1)
-        out += part
-    return bytes(out)
+    return _cobs.encode(bytes(data))
 
 
 def cobs_decode(data: Bytes) -> bytes:
@@ -162,27 +152,12 @@ def cobs_decode(data: Bytes) -> bytes:
     FramingError
         Empty input, a 0x00 byte, or a code byte pointing past the end.
     """
-    data = bytes(data)
-    n = len(data)
-    if n == 0:
+    if not data:
         raise FramingError("empty COBS block")
-    out = bytearray()
-    i = 0
-    while i < n:
-        code = data[i]
-        if code == 0:
-            raise FramingError("0x00 inside a COBS frame")
-        end = i + code
-        if end > n:
-            raise FramingError(f"COBS code 0x{code:02X} at byte {i} runs past the frame end ({n})")
-        block = data[i + 1:end]
-        if 0 in block:
-            raise FramingError("0x00 inside a COBS frame")
-        out += block
-        i = end
-        if code < 0xFF and i < n:
-            out.append(0)
-    return bytes(out)
+    try:
+        return _cobs.decode(bytes(data))
+    except _cobs.DecodeError as err:
+        raise FramingError(f"bad COBS block: {err}") from None
 
 
 def max_cobs_size(n: int) -> int:
