@@ -11,14 +11,10 @@ Full 640 x 480 frames (307,200 bytes) are sent only
 on request, cut into chunks that fit a codec frame (6 rows = 3,840 bytes each by
 default, 80 chunks). Byte tables: ``hil/PROTOCOL.md``. All integers are big-endian.
 
-Scan-table forms:
-
-- ARITH (0): every strip is an arithmetic run of flat indices, sent as
-  ``start u32, step i32`` per strip (8 bytes per strip). This fits the thesis scans:
-  a row scan has step +-1, a column scan step +-cols.
-- EXPLICIT (1): ``L x u32`` flat indices per strip, for any table.
-
-Either form may be split over several SCAN_TABLE messages (``first``, ``count``).
+Scan-table form ARITH (0), the only one: every strip is an arithmetic run of flat
+indices, sent as ``start u32, step i32`` per strip (8 bytes per strip). This fits every
+scan the estimators use: a row scan has step +-1, a column scan step +-cols. A table
+may be split over several SCAN_TABLE messages (``first``, ``count``).
 """
 from __future__ import annotations
 
@@ -40,7 +36,6 @@ MSG_STRIPS = 0x20
 MSG_FULL_CHUNK = 0x21
 
 FORM_ARITH = 0
-FORM_EXPLICIT = 1
 #: Default full-frame chunk: 6 rows of 640 pixels.
 FULL_CHUNK_BYTES = 3840
 #: FullFrameRequest.counter meaning "capture a new frame".
@@ -66,7 +61,7 @@ class ScanTableChunk:
     table_id : int
         Identifies the table (u16); STRIPS carry it back.
     form : int
-        FORM_ARITH or FORM_EXPLICIT.
+        FORM_ARITH.
     cols, rows : int
         Image size the indices refer to, px.
     n, l : int
@@ -74,8 +69,7 @@ class ScanTableChunk:
     first : int
         Index of the first strip in this chunk.
     data : tuple of int
-        ARITH: (start0, step0, start1, step1, ...) for ``count`` strips; EXPLICIT:
-        ``count * l`` flat indices, strip-major.
+        (start0, step0, start1, step1, ...) for ``count`` strips.
     """
 
     table_id: int
@@ -90,14 +84,12 @@ class ScanTableChunk:
     @property
     def count(self) -> int:
         """Strips in this chunk."""
-        return len(self.data) // (2 if self.form == FORM_ARITH else self.l)
+        return len(self.data) // 2
 
     def indices(self) -> np.ndarray:
         """This chunk's flat indices, shape (count, l), int64."""
-        if self.form == FORM_ARITH:
-            d = np.asarray(self.data, dtype=np.int64).reshape(-1, 2)
-            return d[:, :1] + d[:, 1:] * np.arange(self.l, dtype=np.int64)[None, :]
-        return np.asarray(self.data, dtype=np.int64).reshape(-1, self.l)
+        d = np.asarray(self.data, dtype=np.int64).reshape(-1, 2)
+        return d[:, :1] + d[:, 1:] * np.arange(self.l, dtype=np.int64)[None, :]
 
 
 @dataclass(frozen=True)
@@ -255,8 +247,7 @@ def _arith(flat_index: np.ndarray) -> np.ndarray | None:
 
 
 def scan_table_messages(flat_index: np.ndarray, image_shape: tuple[int, int] = (480, 640),
-                        table_id: int = 0, form: int | None = None,
-                        max_payload: int = MAX_PAYLOAD) -> list[ScanTableChunk]:
+                        table_id: int = 0, max_payload: int = MAX_PAYLOAD) -> list[ScanTableChunk]:
     """Cut a scan table into SCAN_TABLE messages.
 
     Parameters
@@ -267,8 +258,6 @@ def scan_table_messages(flat_index: np.ndarray, image_shape: tuple[int, int] = (
         (rows, cols) of the image, px.
     table_id : int
         u16 identifier.
-    form : int, optional
-        FORM_ARITH or FORM_EXPLICIT; by default ARITH when every strip is arithmetic.
     max_payload : int
         Largest payload per message, bytes.
 
@@ -276,7 +265,7 @@ def scan_table_messages(flat_index: np.ndarray, image_shape: tuple[int, int] = (
     ------
     ValueError
         Wrong shape, index out of the image, N * L too large for one STRIPS message,
-        or ARITH requested for a table that is not arithmetic.
+        or a strip that is not an arithmetic run of indices.
     """
     idx = np.asarray(flat_index)
     if idx.ndim != 2 or idx.shape[0] < 1 or idx.shape[1] < 1:
@@ -293,18 +282,16 @@ def scan_table_messages(flat_index: np.ndarray, image_shape: tuple[int, int] = (
     if n > 0xFFFF or l > 0xFFFF or cols > 0xFFFF or rows > 0xFFFF:
         raise ValueError("N, L, rows and cols must fit in 16 bits")
     ar = _arith(idx)
-    if form is None:
-        form = FORM_ARITH if ar is not None else FORM_EXPLICIT
-    if form == FORM_ARITH and ar is None:
-        raise ValueError("FORM_ARITH needs every strip to be an arithmetic run of indices")
-    per_strip = 8 if form == FORM_ARITH else 4 * l
+    if ar is None:
+        raise ValueError("every strip must be an arithmetic run of flat indices (start, step)")
+    per_strip = 8
     k = (max_payload - _TABLE_HDR.size) // per_strip
     if k < 1:
         raise ValueError(f"one strip ({per_strip} bytes) does not fit a {max_payload}-byte payload")
     out = []
     for first in range(0, n, k):
-        part = ar[first:first + k] if form == FORM_ARITH else idx[first:first + k]
-        out.append(ScanTableChunk(table_id & 0xFFFF, form, cols, rows, n, l, first,
+        part = ar[first:first + k]
+        out.append(ScanTableChunk(table_id & 0xFFFF, FORM_ARITH, cols, rows, n, l, first,
                                   tuple(int(v) for v in part.reshape(-1))))
     return out
 
@@ -518,12 +505,10 @@ def encode_message(msg: Message) -> bytes:
     if isinstance(msg, ScanTableChunk):
         hdr = _TABLE_HDR.pack(MSG_SCAN_TABLE, msg.table_id, msg.form, msg.cols, msg.rows,
                               msg.n, msg.l, msg.first, msg.count)
-        if msg.form == FORM_ARITH:
-            body = b"".join(struct.pack(">Ii", msg.data[i], msg.data[i + 1])
-                            for i in range(0, len(msg.data), 2))
-        else:
-            body = struct.pack(f">{len(msg.data)}I", *msg.data)
-        out = hdr + body
+        if msg.form != FORM_ARITH:
+            raise ValueError(f"scan-table form {msg.form}: only ARITH (0) exists")
+        out = hdr + b"".join(struct.pack(">Ii", msg.data[i], msg.data[i + 1])
+                             for i in range(0, len(msg.data), 2))
     elif isinstance(msg, StreamControl):
         if not 1 <= msg.divisor <= 255:
             raise ValueError(f"divisor must be 1..255, got {msg.divisor}")
@@ -609,17 +594,13 @@ def _length(p: bytes, n: int) -> None:
 
 def _decode_table(p: bytes) -> ScanTableChunk:
     _, tid, form, cols, rows, n, l, first, count = _TABLE_HDR.unpack_from(p)
-    if form not in (FORM_ARITH, FORM_EXPLICIT) or n == 0 or l == 0 or count == 0:
-        raise PayloadError("SCAN_TABLE needs form 0/1 and nonzero n, l, count")
+    if form != FORM_ARITH or n == 0 or l == 0 or count == 0:
+        raise PayloadError("SCAN_TABLE needs form 0 (ARITH) and nonzero n, l, count")
     if first + count > n:
         raise PayloadError(f"SCAN_TABLE strips {first}..{first + count - 1} exceed n = {n}")
     body = p[_TABLE_HDR.size:]
-    if form == FORM_ARITH:
-        _length(p, _TABLE_HDR.size + 8 * count)
-        data = tuple(v for i in range(count) for v in struct.unpack_from(">Ii", body, 8 * i))
-    else:
-        _length(p, _TABLE_HDR.size + 4 * count * l)
-        data = struct.unpack(f">{count * l}I", body)
+    _length(p, _TABLE_HDR.size + 8 * count)
+    data = tuple(v for i in range(count) for v in struct.unpack_from(">Ii", body, 8 * i))
     chunk = ScanTableChunk(tid, form, cols, rows, n, l, first, tuple(data))
     idx = chunk.indices()
     if idx.min() < 0 or idx.max() >= rows * cols:

@@ -50,36 +50,28 @@ def test_thesis_scan_table_goes_compactly_in_one_message(flat_index):
     assert acks[-1] == g.TableStatus(7, 84, True)
 
 
-def test_explicit_form_is_chunked_and_reassembles_out_of_order():
-    rng = np.random.default_rng(2)
-    idx = rng.integers(0, ROWS * COLS, (84, 33))
-    chunks = g.scan_table_messages(idx, (ROWS, COLS), table_id=1)
-    assert chunks[0].form == g.FORM_EXPLICIT and len(chunks) == 3
-    assert all(len(g.encode_message(c)) <= MAX_PAYLOAD for c in chunks)
+def test_small_messages_reassemble_out_of_order(flat_index):
+    chunks = g.scan_table_messages(flat_index, (ROWS, COLS), table_id=1, max_payload=80)
+    assert len(chunks) == 11 and all(len(g.encode_message(c)) <= 80 for c in chunks)
     asm = g.ScanTableAssembler()
-    for c in (chunks[2], chunks[0]):
-        st_ = asm.add(c)
-        assert not st_.complete
-    assert asm.add(chunks[1]) == g.TableStatus(1, 84, True)
-    assert np.array_equal(asm.table, idx)
+    for c in chunks[::-1][:-1]:
+        assert not asm.add(c).complete
+    assert asm.add(chunks[0]) == g.TableStatus(1, 84, True)
+    assert np.array_equal(asm.table, flat_index)
 
 
 @PROPS
-@given(st.integers(1, 60), st.integers(1, 60), st.booleans(), st.integers(0, 2 ** 32 - 1))
-def test_any_table_round_trips(n, l, arith, seed):
+@given(st.integers(1, 60), st.integers(1, 60), st.integers(0, 2 ** 32 - 1))
+def test_any_arithmetic_table_round_trips(n, l, seed):
     rng = np.random.default_rng(seed)
-    if arith:
-        start = rng.integers(COLS * 100, COLS * 300, n)          # +-60 steps stay inside
-        step = rng.choice([1, -1, COLS, -COLS, 3], n)
-        idx = start[:, None] + step[:, None] * np.arange(l)[None, :]
-    else:
-        idx = rng.integers(0, ROWS * COLS, (n, l))
+    start = rng.integers(COLS * 100, COLS * 300, n)              # +-60 steps stay inside
+    step = rng.choice([1, -1, COLS, -COLS, 3], n)
+    idx = start[:, None] + step[:, None] * np.arange(l)[None, :]
     if n * l > g.MAX_STRIP_PIXELS:
         return
     chunks = g.scan_table_messages(idx, (ROWS, COLS))
     table, _ = send_table(chunks)
     assert np.array_equal(table, idx)
-    assert (chunks[0].form == g.FORM_ARITH) or not arith or l == 1
 
 
 def test_scan_table_validation():
@@ -90,10 +82,12 @@ def test_scan_table_validation():
     with pytest.raises(ValueError):
         g.scan_table_messages(np.zeros(5, dtype=int))                # not (N, L)
     with pytest.raises(ValueError):
-        g.scan_table_messages(np.array([[0, 5, 7]]), form=g.FORM_ARITH)
+        g.scan_table_messages(np.array([[0, 5, 7]]))                 # not arithmetic
     with pytest.raises(PayloadError):                                # indices outside on decode
-        bad = g.ScanTableChunk(0, g.FORM_EXPLICIT, 10, 10, 1, 2, 0, (3, 100))
+        bad = g.ScanTableChunk(0, g.FORM_ARITH, 10, 10, 1, 2, 0, (3, 100))
         g.decode_message(g.encode_message(bad))
+    with pytest.raises(PayloadError):                                # the old EXPLICIT form
+        g.decode_message(bytes([g.MSG_SCAN_TABLE, 0, 0, 1]) + bytes(12) + bytes(8))
 
 
 # --------------------------------------------------------------------------- strips
