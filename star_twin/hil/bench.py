@@ -680,12 +680,17 @@ class Bench:
         so that a loaded machine does not delay frames and replies.
     clock_hz : float
         Clock of the emulated LM629s, Hz (``lm629.CLOCK_HZ``: 8 MHz, assumed).
+    truth_file : path, optional
+        Where to publish the twin's true state (:class:`TruthWriter`, a side channel
+        for logging only; default: next to the ports file, ``<ports file>.truth``,
+        named in it as ``"truth"``).
     """
 
     def __init__(self, cfg: FlightConfig, scenario=None, *, only: str | None = None,
                  grabber_baud: int = 921_600, bridge_baud: int = 115_200, throttle: bool = True,
                  ports_file: str | Path | None = None, rate_scale: RateScale = RateScale(),
-                 tick_s: float = 0.002, realtime: bool = False, clock_hz: float = CLOCK_HZ) -> None:
+                 tick_s: float = 0.002, realtime: bool = False, clock_hz: float = CLOCK_HZ,
+                 truth_file: str | Path | None = None) -> None:
         self.clock_hz = float(clock_hz)
         if only is not None and only not in ONLY:
             raise UserError(f"--only {only!r}: allowed: {', '.join(ONLY)}")
@@ -723,7 +728,9 @@ class Bench:
         self._renderer: RenderProcess | None = None
         #: ``on_ready(bench)``, called in the bench thread once the ports are ready.
         self.on_ready: Callable[["Bench"], None] | None = None
-        self._truth_buf = None                 # shared-memory truth (BenchProcess)
+        self.truth_file = Path(truth_file) if truth_file else (
+            self.ports_file.with_name(self.ports_file.name + ".truth") if self.ports_file else None)
+        self._truth: TruthWriter | None = None
         self._ports_written = False
 
     # ---- life cycle
@@ -731,6 +738,8 @@ class Bench:
     def ports(self) -> dict:
         """``{"frame_grabber": PATH or None, "bridge": PATH or None}`` (+ ``rpm_feed``)."""
         d = {k: (self.links[k].path if k in self.links else None) for k in DEVICES}
+        if self._truth is not None:
+            d["truth"] = str(self.truth_file)
         if self.feed_address:
             d["rpm_feed"] = self.feed_address
         return d
@@ -896,6 +905,8 @@ class Bench:
             self._feed_sock.setblocking(False)
             self.feed_address = "%s:%d" % self._feed_sock.getsockname()
         self._next_frame = self.cfg.period_s
+        if self.truth_file:
+            self._truth = TruthWriter(self.truth_file)
         self._update_snapshot(self.t0)
         if self.ports_file:
             write_ports_file(self.ports_file, self.ports)
@@ -1013,12 +1024,8 @@ class Bench:
             x = self.twin.true_body_state()
         else:
             x = self._snap.true_body_state
-        if self._truth_buf is not None and (self._snap is None or self._snap.twin_time != self.twin.time):
-            # double buffer: write the slot the reader is not told about, then publish it
-            buf = self._truth_buf
-            slot = 1 - int(buf[0])
-            buf[1 + 7 * slot:8 + 7 * slot] = [self.twin.time, *x.tolist()]
-            buf[0] = slot
+        if self._truth is not None and (self._snap is None or self._snap.twin_time != self.twin.time):
+            self._truth.write(self.twin.time, x)
 
         self._snap = BenchSnapshot(
             t=now, twin_time=self.twin.time, true_body_state=x,
@@ -1042,11 +1049,92 @@ class Bench:
             self._feed_sock.close()
         if self._renderer is not None:
             self._renderer.close()
+        if self._truth is not None:
+            self._truth.close()
         if self.ports_file and self._ports_written:
             try:
                 self.ports_file.unlink()
             except OSError:
                 pass
+
+
+class TruthWriter:
+    """The bench's ground truth on a side channel: a small memory-mapped file.
+
+    Layout: 8 float64 = ``[seq, twin_time_s, x, y, z, roll, pitch, yaw]`` (m, rad, body
+    state). ``seq`` is odd while a write is in progress (a seqlock): the reader retries.
+    It is for logging (``true_*`` columns) only; no flight code reads it.
+
+    Parameters
+    ----------
+    path : path
+        File to create (replaced if it exists).
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        import mmap
+
+        self.path = Path(path)
+        with open(self.path, "wb") as f:
+            f.write(bytes(8 * 8))
+        self._f = open(self.path, "r+b")
+        self._mm = mmap.mmap(self._f.fileno(), 64)
+        self._a = np.frombuffer(self._mm, dtype=np.float64)
+        self._seq = 0
+
+    def write(self, t: float, x_b: np.ndarray) -> None:
+        """Publish the twin time ``t`` (s) and true body state ``x_b``, shape (6,)."""
+        self._a[0] = self._seq + 1
+        self._a[1] = t
+        self._a[2:8] = x_b
+        self._seq += 2
+        self._a[0] = self._seq
+
+    def close(self) -> None:
+        """Unmap and remove the file."""
+        del self._a
+        self._mm.close()
+        self._f.close()
+        try:
+            self.path.unlink()
+        except OSError:
+            pass
+
+
+class TruthReader:
+    """Read a :class:`TruthWriter` file (another process's bench): never waits for it.
+
+    Raises
+    ------
+    UserError
+        The file is missing or not a bench truth file.
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        import mmap
+
+        p = Path(path)
+        try:
+            if not p.is_file() or p.stat().st_size != 64:
+                raise OSError("not a 64-byte bench truth file")
+            with open(p, "rb") as f:
+                self._mm = mmap.mmap(f.fileno(), 64, access=mmap.ACCESS_READ)
+        except OSError as err:
+            raise UserError(f"--truth {p}: {getattr(err, 'strerror', None) or err} (the bench's ports file "
+                            f"names it as \"truth\")") from None
+        self._a = np.frombuffer(self._mm, dtype=np.float64)
+        self._last = (float("nan"), np.full(6, np.nan))
+
+    def read(self) -> tuple[float, np.ndarray]:
+        """``(twin time s, true body state (6,) m and rad)``; NaN before the first write."""
+        for _ in range(100):
+            s1 = self._a[0]
+            v = self._a[1:8].copy()
+            if s1 == self._a[0] and int(s1) % 2 == 0:
+                if s1 > 0:
+                    self._last = (float(v[0]), v[1:])
+                return self._last
+        return self._last
 
 
 def check_ports_file(path: str | Path) -> Path:
@@ -1155,11 +1243,10 @@ def send_rpm_feed(sock: socket.socket, address: str, rpm) -> None:
 
 # --------------------------------------------------------------------------- bench in a process
 
-def _bench_child(cfg, scenario, kwargs: dict, conn, truth_buf) -> None:
+def _bench_child(cfg, scenario, kwargs: dict, conn) -> None:
     """Child process of :class:`BenchProcess`: a :class:`Bench` plus a command pipe."""
     kwargs.setdefault("realtime", True)
     bench = Bench(cfg, scenario, **kwargs)
-    bench._truth_buf = truth_buf
     try:
         bench.start()
     except BaseException as err:              # noqa: BLE001 - reported to the parent
@@ -1212,8 +1299,9 @@ class BenchProcess:
     """A :class:`Bench` in its own process (its own interpreter lock), driven from here.
 
     This is the bench as a user runs it (``star-twin bench`` in one terminal, ``star-twin
-    hil`` in another), with the ground truth shared back (a few doubles in shared memory)
-    so that a test can log ``true_*`` columns. Same controls as :class:`Bench`.
+    hil`` in another), with the ground truth read back from its truth file
+    (:class:`TruthReader`) so that a test can log ``true_*`` columns. Same controls as
+    :class:`Bench`.
 
     Parameters
     ----------
@@ -1224,13 +1312,17 @@ class BenchProcess:
     def __init__(self, cfg: FlightConfig, scenario=None, **kwargs) -> None:
         import multiprocessing as mp
 
+        import tempfile
+
         self._ctx = mp.get_context("spawn")
-        # [published slot, slot 0 (twin time, state (6)), slot 1 (same)]
-        self._truth = self._ctx.Array("d", 15, lock=False)
+        if not kwargs.get("truth_file") and not kwargs.get("ports_file"):
+            self._tmp = tempfile.TemporaryDirectory(prefix="star-twin-bench-")
+            kwargs["truth_file"] = Path(self._tmp.name) / "truth"
+        self._truth: TruthReader | None = None
         self._conn, child = self._ctx.Pipe()
         # not daemonic: the bench starts its own render process (stop() ends both)
         self._proc = self._ctx.Process(target=_bench_child, name="bench",
-                                       args=(cfg, scenario, kwargs, child, self._truth))
+                                       args=(cfg, scenario, kwargs, child))
         self._child_conn = child
         self._lock = threading.Lock()
         self.ports: dict = {}
@@ -1270,9 +1362,9 @@ class BenchProcess:
         Never waits for the bench: it reads the slot the bench published last (the bench
         writes the other one).
         """
-        buf = self._truth
-        slot = int(buf[0])
-        return np.array(buf[2 + 7 * slot:8 + 7 * slot])
+        if self._truth is None:
+            self._truth = TruthReader(self.ports["truth"])
+        return self._truth.read()[1]
 
     def snapshot(self) -> BenchSnapshot:
         """The bench's latest :class:`BenchSnapshot`."""

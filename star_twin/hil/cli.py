@@ -120,9 +120,17 @@ def cmd_hil(args) -> int:
     _check_port("--bridge", args.bridge)
     if args.rpm_feed and (":" not in args.rpm_feed or not args.rpm_feed.rsplit(":", 1)[1].isdigit()):
         raise UserError(f"--rpm-feed {args.rpm_feed}: expected HOST:PORT (the bench's ports file, rpm_feed)")
+    truth = None
+    if args.truth:
+        from star_twin.hil.bench import TruthReader
+
+        reader = TruthReader(args.truth)               # ground truth: logged, never flown on
+
+        def truth():
+            return reader.read()[1]
     try:
         res = run_hil(sc, cfg, gains, args.frame_grabber, args.bridge, args.baud, args.out, args.duration,
-                      rrd=not args.no_rrd, grabber_baud=args.grabber_baud, bridge_baud=args.bridge_baud,
+                      truth=truth, rrd=not args.no_rrd, grabber_baud=args.grabber_baud, bridge_baud=args.bridge_baud,
                       rpm_feed=args.rpm_feed, lm629_clock_hz=args.lm629_clock)
     except HilAbort as err:
         where = f"; partial run in {err.out_dir}/" if err.out_dir is not None else ""
@@ -157,6 +165,9 @@ def add_hil_parser(sub) -> argparse.ArgumentParser:
     h.add_argument("--no-rrd", action="store_true", help="do not write run.rrd")
     h.add_argument("--rpm-feed", metavar="HOST:PORT",
                    help="send the thruster speeds read back to a `bench --only camera` (its rpm_feed)")
+    h.add_argument("--truth", metavar="FILE",
+                   help="the bench's truth file (its ports file's \"truth\"): logs true_* columns "
+                        "and per-axis metrics; ground truth for the log only, never for the flight code")
     _clock_arg(h)
     h.set_defaults(func=cmd_hil)
     return h

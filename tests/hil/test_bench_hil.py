@@ -352,15 +352,18 @@ def test_cli_bench_then_hil_then_sigterm(tmp_path):
             time.sleep(0.1)
         assert ports.exists(), bench.stderr.read() if bench.poll() is not None else "no ports file"
         p = json.loads(ports.read_text())
-        assert set(p) == {"frame_grabber", "bridge", "pid"} and p["pid"] == bench.pid
+        assert set(p) == {"frame_grabber", "bridge", "pid", "truth"} and p["pid"] == bench.pid
         assert all(os.path.exists(p[k]) for k in ("frame_grabber", "bridge"))
         r = _cli("hil", "y_step", "--frame-grabber", p["frame_grabber"], "--bridge", p["bridge"],
-                 "--out", str(tmp_path / "run"), "--duration", "2", "--no-rrd")
+                 "--out", str(tmp_path / "run"), "--duration", "2", "--no-rrd", "--truth", p["truth"])
         assert r.returncode == 0, r.stderr
         assert "0 deadline misses" in r.stdout
         assert (tmp_path / "run" / "metrics.json").exists() and not (tmp_path / "run" / "run.rrd").exists()
         m = json.loads((tmp_path / "run" / "metrics.json").read_text())
-        assert m["dof"]["y"]["settling_time_s"] is None      # no truth across processes: empty
+        # the bench's truth, over its side channel: true_* columns and per-axis metrics
+        log = read_log(tmp_path / "run" / "log.csv")
+        assert all(np.all(np.isfinite(log[f"true_{d}"])) for d in DOFS)
+        assert m["dof"]["y"]["steady_state_error"] is not None and m["dof"]["y"]["late_pp"] is not None
         # Ctrl-C mid-run: thrusters zeroed, logs kept, exit 130
         run = subprocess.Popen([sys.executable, "-m", "star_twin.hil.cli", "hil", "y_step",
                                 "--frame-grabber", p["frame_grabber"], "--bridge", p["bridge"],
@@ -391,6 +394,10 @@ def test_cli_bench_then_hil_then_sigterm(tmp_path):
      "not a standard rate"),
     (["hil", "y_step", "--frame-grabber", "/dev/null", "--bridge", "/dev/null", "--baud", "9600"],
      "STRIPS messages"),
+    (["hil", "y_step", "--frame-grabber", "/dev/null", "--bridge", "/dev/null", "--truth", "/nonexistent-truth"],
+     "--truth /nonexistent-truth"),
+    (["hil", "y_step", "--frame-grabber", "/dev/null", "--bridge", "/dev/null", "--lm629-clock", "nan"],
+     "allowed 1e+06..1e+07"),
     (["bench", "--only", "thrusters"], "invalid choice"),
     (["bench", "--ports-file", "/nonexistent-dir/ports.json"], "not writable"),
 ])
