@@ -57,7 +57,7 @@ from typing import Callable
 
 import numpy as np
 
-from star_twin.config import FlightConfig
+from star_twin.config import FlightConfig, clamp_rpm
 from star_twin.errors import UserError
 from star_twin.hil.bridge_protocol import BridgeCore, BridgeNode, RateScale, rad_s_to_counts
 from star_twin.hil.codec import Endpoint, PayloadError
@@ -449,8 +449,7 @@ class FeedMotors:
 
     def feed(self, rpm, now: float) -> None:
         """Speeds the real thrusters reached, shape (8,), rev/min, at ``now`` (monotonic, s)."""
-        r = np.nan_to_num(np.asarray(rpm, float).reshape(N_THRUSTERS), nan=0.0)
-        self._fed = np.clip(r, -3200.0, 3200.0)
+        self._fed = clamp_rpm(np.asarray(rpm, float).reshape(N_THRUSTERS))   # NaN -> 0, +-3200
         self._t_fed = now
 
     def command(self, rpm_cmd) -> None:

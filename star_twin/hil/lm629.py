@@ -27,7 +27,7 @@ from typing import Iterable, Sequence
 import numpy as np
 
 from star_twin.config import THRUSTER_RPM_LIMIT, FlightConfig
-from star_twin.config import clamp_rpm as _clamp_rpm
+from star_twin.config import clamp_rpm
 
 #: LM629 clock, Hz: *assumed* 8 MHz (256 us sample period). The thesis does not state
 #: it; a 6 MHz chip runs the same velocity words at 0.75x the speed. It is a setting
@@ -90,6 +90,10 @@ class Status(IntFlag):
     MOTOR_OFF = 0x80
 
 
+#: Commands the emulator (:class:`LM629Chip`) does not model: velocity-mode PD with the
+#: thesis gains never uses them; writing one is a command error there.
+NOT_EMULATED = frozenset({Cmd.DFH, Cmd.SIP, Cmd.PORT8, Cmd.PORT12, Cmd.MSKI, Cmd.SBPA, Cmd.SBPR,
+                          Cmd.RDSIGS, Cmd.RDSUM, Cmd.RDDP, Cmd.RDIP})
 #: Status bytes a chip may show after RESET and then after RSTI (datasheet SNVS781 p. 12).
 RESET_STATUS = (0x84, 0xC4)
 RSTI_STATUS = (0x80, 0xC0)
@@ -101,27 +105,6 @@ STATUS_EVENTS = ((Status.MOTOR_OFF, "motor off"), (Status.BREAKPOINT, "breakpoin
                  (Status.COMMAND_ERROR, "command error"), (Status.BUSY, "busy"))
 #: Status bits that are faults worth reporting to the flight code.
 FAULT_BITS = Status.POSITION_ERROR | Status.COMMAND_ERROR | Status.WRAPAROUND
-
-
-class Signals(IntFlag):
-    """Signals register (RDSIGS); bits 7..1 replicate the status byte."""
-
-    ACQUIRE_INDEX = 1 << 0
-    COMMAND_ERROR = 1 << 1
-    TRAJECTORY_COMPLETE = 1 << 2
-    INDEX = 1 << 3
-    WRAPAROUND = 1 << 4
-    POSITION_ERROR = 1 << 5
-    BREAKPOINT = 1 << 6
-    MOTOR_OFF = 1 << 7
-    EIGHT_BIT_OUTPUT = 1 << 8
-    TURN_OFF_ON_ERROR = 1 << 9
-    ON_TARGET = 1 << 10
-    VELOCITY_MODE = 1 << 11
-    FORWARD = 1 << 12
-    UDF_EXECUTED = 1 << 13
-    ACCEL_LOADED = 1 << 14
-    HOST_INTERRUPT = 1 << 15
 
 
 class Traj(IntFlag):
@@ -147,11 +130,6 @@ class Filt(IntFlag):
     LOAD_KD = 1 << 1
     LOAD_KI = 1 << 2
     LOAD_KP = 1 << 3
-
-
-def decode_status(byte: int) -> Status:
-    """Status byte -> flags."""
-    return Status(byte & 0xFF)
 
 
 def status_events(byte: int) -> tuple[str, ...]:
@@ -207,9 +185,6 @@ def _limit(rpm_limit: float) -> float:
     return min(float(rpm_limit), THRUSTER_RPM_LIMIT)
 
 
-def clamp_rpm(rpm: float, rpm_limit: float = THRUSTER_RPM_LIMIT) -> float:
-    """Scalar form of :func:`star_twin.config.clamp_rpm` (NaN -> 0, huge ints, inf)."""
-    return float(_clamp_rpm(rpm, rpm_limit))
 
 
 def velocity_word_limit(clock_hz: float = CLOCK_HZ, counts_per_rev: int = COUNTS_PER_REV,
@@ -241,16 +216,8 @@ def rpm_to_velocity_word(rpm: float, clock_hz: float = CLOCK_HZ,
         direction (LTRJ carries the magnitude and the forward bit).
     """
     wmax = velocity_word_limit(clock_hz, counts_per_rev, rpm_limit)
-    w = int(round(clamp_rpm(rpm, rpm_limit) * _word_per_rpm(clock_hz, counts_per_rev)))
+    w = int(round(float(clamp_rpm(rpm, rpm_limit)) * _word_per_rpm(clock_hz, counts_per_rev)))
     return max(-wmax, min(wmax, w))
-
-
-def rpm_to_velocity_words(rpm: Sequence[float] | np.ndarray, clock_hz: float = CLOCK_HZ,
-                          counts_per_rev: int = COUNTS_PER_REV,
-                          rpm_limit: float = THRUSTER_RPM_LIMIT) -> np.ndarray:
-    """Vectorised :func:`rpm_to_velocity_word`: shape (n,) rev/min -> shape (n,) int64 words."""
-    return np.array([rpm_to_velocity_word(r, clock_hz, counts_per_rev, rpm_limit)
-                     for r in np.asarray(rpm, dtype=float).reshape(-1)], dtype=np.int64)
 
 
 def velocity_word_to_rpm(word: int, clock_hz: float = CLOCK_HZ,
@@ -447,35 +414,6 @@ def ltrj(*, forward: bool = False, velocity_mode: bool = True, stop: str | None 
     return Transaction(Cmd.LTRJ, tuple(words))
 
 
-def parse_rdrv(words: Sequence[int]) -> int:
-    """RDRV reply (1 word) -> signed real velocity, integer counts/sample."""
-    _need(words, 1, "RDRV")
-    return to_s16(words[0])
-
-
-def parse_rdsigs(words: Sequence[int]) -> Signals:
-    """RDSIGS reply (1 word) -> signals flags."""
-    _need(words, 1, "RDSIGS")
-    return Signals(words[0] & 0xFFFF)
-
-
-def parse_position(words: Sequence[int]) -> int:
-    """RDRP / RDDP / RDIP reply (2 words, high first) -> signed position, counts."""
-    _need(words, 2, "position read")
-    return join32(words[0], words[1])
-
-
-def parse_rddv(words: Sequence[int]) -> int:
-    """RDDV reply (2 words) -> signed desired-velocity word (counts/sample x 65536)."""
-    _need(words, 2, "RDDV")
-    return join32(words[0], words[1])
-
-
-def _need(words: Sequence[int], n: int, what: str) -> None:
-    if len(words) != n:
-        raise ValueError(f"{what} reply has {len(words)} words, expected {n}")
-
-
 # --------------------------------------------------------------------------- host driver
 
 class LM629Host:
@@ -500,12 +438,6 @@ class LM629Host:
         self.counts_per_rev = int(counts_per_rev)
         self.rpm_limit = _limit(rpm_limit)
         self.max_velocity_word = velocity_word_limit(self.clock_hz, self.counts_per_rev, self.rpm_limit)
-
-    @classmethod
-    def from_config(cls, cfg: FlightConfig, clock_hz: float = CLOCK_HZ,
-                    counts_per_rev: int = COUNTS_PER_REV) -> "LM629Host":
-        """Driver limited to ``cfg.rpm_limit`` (itself at most 3200 RPM)."""
-        return cls(clock_hz, counts_per_rev, cfg.rpm_limit)
 
     @property
     def sample_period_s(self) -> float:
@@ -587,39 +519,6 @@ class LM629Host:
         """RSTI: clear the status flags whose bit is 0 in ``keep``."""
         return [Transaction(Cmd.RSTI, (int(keep) & 0xFFFF,))]
 
-    def read_velocity(self) -> list[Transaction]:
-        """RDRV: real velocity (integer counts/sample)."""
-        return [Transaction(Cmd.RDRV, read=1)]
-
-    def read_signals(self) -> list[Transaction]:
-        """RDSIGS: signals register."""
-        return [Transaction(Cmd.RDSIGS, read=1)]
-
-    def read_position(self) -> list[Transaction]:
-        """RDRP: real position, counts."""
-        return [Transaction(Cmd.RDRP, read=2)]
-
-    def read_status(self) -> list[Transaction]:
-        """RDSTAT: the status byte (comes back as ``TransactionResult.status``)."""
-        return [Transaction(Cmd.RDSTAT)]
-
-    def parse_velocity(self, result: TransactionResult) -> float:
-        """RDRV result -> rev/min (resolution one count per sample: 117 RPM at 8 MHz)."""
-        return rdrv_to_rpm(parse_rdrv(result.words), self.clock_hz, self.counts_per_rev)
-
-    def parse_signals(self, result: TransactionResult) -> Signals:
-        """RDSIGS result -> :class:`Signals`."""
-        return parse_rdsigs(result.words)
-
-    def parse_position(self, result: TransactionResult) -> int:
-        """RDRP/RDDP/RDIP result -> counts."""
-        return parse_position(result.words)
-
-    def parse_status(self, result: TransactionResult) -> tuple[str, ...]:
-        """Any result -> event names of its status byte."""
-        return status_events(result.status)
-
-
 # --------------------------------------------------------------------------- emulator
 
 @dataclass(frozen=True)
@@ -668,7 +567,7 @@ class LM629Chip:
       byte written. Writes while busy are ignored (counted in ``ignored_writes``) and
       reads return the stale port value, as on the chip; :meth:`transact` polls busy
       like a firmware.
-    - command error: unknown command, data written or read when none is due, a command
+    - command error: unknown or not emulated command, data written or read when none is due, a command
       left unfinished by the next one, a value out of range, STT after an acceleration
       change during motion, or a position-mode STT (position mode is not emulated).
     - trajectory complete: a stop has completed or the motor was switched off.
@@ -676,8 +575,10 @@ class LM629Chip:
     - excessive position error: |e| above the LPEI/LPES limit (or
       ``position_error_limit``).
     - wraparound: the position register passed +-2**30.
-    - index: once per revolution after SIP (the index position is latched).
-    - breakpoint: the desired position passed the SBPA/SBPR point.
+
+    Not emulated (:data:`NOT_EMULATED`, a command error here): index capture (SIP,
+    RDIP), breakpoints (SBPA, SBPR), DFH, PORT8/PORT12, MSKI, RDSIGS, RDSUM, RDDP, and
+    position mode; the index and breakpoint status bits stay 0.
 
     Parameters
     ----------
@@ -742,14 +643,8 @@ class LM629Chip:
         self.on_target = True
         self._stopping = False
         self.flags = int(Status.TRAJECTORY_COMPLETE)
-        self.mask = 0
         self.error_limit = self._initial_error_limit
         self.stop_on_error = False
-        self.breakpoint: int | None = None
-        self.acquire_index = False
-        self.index_position = 0
-        self.eight_bit = True
-        self._udf_flag = False
         self._e_prev_d = 0
         self._d_term = 0
         self.i_sum = 0
@@ -785,30 +680,9 @@ class LM629Chip:
         return int(s)
 
     @property
-    def signals(self) -> int:
-        """Signals register (what RDSIGS returns)."""
-        s = self.status & 0xFE
-        for cond, bit in ((self.acquire_index, Signals.ACQUIRE_INDEX),
-                          (self.eight_bit, Signals.EIGHT_BIT_OUTPUT),
-                          (self.stop_on_error, Signals.TURN_OFF_ON_ERROR),
-                          (self.on_target, Signals.ON_TARGET),
-                          (self.velocity_mode, Signals.VELOCITY_MODE),
-                          (self.forward, Signals.FORWARD), (self._udf_flag, Signals.UDF_EXECUTED),
-                          (self._accel_loaded, Signals.ACCEL_LOADED),
-                          (self.flags & self.mask & 0x7E, Signals.HOST_INTERRUPT)):
-            if cond:
-                s |= bit
-        return int(s)
-
-    @property
     def position(self) -> int:
         """Real position register, counts, wrapped to [-2**30, 2**30)."""
         return _wrap(self.p)
-
-    @property
-    def desired_position(self) -> int:
-        """Desired position register, counts, wrapped to [-2**30, 2**30)."""
-        return _wrap(self.p_des_fx >> 16)
 
     @property
     def shaft_rpm(self) -> float:
@@ -845,8 +719,8 @@ class LM629Chip:
         except ValueError:
             self._error()
             return
-        if c == Cmd.RDSTAT:
-            self._error()                      # RDSTAT is not a command byte
+        if c == Cmd.RDSTAT or c in NOT_EMULATED:
+            self._error()                      # not a command byte, or not emulated
             return
         self._busy_until = self.time_s + (self.reset_busy_s if c == Cmd.RESET else self.command_busy_s)
         if c in READ_WORDS:
@@ -921,51 +795,26 @@ class LM629Chip:
         self.flags |= Status.COMMAND_ERROR
 
     def _read_register(self, c: Cmd) -> list[int]:
-        if c == Cmd.RDSIGS:
-            return [self.signals]
         if c == Cmd.RDRV:
             return [self.rdrv & 0xFFFF]
-        if c == Cmd.RDSUM:
-            return [max(-0x8000, min(0x7FFF, self.i_term)) & 0xFFFF]
         if c == Cmd.RDDV:
             return list(split32(self.v_des))
-        if c == Cmd.RDDP:
-            return list(split32(self.desired_position))
-        if c == Cmd.RDRP:
-            return list(split32(self.position))
-        return list(split32(_wrap(self.index_position)))  # RDIP
+        return list(split32(self.position))   # RDRP
 
     def _execute(self, c: Cmd, w: list[int]) -> None:
         if c == Cmd.RESET:
             self._hw_reset()
         elif c == Cmd.STT:
             self._stt()
-        elif c == Cmd.DFH:
-            self._home += self.p
-            self.p_des_fx -= self.p << 16
-            if self.breakpoint is not None:
-                self.breakpoint -= self.p
-            self._hist = deque((h - self.p for h in self._hist), maxlen=self._hist.maxlen)
-            self.p = 0
-        elif c == Cmd.SIP:
-            self.acquire_index = True
         elif c == Cmd.UDF:
             self.ds, self.kp, self.ki, self.kd, self.il = self._filt_pending
-            self._udf_flag = True
-        elif c in (Cmd.PORT8, Cmd.PORT12):
-            self.eight_bit = c == Cmd.PORT8
         elif c in (Cmd.LPEI, Cmd.LPES):
             if w[0] > 0x7FFF:
                 self._error()
                 return
             self.error_limit, self.stop_on_error = w[0], c == Cmd.LPES
-        elif c == Cmd.MSKI:
-            self.mask = w[0] & 0x7E
         elif c == Cmd.RSTI:
             self.flags &= w[0] | ~0x7E
-        elif c in (Cmd.SBPA, Cmd.SBPR):
-            bp = join32(w[0], w[1])
-            self.breakpoint = bp if c == Cmd.SBPA else (self.p_des_fx >> 16) + bp
         elif c == Cmd.LFIL:
             self._lfil(w)
         elif c == Cmd.LTRJ:
@@ -1087,12 +936,7 @@ class LM629Chip:
                     self.v_des = min(self.v_des + self.accel, self.v_target)
                 else:
                     self.v_des = max(self.v_des - self.accel, self.v_target)
-            old = self.p_des_fx >> 16
             self.p_des_fx += self.v_des
-            new = self.p_des_fx >> 16
-            if self.breakpoint is not None and (old - self.breakpoint) * (new - self.breakpoint) <= 0 \
-                    and old != new:
-                self.flags |= Status.BREAKPOINT
             if self._stopping and self.v_des == 0:
                 self._stopping = False
                 self.on_target = True
@@ -1123,7 +967,6 @@ class LM629Chip:
             u = to_s16(u) if self.wrap16 else max(-0x8000, min(0x7FFF, u))
             mag = min(abs(u) >> 8, 127)        # top 8 bits: sign + 7-bit PWM magnitude
             self.drive = math.copysign(mag / 128.0, u) if mag else 0.0
-        self._udf_flag = False
         # 3. motor, exact over one period
         w_inf = self.drive * self._omega_max
         d0 = self.omega - w_inf
@@ -1132,12 +975,6 @@ class LM629Chip:
         old_p = self.p
         self.p = math.floor(self.angle) - self._home
         self.rdrv = self.p - old_p
-        k_old = (old_p + self._home) // self.counts_per_rev
-        k_new = (self.p + self._home) // self.counts_per_rev
-        if self.acquire_index and k_old != k_new:      # index pulse once per revolution
-            self.acquire_index = False
-            self.index_position = max(k_old, k_new) * self.counts_per_rev - self._home
-            self.flags |= Status.INDEX
         if (old_p + POSITION_SPAN) >> 31 != (self.p + POSITION_SPAN) >> 31:
             self.flags |= Status.WRAPAROUND
         self._hist.append(self.p)

@@ -22,7 +22,7 @@ from star_twin.hil.bridge_protocol import (CYCLE_STATUS_SIZE, FLAG_CLAMPED,
                                            rad_s_to_counts, rpm_between)
 from star_twin.hil.codec import (Endpoint, Failed, LinkError, LinkLost, PayloadError, Reply,
                                  STANDARD_BAUDS, decode_frame, lowest_standard_baud, max_wire_size)
-from star_twin.hil.lm629 import (Cmd, LM629Chip, LM629Host, Status, Transaction, rdrv_to_rpm,
+from star_twin.hil.lm629 import (Cmd, LM629Chip, LM629Host, Status, Transaction, join32, rdrv_to_rpm, to_s16,
                                  velocity_word_limit, velocity_word_to_rpm)
 
 PROPS = settings(max_examples=200, deadline=None, database=None)
@@ -217,7 +217,7 @@ def test_no_failsafe_before_the_first_heartbeat():
 def test_unfitted_axis_and_adc_source():
     chips = [LM629Chip() for _ in range(7)] + [None]
     core = BridgeCore(chips, adc=lambda now: (100, 2048, 4000))
-    rep = core.handle(Transact.for_all(HOST.read_status()), 0.0)
+    rep = core.handle(Transact.for_all([Transaction(Cmd.RDSTAT)]), 0.0)
     assert rep.results[7].result == RESULT_NO_AXIS and rep.results[0].result == 0
     assert core.handle(ReadAdc(), 0.2) == AdcReading(200_000, (100, 2048, 4000))
     assert core.handle(ReadStatus(), 0.4).adc == (100, 2048, 4000)
@@ -249,15 +249,16 @@ def test_a_request_that_waited_in_the_buffer_is_no_watchdog_trip():
     pytest.fail("no reply")
 
 
-def test_transact_reply_parses_with_the_host_driver():
+def test_transact_relays_reads():
     core = ready_core()
     core.handle(SetVelocities.from_rpm([1000] * 8), 0.0)
     core.heartbeat(0.2)
-    rep = core.handle(Transact.for_axis(4, HOST.read_velocity() + HOST.read_position()), 0.3)
+    rep = core.handle(Transact.for_axis(4, [Transaction(Cmd.RDRV, read=1), Transaction(Cmd.RDRP, read=2)]), 0.3)
     v, p = (r.as_result() for r in rep.results)
-    assert HOST.parse_velocity(v) in (pytest.approx(rdrv_to_rpm(8)), pytest.approx(rdrv_to_rpm(9)))
+    assert rdrv_to_rpm(to_s16(v.words[0])) in (pytest.approx(rdrv_to_rpm(8)), pytest.approx(rdrv_to_rpm(9)))
     # the firmware's busy-waits let a sample or two pass between the read and now
-    assert 0 < HOST.parse_position(p) <= core.chips[4].position < HOST.parse_position(p) + 40
+    pos = join32(*p.words)
+    assert 0 < pos <= core.chips[4].position < pos + 40
 
 
 def test_handle_payload_rejects_bad_requests():

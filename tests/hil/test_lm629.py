@@ -9,12 +9,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from star_twin.config import THRUSTER_RPM_LIMIT, load_config
-from star_twin.hil.lm629 import (Cmd, LM629Chip, LM629Host, MotorModel, Signals, Status, Traj,
-                                 Transaction, accel_word, clamp_rpm, decode_status, join32, lfil,
-                                 lfil_control_word, ltrj, parse_position, rdrv_to_rpm,
+from star_twin.config import clamp_rpm
+from star_twin.hil.lm629 import (NOT_EMULATED, Cmd, LM629Chip, LM629Host, MotorModel, Status, Traj,
+                                 Transaction, accel_word, join32, lfil,
+                                 lfil_control_word, ltrj, rdrv_to_rpm,
                                  rpm_to_counts_per_sample, rpm_to_velocity_word,
-                                 rpm_to_velocity_words, sample_period_s, split32, status_events,
-                                 TransactionResult,
+                                 sample_period_s, split32, status_events,
+                                 TransactionResult, to_s16,
                                  velocity_word_limit, velocity_word_to_rpm)
 
 PROPS = settings(max_examples=300, deadline=None, database=None)
@@ -64,8 +65,8 @@ def test_no_rpm_gives_a_word_above_the_3200_rpm_word(rpm):
         x = float(rpm)
     except OverflowError:
         x = math.inf if rpm > 0 else -math.inf
-    words = rpm_to_velocity_words(np.full(8, x))              # the vectorised path too
-    assert words.shape == (8,) and np.all(np.abs(words) <= W3200)
+    words = [rpm_to_velocity_word(v) for v in np.full(8, x)]   # via a float array too
+    assert np.all(np.abs(words) <= W3200)
 
 
 @PROPS
@@ -97,7 +98,7 @@ def test_host_driver_never_commands_above_3200_rpm(rpm, limit):
 
 def test_host_from_config_uses_the_configured_limit():
     cfg = load_config().with_changes(rpm_limit=2000.0)
-    host = LM629Host.from_config(cfg)
+    host = LM629Host(rpm_limit=cfg.rpm_limit)
     _, v = _ltrj_velocity(host.set_velocity(1e6))
     assert velocity_word_to_rpm(v) == pytest.approx(2000, abs=0.01)
 
@@ -154,7 +155,7 @@ def test_status_decoding_names_every_bit():
                                    "wraparound", "index pulse", "trajectory complete",
                                    "command error", "busy")
     assert status_events(0) == ()
-    assert decode_status(0x22) == Status.POSITION_ERROR | Status.COMMAND_ERROR
+    assert Status(0x22) == Status.POSITION_ERROR | Status.COMMAND_ERROR
 
 
 def test_words_helpers():
@@ -243,7 +244,7 @@ def test_reset_state_and_busy():
     chip.write_command(Cmd.RESET)
     assert chip.read_status() & Status.BUSY
     assert chip.read_status() & Status.MOTOR_OFF
-    chip.write_command(Cmd.SIP)                               # ignored while busy, no error
+    chip.write_command(Cmd.STT)                               # ignored while busy, no error
     assert chip.ignored_writes == 1
     assert not chip.read_status() & Status.COMMAND_ERROR
     chip.step(1.6e-3)
@@ -271,11 +272,9 @@ def test_reaches_1000_rpm_within_0p1_s_with_thesis_gains():
     assert chip.time_s - t0 == pytest.approx(0.3)
     assert np.all(np.abs(np.array(speeds) - 1000) < 50)       # within 5 % and staying there
     assert chip.velocity_rpm() == pytest.approx(1000, abs=25)
-    (rdrv,) = chip.run(host.read_velocity())
-    assert host.parse_velocity(rdrv) in (pytest.approx(rdrv_to_rpm(8)), pytest.approx(rdrv_to_rpm(9)))
-    (sigs,) = chip.run(host.read_signals())
-    s = host.parse_signals(sigs)
-    assert Signals.VELOCITY_MODE in s and Signals.FORWARD in s and Signals.MOTOR_OFF not in s
+    (rdrv,) = chip.run([Transaction(Cmd.RDRV, read=1)])
+    assert rdrv_to_rpm(to_s16(rdrv.words[0])) in (pytest.approx(rdrv_to_rpm(8)), pytest.approx(rdrv_to_rpm(9)))
+    assert chip.velocity_mode and chip.forward and not chip.read_status() & Status.MOTOR_OFF
 
 
 def test_reverse_and_readback():
@@ -283,18 +282,17 @@ def test_reverse_and_readback():
     chip.run(host.set_velocity(-2000))
     chip.step(0.3)
     assert chip.shaft_rpm == pytest.approx(-2000, rel=0.03)
-    (pos,) = chip.run(host.read_position())
-    assert host.parse_position(pos) == chip.position < -10_000
-    (sigs,) = chip.run(host.read_signals())
-    assert Signals.FORWARD not in host.parse_signals(sigs)
+    (pos,) = chip.run([Transaction(Cmd.RDRP, read=2)])
+    assert join32(*pos.words) == chip.position < -10_000
+    assert not chip.forward
 
 
 def test_quantised_encoder_position_is_integer_counts():
     chip, host = ready_chip()
     chip.run(host.set_velocity(600))
     chip.step(0.5)
-    (pos,) = chip.run(host.read_position())
-    revs = parse_position(pos.words) / 2000
+    (pos,) = chip.run([Transaction(Cmd.RDRP, read=2)])
+    revs = join32(*pos.words) / 2000
     assert isinstance(chip.position, int)
     # 600 RPM = 10 rev/s; after the 12 ms ramp and the servo lag the shaft is a few
     # revolutions behind the ideal 5 rev, never ahead
@@ -409,18 +407,14 @@ def test_excessive_position_error_flag_and_stop_on_error():
     assert status_events(chip.read_status())[:1] == ("motor off",)
 
 
-def test_index_breakpoint_and_home():
+@pytest.mark.parametrize("cmd", sorted(NOT_EMULATED))
+def test_commands_not_emulated_are_command_errors(cmd):
+    """Index capture, breakpoints, DFH, port size, masks and the other read-backs are not
+    modelled (velocity-mode PD never uses them): the emulator says so, it does not fake them."""
     chip, host = ready_chip()
-    chip.run([Transaction(Cmd.SIP), Transaction(Cmd.SBPA, split32(5000))])
-    assert chip.signals & Signals.ACQUIRE_INDEX
-    chip.run(host.set_velocity(1200))
-    chip.step(0.4)
-    st_ = chip.read_status()
-    assert st_ & Status.INDEX and st_ & Status.BREAKPOINT
-    (ip,) = chip.run([Transaction(Cmd.RDIP, read=2)])
-    assert 0 < parse_position(ip.words) <= 2000
-    chip.run(host.stop("off") + [Transaction(Cmd.DFH)])
-    assert chip.position == 0
+    chip.wait_ready()
+    chip.write_command(cmd)
+    assert chip.read_status() & Status.COMMAND_ERROR
 
 
 def test_wraparound_flag():
