@@ -1,12 +1,20 @@
-"""Hardware-in-the-loop link layer: wire protocols for the bench and the vehicle.
+"""Hardware-in-the-loop: wire protocols, host adapters and the bench emulator.
 
-Pure and transport-agnostic (no serial, no sleeping, clocks are passed in):
+Split by role (``hil/PROTOCOL.md`` is the wire format for lab engineers):
 
-- :mod:`~star_twin.hil.codec`: COBS framing, CRC-16/CCITT-FALSE, the streaming
-  :class:`~star_twin.hil.codec.Decoder` and the reliable :class:`~star_twin.hil.codec.Endpoint`.
-- :mod:`~star_twin.hil.lm629`: LM629 command set, scaling, host driver and chip emulator.
-- :mod:`~star_twin.hil.bridge_protocol`: host <-> LM629-bridge payloads and ``BridgeCore``.
-- :mod:`~star_twin.hil.grabber_protocol`: host <-> frame-grabber payloads (scan strips).
-
-The wire format is specified for lab engineers in ``hil/PROTOCOL.md``.
+- link: :mod:`~star_twin.hil.link` (COBS framing, CRC-16/CCITT-FALSE, the streaming
+  decoder and the reliable endpoint; no I/O, clocks passed in).
+- protocol: :mod:`~star_twin.hil.bridge_protocol` and
+  :mod:`~star_twin.hil.grabber_protocol` (the two devices' messages),
+  :mod:`~star_twin.hil.lm629` (LM629 command words, scaling, host driver); pure.
+- host: :mod:`~star_twin.hil.host_link` (ports, I/O threads, real-time scheduling),
+  :mod:`~star_twin.hil.host_grabber`, :mod:`~star_twin.hil.host_bridge` (the Serial*
+  adapters of the flight ports), :mod:`~star_twin.hil.hil_run` (``star-twin hil``).
+- emulator: :mod:`~star_twin.hil.emu_lm629` (chip and motor),
+  :mod:`~star_twin.hil.emu_bridge` and :mod:`~star_twin.hil.emu_grabber` (the two
+  firmwares), :mod:`~star_twin.hil.emu_pty` (the pty transport and fault injection),
+  :mod:`~star_twin.hil.emu_render`, :mod:`~star_twin.hil.emu_ports` (ports file, truth
+  side channel), :mod:`~star_twin.hil.bench` and :mod:`~star_twin.hil.emu_process`
+  (``star-twin bench``, and the bench in a process of its own).
+- :mod:`~star_twin.hil.cli`: the ``bench`` and ``hil`` subcommands.
 """

@@ -1,4 +1,4 @@
-"""Host <-> LM629 bridge: payloads carried in codec DATA/ACK frames, and the bridge's logic.
+"""Protocol: host <-> LM629 bridge payloads, carried in link DATA/ACK frames.
 
 The bridge microcontroller sits on the parallel host ports of 8 LM629s (axis 0..7 =
 thrusters T1..T8) and on a 12-bit A/D with the 3 rate gyros. The host sends one
@@ -8,27 +8,20 @@ One control cycle is one round trip: :class:`SetVelocities` (all 8 axes) answere
 
 All integers are big-endian. Requests have ids 0x01..0x04, replies 0x81, 0x82, 0x84.
 
-:class:`BridgeCore` is the bridge firmware as a pure state machine (no I/O, clock
-passed in) over 8 :class:`~star_twin.hil.lm629.LM629Chip`; it stops every motor by
-itself when no valid frame has come from the host for ``heartbeat_timeout``.
-:class:`BridgeNode` wraps it with a codec :class:`~star_twin.hil.codec.Endpoint`:
-bytes in, bytes out, for the bench emulator.
+The bridge's firmware that answers them is emulated in :mod:`star_twin.hil.emu_bridge`.
 """
 from __future__ import annotations
 
-import math
 import struct
 from dataclasses import dataclass
-from typing import Callable, Sequence, Union
+from typing import Sequence, Union
 
 import numpy as np
 
 from star_twin.config import THRUSTER_RPM_LIMIT
-from star_twin.hil.codec import Endpoint, Event, PayloadError, PeerSync
-from star_twin.hil.lm629 import (CLOCK_HZ, COUNTS_PER_REV, FAULT_BITS, POSITION_SPAN, Cmd,
-                                 LM629Chip, LM629Host, Traj, Transaction, TransactionResult,
-                                 join32, ltrj, rdrv_to_rpm, rpm_to_velocity_word, split32,
-                                 status_events, to_s16, velocity_word_limit)
+from star_twin.hil.link import PayloadError
+from star_twin.hil.lm629 import (CLOCK_HZ, COUNTS_PER_REV, FAULT_BITS, POSITION_SPAN, Transaction,
+                                 TransactionResult, rdrv_to_rpm, rpm_to_velocity_word, status_events)
 from star_twin.ports import N_THRUSTERS
 
 N_AXES = N_THRUSTERS
@@ -416,236 +409,3 @@ def decode_reply(payload: bytes) -> BridgeReply:
 def _check_adc(counts: Sequence[int]) -> None:
     if any(c > ADC_MAX for c in counts):
         raise PayloadError(f"A/D counts {tuple(counts)} exceed the 12-bit range")
-
-
-# --------------------------------------------------------------------------- bridge firmware
-
-class BridgeCore:
-    """The bridge firmware as a pure state machine over 8 emulated LM629s.
-
-    Inputs: decoded requests (:meth:`handle`) or payloads (:meth:`handle_payload`),
-    host liveness (:meth:`heartbeat`: any valid frame from the host) and time
-    (:meth:`tick`). Outputs: replies. No I/O; ``now`` is the caller's clock, s.
-
-    Failsafe: when no heartbeat arrived for ``heartbeat_timeout`` (after the first
-    one), every motor is switched off (LTRJ motor-off + STT) at exactly
-    ``last_heartbeat + heartbeat_timeout`` on the chips' time line. The motors stay off
-    until the host commands them again; the next status reply carries FLAG_FAILSAFE.
-
-    Safety: every velocity the bridge relays is clamped to the 3200 RPM word
-    (``SetVelocities`` and the velocity word of any LTRJ in a ``Transact``), and LTRJ
-    with relative velocity is refused.
-
-    Parameters
-    ----------
-    chips : sequence of LM629Chip, optional
-        One per axis (8 fresh chips by default). ``None`` entries are unfitted axes.
-    heartbeat_timeout : float
-        Watchdog time, s.
-    adc : callable, optional
-        ``adc(now) -> (p, q, r)`` counts 0..4095 (default: zero rate, mid-scale).
-    clock_hz, counts_per_rev : float, int
-        LM629 clock and encoder resolution (for the velocity clamp).
-    busy_timeout_s : float
-        Longest busy-wait on a chip before a transaction is given up, s.
-    t0 : float
-        Caller's time at which the chips' clocks read 0, s.
-    """
-
-    def __init__(self, chips: Sequence[LM629Chip | None] | None = None, *,
-                 heartbeat_timeout: float = 0.25,
-                 adc: Callable[[float], Sequence[int]] | None = None,
-                 clock_hz: float = CLOCK_HZ, counts_per_rev: int = COUNTS_PER_REV,
-                 busy_timeout_s: float = 0.01, t0: float = 0.0) -> None:
-        self.chips: list[LM629Chip | None] = list(chips) if chips is not None else \
-            [LM629Chip(clock_hz, counts_per_rev) for _ in range(N_AXES)]
-        if len(self.chips) != N_AXES:
-            raise ValueError(f"need {N_AXES} chips (None for an unfitted axis), got {len(self.chips)}")
-        if not (math.isfinite(heartbeat_timeout) and heartbeat_timeout > 0):
-            raise ValueError(f"heartbeat_timeout must be positive, got {heartbeat_timeout!r}")
-        self.heartbeat_timeout = float(heartbeat_timeout)
-        self.adc = adc or (lambda now: (2048, 2048, 2048))
-        self.velocity_limit_word = velocity_word_limit(clock_hz, counts_per_rev)
-        self.busy_timeout_s = busy_timeout_s
-        self.t0 = float(t0)
-        self.now = float(t0)
-        self.last_heartbeat: float | None = None
-        self.failsafe_active = False
-        self.failsafe_trips = 0
-        self._report_failsafe = False
-        self._host = LM629Host(clock_hz, counts_per_rev)
-
-    # ---- time and liveness
-    def heartbeat(self, now: float) -> None:
-        """The host is alive at ``now`` (call for every valid frame from the host).
-
-        The frame arrived at or before ``now``; the watchdog is not checked first: a
-        firmware never stalls, so a frame that waited in the bench's buffer while the
-        emulator was late came in time (the watchdog runs from :meth:`tick`, which the
-        emulator calls every millisecond or two while no bytes come).
-        """
-        self._advance(now)
-        self.last_heartbeat = now
-        self.failsafe_active = False
-
-    def new_session(self) -> None:
-        """The host restarted its link (SYNC): a failsafe of the previous session is not
-        reported to the new one (its start-up resets every chip anyway)."""
-        self._report_failsafe = False
-
-    def tick(self, now: float) -> None:
-        """Advance the chips to ``now``; trip the failsafe if the heartbeat is overdue."""
-        if self.last_heartbeat is not None and not self.failsafe_active:
-            deadline = self.last_heartbeat + self.heartbeat_timeout
-            if now > deadline:
-                self._advance(deadline)
-                self._stop_all("off")
-                self.failsafe_active = True
-                self.failsafe_trips += 1
-                self._report_failsafe = True
-        self._advance(now)
-
-    def _advance(self, now: float) -> None:
-        self.now = max(self.now, now)
-        target = self.now - self.t0
-        for c in self.chips:
-            if c is not None and target > c.time_s:
-                c.step(target - c.time_s)
-
-    @property
-    def t_us(self) -> int:
-        """Bridge clock, us since ``t0``."""
-        return int(round((self.now - self.t0) * 1e6)) & 0xFFFFFFFFFFFFFFFF
-
-    # ---- requests
-    def handle_payload(self, payload: bytes, now: float) -> bytes:
-        """Decode, handle and encode: the codec ``Endpoint`` handler (raises PayloadError)."""
-        return encode_reply(self.handle(decode_request(payload), now))
-
-    def handle(self, req: BridgeRequest, now: float) -> BridgeReply:
-        """Handle one request at ``now`` (also counts as a heartbeat)."""
-        self.heartbeat(now)
-        if isinstance(req, SetVelocities):
-            return self._cycle_status(self._set_velocities(req))
-        if isinstance(req, ReadStatus):
-            return self._cycle_status(0)
-        if isinstance(req, Transact):
-            return TransactReply(tuple(self._relay(it) for it in req.items))
-        if isinstance(req, ReadAdc):
-            return AdcReading(self.t_us, self._adc())
-        raise TypeError(f"not a bridge request: {req!r}")
-
-    def _adc(self) -> tuple[int, int, int]:
-        c = tuple(int(x) for x in self.adc(self.now))
-        if len(c) != N_ADC or any(not 0 <= x <= ADC_MAX for x in c):
-            raise ValueError(f"adc source gave {c}; need 3 counts in 0..{ADC_MAX}")
-        return c
-
-    def _flags(self, extra: int) -> int:
-        f = extra | (FLAG_FAILSAFE if self._report_failsafe else 0)
-        self._report_failsafe = False
-        return f
-
-    def _set_velocities(self, req: SetVelocities) -> int:
-        extra = 0
-        for axis, w in enumerate(req.words):
-            if not req.mask & (1 << axis) or self.chips[axis] is None:
-                continue
-            wc = max(-self.velocity_limit_word, min(self.velocity_limit_word, int(w)))
-            if wc != w:
-                extra |= FLAG_CLAMPED
-            txns = [ltrj(forward=wc >= 0, velocity_mode=True, velocity=abs(wc),
-                         velocity_cap=self.velocity_limit_word), Transaction(Cmd.STT)]
-            for t in txns:
-                self._run(self.chips[axis], t)
-        return extra
-
-    def _cycle_status(self, extra: int) -> CycleStatus:
-        st, rv, pos = [], [], []
-        for c in self.chips:
-            if c is None:
-                st.append(0)
-                rv.append(0)
-                pos.append(0)
-                continue
-            rdrv = self._run(c, Transaction(Cmd.RDRV, read=1))
-            rdrp = self._run(c, Transaction(Cmd.RDRP, read=2))
-            rv.append(to_s16(rdrv.words[0]) if rdrv is not None else 0)
-            pos.append(join32(*rdrp.words) if rdrp is not None else 0)
-            st.append(c.read_status())
-        return CycleStatus(self.t_us, self._flags(extra), tuple(st), tuple(rv), tuple(pos), self._adc())
-
-    def _relay(self, it: AxisTransaction) -> AxisResult:
-        chip = self.chips[it.axis]
-        t = it.txn
-        if chip is None:
-            return AxisResult(it.axis, t.cmd, RESULT_NO_AXIS, 0)
-        result = 0
-        if t.cmd == Cmd.LTRJ:
-            ctrl = t.write[0]
-            if ctrl & Traj.LOAD_VELOCITY and ctrl & Traj.REL_VELOCITY:
-                return AxisResult(it.axis, t.cmd, RESULT_REFUSED, chip.read_status())
-            if ctrl & Traj.LOAD_VELOCITY:
-                k = 3 if ctrl & Traj.LOAD_ACCEL else 1
-                v = join32(t.write[k], t.write[k + 1], signed=False)
-                if v > self.velocity_limit_word:
-                    words = list(t.write)
-                    words[k:k + 2] = split32(self.velocity_limit_word)
-                    t = Transaction(t.cmd, tuple(words), t.read)
-                    result |= RESULT_CLAMPED
-        r = self._run(chip, t)
-        if r is None:
-            return AxisResult(it.axis, t.cmd, result | RESULT_BUSY_TIMEOUT, chip.read_status())
-        return AxisResult(it.axis, t.cmd, result, r.status, r.words)
-
-    def _run(self, chip: LM629Chip, t: Transaction) -> TransactionResult | None:
-        if chip.busy_remaining_s > self.busy_timeout_s:
-            return None                        # give up rather than stall the link
-        return chip.transact(t)                # busy-waits byte by byte, like the firmware
-
-    def _stop_all(self, mode: str) -> None:
-        for c in self.chips:
-            if c is not None:
-                for t in self._host.stop(mode):
-                    self._run(c, t)
-
-
-class BridgeNode:
-    """A whole bridge at byte level: codec :class:`Endpoint` + :class:`BridgeCore`.
-
-    For the bench emulator: write what the host sent into :meth:`receive`, call
-    :meth:`poll` regularly (1 kHz is plenty), send :meth:`take_output` to the host.
-
-    Parameters
-    ----------
-    core : BridgeCore, optional
-        The firmware state (a default one with 8 chips).
-    **endpoint_kwargs
-        Passed to :class:`Endpoint` (``sync_on_start`` is False: the bridge only answers).
-    """
-
-    def __init__(self, core: BridgeCore | None = None, **endpoint_kwargs) -> None:
-        self.core = core or BridgeCore()
-        endpoint_kwargs.setdefault("sync_on_start", False)
-        self.endpoint = Endpoint(self.core.handle_payload, **endpoint_kwargs)
-
-    def receive(self, data: bytes, now: float) -> list[Event]:
-        """Bytes from the host at ``now``; returns the endpoint's events."""
-        n = self.endpoint.stats.rx_frames
-        events = self.endpoint.receive(data, now)
-        if self.endpoint.stats.rx_frames > n:
-            self.core.heartbeat(now)
-        else:
-            self.core.tick(now)
-        if any(isinstance(ev, PeerSync) for ev in events):
-            self.core.new_session()
-        return events
-
-    def poll(self, now: float) -> list[Event]:
-        """Advance the bridge to ``now`` (chips, watchdog, heartbeats, retries)."""
-        self.core.tick(now)
-        return self.endpoint.poll(now)
-
-    def take_output(self) -> bytes:
-        """Bytes for the host."""
-        return self.endpoint.take_output()

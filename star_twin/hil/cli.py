@@ -22,7 +22,7 @@ from star_twin.errors import UserError
 
 
 def _baud(text: str) -> int:
-    from star_twin.hil.codec import STANDARD_BAUDS
+    from star_twin.hil.link import STANDARD_BAUDS
 
     try:
         v = int(text)
@@ -53,7 +53,8 @@ def _check_port(option: str, port: str) -> None:
 
 def cmd_bench(args) -> int:
     from star_twin.config import load_config
-    from star_twin.hil.bench import Bench, check_ports_file
+    from star_twin.hil.bench import Bench
+    from star_twin.hil.emu_ports import check_ports_file
     from star_twin.scenario import load_scenario
 
     cfg = load_config(args.config)
@@ -122,7 +123,7 @@ def cmd_hil(args) -> int:
         raise UserError(f"--rpm-feed {args.rpm_feed}: expected HOST:PORT (the bench's ports file, rpm_feed)")
     truth = None
     if args.truth:
-        from star_twin.hil.bench import TruthReader
+        from star_twin.hil.emu_ports import TruthReader
 
         reader = TruthReader(args.truth)               # ground truth: logged, never flown on
 

@@ -8,7 +8,7 @@ strips each (the host's choice in STREAM_CONTROL; 0 = the whole frame in one). S
 messages keep a noisy line usable: a corrupted message costs only its own strips,
 which the host marks missing (``Frame.strips_valid``) and the estimator leaves out.
 Full 640 x 480 frames (307,200 bytes) are sent only
-on request, cut into chunks that fit a codec frame (6 rows = 3,840 bytes each by
+on request, cut into chunks that fit a link frame (6 rows = 3,840 bytes each by
 default, 80 chunks). Byte tables: ``hil/PROTOCOL.md``. All integers are big-endian.
 
 Scan-table form ARITH (0), the only one: every strip is an arithmetic run of flat
@@ -24,7 +24,7 @@ from typing import Union
 
 import numpy as np
 
-from star_twin.hil.codec import MAX_PAYLOAD, PayloadError, max_wire_size
+from star_twin.hil.link import MAX_PAYLOAD, PayloadError, max_wire_size
 from star_twin.ports import Frame
 
 MSG_SCAN_TABLE = 0x10

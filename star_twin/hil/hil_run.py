@@ -2,7 +2,7 @@
 
 The same flight code (:func:`star_twin.runner.make_flight_computer`,
 :class:`~star_twin.control.loop.ControlLoop`) as ``star-twin run``, with the serial
-adapters (:mod:`star_twin.hil.serial_devices`) behind the ports. The loop runs on
+adapters (:mod:`star_twin.hil.host_bridge`, :mod:`star_twin.hil.host_grabber`) behind the ports. The loop runs on
 ``time.monotonic``: step k starts at ``t0 + k * period`` (it sleeps until then); a
 step that ends after the next deadline is a deadline miss, and a step that overran a
 whole period skips the slots it lost, so the reference stays on the wall clock.
@@ -27,6 +27,7 @@ A lost link raises :class:`LinkLostError` (exit code 1), Ctrl-C re-raises
 from __future__ import annotations
 
 import socket
+import struct
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,13 +39,14 @@ from star_twin.config import FlightConfig
 from star_twin.control.gains import Gains
 from star_twin.control.loop import ControlLoop
 from star_twin.errors import UserError
-from star_twin.hil.bench import send_rpm_feed
-from star_twin.hil.codec import BITS_PER_BYTE, lowest_standard_baud, max_wire_size, wire_time_s
+from star_twin.hil.link import BITS_PER_BYTE, lowest_standard_baud, max_wire_size, wire_time_s
 from star_twin.hil.grabber_protocol import strips_frame_bytes
 from star_twin.hil.lm629 import CLOCK_HZ
-from star_twin.hil.serial_devices import (DEFAULT_BRIDGE_BAUD, DEFAULT_GRABBER_BAUD, DEFAULT_STRIPS_PER_MESSAGE,
-                                          LINK_LOST, SerialBridge, SerialFrameGrabber, check_baud,
-                                          realtime_priority, restore_priority)
+from star_twin.hil.host_bridge import SerialBridge
+from star_twin.hil.host_grabber import SerialFrameGrabber
+from star_twin.hil.host_link import (DEFAULT_BRIDGE_BAUD, DEFAULT_GRABBER_BAUD, DEFAULT_STRIPS_PER_MESSAGE,
+                                     LINK_LOST, check_baud, realtime_priority, restore_priority)
+from star_twin.ports import N_THRUSTERS
 from star_twin.runner import Progress, RunBook, default_out_dir, make_flight_computer, recorder_geometry
 from star_twin.scenario import Scenario
 
@@ -116,6 +118,26 @@ def link_budget_check(period_s: float, grabber_baud: int, bridge_baud: int, n: i
     if exch > 0.5 * period_s:
         raise UserError(f"bridge baud {bridge_baud}: one cycle's exchanges take {exch * 1e3:.0f} ms of the "
                         f"{period_s * 1e3:.0f} ms period; use 38400 or more (115200 recommended)")
+
+
+def send_rpm_feed(sock: socket.socket, address: str, rpm) -> None:
+    """Host side of the speed feed (``only="camera"``): one datagram of 8 float64 RPM.
+
+    Parameters
+    ----------
+    sock : socket.socket
+        A UDP socket.
+    address : str
+        ``"HOST:PORT"`` from the bench's ports file (``rpm_feed``).
+    rpm : array_like
+        Shape (8,), rev/min.
+    """
+    host, port = address.rsplit(":", 1)
+    r = np.nan_to_num(np.asarray(rpm, float).reshape(N_THRUSTERS), nan=0.0)
+    try:
+        sock.sendto(struct.pack(">8d", *r), (host, int(port)))
+    except OSError:
+        pass
 
 
 def _percentile(a, q) -> float | None:

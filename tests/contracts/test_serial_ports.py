@@ -10,7 +10,8 @@ import pytest
 
 from star_twin.config import load_config
 from star_twin.hil.bench import Bench
-from star_twin.hil.serial_devices import SerialBridge, SerialFrameGrabber
+from star_twin.hil.host_bridge import SerialBridge
+from star_twin.hil.host_grabber import SerialFrameGrabber
 from star_twin.vision.scans import build_scan_table
 from tests.contracts.port_contract import check_camera, check_rate_sensor, check_thrusters
 

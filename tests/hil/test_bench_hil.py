@@ -18,7 +18,7 @@ import pytest
 
 from star_twin.config import THRUSTER_RPM_LIMIT, load_config
 from star_twin.control.gains import load_gains
-from star_twin.hil.bench import BenchProcess
+from star_twin.hil.emu_process import BenchProcess
 from star_twin.hil.hil_run import LinkLostError, run_hil
 from star_twin.hil.lm629 import velocity_word_limit
 from star_twin.runlog import DOFS, read_log

@@ -14,15 +14,17 @@ from star_twin.config import THRUSTER_RPM_LIMIT
 from star_twin.hil.bridge_protocol import (CYCLE_STATUS_SIZE, FLAG_CLAMPED,
                                            FLAG_FAILSAFE, RESULT_CLAMPED,
                                            RESULT_NO_AXIS, RESULT_REFUSED, AdcReading, AxisResult,
-                                           AxisTransaction, BridgeCore, BridgeNode, CycleStatus,
+                                           AxisTransaction, CycleStatus,
                                            RateScale, ReadAdc,
                                            ReadStatus, SetVelocities, Transact,
                                            TransactReply, counts_to_rad_s, decode_reply,
                                            decode_request, encode_reply, encode_request,
                                            rad_s_to_counts, rpm_between)
-from star_twin.hil.codec import (Endpoint, Failed, LinkError, LinkLost, PayloadError, Reply,
+from star_twin.hil.emu_bridge import BridgeCore, BridgeNode
+from star_twin.hil.emu_lm629 import LM629Chip
+from star_twin.hil.link import (Endpoint, Failed, LinkError, LinkLost, PayloadError, Reply,
                                  STANDARD_BAUDS, decode_frame, lowest_standard_baud, max_wire_size)
-from star_twin.hil.lm629 import (Cmd, LM629Chip, LM629Host, Status, Transaction, join32, rdrv_to_rpm, to_s16,
+from star_twin.hil.lm629 import (Cmd, LM629Host, Status, Transaction, join32, rdrv_to_rpm, to_s16,
                                  velocity_word_limit, velocity_word_to_rpm)
 
 PROPS = settings(max_examples=200, deadline=None, database=None)

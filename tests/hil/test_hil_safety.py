@@ -20,7 +20,7 @@ import pytest
 
 from star_twin.config import load_config
 from star_twin.control.gains import load_gains
-from star_twin.hil.bench import BenchProcess
+from star_twin.hil.emu_process import BenchProcess
 from star_twin.hil.hil_run import LinkLostError, run_hil
 from star_twin.scenario import SCENARIOS_DIR, load_scenario
 

@@ -10,7 +10,8 @@ from hypothesis import strategies as st
 
 from star_twin.config import THRUSTER_RPM_LIMIT, load_config
 from star_twin.config import clamp_rpm
-from star_twin.hil.lm629 import (NOT_EMULATED, Cmd, LM629Chip, LM629Host, MotorModel, Status, Traj,
+from star_twin.hil.emu_lm629 import NOT_EMULATED, LM629Chip, MotorModel
+from star_twin.hil.lm629 import (Cmd, LM629Host, Status, Traj,
                                  Transaction, accel_word, join32, lfil,
                                  lfil_control_word, ltrj, rdrv_to_rpm,
                                  rpm_to_counts_per_sample, rpm_to_velocity_word,

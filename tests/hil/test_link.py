@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from star_twin.hil.codec import (MAX_PAYLOAD, CrcError, Decoder, Endpoint, Failed, FrameType,
+from star_twin.hil.link import (MAX_PAYLOAD, CrcError, Decoder, Endpoint, Failed, FrameType,
                                  FramingError, LinkError, LinkFrame, LinkLost, LinkUp, PayloadError,
                                  PeerSync, Received, Reply, Streamed, cobs_decode, cobs_encode,
                                  crc16_ccitt_false, decode_frame, encode_frame, lowest_standard_baud,

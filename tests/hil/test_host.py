@@ -11,13 +11,16 @@ import pytest
 
 from star_twin.config import THRUSTER_RPM_LIMIT, load_config
 from star_twin.errors import UserError
-from star_twin.hil.bench import Bench, Corruptor, GrabberNode
-from star_twin.hil.codec import Decoder, encode_frame
+from star_twin.hil.bench import Bench
+from star_twin.hil.emu_grabber import GrabberNode
+from star_twin.hil.emu_pty import Corruptor
+from star_twin.hil.link import Decoder, encode_frame
 from star_twin.hil.grabber_protocol import (FullFrameRequest, StreamControl, decode_message,
                                             encode_message, scan_table_messages)
 from star_twin.hil.lm629 import velocity_word_limit
-from star_twin.hil.serial_devices import (LINK_LOST, DeviceTimeout, PortOpenError, SerialBridge,
-                                          SerialFrameGrabber, check_baud, open_port)
+from star_twin.hil.host_bridge import SerialBridge
+from star_twin.hil.host_grabber import SerialFrameGrabber
+from star_twin.hil.host_link import LINK_LOST, DeviceTimeout, PortOpenError, check_baud, open_port
 from star_twin.vision.estimator import LinearEstimator
 
 CFG = load_config()
@@ -248,7 +251,7 @@ def test_a_silent_device_is_a_timeout_at_set_up():
 def test_grabber_node_protocol():
     """The grabber firmware at byte level: table, stream, full frame, refusals."""
     node = GrabberNode((480, 640))
-    host = __import__("star_twin.hil.codec", fromlist=["Endpoint"]).Endpoint()
+    host = __import__("star_twin.hil.link", fromlist=["Endpoint"]).Endpoint()
     idx = LinearEstimator(CFG).scans.flat_index
     img = (np.arange(480 * 640) % 251).astype(np.uint8).reshape(480, 640)
     now = 0.0
@@ -308,7 +311,7 @@ def test_only_camera_moves_the_twin_with_the_fed_back_speeds():
     host reads back from the real bridge and feeds to the bench (``--rpm-feed``)."""
     import socket
 
-    from star_twin.hil.bench import send_rpm_feed
+    from star_twin.hil.hil_run import send_rpm_feed
 
     with Bench(CFG, only="camera") as b:
         assert b.ports["bridge"] is None and os.path.exists(b.ports["frame_grabber"])

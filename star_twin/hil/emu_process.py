@@ -1,0 +1,179 @@
+"""Emulator: the bench in a process of its own (its own interpreter lock), driven from here."""
+from __future__ import annotations
+
+import threading
+from pathlib import Path
+
+import numpy as np
+
+from star_twin.config import FlightConfig
+from star_twin.hil.bench import Bench, BenchSnapshot
+from star_twin.hil.emu_ports import TruthReader
+
+def _bench_child(cfg, scenario, kwargs: dict, conn) -> None:
+    """Child process of :class:`BenchProcess`: a :class:`Bench` plus a command pipe."""
+    kwargs.setdefault("realtime", True)
+    bench = Bench(cfg, scenario, **kwargs)
+    try:
+        bench.start()
+    except BaseException as err:              # noqa: BLE001 - reported to the parent
+        conn.send(("error", f"{type(err).__name__}: {err}"))
+        return
+    conn.send(("ready", bench.ports))
+    try:
+        while True:
+            if not conn.poll(0.05):
+                if bench.error is not None:
+                    conn.send(("error", f"{type(bench.error).__name__}: {bench.error}"))
+                    return
+                continue
+            cmd, *args = conn.recv()
+            if cmd == "stop":
+                break
+            if cmd == "snapshot":
+                conn.send(("snapshot", bench.snapshot()))
+            elif cmd == "cut":
+                bench.cut_link(*args[:1], **args[1])
+                conn.send(("ok", None))
+            elif cmd == "body":
+                bench.set_body_state(*args)
+                conn.send(("ok", None))
+            elif cmd == "stall":
+                bench.stall_camera(*args)
+                conn.send(("ok", None))
+            elif cmd == "corrupt":
+                bench.set_corruption(*args[0], **args[1])
+                conn.send(("ok", None))
+            elif cmd == "stats":
+                conn.send(("stats", {"corrupted": bench.corrupted_bytes(),
+                                     "render_s": list(bench.render_s),
+                                     "loop_gap_s": list(bench.loop_gap_s),
+                                     "frames_dropped": bench.frames_dropped,
+                                     "links": {k: {"bytes_in": v.bytes_in, "bytes_out": v.bytes_out,
+                                                   "bytes_dropped": v.bytes_dropped}
+                                               for k, v in bench.links.items()}}))
+    except (EOFError, OSError):
+        pass
+    finally:
+        bench.stop()
+        try:
+            conn.send(("stopped", None))
+        except (OSError, EOFError):
+            pass
+
+
+class BenchProcess:
+    """A :class:`Bench` in its own process (its own interpreter lock), driven from here.
+
+    This is the bench as a user runs it (``star-twin bench`` in one terminal, ``star-twin
+    hil`` in another), with the ground truth read back from its truth file
+    (:class:`TruthReader`) so that a test can log ``true_*`` columns. Same controls as
+    :class:`Bench`.
+
+    Parameters
+    ----------
+    cfg, scenario, **kwargs
+        As for :class:`Bench`.
+    """
+
+    def __init__(self, cfg: FlightConfig, scenario=None, **kwargs) -> None:
+        import multiprocessing as mp
+
+        import tempfile
+
+        self._ctx = mp.get_context("spawn")
+        if not kwargs.get("truth_file") and not kwargs.get("ports_file"):
+            self._tmp = tempfile.TemporaryDirectory(prefix="star-twin-bench-")
+            kwargs["truth_file"] = Path(self._tmp.name) / "truth"
+        self._truth: TruthReader | None = None
+        self._conn, child = self._ctx.Pipe()
+        # not daemonic: the bench starts its own render process (stop() ends both)
+        self._proc = self._ctx.Process(target=_bench_child, name="bench",
+                                       args=(cfg, scenario, kwargs, child))
+        self._child_conn = child
+        self._lock = threading.Lock()
+        self.ports: dict = {}
+
+    def start(self, timeout_s: float = 60.0) -> "BenchProcess":
+        """Start the process; return once its ports are ready.
+
+        Raises
+        ------
+        RuntimeError
+            The bench failed to start (the child's error text).
+        """
+        self._proc.start()
+        if not self._conn.poll(timeout_s):
+            self.stop()
+            raise TimeoutError(f"bench process not ready within {timeout_s:g} s")
+        kind, val = self._conn.recv()
+        if kind != "ready":
+            self.stop()
+            raise RuntimeError(f"bench process failed: {val}")
+        self.ports = val
+        return self
+
+    def _call(self, *msg, timeout_s: float = 5.0):
+        with self._lock:
+            self._conn.send(msg)
+            if not self._conn.poll(timeout_s):
+                raise TimeoutError(f"bench process did not answer {msg[0]!r}")
+            kind, val = self._conn.recv()
+        if kind == "error":
+            raise RuntimeError(f"bench process failed: {val}")
+        return val
+
+    def true_body_state(self) -> np.ndarray:
+        """The twin's true body state, shape (6,), m and rad (ground truth: logging only).
+
+        Never waits for the bench: it reads the slot the bench published last (the bench
+        writes the other one).
+        """
+        if self._truth is None:
+            self._truth = TruthReader(self.ports["truth"])
+        return self._truth.read()[1]
+
+    def snapshot(self) -> BenchSnapshot:
+        """The bench's latest :class:`BenchSnapshot`."""
+        return self._call("snapshot")
+
+    def cut_link(self, device: str, silent: bool = False) -> None:
+        """See :meth:`Bench.cut_link`."""
+        self._call("cut", device, {"silent": silent})
+
+    def set_body_state(self, x_b) -> None:
+        """See :meth:`Bench.set_body_state`."""
+        self._call("body", np.asarray(x_b, float).tolist())
+
+    def stall_camera(self, stalled: bool = True) -> None:
+        """See :meth:`Bench.stall_camera`."""
+        self._call("stall", stalled)
+
+    def set_corruption(self, rate: float, mode: str = "byte", **kw) -> None:
+        """See :meth:`Bench.set_corruption`."""
+        self._call("corrupt", (rate, mode), kw)
+
+    def stats(self) -> dict:
+        """Corrupted bytes, render times (s) and byte counters of the links."""
+        return self._call("stats")
+
+    def stop(self) -> None:
+        """Stop the bench (motors off, ports closed) and the process."""
+        if self._proc.is_alive():
+            try:
+                with self._lock:
+                    self._conn.send(("stop",))
+            except (OSError, EOFError):
+                pass
+            self._proc.join(timeout=10.0)
+        if self._proc.is_alive():
+            self._proc.terminate()
+            self._proc.join(timeout=5.0)
+
+    def __enter__(self) -> "BenchProcess":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+

@@ -1,0 +1,464 @@
+"""Host: the LM629 bridge behind a serial port: ``.thrusters`` and ``.rates``.
+
+One SET_VELOCITIES per cycle (clamped by the ``lm629`` helpers), READ_ADC for the
+gyros, and the trip on a lost link or a bridge failsafe. Threads, blocking and safety:
+:mod:`star_twin.hil.host_link`.
+"""
+from __future__ import annotations
+
+import time
+from collections import deque
+
+import numpy as np
+
+from star_twin.config import THRUSTER_RPM_LIMIT, FlightConfig
+from star_twin.hil.bridge_protocol import (FLAG_FAILSAFE, AdcReading, CycleStatus, RateScale, ReadAdc, ReadStatus,
+                                           SetVelocities, Transact, TransactReply, counts_to_rad_s, decode_reply,
+                                           encode_request, rpm_between)
+from star_twin.hil.host_link import (DEFAULT_BRIDGE_BAUD, LINK_LOST, REFRESH_WAIT_S, STALE_PERIODS, DeviceError,
+                                     DeviceTimeout, LinkCounters, SerialLink, _Clock, check_baud)
+from star_twin.hil.link import Failed, LinkError, LinkLost, LinkUp, PayloadError, Reply, max_wire_size, wire_time_s
+from star_twin.hil.lm629 import CLOCK_HZ, COUNTS_PER_REV, LM629Host, velocity_word_to_rpm
+from star_twin.ports import N_THRUSTERS, Rates, ThrusterState
+
+class SerialBridge:
+    """The LM629 bridge behind a serial port: ``.thrusters`` and ``.rates``.
+
+    On construction it initialises the 8 axes, one TRANSACT each (``LM629Host.initialise``:
+    RESET, RSTI, filter kp 30 / kd 100, acceleration; motors stay off; the status bytes
+    checked), and reads a first status.
+
+    Parameters
+    ----------
+    port : str
+        Serial device (or pty slave path).
+    baud : int
+        Line rate, baud (115,200 recommended at 10 Hz).
+    cfg : FlightConfig
+        For ``rpm_limit`` (<= 3200 RPM) and ``period_s``.
+    rate_scale : RateScale
+        Gyro A/D calibration.
+    initialise : bool
+        Send the LM629 start-up sequence.
+    accel_rpm_s : float
+        Velocity-mode acceleration loaded at start-up, rpm/s.
+    setup_timeout_s : float
+        Longest wait for the start-up replies, s.
+    reply_wait_s : float, optional
+        Longest wait for a READ_ADC / READ_STATUS reply in a port call, s (default:
+        twice the exchange's wire time + 4 ms).
+    clock_hz, counts_per_rev : float, int
+        LM629 clock and encoder resolution.
+    realtime : bool
+        Run the I/O thread at real-time priority.
+
+    Attributes
+    ----------
+    thrusters : SerialThrusters
+    rates : SerialRateSensor
+    stats : LinkCounters
+    tripped : bool
+        A lost link stopped the thrusters; commands stay zero until :meth:`rearm`.
+    commanded_rpm : np.ndarray
+        Speeds of the last velocity command sent, shape (8,), rev/min (after clamping).
+    """
+
+    def __init__(self, port: str, baud: int = DEFAULT_BRIDGE_BAUD, cfg: FlightConfig | None = None, *,
+                 rate_scale: RateScale = RateScale(), initialise: bool = True,
+                 accel_rpm_s: float = 50_000.0, setup_timeout_s: float = 2.0,
+                 reply_wait_s: float | None = None, clock_hz: float = CLOCK_HZ,
+                 counts_per_rev: int = COUNTS_PER_REV, realtime: bool = False) -> None:
+        if cfg is None:
+            from star_twin.config import load_config
+            cfg = load_config()
+        self.cfg = cfg
+        self.baud = check_baud(baud, f"{port}: bridge baud")
+        self.rate_scale = rate_scale
+        self.clock_hz = float(clock_hz)
+        self.counts_per_rev = int(counts_per_rev)
+        self.rpm_limit = min(float(cfg.rpm_limit), THRUSTER_RPM_LIMIT)
+        self.host = LM629Host(self.clock_hz, self.counts_per_rev, self.rpm_limit)
+        self.period_s = float(cfg.period_s)
+        exch = wire_time_s(max_wire_size(1) + max_wire_size(72), self.baud)
+        self.reply_wait_s = 2 * exch + 0.004 if reply_wait_s is None else float(reply_wait_s)
+        self.setup_timeout_s = float(setup_timeout_s)
+        self.stats = LinkCounters()
+        self.clock = _Clock()
+        self.tripped = False
+        self.lost_reason: str | None = None
+        self.t_tripped: float | None = None
+        self.link_up = False
+        self.commanded_rpm = np.zeros(N_THRUSTERS)
+        self._replies: dict[int, Reply | Failed] = {}
+        self._waiting: set[int] = set()        # tokens a caller waits on (others are not kept)
+        self._vel_token: int | None = None
+        self._vel_next: SetVelocities | None = None
+        self._vel_last: SetVelocities | None = None
+        self._t_command = -float("inf")        # when _command last ran, monotonic s
+        self._status: deque[tuple[CycleStatus, float]] = deque(maxlen=64)
+        self._prev_fault_set: frozenset[str] = frozenset()
+        self._faults: list[str] = []
+        self._adc: tuple[tuple[int, int, int], float, int] | None = None   # counts, host t, token
+        self.link = SerialLink(port, self.baud, "bridge", self._on_events, realtime=realtime)
+        self.thrusters = SerialThrusters(self)
+        self.rates = SerialRateSensor(self)
+        try:
+            if initialise:
+                self._start_up(accel_rpm_s)
+            self._request(ReadStatus(), self.setup_timeout_s, "READ_STATUS")
+        except BaseException:
+            self.link.close()
+            raise
+
+    def _start_up(self, accel_rpm_s: float) -> None:
+        """Initialise the 8 LM629s, one TRANSACT per axis (about 80 bytes each way, so
+        that it gets through a noisy line; each is retried on its own), and check each
+        chip's status bytes (``LM629Host.check_initialise``).
+
+        Raises
+        ------
+        DeviceTimeout
+            An axis's TRANSACT not answered within ``setup_timeout_s``.
+        DeviceError
+            A chip failed its reset checks, or latched a command error.
+        """
+        seq = self.host.initialise(accel_rpm_s=accel_rpm_s)
+        for axis in range(N_THRUSTERS):
+            rep = self._request(Transact.for_axis(axis, seq), self.setup_timeout_s,
+                                f"the LM629 start-up TRANSACT of T{axis + 1}")
+            if not isinstance(rep, TransactReply) or len(rep.results) != len(seq):
+                raise DeviceError(f"bridge on {self.link.port_name}: unexpected reply to the start-up "
+                                  f"TRANSACT of T{axis + 1}: {rep}")
+            if any(r.result for r in rep.results):
+                raise DeviceError(f"bridge on {self.link.port_name}: T{axis + 1}: start-up transaction "
+                                  f"not run (result bits {[r.result for r in rep.results]})")
+            problems = self.host.check_initialise([r.as_result() for r in rep.results])
+            if problems:
+                raise DeviceError(f"bridge on {self.link.port_name}: T{axis + 1} LM629 start-up: "
+                                  f"{'; '.join(problems)}")
+
+    # ---- I/O thread (cond held)
+    def _on_events(self, events: list, now: float) -> None:
+        resend = False
+        for ev in events:
+            if isinstance(ev, Reply):
+                if ev.token in self._waiting:
+                    self._replies[ev.token] = ev
+                try:
+                    rep = decode_reply(ev.payload)
+                except PayloadError:
+                    self.stats.bad_replies += 1
+                    rep = None
+                if isinstance(rep, CycleStatus):
+                    self._take_status(rep, now, wire_time_s(max_wire_size(len(ev.payload)), self.baud))
+                elif isinstance(rep, AdcReading):
+                    self.clock.update(rep.t_us, now, wire_time_s(max_wire_size(len(ev.payload)), self.baud))
+                    self._adc = (rep.counts, self.clock.host(rep.t_us, now), ev.token)
+                if ev.token == self._vel_token:
+                    self._vel_token = None
+                    self._send_next_velocity()
+            elif isinstance(ev, Failed):
+                if ev.token in self._waiting:
+                    self._replies[ev.token] = ev
+                if ev.token == self._vel_token:
+                    self._vel_token = None
+                    if ev.reason.startswith("rejected"):
+                        # the bridge refuses it: sending it again would not help
+                        self._faults.append(f"bridge: velocity command rejected ({ev.reason})")
+                    elif ev.seq is not None:                 # all tries failed (not flushed)
+                        self.stats.failed_commands += 1
+                        resend = True
+            elif isinstance(ev, LinkLost):
+                self.link_up = False
+                self.stats.links_lost += 1
+                self._trip(ev.reason, now)
+            elif isinstance(ev, LinkUp):
+                self.link_up = True
+        # After the whole batch, so that a LinkLost in it (trip: zero) wins over the
+        # re-send of a command that failed all its tries (speeds are absolute, a repeat
+        # is harmless); a newer command waiting goes instead.
+        if self._vel_token is None:
+            if resend and self._vel_next is None and not self.tripped and self.link_up and self.link.port_ok:
+                self._vel_next = self._vel_last
+            self._send_next_velocity()
+
+    def _take_status(self, st: CycleStatus, now: float, wire_s: float) -> None:
+        if self._status and st.t_us <= self._status[-1][0].t_us:
+            self._status.clear()               # bridge rebooted (clock went back)
+        self.clock.update(st.t_us, now, wire_s)
+        self._status.append((st, now))
+        # Axis faults are latched status bits: report each when it appears, not on every
+        # status; bridge flags (failsafe, e-stop) are reported whenever they are set.
+        now_faults = st.faults()
+        self._faults += [f for f in now_faults if not f.startswith("T") or f not in self._prev_fault_set]
+        self._prev_fault_set = frozenset(f for f in now_faults if f.startswith("T"))
+        if st.flags & FLAG_FAILSAFE:
+            # the bridge's watchdog stopped the motors: the host did not keep the link
+            # alive, so it trips too; motors run again only after rearm()
+            self._trip("bridge failsafe: its watchdog stopped the motors (no host frame within "
+                       "its heartbeat timeout)", now)
+
+    def _trip(self, reason: str, now: float) -> None:
+        """Lost link: command zero now and refuse commands until :meth:`rearm` (cond held)."""
+        first = not self.tripped
+        if first:
+            self.tripped = True
+            self.lost_reason = reason
+            self.t_tripped = now
+            self._faults.append(LINK_LOST)
+        if first or self.link.port_ok:
+            self._command(np.zeros(N_THRUSTERS))
+
+    def _send_next_velocity(self) -> None:
+        req, self._vel_next = self._vel_next, None
+        if req is not None:
+            self._send_velocity(req)
+
+    def _send_velocity(self, req: SetVelocities) -> None:
+        try:
+            self._vel_token = self.link.ep.send(encode_request(req), time.monotonic())
+            self.link._flush()
+        except LinkError:
+            self._vel_next = req               # queue full: keep only the newest
+
+    def _command(self, rpm) -> None:
+        """Latest-wins velocity command (cond held).
+
+        First the link timer: after a stall of this process (the I/O thread not run for
+        longer than the link timeout) the link counts as lost before anything is sent,
+        whatever frames wait unread in the port, so a frozen host trips instead of
+        re-commanding motors that the bridge's watchdog has stopped.
+        """
+        now = time.monotonic()
+        gap = self.link.ep.check_gap(now)
+        if gap:
+            self._on_events(gap, now)          # trips: zero from here on
+        if self.tripped:
+            rpm = np.zeros(N_THRUSTERS)        # on a lost link the adapter itself stops
+        req = SetVelocities.from_rpm(rpm, self.clock_hz, self.counts_per_rev, self.rpm_limit)
+        self._vel_last = req
+        self._t_command = time.monotonic()
+        self.commanded_rpm = np.array([velocity_word_to_rpm(w, self.clock_hz, self.counts_per_rev)
+                                       for w in req.words])
+        if self._vel_token is None:
+            self._send_velocity(req)
+        else:
+            self._vel_next = req               # one in flight: send the newest when it is answered
+
+    # ---- helpers
+    def _ask(self, req) -> int | None:
+        """Send a request whose reply a caller will wait for; None if it cannot be sent."""
+        with self.link.cond:
+            try:
+                tok = self.link.ep.send(encode_request(req), time.monotonic())
+            except LinkError:
+                return None
+            self._waiting.add(tok)
+            self.link._flush()
+            return tok
+
+    def _await(self, tok: int, timeout: float) -> Reply | Failed | None:
+        """Wait for the answer to ``tok``; None on timeout (a late answer is then dropped)."""
+        self.link.wait(lambda: tok in self._replies, timeout)
+        with self.link.cond:
+            self._waiting.discard(tok)
+            return self._replies.pop(tok, None)
+
+    def _request(self, req, timeout: float, what: str):
+        """Send a set-up request until it is answered (a request that fails all its
+        tries on a noisy line is sent again: set-up requests are idempotent), at most
+        ``timeout`` s in all; the decoded reply."""
+        end = time.monotonic() + timeout
+        why = "no answer"
+        while True:
+            left = end - time.monotonic()
+            if left <= 0:
+                raise DeviceTimeout(f"bridge on {self.link.port_name} did not answer {what} within "
+                                    f"{timeout:g} s ({why}; wrong port or baud, or not powered?)")
+            tok = self._ask(req)
+            if tok is None:
+                raise DeviceError(f"bridge on {self.link.port_name}: {what}: send queue full")
+            ev = self._await(tok, left)
+            if isinstance(ev, Failed):
+                if ev.reason.startswith("rejected"):
+                    raise DeviceError(f"bridge on {self.link.port_name} refused {what} ({ev.reason})")
+                why = ev.reason
+                continue
+            if ev is not None:
+                break
+        try:
+            return decode_reply(ev.payload)
+        except PayloadError as err:
+            raise DeviceError(f"bridge on {self.link.port_name}: bad reply to {what}: {err}") from None
+
+    def _window(self) -> float | None:
+        """Span of the speed window available now (newest status and one >= 10 ms older), s."""
+        cur = self._status[-1][0]
+        for old, _ in reversed(self._status):
+            if cur.t_us - old.t_us >= 10_000:
+                return (cur.t_us - old.t_us) * 1e-6
+        return None
+
+    def _rpm_now(self) -> tuple[np.ndarray, float]:
+        """Speeds from the newest status and one >= 10 ms older, shape (8,) rpm; host time, s.
+
+        The position difference over the window is timed by the bridge clock, which is
+        not aligned with the chips' 256 µs samples: +-1 sample of jitter, +-0.26 % over
+        0.1 s. A reading past the hard limit by less than 5 % is that jitter and is
+        clipped to the limit (the chips cannot be commanded faster); a larger one is
+        reported as an overspeed fault and passed through.
+        """
+        cur, rx = self._status[-1]
+        t = self.clock.host(cur.t_us, rx)
+        rpm = None
+        for old, _ in reversed(self._status):
+            if cur.t_us - old.t_us >= 10_000:
+                rpm = rpm_between(old, cur, self.counts_per_rev)
+                break
+        if rpm is None:
+            rpm = cur.rpm_rdrv(self.clock_hz, self.counts_per_rev)
+        lim = THRUSTER_RPM_LIMIT
+        over = np.abs(rpm) > 1.05 * lim
+        for i in np.flatnonzero(over):
+            self._faults.append(f"T{i + 1}: overspeed ({rpm[i]:.0f} rpm)")
+        return np.where(over, rpm, np.clip(rpm, -lim, lim)), t
+
+    def _refresh(self) -> None:
+        """Fresh speeds outside the loop: READ_STATUS, and a second one 20 ms later when
+        the window to the previous status would exceed three periods (blocks ~25 ms;
+        with late replies up to 2 x REFRESH_WAIT_S: no loop is waiting, and a status
+        given up on too soon would report speeds from before the last command)."""
+        for k in range(2):
+            tok = self._ask(ReadStatus())
+            if tok is None or self._await(tok, REFRESH_WAIT_S) is None:
+                return
+            with self.link.cond:
+                w = self._window()
+            if w is not None and w <= STALE_PERIODS * self.period_s:
+                return
+            if k == 0:
+                time.sleep(0.02)
+
+    def rearm(self) -> None:
+        """The operator's re-enable after a lost link: commands are honoured again.
+
+        Raises
+        ------
+        DeviceError
+            The link is still down.
+        """
+        with self.link.cond:
+            if not self.link_up or not self.link.port_ok:
+                raise DeviceError(f"bridge on {self.link.port_name}: link still down ({self.lost_reason})")
+            self.tripped = False
+
+    def counters(self) -> LinkCounters:
+        """A snapshot of :attr:`stats` with the link counters filled in."""
+        with self.link.cond:
+            return LinkCounters(**self.link.counters(self.stats).as_dict())
+
+    def close(self) -> None:
+        """Command zero, give it a moment to go out, close the port."""
+        with self.link.cond:
+            if self.link.port_ok:
+                self._command(np.zeros(N_THRUSTERS))
+        if self.link.port_ok:
+            self.link.wait(lambda: self._vel_token is None, self.reply_wait_s + 0.05)
+        self.link.close()
+
+
+class SerialThrusters:
+    """The 8 thrusters through the bridge (a :class:`~star_twin.ports.Thrusters`).
+
+    ``command_rpm`` sends one SET_VELOCITIES (34 bytes) without waiting; if the
+    previous one is still in flight, only the newest command is kept and sent when it
+    is answered. ``read`` returns the newest CYCLE_STATUS (in the control loop: the
+    reply to the previous cycle's command) without waiting, unless it is older than
+    :data:`STALE_PERIODS` control periods and no command went out in that time (no
+    loop running), when it asks for a fresh one (READ_STATUS). In a running loop a
+    stale status (its replies lost on a noisy line) is returned as it is: its ``t``
+    says how old it is.
+    """
+
+    def __init__(self, bridge: SerialBridge) -> None:
+        self.bridge = bridge
+
+    def command_rpm(self, rpm: np.ndarray) -> None:
+        """Command shaft speeds, shape (8,), rev/min; clamped to +-min(rpm_limit, 3200), NaN -> 0.
+
+        While the adapter is tripped (lost link) this commands zero.
+        """
+        r = np.asarray(rpm, dtype=float).reshape(-1)
+        if r.shape != (N_THRUSTERS,):
+            raise ValueError(f"need {N_THRUSTERS} speeds, got shape {np.shape(rpm)}")
+        b = self.bridge
+        with b.link.cond:
+            b._command(r)
+
+    def stop(self) -> None:
+        """Command every thruster to zero now (sent even if the link is down)."""
+        b = self.bridge
+        with b.link.cond:
+            b._command(np.zeros(N_THRUSTERS))
+
+    def read(self) -> ThrusterState:
+        """Speeds reached and fault events since the last read.
+
+        Returns
+        -------
+        ThrusterState
+            ``rpm``, shape (8,), rev/min: mean speed between the newest status and
+            one at least 10 ms older (encoder positions; in the control loop, over the
+            last period); ``t``: when the bridge sampled it, host clock, s; ``faults``
+            includes ``"link lost"`` while tripped.
+        """
+        b = self.bridge
+        now = time.monotonic()
+        with b.link.cond:
+            stale = not b._status or now - b._status[-1][1] > STALE_PERIODS * b.period_s
+            # In a running loop (commands flowing) the next command's reply brings a fresh
+            # status; a noisy line that lost a few is no reason to block the loop.
+            commanding = now - b._t_command < STALE_PERIODS * b.period_s
+        if stale and not commanding and not b.tripped and b.link.port_ok:
+            b._refresh()
+        with b.link.cond:
+            if b._status:
+                rpm, t = b._rpm_now()
+            else:
+                rpm, t = np.zeros(N_THRUSTERS), now
+            faults = list(b._faults)
+            b._faults.clear()
+            if b.tripped and LINK_LOST not in faults:
+                faults.append(LINK_LOST)
+            return ThrusterState(t=t, rpm=rpm, faults=tuple(faults))
+
+
+class SerialRateSensor:
+    """The 3 rate gyros on the bridge's A/D (a :class:`~star_twin.ports.RateSensor`).
+
+    ``read`` does one READ_ADC round trip (at most ``reply_wait_s``); without an
+    answer it returns the newest rates it has (zeros before the first), counted in
+    ``stats.rate_timeouts``.
+    """
+
+    def __init__(self, bridge: SerialBridge) -> None:
+        self.bridge = bridge
+        #: How long the last :meth:`read` took, s.
+        self.last_wait_s = 0.0
+
+    def read(self) -> Rates:
+        """Body rates (p, q, r), shape (3,), rad/s, scaled by ``bridge.rate_scale``.
+
+        ``t`` is when the bridge sampled the A/D, host clock, s.
+        """
+        b = self.bridge
+        t_call = time.monotonic()
+        tok = b._ask(ReadAdc()) if b.link.port_ok else None
+        if tok is None or b._await(tok, b.reply_wait_s) is None:
+            b.stats.rate_timeouts += 1
+        self.last_wait_s = time.monotonic() - t_call
+        with b.link.cond:
+            if b._adc is None:
+                return Rates(t=time.monotonic(), pqr=np.zeros(3))
+            counts, t, _ = b._adc
+            return Rates(t=t, pqr=counts_to_rad_s(counts, b.rate_scale))

@@ -1,0 +1,392 @@
+"""Host: the frame grabber behind a serial port (a :class:`~star_twin.ports.Camera`).
+
+Sends the scan table once, turns the STRIPS stream into ``Frame.strips`` and fetches
+full frames on request (``hil/PROTOCOL.md`` sec. 8). Threads, blocking and safety:
+:mod:`star_twin.hil.host_link`.
+"""
+from __future__ import annotations
+
+import time
+from typing import Sequence
+
+import numpy as np
+
+from star_twin.hil.grabber_protocol import (FullFrameAssembler, FullFrameChunk, FullFrameRequest, FullFrameStatus,
+                                            StreamControl, Strips, StripsAssembler, StripsFrame, TableStatus,
+                                            decode_message, encode_message, interleaved_order,
+                                            scan_table_messages, strips_frame_bytes)
+from star_twin.hil.host_link import (DEFAULT_GRABBER_BAUD, DEFAULT_STRIPS_PER_MESSAGE, TABLE_MESSAGE_BYTES,
+                                     TAIL_LATE_S, TAIL_QUIET_S, DeviceError, DeviceTimeout, LinkCounters,
+                                     SerialLink, _Clock, check_baud)
+from star_twin.hil.link import Failed, LinkError, LinkLost, LinkUp, PayloadError, Reply, Streamed, max_wire_size, wire_time_s
+from star_twin.ports import Frame
+
+class SerialFrameGrabber:
+    """The frame grabber behind a serial port (a :class:`~star_twin.ports.Camera`).
+
+    Parameters
+    ----------
+    port : str
+        Serial device (or pty slave path).
+    baud : int
+        Line rate, baud (921,600 recommended at 10 Hz; sec. 9 of ``hil/PROTOCOL.md``).
+    image_shape : (int, int)
+        (rows, cols) of the grabber's image, px.
+    period_s : float
+        Control period, s; sets the default ``grab_timeout_s``.
+    grab_timeout_s : float, optional
+        Longest wait in :meth:`grab` for a new frame, s (default ``0.6 * period_s`` plus
+        the line time of one strips frame, so that a grab at any phase gets a whole one).
+    setup_timeout_s : float
+        Longest wait for each set-up reply (scan table, stream control), s.
+    divisor : int
+        Send strips every ``divisor``-th video frame (1: the grabber's video rate is
+        the control rate).
+    strips_per_message : int
+        Strips per STRIPS message (0: a whole frame in one). The default 1 costs 64 %
+        more bytes than one message per frame, but a corrupted message then loses one
+        strip, not the frame: at 1 % of bytes corrupted about half the strips of every
+        frame arrive, against none (``hil/PROTOCOL.md`` sec. 9).
+    realtime : bool
+        Run the I/O thread at real-time priority.
+
+    Attributes
+    ----------
+    stats : LinkCounters
+        Live counters.
+    last_arrival : float or None
+        Host monotonic time the newest STRIPS frame was decoded, s.
+    """
+
+    def __init__(self, port: str, baud: int = DEFAULT_GRABBER_BAUD, *,
+                 image_shape: tuple[int, int] = (480, 640), period_s: float = 0.1,
+                 grab_timeout_s: float | None = None, setup_timeout_s: float = 2.0,
+                 divisor: int = 1, strips_per_message: int = DEFAULT_STRIPS_PER_MESSAGE,
+                 realtime: bool = False) -> None:
+        self.baud = check_baud(baud, f"{port}: frame-grabber baud")
+        self.strips_per_message = int(strips_per_message)
+        self.image_shape = (int(image_shape[0]), int(image_shape[1]))
+        self.period_s = float(period_s)
+        self._grab_timeout_given = grab_timeout_s
+        self.grab_timeout_s = 0.6 * self.period_s if grab_timeout_s is None else float(grab_timeout_s)
+        #: Monotonic time by which :meth:`grab` must return whatever the timeout, s (the
+        #: control loop sets it each step, so that a late start does not make a late step).
+        self.give_up_at: float | None = None
+        #: How long the last :meth:`grab` waited, s.
+        self.last_wait_s = 0.0
+        self.setup_timeout_s = float(setup_timeout_s)
+        self.divisor = int(divisor)
+        self.stats = LinkCounters()
+        self.clock = _Clock()
+        self.link_lost = False
+        self.lost_reason: str | None = None
+        self.t_lost: float | None = None
+        self.last_arrival: float | None = None
+        self._table_id = 0
+        self._shape: tuple[int, int] | None = None
+        self._asm: StripsAssembler | None = None
+        self._order: np.ndarray | None = None     # wire position -> caller's strip index
+        self._unorder: np.ndarray | None = None   # caller's strip index -> wire position
+        self._frame_wire_s = 0.0
+        self._first_part_rx = self._last_part_rx = 0.0
+        self._newest: tuple[StripsFrame, float] | None = None
+        self._returned: int | None = None        # counter of the last frame handed out
+        self._last_counter = 0
+        self._last_t: float | None = None
+        self._replies: dict[int, Reply | Failed] = {}
+        self._full: FullFrameAssembler | None = None
+        self._full_counter: int | None = None
+        self._full_image: np.ndarray | None = None
+        self._full_last_rx = 0.0
+        self.link = SerialLink(port, self.baud, "frame-grabber", self._on_events, realtime=realtime)
+
+    # ---- I/O thread
+    def _on_events(self, events: list, now: float) -> None:
+        for ev in events:
+            if isinstance(ev, Streamed):
+                try:
+                    msg = decode_message(ev.payload)
+                except PayloadError:
+                    self.stats.bad_replies += 1
+                    continue
+                if isinstance(msg, Strips):
+                    if self._asm is not None and msg.table_id == self._table_id and (msg.n, msg.l) == self._shape:
+                        self.clock.update(msg.t_us, now,
+                                          wire_time_s(max_wire_size(len(ev.payload)), self.baud))
+                        if self._asm.counter != msg.counter:
+                            self._first_part_rx = now
+                        self._last_part_rx = now
+                        for f in self._asm.add(msg):
+                            self._take(f, now)
+                elif isinstance(msg, FullFrameChunk) and self._full is not None \
+                        and self._full_counter is not None and self._is_full_frame(msg.counter):
+                    self._full_last_rx = now
+                    try:
+                        img = self._full.add(msg)
+                    except PayloadError:
+                        self.stats.bad_replies += 1
+                        continue
+                    if img is not None:
+                        self.clock.update(self._full.t_us, now)
+                        self._full_image = img
+            elif isinstance(ev, (Reply, Failed)):
+                self._replies[ev.token] = ev
+            elif isinstance(ev, LinkLost):
+                if self.t_lost is None:
+                    self.t_lost = now          # the first loss (a run stops on it)
+                self.link_lost = True
+                self.lost_reason = ev.reason
+                self.stats.links_lost += 1
+            elif isinstance(ev, LinkUp):
+                self.link_lost = False
+
+    def _tail_lost(self) -> bool:
+        """The frame in progress has lost its last messages: it is done as it is (cond
+        held). That is when it is overdue (its first message came more than its line
+        time + TAIL_LATE_S ago), nothing of it has come for TAIL_QUIET_S, and no bytes
+        wait unread in the port. A frame still arriving is never cut short: if it
+        misses this grab, the next one takes it whole."""
+        if self._asm is None or not self._asm.in_progress:
+            return False
+        now = time.monotonic()
+        if now - self._first_part_rx < self.frame_wire_s() + TAIL_LATE_S or now - self._last_part_rx < TAIL_QUIET_S:
+            return False
+        if self.link.unread():
+            return False                       # bytes wait in the port: our reader is late, not the line
+        self._take(self._asm.flush(), self._last_part_rx)
+        return True
+
+    def _is_full_frame(self, counter: int) -> bool:
+        """Whether a FULL_CHUNK with this counter belongs to the frame asked for (cond
+        held). The grabber promises the next frame's counter; if that video frame is
+        dropped (its renderer busy), a later one carries the image: the first chunk
+        within 16 frames of the promise fixes the counter."""
+        if self._full.counter is None and 0 <= (counter - self._full_counter) % 2**32 < 16:
+            self._full_counter = counter
+        return counter == self._full_counter
+
+    def _take(self, f: StripsFrame, now: float) -> None:
+        """A finished frame becomes the newest (cond held)."""
+        self._newest = (f, now)
+        self.last_arrival = now
+
+    # ---- helpers
+    def _request(self, msg, timeout: float, what: str):
+        """Send a set-up request and wait for its reply message (decoded).
+
+        A request that fails all its tries (a noisy line) is sent again until
+        ``timeout`` s have passed: set-up requests are idempotent.
+        """
+        end = time.monotonic() + timeout
+        why = "no answer"
+        while True:
+            left = end - time.monotonic()
+            if left <= 0:
+                raise DeviceTimeout(f"frame grabber on {self.link.port_name} did not answer {what} within "
+                                    f"{timeout:g} s ({why}; wrong port or baud, or not powered?)")
+            try:
+                tok = self.link.send(encode_message(msg))
+            except LinkError as err:
+                raise DeviceError(f"frame grabber on {self.link.port_name}: {what}: {err}") from None
+            got = self.link.wait(lambda: tok in self._replies, left)
+            with self.link.cond:
+                ev = self._replies.pop(tok, None)
+            if not got or ev is None:
+                continue
+            if isinstance(ev, Failed):
+                if ev.reason.startswith("rejected"):
+                    raise DeviceError(f"frame grabber on {self.link.port_name} refused {what} ({ev.reason})")
+                why = ev.reason
+                continue
+            break
+        if not ev.payload:
+            return None
+        try:
+            return decode_message(ev.payload)
+        except PayloadError as err:
+            raise DeviceError(f"frame grabber on {self.link.port_name}: bad reply to {what}: {err}") from None
+
+    # ---- Camera port
+    def set_scan_table(self, flat_index: np.ndarray) -> None:
+        """Send the scan table (once; ARITH form when possible) and start the strips stream.
+
+        Parameters
+        ----------
+        flat_index : np.ndarray
+            Row-major flat pixel indices, shape (N, L), int.
+
+        Raises
+        ------
+        DeviceTimeout
+            No answer within ``setup_timeout_s`` per message.
+        DeviceError
+            The grabber refused the table or did not report it complete.
+        """
+        idx = np.asarray(flat_index)
+        with self.link.cond:
+            self._table_id = (self._table_id + 1) & 0xFFFF
+            self._shape = (int(idx.shape[0]), int(idx.shape[1])) if idx.ndim == 2 else None
+            self._asm = StripsAssembler(self._table_id, *self._shape) if self._shape else None
+            self._newest = None
+            self._returned = None
+        # the table goes out interleaved (frames cut short still cover the whole target);
+        # frames are put back in the caller's order in grab()
+        self._order = interleaved_order(idx.shape[0]) if idx.ndim == 2 else None
+        self._unorder = np.argsort(self._order) if self._order is not None else None
+        self._frame_wire_s = wire_time_s(strips_frame_bytes(*self._shape, self.strips_per_message),
+                                         self.baud) if self._shape else 0.0
+        msgs = scan_table_messages(idx[self._order] if self._order is not None else idx, self.image_shape,
+                                   table_id=self._table_id, max_payload=TABLE_MESSAGE_BYTES)
+        status = None
+        for m in msgs:
+            status = self._request(m, self.setup_timeout_s, "SCAN_TABLE")
+        if not isinstance(status, TableStatus) or not status.complete or status.table_id != self._table_id:
+            raise DeviceError(f"frame grabber on {self.link.port_name}: scan table not accepted ({status})")
+        if self._grab_timeout_given is None:
+            self.grab_timeout_s = 0.6 * self.period_s + self.frame_wire_s()
+        self._request(StreamControl(True, self.divisor, self.strips_per_message), self.setup_timeout_s,
+                      "STREAM_CONTROL")
+
+    def grab(self) -> Frame:
+        """The newest strips frame not yet returned.
+
+        Waits at most ``grab_timeout_s`` for one, and never past :attr:`give_up_at`
+        when that is set. A frame is done when its last strip arrives, or when nothing
+        more of it comes while it is overdue (its last messages were lost:
+        :meth:`_tail_lost`). Strips whose messages were lost are zeros, marked in
+        ``Frame.strips_valid`` (counted in ``stats.partial_frames``,
+        ``stats.strips_missing``). Without any frame (grabber stalled or link down) it
+        returns a frame that repeats the last counter and time stamp, with black strips,
+        shape (N, L) zeros: the flight code sees a stale frame (and no edge), declares the target
+        lost and resets the thrusters (counted in ``stats.grab_timeouts``).
+
+        Returns
+        -------
+        Frame
+            ``strips`` set, shape (N, L) uint8; ``t`` = exposure time on the host's
+            monotonic clock, s.
+        """
+        if self._shape is None:
+            raise RuntimeError("set_scan_table() first")
+        fresh = lambda: self._newest is not None and self._newest[0].counter != self._returned  # noqa: E731
+        wait = self.grab_timeout_s
+        if self.give_up_at is not None:
+            wait = min(wait, self.give_up_at - time.monotonic())
+        t_call = time.monotonic()
+        end = t_call + max(0.0, wait)
+        while not self.link.wait(lambda: fresh() or self._tail_lost(), min(max(0.0, end - time.monotonic()),
+                                                                          TAIL_QUIET_S)):
+            if time.monotonic() >= end:
+                break
+        self.last_wait_s = time.monotonic() - t_call
+        with self.link.cond:
+            if fresh():
+                msg, rx = self._newest
+                if not msg.valid.all():
+                    self.stats.partial_frames += 1
+                    self.stats.strips_missing += int((~msg.valid).sum())
+                self._returned = msg.counter
+                self._last_counter = msg.counter
+                frame = msg.to_frame(self.clock.host(msg.t_us, rx), self._unorder)   # caller's order
+                self._last_t = frame.t
+                return frame
+            self.stats.grab_timeouts += 1
+            # Nothing new: the last frame's counter and time stamp (a flight computer that
+            # checks them sees a stale frame) and black strips (one that does not sees no
+            # edge): either way the target is lost and the thrusters are reset.
+            return Frame(t=self._last_t if self._last_t is not None else time.monotonic(),
+                         strips=np.zeros(self._shape, np.uint8), counter=self._last_counter)
+
+    def grab_full(self, timeout_s: float | None = None) -> Frame:
+        """Capture and fetch a full frame (set-up and display), re-asking for lost chunks.
+
+        Parameters
+        ----------
+        timeout_s : float, optional
+            Give up after this long, s (default: twice the frame's wire time on the
+            share of the line the strips leave free, + 2 s).
+
+        Returns
+        -------
+        Frame
+            ``image`` set, shape (rows, cols) uint8; ``t`` = exposure time (host clock), s.
+
+        Raises
+        ------
+        DeviceTimeout
+            The frame did not arrive complete in time.
+        """
+        with self.link.cond:
+            self._full = FullFrameAssembler()
+            self._full_image = None
+            self._full_counter = None
+        st = self._request(FullFrameRequest(), self.setup_timeout_s, "FULL_REQUEST")
+        if not isinstance(st, FullFrameStatus):
+            raise DeviceError(f"frame grabber on {self.link.port_name}: bad FULL_STATUS {st}")
+        with self.link.cond:
+            self._full_counter = st.counter
+            self._full_last_rx = time.monotonic()
+        wire = wire_time_s(st.n_chunks * max_wire_size(st.chunk_bytes + 25), self.baud) / (1.0 - self._strips_share())
+        t_end = time.monotonic() + (2 * wire + 2.0 if timeout_s is None else timeout_s)
+        quiet = 0.3 + 4 * wire_time_s(max_wire_size(st.chunk_bytes + 25), self.baud)
+        try:
+            while True:
+                left = t_end - time.monotonic()
+                if left <= 0:
+                    missing = len(self._full.missing()) if self._full else st.n_chunks
+                    raise DeviceTimeout(f"frame grabber on {self.link.port_name}: full frame {st.counter} "
+                                        f"incomplete after the timeout ({missing} of {st.n_chunks} chunks missing)")
+                if self.link.wait(lambda: self._full_image is not None, min(left, 0.05)):
+                    with self.link.cond:
+                        img, asm = self._full_image, self._full
+                    return asm.to_frame(img, self.clock.host(asm.t_us, time.monotonic()))
+                with self.link.cond:
+                    idle = time.monotonic() - self._full_last_rx
+                    counter = self._full_counter
+                    missing = self._full.missing() if self._full.counter == counter else list(range(st.n_chunks))
+                if idle > quiet:                 # chunks lost: ask again for the missing runs
+                    for first, n in _runs(missing):
+                        self._request(FullFrameRequest(counter, first, n), self.setup_timeout_s,
+                                      "FULL_REQUEST (resend)")
+                    with self.link.cond:
+                        self._full_last_rx = time.monotonic()
+        finally:
+            with self.link.cond:
+                self._full = None
+                self._full_counter = None
+
+    def frame_wire_s(self) -> float:
+        """Line time of one strips frame (all its STRIPS messages), s; 0 before a scan table."""
+        return self._frame_wire_s
+
+    def _strips_share(self) -> float:
+        """Fraction of the line the strips stream takes, at most 0.9."""
+        return min(0.9, self.frame_wire_s() / (self.period_s * self.divisor))
+
+    def close(self) -> None:
+        """Stop streaming (best effort) and close the port."""
+        if self.link.port_ok and not self.link_lost:
+            try:
+                self.link.send(encode_message(StreamControl(False, 1)))
+                time.sleep(0.01)
+            except LinkError:
+                pass
+        self.link.close()
+
+    def counters(self) -> LinkCounters:
+        """A snapshot of :attr:`stats` with the link counters filled in."""
+        with self.link.cond:
+            return LinkCounters(**self.link.counters(self.stats).as_dict())
+
+
+def _runs(idx: Sequence[int]) -> list[tuple[int, int]]:
+    """Sorted indices -> (first, count) of each contiguous run."""
+    out: list[tuple[int, int]] = []
+    for i in idx:
+        if out and out[-1][0] + out[-1][1] == i:
+            out[-1] = (out[-1][0], out[-1][1] + 1)
+        else:
+            out.append((i, 1))
+    return out
+
+
