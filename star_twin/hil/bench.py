@@ -375,12 +375,6 @@ class Bench:
         """Bytes changed by the fault injection so far."""
         return sum(c.corrupted for link in self.links.values() for c in (link.rx_fault, link.tx_fault) if c)
 
-    def feed_rpm(self, rpm) -> None:
-        """With ``only="camera"``: the real thrusters' speeds, shape (8,), rev/min."""
-        m = self.twin.motors if self.twin is not None else None
-        if isinstance(m, FeedMotors):
-            m.feed(rpm, time.monotonic())
-
     def snapshot(self) -> BenchSnapshot:
         """The latest state (updated every loop iteration)."""
         if self._snap is None:

@@ -165,12 +165,6 @@ def _word_per_rpm(clock_hz: float, counts_per_rev: int) -> float:
     return counts_per_rev * sample_period_s(clock_hz) / 60.0 * 65536.0
 
 
-def rpm_to_counts_per_sample(rpm: float, clock_hz: float = CLOCK_HZ,
-                             counts_per_rev: int = COUNTS_PER_REV) -> float:
-    """Shaft speed -> encoder counts per sample period (3200 RPM -> 27.3 at 8 MHz)."""
-    return rpm * _word_per_rpm(clock_hz, counts_per_rev) / 65536.0
-
-
 def _limit(rpm_limit: float) -> float:
     if not rpm_limit > 0:
         raise ValueError(f"rpm_limit must be positive, got {rpm_limit!r}")

@@ -14,7 +14,7 @@ from star_twin.hil.emu_lm629 import NOT_EMULATED, LM629Chip, MotorModel
 from star_twin.hil.lm629 import (Cmd, LM629Host, Status, Traj,
                                  Transaction, accel_word, join32, lfil,
                                  lfil_control_word, ltrj, rdrv_to_rpm,
-                                 rpm_to_counts_per_sample, rpm_to_velocity_word,
+                                 rpm_to_velocity_word,
                                  sample_period_s, split32, status_events,
                                  TransactionResult, to_s16,
                                  velocity_word_limit, velocity_word_to_rpm)
@@ -30,7 +30,7 @@ W3200 = velocity_word_limit()
 
 def test_sample_period_and_datasheet_numbers():
     assert sample_period_s(8e6) == pytest.approx(256e-6)
-    assert rpm_to_counts_per_sample(3200) == pytest.approx(27.3, abs=0.01)
+    assert rpm_to_velocity_word(3200) / 65536 == pytest.approx(27.3, abs=0.01)   # counts/sample
     assert W3200 == math.floor(3200 / 60 * 2000 * 256e-6 * 65536) == 1_789_569
     assert rdrv_to_rpm(1) == pytest.approx(60 / (2000 * 256e-6))        # 117.19 RPM per count
 
