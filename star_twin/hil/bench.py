@@ -1,55 +1,46 @@
-"""The bench emulator: STAR's serial devices behind pseudo-terminals, driven by the twin.
+"""Emulator: the bench, STAR's serial devices behind pseudo-terminals, driven by the twin.
 
 One bench loop (in this thread: :meth:`Bench.serve`, as ``star-twin bench`` runs it; in
-a background thread: :meth:`Bench.start`; or in a process of its own:
-:class:`BenchProcess`) emulates, in real time (``time.monotonic``):
+a background thread: :meth:`Bench.start`, for the adapter tests; or in a process of its
+own: :class:`~star_twin.hil.emu_process.BenchProcess`) emulates, in real time
+(``time.monotonic``):
 
-- the **frame grabber** (:class:`GrabberNode`): renders the twin's camera (``SimCamera``)
-  every control period, streams the scan strips of the table the host sent, and full
-  frames on request;
-- the **LM629 bridge** (``bridge_protocol.BridgeNode`` over ``BridgeCore`` with 8
-  ``LM629Chip``) and its gyro A/D, fed from the twin's rate gyros (``SimRateSensor``);
+- the **frame grabber** (:class:`~star_twin.hil.emu_grabber.GrabberNode`): renders the
+  twin's camera every control period (:class:`~star_twin.hil.emu_render.RenderProcess`,
+  a helper process: MuJoCo's pixel read-back holds the interpreter lock), streams the
+  scan strips of the table the host sent, and full frames on request;
+- the **LM629 bridge** (:class:`~star_twin.hil.emu_bridge.BridgeNode` over
+  ``BridgeCore`` with 8 :class:`~star_twin.hil.emu_lm629.LM629Chip`) and its gyro A/D,
+  fed from the twin's rate gyros (``SimRateSensor``);
 - the **plant**: the twin, whose thrust comes from the emulated motors' real velocity
   (each chip's encoder velocity, :class:`ChipMotors` stands in for ``twin.motors``), or,
   with ``only="camera"`` (real bridge), from speeds the host feeds back
   (:class:`FeedMotors`, UDP datagrams of 8 big-endian float64 RPM).
 
-Each device sits behind its own pty pair (``os.openpty``; the device side is put in raw
-mode with ``tty.setraw``); the host opens the slave path as it would open
-``/dev/ttyUSB0``. Bytes leave each device at its line rate (``throttle``: a UART does
-not wait for a reader, so bytes the host does not take are lost), and every device
-keeps its own clock (µs since the bench started).
-
-The camera image is rendered by a helper process (:class:`RenderProcess`): MuJoCo's
-pixel read-back holds the interpreter lock for the whole render, which in the bench's
-own process would stall the emulated bridge for 10 ms per frame (100 ms and more on a
-loaded machine). With ``realtime`` the bench loop runs at ``SCHED_RR`` priority
-:data:`LOOP_PRIORITY` and the renderer at :data:`RENDER_PRIORITY`, below it.
+Each device sits behind its own pty pair (:class:`~star_twin.hil.emu_pty.PtyLink`); the
+host opens the slave path as it would open ``/dev/ttyUSB0``. Bytes leave each device at
+its line rate and wait while the host is late reading; every device keeps its own
+clock (µs since the bench started). With ``realtime`` the bench loop runs at
+``SCHED_RR`` priority :data:`LOOP_PRIORITY` and the renderer below it.
 
 Faults for tests and drills: :meth:`Bench.cut_link` closes a pty master (a pulled
 cable: the bridge firmware keeps running, so its watchdog stops the motors) or, with
 ``silent=True``, stops moving bytes (a broken wire), :meth:`Bench.stall_camera` stops
 the strips (the link stays up), :meth:`Bench.set_corruption` flips bytes in the pump
-(:class:`Corruptor`).
+(:class:`~star_twin.hil.emu_pty.Corruptor`).
 
-Ground truth (:meth:`Bench.true_body_state`) is for logging only (``run_hil(truth=...)``).
+Ground truth (:meth:`Bench.true_body_state`, and the truth file named in the ports file:
+:mod:`star_twin.hil.emu_ports`) is for logging only.
 """
 from __future__ import annotations
 
-import errno
-import json
 import math
-import os
-import pickle
 import select
 import signal
 import socket
 import struct
-import subprocess
-import sys
 import threading
 import time
-import tty
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
@@ -57,335 +48,25 @@ from typing import Callable
 
 import numpy as np
 
-from star_twin.config import FlightConfig
+from star_twin.config import FlightConfig, clamp_rpm
 from star_twin.errors import UserError
-from star_twin.hil.bridge_protocol import BridgeCore, BridgeNode, RateScale, rad_s_to_counts
-from star_twin.hil.codec import Endpoint, PayloadError
-from star_twin.hil.grabber_protocol import (ALL_CHUNKS, FULL_CHUNK_BYTES, NEW_FRAME,
-                                            FullFrameChunk, FullFrameRequest, FullFrameStatus,
-                                            ScanTableAssembler, ScanTableChunk, StreamControl,
-                                            decode_message, encode_message, full_frame_messages,
-                                            strips_messages)
-from star_twin.hil.lm629 import LM629Chip, LM629Host
-from star_twin.hil.serial_devices import realtime_priority, restore_priority
+from star_twin.hil.bridge_protocol import RateScale, rad_s_to_counts
+from star_twin.hil.emu_bridge import BridgeCore, BridgeNode
+from star_twin.hil.emu_grabber import GrabberNode
+from star_twin.hil.emu_lm629 import LM629Chip
+from star_twin.hil.emu_ports import TruthWriter, write_ports_file
+from star_twin.hil.emu_pty import Corruptor, PtyLink
+from star_twin.hil.emu_render import RenderProcess
+from star_twin.hil.host_link import realtime_priority, restore_priority
+from star_twin.hil.lm629 import CLOCK_HZ, LM629Host
 from star_twin.ports import N_THRUSTERS
 
 DEVICES = ("frame_grabber", "bridge")
-#: Real-time priorities (SCHED_RR) of the bench loop (the host's loop uses the same,
-#: ``serial_devices.realtime_priority`` default) and of the bench's render process.
+#: Real-time priority (SCHED_RR) of the bench loop (the host's loop uses the same,
+#: ``host_link.realtime_priority`` default); the renderer runs below it.
 LOOP_PRIORITY = 10
-RENDER_PRIORITY = 5
 #: ``--only`` choices -> emulated device.
 ONLY = {"camera": "frame_grabber", "bridge": "bridge"}
-
-
-# --------------------------------------------------------------------------- faults
-
-class Corruptor:
-    """Flip bits in a byte stream (fault injection in the bench's pump).
-
-    Parameters
-    ----------
-    rate : float
-        0..1. ``mode="byte"``: each byte is corrupted with this probability
-        (independently). ``mode="frame"``: one byte (at a random place) of every
-        ``round(1 / rate)``-th frame is corrupted, frames being the runs of bytes
-        between 0x00 delimiters: exactly ``rate`` of the frames, reproducibly.
-    mode : str
-        ``"byte"`` or ``"frame"``.
-    seed : int
-        Seeds the random source (which bytes, which bits).
-
-    Attributes
-    ----------
-    corrupted : int
-        Bytes changed so far.
-    """
-
-    def __init__(self, rate: float, mode: str = "byte", seed: int = 0) -> None:
-        if not 0.0 <= float(rate) <= 1.0:
-            raise ValueError(f"corruption rate must be in [0, 1], got {rate!r}")
-        if mode not in ("byte", "frame"):
-            raise ValueError(f"mode must be 'byte' or 'frame', got {mode!r}")
-        self.rate, self.mode = float(rate), mode
-        self.every = max(1, int(round(1.0 / self.rate))) if self.rate > 0 else 0
-        self.rng = np.random.default_rng(seed)
-        self.corrupted = 0
-        self._frames = 0                       # frames seen (mode "frame")
-        self._open = False                     # a frame started in an earlier chunk
-
-    def __call__(self, data: bytes) -> bytes:
-        if not data or self.rate <= 0.0:
-            return data
-        a = np.frombuffer(data, dtype=np.uint8).copy()
-        if self.mode == "byte":
-            hit = np.flatnonzero(self.rng.random(a.size) < self.rate)
-        else:
-            hit = []
-            ends = np.flatnonzero(a == 0)
-            start = 0
-            for e in list(ends) + [a.size]:
-                if e > start:                  # a (piece of a) frame: bytes start..e-1
-                    if not self._open:
-                        self._frames += 1
-                        if self._frames % self.every == 0:
-                            hit.append(start + int(self.rng.integers(e - start)))
-                    self._open = e == a.size
-                elif e < a.size:
-                    self._open = False
-                start = e + 1
-            hit = np.array(hit, dtype=np.int64)
-        if hit.size:
-            a[hit] ^= self.rng.integers(1, 256, hit.size, dtype=np.uint8)
-            self.corrupted += int(hit.size)
-        return a.tobytes()
-
-
-# --------------------------------------------------------------------------- pty wire
-
-class PtyLink:
-    """One pty pair: the device side of a serial cable.
-
-    The host opens :attr:`path` (the slave). The bench reads and writes the master,
-    non-blocking. Output goes out at ``baud / 10`` bytes per second when ``throttle``
-    is set; what the host does not read is lost when the pty buffer is full, as on a
-    real line.
-
-    Parameters
-    ----------
-    name : str
-        ``"frame_grabber"`` or ``"bridge"``.
-    baud : int
-        Line rate, baud.
-    throttle : bool
-        Pace the output at the line rate.
-    """
-
-    def __init__(self, name: str, baud: int, throttle: bool = True) -> None:
-        self.name = name
-        self.baud = int(baud)
-        self.throttle = bool(throttle)
-        self.master, self.slave = os.openpty()
-        tty.setraw(self.slave)                 # device side raw: no echo, no line discipline
-        os.set_blocking(self.master, False)
-        self.path = os.ttyname(self.slave)
-        self.out = bytearray()
-        self.rx_fault: Corruptor | None = None
-        self.tx_fault: Corruptor | None = None
-        self.cut = False
-        self.t_cut: float | None = None
-        self.bytes_in = self.bytes_out = self.bytes_dropped = 0
-        self._budget = 0.0
-        self._t_last: float | None = None
-
-    @property
-    def bytes_per_s(self) -> float:
-        """Line rate in bytes per second (8N1: 10 bits per byte)."""
-        return self.baud / 10.0
-
-    def read(self) -> bytes:
-        """Bytes from the host (corrupted if a fault is set); empty when none or cut."""
-        if self.cut:
-            return b""
-        try:
-            data = os.read(self.master, 65536)
-        except (BlockingIOError, InterruptedError):
-            return b""
-        except OSError as err:
-            if err.errno == errno.EIO:         # no slave open at the moment
-                return b""
-            raise
-        self.bytes_in += len(data)
-        return self.rx_fault(data) if self.rx_fault else data
-
-    def queue(self, data: bytes) -> None:
-        """Bytes the device sends (corrupted if a fault is set)."""
-        if data and not self.cut:
-            self.out += self.tx_fault(data) if self.tx_fault else data
-
-    @property
-    def idle(self) -> bool:
-        """Nothing waiting to go out."""
-        return not self.out
-
-    def pump(self, now: float) -> None:
-        """Write what the line rate allows since the last call."""
-        if self.cut:
-            self.out.clear()
-            return
-        if self._t_last is None:
-            self._t_last = now
-        if self.throttle:
-            self._budget = min(self._budget + (now - self._t_last) * self.bytes_per_s,
-                               max(64.0, 0.02 * self.bytes_per_s))
-            n = min(len(self.out), int(self._budget))
-        else:
-            n = len(self.out)
-        self._t_last = now
-        if n <= 0:
-            return
-        try:
-            k = os.write(self.master, bytes(self.out[:n]))
-        except (BlockingIOError, InterruptedError):
-            k = 0
-        except OSError as err:
-            if err.errno != errno.EIO:
-                raise
-            k = 0
-        if self.throttle:
-            self._budget -= n
-            self.bytes_dropped += n - k        # the wire does not wait for a reader
-            del self.out[:n]
-        else:
-            del self.out[:k]
-        self.bytes_out += k
-
-    def mute(self, now: float | None = None) -> None:
-        """Move no more bytes either way, ports left open (a broken wire)."""
-        if not self.cut:
-            self.cut = True
-            self.t_cut = time.monotonic() if now is None else now
-
-    def close(self, now: float | None = None) -> None:
-        """Close both ends (pulls the cable: the host sees a hang-up)."""
-        if not self.cut:
-            self.cut = True
-            self.t_cut = time.monotonic() if now is None else now
-        for fd in (self.master, self.slave):
-            if fd >= 0:
-                try:
-                    os.close(fd)
-                except OSError:
-                    pass
-        self.master = self.slave = -1
-
-
-# --------------------------------------------------------------------------- frame grabber
-
-class GrabberNode:
-    """The frame grabber's firmware at byte level (no I/O; the clock is passed in).
-
-    Inputs: bytes from the host (:meth:`receive`), time (:meth:`poll`), video frames
-    (:meth:`capture`). Outputs: bytes for the host (:meth:`take_output`), and one
-    full-frame chunk at a time when the line is idle (:meth:`next_bulk`), so the
-    STRIPS stream is never queued behind a 3-second full frame.
-
-    Requests (``hil/PROTOCOL.md`` sec. 8): SCAN_TABLE (ACK: TABLE_STATUS),
-    STREAM_CONTROL (ACK empty), FULL_REQUEST (ACK: FULL_STATUS; chunks follow as
-    STREAM frames). Anything else is NACKed REJECTED.
-
-    Parameters
-    ----------
-    image_shape : (int, int)
-        (rows, cols), px.
-    chunk_bytes : int
-        Full-frame chunk size, bytes.
-    **endpoint_kwargs
-        For the codec :class:`Endpoint` (``sync_on_start`` False: the grabber answers).
-
-    Attributes
-    ----------
-    counter : int
-        Video frame counter (u32).
-    stalled : bool
-        When set, no strips and no full frames are sent (the link stays up).
-    strips_sent : int
-    """
-
-    def __init__(self, image_shape: tuple[int, int] = (480, 640), chunk_bytes: int = FULL_CHUNK_BYTES,
-                 **endpoint_kwargs) -> None:
-        self.image_shape = (int(image_shape[0]), int(image_shape[1]))
-        self.chunk_bytes = int(chunk_bytes)
-        endpoint_kwargs.setdefault("sync_on_start", False)
-        self.endpoint = Endpoint(self._handle, **endpoint_kwargs)
-        self.table = ScanTableAssembler()
-        self.streaming = False
-        self.divisor = 1
-        self.strips_per_message = 0
-        self.counter = 0
-        self.stalled = False
-        self.strips_sent = 0
-        self._want_full = False
-        self._held: tuple[int, int, np.ndarray] | None = None     # counter, t_us, image
-        self._bulk: deque[FullFrameChunk] = deque()
-
-    @property
-    def n_chunks(self) -> int:
-        """Chunks in one full frame."""
-        return -(-self.image_shape[0] * self.image_shape[1] // self.chunk_bytes)
-
-    @property
-    def wants_image(self) -> bool:
-        """A frame is needed at the next capture (strips streaming or a full frame asked for)."""
-        return not self.stalled and ((self.streaming and self.table.complete) or self._want_full)
-
-    def _handle(self, payload: bytes, now: float) -> bytes:
-        msg = decode_message(payload)
-        if isinstance(msg, ScanTableChunk):
-            if (msg.rows, msg.cols) != self.image_shape:
-                raise PayloadError(f"scan table for {msg.cols}x{msg.rows}; this grabber is "
-                                   f"{self.image_shape[1]}x{self.image_shape[0]}")
-            return encode_message(self.table.add(msg))
-        if isinstance(msg, StreamControl):
-            self.streaming, self.divisor = bool(msg.enable), int(msg.divisor)
-            self.strips_per_message = int(msg.strips_per_message)
-            return b""
-        if isinstance(msg, FullFrameRequest):
-            if msg.counter == NEW_FRAME:
-                self._want_full = True
-                return encode_message(FullFrameStatus((self.counter + 1) & 0xFFFFFFFF, self.n_chunks,
-                                                      self.chunk_bytes))
-            if self._held is None or self._held[0] != msg.counter:
-                raise PayloadError(f"frame {msg.counter} is no longer held")
-            c, t_us, img = self._held
-            self._bulk.extend(full_frame_messages(img, c, t_us, self.chunk_bytes, msg.first, msg.n_chunks))
-            return encode_message(FullFrameStatus(c, self.n_chunks, self.chunk_bytes))
-        raise PayloadError(f"the frame grabber does not take {type(msg).__name__}")
-
-    def receive(self, data: bytes, now: float) -> list:
-        """Bytes from the host at ``now``, s."""
-        return self.endpoint.receive(data, now)
-
-    def poll(self, now: float) -> list:
-        """Heartbeats and timers at ``now``, s."""
-        return self.endpoint.poll(now)
-
-    def capture(self, image: np.ndarray | None, t_us: int, now: float) -> None:
-        """One video frame: count it, stream its strips, hold it if a full frame is wanted.
-
-        Parameters
-        ----------
-        image : np.ndarray or None
-            Shape (rows, cols) uint8, or None when :attr:`wants_image` was False.
-        t_us : int
-            Exposure time on the grabber's clock, µs.
-        now : float
-            Caller's clock, s.
-        """
-        self.counter = (self.counter + 1) & 0xFFFFFFFF
-        if self.stalled or image is None:
-            return
-        if self._want_full:
-            self._want_full = False
-            self._held = (self.counter, int(t_us), image.copy())
-            self._bulk.clear()
-            self._bulk.extend(full_frame_messages(image, self.counter, t_us, self.chunk_bytes, 0, ALL_CHUNKS))
-        if self.streaming and self.table.complete and self.counter % self.divisor == 0:
-            for msg in strips_messages(image, self.table.table, self.counter, int(t_us), self.table.table_id,
-                                       self.strips_per_message):
-                self.endpoint.send_stream(encode_message(msg), now)
-            self.strips_sent += 1
-
-    def next_bulk(self, now: float) -> bool:
-        """Queue the next full-frame chunk on the endpoint; False when none is left."""
-        if not self._bulk or self.stalled:
-            return False
-        self.endpoint.send_stream(encode_message(self._bulk.popleft()), now)
-        return True
-
-    def take_output(self) -> bytes:
-        """Bytes for the host."""
-        return self.endpoint.take_output()
 
 
 # --------------------------------------------------------------------------- motors
@@ -443,8 +124,7 @@ class FeedMotors:
 
     def feed(self, rpm, now: float) -> None:
         """Speeds the real thrusters reached, shape (8,), rev/min, at ``now`` (monotonic, s)."""
-        r = np.nan_to_num(np.asarray(rpm, float).reshape(N_THRUSTERS), nan=0.0)
-        self._fed = np.clip(r, -3200.0, 3200.0)
+        self._fed = clamp_rpm(np.asarray(rpm, float).reshape(N_THRUSTERS))   # NaN -> 0, +-3200
         self._t_fed = now
 
     def command(self, rpm_cmd) -> None:
@@ -458,151 +138,6 @@ class FeedMotors:
         fresh = time.monotonic() - self._t_fed <= self.stale_s
         self.rpm = self._fed.copy() if fresh else np.zeros(N_THRUSTERS)
         return self.k * self.rpm * np.abs(self.rpm)
-
-
-# --------------------------------------------------------------------------- renderer
-
-def _send(stream, obj) -> None:
-    pickle.dump(obj, stream, protocol=pickle.HIGHEST_PROTOCOL)
-    stream.flush()
-
-
-def render_child_main() -> int:
-    """Render process (``python -m star_twin.hil.bench --render-child``).
-
-    Reads pickled messages on stdin: first ``(cfg, params, seed)``, then
-    ``("render", qpos, qvel, time, t_us)`` or ``("quit",)``; answers on stdout with
-    ``("ready",)``, ``("done", t_us, render_s, pixels)`` or ``("error", text)``.
-    """
-    import mujoco
-
-    from star_twin.twin.devices import SimCamera
-    from star_twin.twin.plant import Twin
-
-    inp, out = sys.stdin.buffer, sys.stdout.buffer
-    if os.environ.get("STAR_TWIN_RENDER_RT") == "1":
-        realtime_priority(RENDER_PRIORITY)     # above other work, below the bench loop
-    else:
-        _time_shared()                         # not the real-time policy of the bench loop
-    try:
-        cfg, params, seed = pickle.load(inp)
-        view = Twin(cfg, params, seed=seed)
-        cam = SimCamera(view)
-        for _ in range(2):                     # warm up: the first renders compile shaders
-            cam.render_gray()
-    except BaseException as err:              # noqa: BLE001 - reported to the parent
-        _send(out, ("error", f"{type(err).__name__}: {err}"))
-        return 1
-    _send(out, ("ready",))
-    try:
-        while True:
-            msg = pickle.load(inp)
-            if msg[0] == "quit":
-                break
-            _, qpos, qvel, t_sim, t_us = msg
-            view.data.qpos[:] = qpos
-            view.data.qvel[:] = qvel
-            view.data.time = t_sim
-            mujoco.mj_forward(view.model, view.data)
-            t0 = time.perf_counter()
-            img = cam.render_gray()
-            _send(out, ("done", t_us, time.perf_counter() - t0, img.tobytes()))
-    except (EOFError, OSError, KeyboardInterrupt, pickle.UnpicklingError):
-        pass
-    finally:
-        cam.close()
-    return 0
-
-
-class RenderProcess:
-    """The bench camera's renderer in a process of its own.
-
-    MuJoCo's pixel read-back holds the interpreter lock for the whole render (10 ms
-    alone, far more on a loaded machine), so rendering in the bench's process would stall
-    the emulated bridge. The bench sends the twin's state at each exposure to a child
-    process (``python -m star_twin.hil.bench --render-child``, at normal priority) and
-    reads the image back through a pipe.
-
-    Parameters
-    ----------
-    cfg : FlightConfig
-    params : PlantParams or None
-        The twin's parameters (video gain, offset, noise...).
-    seed : int
-        Seed of the render twin (video noise).
-    timeout_s : float
-        Longest wait for the renderer to start, s.
-    realtime : bool
-        Render at real-time priority ``RENDER_PRIORITY`` (below the bench loop's), so
-        that other work on the machine does not delay frames.
-    """
-
-    def __init__(self, cfg: FlightConfig, params=None, seed: int = 0, timeout_s: float = 60.0,
-                 realtime: bool = False) -> None:
-        cols, rows = cfg.resolution_px
-        self.shape = (rows, cols)
-        self.busy = False
-        env = dict(os.environ)
-        env["PYTHONPATH"] = os.pathsep.join([str(Path(__file__).resolve().parents[2])]
-                                            + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
-        env["STAR_TWIN_RENDER_RT"] = "1" if realtime else "0"
-        self._proc = subprocess.Popen([sys.executable, "-m", "star_twin.hil.bench", "--render-child"],
-                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env)
-        _send(self._proc.stdin, (cfg, params, int(seed)))
-        ready, _, _ = select.select([self._proc.stdout], [], [], timeout_s)
-        msg = pickle.load(self._proc.stdout) if ready else ("error", f"not ready within {timeout_s:g} s")
-        if msg[0] != "ready":
-            self.close()
-            raise RuntimeError(f"bench renderer failed: {msg[1]}")
-
-    def expose(self, data, t_us: int) -> bool:
-        """Render the state in ``data`` (an ``MjData``), stamped ``t_us``; False if busy."""
-        if self.busy:
-            return False
-        _send(self._proc.stdin, ("render", data.qpos.copy(), data.qvel.copy(), float(data.time), int(t_us)))
-        self.busy = True
-        return True
-
-    def poll(self):
-        """``(image (rows, cols) uint8, t_us, render time s)`` once a render is done, else None."""
-        if not self.busy:
-            return None
-        ready, _, _ = select.select([self._proc.stdout], [], [], 0)
-        if not ready:
-            return None
-        try:
-            msg = pickle.load(self._proc.stdout)
-        except (EOFError, pickle.UnpicklingError) as err:
-            raise RuntimeError(f"bench renderer died ({err})") from None
-        if msg[0] != "done":
-            raise RuntimeError(f"bench renderer failed: {msg[1:]}")
-        self.busy = False
-        image = np.frombuffer(msg[3], dtype=np.uint8).reshape(self.shape).copy()
-        return image, msg[1], msg[2]
-
-    def close(self) -> None:
-        """Stop the render process."""
-        try:
-            _send(self._proc.stdin, ("quit",))
-            self._proc.stdin.close()
-        except (OSError, ValueError):
-            pass
-        try:
-            self._proc.wait(timeout=5.0)
-        except subprocess.TimeoutExpired:
-            self._proc.kill()
-            self._proc.wait(timeout=2.0)
-        if self._proc.stdout:
-            self._proc.stdout.close()
-
-
-def _time_shared() -> None:
-    """Normal (time-shared) scheduling for the calling thread, even when it was started by
-    a real-time one."""
-    try:
-        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-    except (AttributeError, PermissionError, OSError):
-        pass
 
 
 # --------------------------------------------------------------------------- bench
@@ -670,14 +205,22 @@ class Bench:
     tick_s : float
         Longest idle wait of the bench loop, s (it wakes on incoming bytes too).
     realtime : bool
-        Run the bench loop at real-time priority (``serial_devices.realtime_priority``),
+        Run the bench loop at real-time priority (``host_link.realtime_priority``),
         so that a loaded machine does not delay frames and replies.
+    clock_hz : float
+        Clock of the emulated LM629s, Hz (``lm629.CLOCK_HZ``: 8 MHz, assumed).
+    truth_file : path, optional
+        Where to publish the twin's true state (:class:`TruthWriter`, a side channel
+        for logging only; default: next to the ports file, ``<ports file>.truth``,
+        named in it as ``"truth"``).
     """
 
     def __init__(self, cfg: FlightConfig, scenario=None, *, only: str | None = None,
                  grabber_baud: int = 921_600, bridge_baud: int = 115_200, throttle: bool = True,
                  ports_file: str | Path | None = None, rate_scale: RateScale = RateScale(),
-                 tick_s: float = 0.002, realtime: bool = False) -> None:
+                 tick_s: float = 0.002, realtime: bool = False, clock_hz: float = CLOCK_HZ,
+                 truth_file: str | Path | None = None) -> None:
+        self.clock_hz = float(clock_hz)
         if only is not None and only not in ONLY:
             raise UserError(f"--only {only!r}: allowed: {', '.join(ONLY)}")
         self.cfg = cfg
@@ -714,13 +257,18 @@ class Bench:
         self._renderer: RenderProcess | None = None
         #: ``on_ready(bench)``, called in the bench thread once the ports are ready.
         self.on_ready: Callable[["Bench"], None] | None = None
-        self._truth_buf = None                 # shared-memory truth (BenchProcess)
+        self.truth_file = Path(truth_file) if truth_file else (
+            self.ports_file.with_name(self.ports_file.name + ".truth") if self.ports_file else None)
+        self._truth: TruthWriter | None = None
+        self._ports_written = False
 
     # ---- life cycle
     @property
     def ports(self) -> dict:
         """``{"frame_grabber": PATH or None, "bridge": PATH or None}`` (+ ``rpm_feed``)."""
         d = {k: (self.links[k].path if k in self.links else None) for k in DEVICES}
+        if self._truth is not None:
+            d["truth"] = str(self.truth_file)
         if self.feed_address:
             d["rpm_feed"] = self.feed_address
         return d
@@ -827,12 +375,6 @@ class Bench:
         """Bytes changed by the fault injection so far."""
         return sum(c.corrupted for link in self.links.values() for c in (link.rx_fault, link.tx_fault) if c)
 
-    def feed_rpm(self, rpm) -> None:
-        """With ``only="camera"``: the real thrusters' speeds, shape (8,), rev/min."""
-        m = self.twin.motors if self.twin is not None else None
-        if isinstance(m, FeedMotors):
-            m.feed(rpm, time.monotonic())
-
     def snapshot(self) -> BenchSnapshot:
         """The latest state (updated every loop iteration)."""
         if self._snap is None:
@@ -873,8 +415,9 @@ class Bench:
         if "bridge" in self.emulate:
             gyro = SimRateSensor(twin)
             scale = self.rate_scale
-            core = BridgeCore([LM629Chip() for _ in range(N_THRUSTERS)], t0=self.t0,
-                              adc=lambda now: rad_s_to_counts(gyro.read().pqr, scale))
+            core = BridgeCore([LM629Chip(self.clock_hz) for _ in range(N_THRUSTERS)], t0=self.t0,
+                              adc=lambda now: rad_s_to_counts(gyro.read().pqr, scale),
+                              clock_hz=self.clock_hz)
             self.bridge = BridgeNode(core)
             self.links["bridge"] = PtyLink("bridge", self.bridge_baud, self.throttle)
             twin.motors = ChipMotors(core.chips, k)
@@ -885,12 +428,12 @@ class Bench:
             self._feed_sock.setblocking(False)
             self.feed_address = "%s:%d" % self._feed_sock.getsockname()
         self._next_frame = self.cfg.period_s
+        if self.truth_file:
+            self._truth = TruthWriter(self.truth_file)
         self._update_snapshot(self.t0)
         if self.ports_file:
-            self.ports_file.parent.mkdir(parents=True, exist_ok=True)
-            tmp = self.ports_file.with_name(self.ports_file.name + ".tmp")
-            tmp.write_text(json.dumps(self.ports, indent=2) + "\n")
-            os.replace(tmp, self.ports_file)
+            write_ports_file(self.ports_file, self.ports)
+            self._ports_written = True
 
     def _main(self) -> None:
         token = None
@@ -1004,12 +547,8 @@ class Bench:
             x = self.twin.true_body_state()
         else:
             x = self._snap.true_body_state
-        if self._truth_buf is not None and (self._snap is None or self._snap.twin_time != self.twin.time):
-            # double buffer: write the slot the reader is not told about, then publish it
-            buf = self._truth_buf
-            slot = 1 - int(buf[0])
-            buf[1 + 7 * slot:8 + 7 * slot] = [self.twin.time, *x.tolist()]
-            buf[0] = slot
+        if self._truth is not None and (self._snap is None or self._snap.twin_time != self.twin.time):
+            self._truth.write(self.twin.time, x)
 
         self._snap = BenchSnapshot(
             t=now, twin_time=self.twin.time, true_body_state=x,
@@ -1033,199 +572,10 @@ class Bench:
             self._feed_sock.close()
         if self._renderer is not None:
             self._renderer.close()
-        if self.ports_file and self.ports_file.exists():
+        if self._truth is not None:
+            self._truth.close()
+        if self.ports_file and self._ports_written:
             try:
                 self.ports_file.unlink()
             except OSError:
                 pass
-
-
-def send_rpm_feed(sock: socket.socket, address: str, rpm) -> None:
-    """Host side of the speed feed (``only="camera"``): one datagram of 8 float64 RPM.
-
-    Parameters
-    ----------
-    sock : socket.socket
-        A UDP socket.
-    address : str
-        ``"HOST:PORT"`` from the bench's ports file (``rpm_feed``).
-    rpm : array_like
-        Shape (8,), rev/min.
-    """
-    host, port = address.rsplit(":", 1)
-    r = np.nan_to_num(np.asarray(rpm, float).reshape(N_THRUSTERS), nan=0.0)
-    try:
-        sock.sendto(struct.pack(">8d", *r), (host, int(port)))
-    except OSError:
-        pass
-
-
-# --------------------------------------------------------------------------- bench in a process
-
-def _bench_child(cfg, scenario, kwargs: dict, conn, truth_buf) -> None:
-    """Child process of :class:`BenchProcess`: a :class:`Bench` plus a command pipe."""
-    kwargs.setdefault("realtime", True)
-    bench = Bench(cfg, scenario, **kwargs)
-    bench._truth_buf = truth_buf
-    try:
-        bench.start()
-    except BaseException as err:              # noqa: BLE001 - reported to the parent
-        conn.send(("error", f"{type(err).__name__}: {err}"))
-        return
-    conn.send(("ready", bench.ports))
-    try:
-        while True:
-            if not conn.poll(0.05):
-                if bench.error is not None:
-                    conn.send(("error", f"{type(bench.error).__name__}: {bench.error}"))
-                    return
-                continue
-            cmd, *args = conn.recv()
-            if cmd == "stop":
-                break
-            if cmd == "snapshot":
-                conn.send(("snapshot", bench.snapshot()))
-            elif cmd == "cut":
-                bench.cut_link(*args[:1], **args[1])
-                conn.send(("ok", None))
-            elif cmd == "body":
-                bench.set_body_state(*args)
-                conn.send(("ok", None))
-            elif cmd == "stall":
-                bench.stall_camera(*args)
-                conn.send(("ok", None))
-            elif cmd == "corrupt":
-                bench.set_corruption(*args[0], **args[1])
-                conn.send(("ok", None))
-            elif cmd == "stats":
-                conn.send(("stats", {"corrupted": bench.corrupted_bytes(),
-                                     "render_s": list(bench.render_s),
-                                     "loop_gap_s": list(bench.loop_gap_s),
-                                     "frames_dropped": bench.frames_dropped,
-                                     "links": {k: {"bytes_in": v.bytes_in, "bytes_out": v.bytes_out,
-                                                   "bytes_dropped": v.bytes_dropped}
-                                               for k, v in bench.links.items()}}))
-    except (EOFError, OSError):
-        pass
-    finally:
-        bench.stop()
-        try:
-            conn.send(("stopped", None))
-        except (OSError, EOFError):
-            pass
-
-
-class BenchProcess:
-    """A :class:`Bench` in its own process (its own interpreter lock), driven from here.
-
-    This is the bench as a user runs it (``star-twin bench`` in one terminal, ``star-twin
-    hil`` in another), with the ground truth shared back (a few doubles in shared memory)
-    so that a test can log ``true_*`` columns. Same controls as :class:`Bench`.
-
-    Parameters
-    ----------
-    cfg, scenario, **kwargs
-        As for :class:`Bench`.
-    """
-
-    def __init__(self, cfg: FlightConfig, scenario=None, **kwargs) -> None:
-        import multiprocessing as mp
-
-        self._ctx = mp.get_context("spawn")
-        # [published slot, slot 0 (twin time, state (6)), slot 1 (same)]
-        self._truth = self._ctx.Array("d", 15, lock=False)
-        self._conn, child = self._ctx.Pipe()
-        # not daemonic: the bench starts its own render process (stop() ends both)
-        self._proc = self._ctx.Process(target=_bench_child, name="bench",
-                                       args=(cfg, scenario, kwargs, child, self._truth))
-        self._child_conn = child
-        self._lock = threading.Lock()
-        self.ports: dict = {}
-
-    def start(self, timeout_s: float = 60.0) -> "BenchProcess":
-        """Start the process; return once its ports are ready.
-
-        Raises
-        ------
-        RuntimeError
-            The bench failed to start (the child's error text).
-        """
-        self._proc.start()
-        if not self._conn.poll(timeout_s):
-            self.stop()
-            raise TimeoutError(f"bench process not ready within {timeout_s:g} s")
-        kind, val = self._conn.recv()
-        if kind != "ready":
-            self.stop()
-            raise RuntimeError(f"bench process failed: {val}")
-        self.ports = val
-        return self
-
-    def _call(self, *msg, timeout_s: float = 5.0):
-        with self._lock:
-            self._conn.send(msg)
-            if not self._conn.poll(timeout_s):
-                raise TimeoutError(f"bench process did not answer {msg[0]!r}")
-            kind, val = self._conn.recv()
-        if kind == "error":
-            raise RuntimeError(f"bench process failed: {val}")
-        return val
-
-    def true_body_state(self) -> np.ndarray:
-        """The twin's true body state, shape (6,), m and rad (ground truth: logging only).
-
-        Never waits for the bench: it reads the slot the bench published last (the bench
-        writes the other one).
-        """
-        buf = self._truth
-        slot = int(buf[0])
-        return np.array(buf[2 + 7 * slot:8 + 7 * slot])
-
-    def snapshot(self) -> BenchSnapshot:
-        """The bench's latest :class:`BenchSnapshot`."""
-        return self._call("snapshot")
-
-    def cut_link(self, device: str, silent: bool = False) -> None:
-        """See :meth:`Bench.cut_link`."""
-        self._call("cut", device, {"silent": silent})
-
-    def set_body_state(self, x_b) -> None:
-        """See :meth:`Bench.set_body_state`."""
-        self._call("body", np.asarray(x_b, float).tolist())
-
-    def stall_camera(self, stalled: bool = True) -> None:
-        """See :meth:`Bench.stall_camera`."""
-        self._call("stall", stalled)
-
-    def set_corruption(self, rate: float, mode: str = "byte", **kw) -> None:
-        """See :meth:`Bench.set_corruption`."""
-        self._call("corrupt", (rate, mode), kw)
-
-    def stats(self) -> dict:
-        """Corrupted bytes, render times (s) and byte counters of the links."""
-        return self._call("stats")
-
-    def stop(self) -> None:
-        """Stop the bench (motors off, ports closed) and the process."""
-        if self._proc.is_alive():
-            try:
-                with self._lock:
-                    self._conn.send(("stop",))
-            except (OSError, EOFError):
-                pass
-            self._proc.join(timeout=10.0)
-        if self._proc.is_alive():
-            self._proc.terminate()
-            self._proc.join(timeout=5.0)
-
-    def __enter__(self) -> "BenchProcess":
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
-
-
-if __name__ == "__main__":
-    if sys.argv[1:2] == ["--render-child"]:
-        sys.exit(render_child_main())
-    sys.exit("usage: star-twin bench (this module's own entry point is the bench's render process)")

@@ -19,16 +19,15 @@ here that turns an RPM into a velocity word clamps |rpm| <= THRUSTER_RPM_LIMIT
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass
 from enum import IntEnum, IntFlag
-from typing import Iterable, Sequence
+from typing import Sequence
 
-import numpy as np
+from star_twin.config import THRUSTER_RPM_LIMIT, clamp_rpm
 
-from star_twin.config import THRUSTER_RPM_LIMIT, FlightConfig
-from star_twin.config import clamp_rpm as _clamp_rpm
-
+#: LM629 clock, Hz: *assumed* 8 MHz (256 us sample period). The thesis does not state
+#: it; a 6 MHz chip runs the same velocity words at 0.75x the speed. It is a setting
+#: (``star-twin bench --lm629-clock``, ``star-twin hil --lm629-clock``): use your boards'.
 CLOCK_HZ = 8e6
 COUNTS_PER_REV = 2000
 #: Largest velocity or acceleration word the chip accepts.
@@ -87,6 +86,9 @@ class Status(IntFlag):
     MOTOR_OFF = 0x80
 
 
+#: Status bytes a chip may show after RESET and then after RSTI (datasheet SNVS781 p. 12).
+RESET_STATUS = (0x84, 0xC4)
+RSTI_STATUS = (0x80, 0xC0)
 #: Event names of the status bits, bit 7 first.
 STATUS_EVENTS = ((Status.MOTOR_OFF, "motor off"), (Status.BREAKPOINT, "breakpoint reached"),
                  (Status.POSITION_ERROR, "excessive position error"),
@@ -95,27 +97,6 @@ STATUS_EVENTS = ((Status.MOTOR_OFF, "motor off"), (Status.BREAKPOINT, "breakpoin
                  (Status.COMMAND_ERROR, "command error"), (Status.BUSY, "busy"))
 #: Status bits that are faults worth reporting to the flight code.
 FAULT_BITS = Status.POSITION_ERROR | Status.COMMAND_ERROR | Status.WRAPAROUND
-
-
-class Signals(IntFlag):
-    """Signals register (RDSIGS); bits 7..1 replicate the status byte."""
-
-    ACQUIRE_INDEX = 1 << 0
-    COMMAND_ERROR = 1 << 1
-    TRAJECTORY_COMPLETE = 1 << 2
-    INDEX = 1 << 3
-    WRAPAROUND = 1 << 4
-    POSITION_ERROR = 1 << 5
-    BREAKPOINT = 1 << 6
-    MOTOR_OFF = 1 << 7
-    EIGHT_BIT_OUTPUT = 1 << 8
-    TURN_OFF_ON_ERROR = 1 << 9
-    ON_TARGET = 1 << 10
-    VELOCITY_MODE = 1 << 11
-    FORWARD = 1 << 12
-    UDF_EXECUTED = 1 << 13
-    ACCEL_LOADED = 1 << 14
-    HOST_INTERRUPT = 1 << 15
 
 
 class Traj(IntFlag):
@@ -141,11 +122,6 @@ class Filt(IntFlag):
     LOAD_KD = 1 << 1
     LOAD_KI = 1 << 2
     LOAD_KP = 1 << 3
-
-
-def decode_status(byte: int) -> Status:
-    """Status byte -> flags."""
-    return Status(byte & 0xFF)
 
 
 def status_events(byte: int) -> tuple[str, ...]:
@@ -189,21 +165,12 @@ def _word_per_rpm(clock_hz: float, counts_per_rev: int) -> float:
     return counts_per_rev * sample_period_s(clock_hz) / 60.0 * 65536.0
 
 
-def rpm_to_counts_per_sample(rpm: float, clock_hz: float = CLOCK_HZ,
-                             counts_per_rev: int = COUNTS_PER_REV) -> float:
-    """Shaft speed -> encoder counts per sample period (3200 RPM -> 27.3 at 8 MHz)."""
-    return rpm * _word_per_rpm(clock_hz, counts_per_rev) / 65536.0
-
-
 def _limit(rpm_limit: float) -> float:
     if not rpm_limit > 0:
         raise ValueError(f"rpm_limit must be positive, got {rpm_limit!r}")
     return min(float(rpm_limit), THRUSTER_RPM_LIMIT)
 
 
-def clamp_rpm(rpm: float, rpm_limit: float = THRUSTER_RPM_LIMIT) -> float:
-    """Scalar form of :func:`star_twin.config.clamp_rpm` (NaN -> 0, huge ints, inf)."""
-    return float(_clamp_rpm(rpm, rpm_limit))
 
 
 def velocity_word_limit(clock_hz: float = CLOCK_HZ, counts_per_rev: int = COUNTS_PER_REV,
@@ -235,16 +202,8 @@ def rpm_to_velocity_word(rpm: float, clock_hz: float = CLOCK_HZ,
         direction (LTRJ carries the magnitude and the forward bit).
     """
     wmax = velocity_word_limit(clock_hz, counts_per_rev, rpm_limit)
-    w = int(round(clamp_rpm(rpm, rpm_limit) * _word_per_rpm(clock_hz, counts_per_rev)))
+    w = int(round(float(clamp_rpm(rpm, rpm_limit)) * _word_per_rpm(clock_hz, counts_per_rev)))
     return max(-wmax, min(wmax, w))
-
-
-def rpm_to_velocity_words(rpm: Sequence[float] | np.ndarray, clock_hz: float = CLOCK_HZ,
-                          counts_per_rev: int = COUNTS_PER_REV,
-                          rpm_limit: float = THRUSTER_RPM_LIMIT) -> np.ndarray:
-    """Vectorised :func:`rpm_to_velocity_word`: shape (n,) rev/min -> shape (n,) int64 words."""
-    return np.array([rpm_to_velocity_word(r, clock_hz, counts_per_rev, rpm_limit)
-                     for r in np.asarray(rpm, dtype=float).reshape(-1)], dtype=np.int64)
 
 
 def velocity_word_to_rpm(word: int, clock_hz: float = CLOCK_HZ,
@@ -441,35 +400,6 @@ def ltrj(*, forward: bool = False, velocity_mode: bool = True, stop: str | None 
     return Transaction(Cmd.LTRJ, tuple(words))
 
 
-def parse_rdrv(words: Sequence[int]) -> int:
-    """RDRV reply (1 word) -> signed real velocity, integer counts/sample."""
-    _need(words, 1, "RDRV")
-    return to_s16(words[0])
-
-
-def parse_rdsigs(words: Sequence[int]) -> Signals:
-    """RDSIGS reply (1 word) -> signals flags."""
-    _need(words, 1, "RDSIGS")
-    return Signals(words[0] & 0xFFFF)
-
-
-def parse_position(words: Sequence[int]) -> int:
-    """RDRP / RDDP / RDIP reply (2 words, high first) -> signed position, counts."""
-    _need(words, 2, "position read")
-    return join32(words[0], words[1])
-
-
-def parse_rddv(words: Sequence[int]) -> int:
-    """RDDV reply (2 words) -> signed desired-velocity word (counts/sample x 65536)."""
-    _need(words, 2, "RDDV")
-    return join32(words[0], words[1])
-
-
-def _need(words: Sequence[int], n: int, what: str) -> None:
-    if len(words) != n:
-        raise ValueError(f"{what} reply has {len(words)} words, expected {n}")
-
-
 # --------------------------------------------------------------------------- host driver
 
 class LM629Host:
@@ -494,12 +424,6 @@ class LM629Host:
         self.counts_per_rev = int(counts_per_rev)
         self.rpm_limit = _limit(rpm_limit)
         self.max_velocity_word = velocity_word_limit(self.clock_hz, self.counts_per_rev, self.rpm_limit)
-
-    @classmethod
-    def from_config(cls, cfg: FlightConfig, clock_hz: float = CLOCK_HZ,
-                    counts_per_rev: int = COUNTS_PER_REV) -> "LM629Host":
-        """Driver limited to ``cfg.rpm_limit`` (itself at most 3200 RPM)."""
-        return cls(clock_hz, counts_per_rev, cfg.rpm_limit)
 
     @property
     def sample_period_s(self) -> float:
@@ -534,12 +458,38 @@ class LM629Host:
     def initialise(self, kp: int = 30, ki: int = 0, kd: int = 100, il: int = 0, ds: int = 0,
                    accel_rpm_s: float = 50_000.0, error_limit: int | None = None,
                    stop_on_error: bool = False) -> list[Transaction]:
-        """Power-up sequence: RESET, filter (+UDF), optional error limit, acceleration,
-        clear interrupts. The motor stays off until the first :meth:`set_velocity`."""
-        seq = self.reset() + self.set_filter(kp, ki, kd, il, ds)
+        """Power-up sequence (datasheet SNVS781 p. 12): RESET, RSTI (clear the reset's
+        flags), then filter (+UDF), optional error limit, acceleration. The motor stays
+        off until the first :meth:`set_velocity`. Check the results with
+        :meth:`check_initialise`: no RSTI comes after the configuration, so a command
+        error it caused stays latched and is seen."""
+        seq = self.reset() + self.clear_interrupts() + self.set_filter(kp, ki, kd, il, ds)
         if error_limit is not None:
             seq += self.set_position_error_limit(error_limit, stop_on_error)
-        return seq + self.set_acceleration(accel_rpm_s) + self.clear_interrupts()
+        return seq + self.set_acceleration(accel_rpm_s)
+
+    @staticmethod
+    def check_initialise(results: Sequence[TransactionResult]) -> list[str]:
+        """Problems in the results of :meth:`initialise`, in order (empty: all good).
+
+        After RESET the status must read 0x84 or 0xC4 (motor off, trajectory complete,
+        breakpoint either way; read once the reset's 1.5 ms busy time is over); after
+        RSTI 0x80 or 0xC0; after every configuration command no command error.
+        """
+        out = []
+        if not results or results[0].cmd != Cmd.RESET:
+            return ["no RESET result"]
+        if results[0].status not in RESET_STATUS:
+            out.append(f"status 0x{results[0].status:02X} after RESET (want 0x84 or 0xC4)")
+        if len(results) < 2 or results[1].cmd != Cmd.RSTI:
+            return out + ["no RSTI result"]
+        if results[1].status not in RSTI_STATUS:
+            out.append(f"status 0x{results[1].status:02X} after RSTI (want 0x80 or 0xC0)")
+        for r in results[2:]:
+            if r.status & Status.COMMAND_ERROR:
+                out.append(f"command error after {Cmd(r.cmd).name} (status 0x{r.status:02X})")
+                break
+        return out
 
     def set_velocity(self, rpm: float) -> list[Transaction]:
         """LTRJ (velocity mode, load velocity, forward bit = sign) + STT. Clamped; NaN -> 0."""
@@ -554,548 +504,3 @@ class LM629Host:
     def clear_interrupts(self, keep: int = 0) -> list[Transaction]:
         """RSTI: clear the status flags whose bit is 0 in ``keep``."""
         return [Transaction(Cmd.RSTI, (int(keep) & 0xFFFF,))]
-
-    def read_velocity(self) -> list[Transaction]:
-        """RDRV: real velocity (integer counts/sample)."""
-        return [Transaction(Cmd.RDRV, read=1)]
-
-    def read_signals(self) -> list[Transaction]:
-        """RDSIGS: signals register."""
-        return [Transaction(Cmd.RDSIGS, read=1)]
-
-    def read_position(self) -> list[Transaction]:
-        """RDRP: real position, counts."""
-        return [Transaction(Cmd.RDRP, read=2)]
-
-    def read_status(self) -> list[Transaction]:
-        """RDSTAT: the status byte (comes back as ``TransactionResult.status``)."""
-        return [Transaction(Cmd.RDSTAT)]
-
-    def parse_velocity(self, result: TransactionResult) -> float:
-        """RDRV result -> rev/min (resolution one count per sample: 117 RPM at 8 MHz)."""
-        return rdrv_to_rpm(parse_rdrv(result.words), self.clock_hz, self.counts_per_rev)
-
-    def parse_signals(self, result: TransactionResult) -> Signals:
-        """RDSIGS result -> :class:`Signals`."""
-        return parse_rdsigs(result.words)
-
-    def parse_position(self, result: TransactionResult) -> int:
-        """RDRP/RDDP/RDIP result -> counts."""
-        return parse_position(result.words)
-
-    def parse_status(self, result: TransactionResult) -> tuple[str, ...]:
-        """Any result -> event names of its status byte."""
-        return status_events(result.status)
-
-
-# --------------------------------------------------------------------------- emulator
-
-@dataclass(frozen=True)
-class MotorModel:
-    """First-order DC motor + propeller seen through the H-bridge (emulator choice).
-
-    d(omega)/dt = (duty * omega_max - omega) / tau, omega in counts/s.
-
-    Attributes
-    ----------
-    no_load_rpm : float
-        Steady speed at full PWM duty in water, rev/min (above the 3200 limit, so the
-        limit is reachable).
-    tau_s : float
-        Mechanical time constant, s.
-    """
-
-    no_load_rpm: float = 3600.0
-    tau_s: float = 0.01
-
-
-class LM629Chip:
-    """Behavioural LM629 + motor + 2000-count encoder, for the bench emulator.
-
-    Port operations (what a bridge microcontroller does on the chip's parallel port):
-    :meth:`write_command`, :meth:`write_data`, :meth:`read_data`, :meth:`read_status`;
-    :meth:`transact` runs one :class:`Transaction` with them. Time only moves in
-    :meth:`step`.
-
-    Model, per sample period T = 2048/f_clk:
-
-    1. Profile (velocity mode): the desired velocity ramps to the commanded one at the
-       loaded acceleration (zero acceleration: it never changes, as on the chip) and
-       the desired position integrates it (1/65536-count fixed point).
-    2. Filter: e = desired - real position (clipped to 16 bits);
-       u = kp e + kd (e(n') - e(n'-1)) + sum(ki e) (limited to +-il), where n' is
-       sampled every ds + 1 periods; u is clipped to 16 bits and its top 8 bits
-       (sign + 7-bit magnitude) set the PWM duty in steps of 1/128.
-    3. Motor: :class:`MotorModel`, integrated exactly over T; the encoder position is
-       the integer part of the shaft angle in counts.
-
-    Status bits:
-
-    - busy: for ``reset_busy_s`` after RESET and ``command_busy_s`` after every other
-      byte written. Writes while busy are ignored (counted in ``ignored_writes``) and
-      reads return the stale port value, as on the chip; :meth:`transact` polls busy
-      like a firmware.
-    - command error: unknown command, data written or read when none is due, a command
-      left unfinished by the next one, a value out of range, STT after an acceleration
-      change during motion, or a position-mode STT (position mode is not emulated).
-    - trajectory complete: a stop has completed or the motor was switched off.
-    - motor off: after RESET, a motor-off stop, or an excessive error under LPES.
-    - excessive position error: |e| above the LPEI/LPES limit (or
-      ``position_error_limit``).
-    - wraparound: the position register passed +-2**30.
-    - index: once per revolution after SIP (the index position is latched).
-    - breakpoint: the desired position passed the SBPA/SBPR point.
-
-    Parameters
-    ----------
-    clock_hz : float
-        Chip clock, Hz.
-    counts_per_rev : int
-        Encoder counts per revolution.
-    motor : MotorModel, optional
-        Motor parameters.
-    position_error_limit : int, optional
-        Excessive-position-error threshold before any LPEI/LPES, counts.
-    velocity_window : int
-        Samples averaged by :meth:`velocity_rpm`.
-    reset_busy_s, command_busy_s : float
-        Busy time after RESET and after any other byte written, s (*chosen*: 1.5 ms,
-        20 us).
-    """
-
-    def __init__(self, clock_hz: float = CLOCK_HZ, counts_per_rev: int = COUNTS_PER_REV,
-                 motor: MotorModel | None = None, position_error_limit: int | None = None,
-                 velocity_window: int = 16, reset_busy_s: float = 1.5e-3,
-                 command_busy_s: float = 20e-6) -> None:
-        self.clock_hz = float(clock_hz)
-        self.counts_per_rev = int(counts_per_rev)
-        self.T = sample_period_s(self.clock_hz)
-        self.motor = motor or MotorModel()
-        self._initial_error_limit = position_error_limit
-        self.reset_busy_s = reset_busy_s
-        self.command_busy_s = command_busy_s
-        self._omega_max = self.motor.no_load_rpm / 60.0 * self.counts_per_rev  # counts/s
-        self._a = math.exp(-self.T / self.motor.tau_s)
-        self.time_s = 0.0
-        self._samples = 0
-        self.angle = 0.0          # shaft angle since power-up, counts (float)
-        self.omega = 0.0          # shaft speed, counts/s
-        self.ignored_writes = 0
-        self._hist: deque[int] = deque(maxlen=max(1, int(velocity_window)) + 1)
-        self._hw_reset()
-        self._busy_until = 0.0
-
-    # ---- state
-    def _hw_reset(self) -> None:
-        self._home = math.floor(self.angle)
-        self.p = 0                      # real position, counts (unwrapped, from home)
-        self.p_des_fx = 0               # desired position x 65536
-        self.v_des = 0                  # desired velocity word (signed)
-        self.v_target = 0               # commanded velocity word (signed)
-        self._v_mag = 0                 # loaded velocity magnitude word
-        self.accel = 0                  # active acceleration word
-        self.kp = self.ki = self.kd = self.il = 0
-        self.ds = 0
-        self._filt_pending = (0, 0, 0, 0, 0)
-        self._traj_ctrl = 0
-        self._traj_pending: dict[str, int] = {}
-        self._accel_loaded = False
-        self.motor_off = True
-        self.velocity_mode = False
-        self.forward = False
-        self.on_target = True
-        self._stopping = False
-        self.flags = int(Status.TRAJECTORY_COMPLETE)
-        self.mask = 0
-        self.error_limit = self._initial_error_limit
-        self.stop_on_error = False
-        self.breakpoint: int | None = None
-        self.acquire_index = False
-        self.index_position = 0
-        self.eight_bit = True
-        self._udf_flag = False
-        self._e_prev_d = 0
-        self._d_term = 0
-        self.i_term = 0
-        self.drive = 0.0
-        self.rdrv = 0
-        self._cmd: Cmd | None = None
-        self._want_words = 0
-        self._words: list[int] = []
-        self._reads: deque[int] = deque()
-        self._port = 0
-        self._hist.clear()
-        self._hist.append(self.p)
-
-    @property
-    def busy(self) -> bool:
-        """True while the chip ignores the host port."""
-        return self.time_s < self._busy_until - 1e-12
-
-    @property
-    def busy_remaining_s(self) -> float:
-        """Time until the busy bit clears, s."""
-        return max(0.0, self._busy_until - self.time_s)
-
-    @property
-    def status(self) -> int:
-        """Status byte (what RDSTAT returns)."""
-        s = self.flags & 0x7E
-        if self.motor_off:
-            s |= Status.MOTOR_OFF
-        if self.busy:
-            s |= Status.BUSY
-        return int(s)
-
-    @property
-    def signals(self) -> int:
-        """Signals register (what RDSIGS returns)."""
-        s = self.status & 0xFE
-        for cond, bit in ((self.acquire_index, Signals.ACQUIRE_INDEX),
-                          (self.eight_bit, Signals.EIGHT_BIT_OUTPUT),
-                          (self.stop_on_error, Signals.TURN_OFF_ON_ERROR),
-                          (self.on_target, Signals.ON_TARGET),
-                          (self.velocity_mode, Signals.VELOCITY_MODE),
-                          (self.forward, Signals.FORWARD), (self._udf_flag, Signals.UDF_EXECUTED),
-                          (self._accel_loaded, Signals.ACCEL_LOADED),
-                          (self.flags & self.mask & 0x7E, Signals.HOST_INTERRUPT)):
-            if cond:
-                s |= bit
-        return int(s)
-
-    @property
-    def position(self) -> int:
-        """Real position register, counts, wrapped to [-2**30, 2**30)."""
-        return _wrap(self.p)
-
-    @property
-    def desired_position(self) -> int:
-        """Desired position register, counts, wrapped to [-2**30, 2**30)."""
-        return _wrap(self.p_des_fx >> 16)
-
-    @property
-    def shaft_rpm(self) -> float:
-        """True shaft speed of the motor model, rev/min (ground truth, not a chip register)."""
-        return self.omega / self.counts_per_rev * 60.0
-
-    def velocity_rpm(self) -> float:
-        """Encoder velocity over the last ``velocity_window`` samples, rev/min.
-
-        This is what the host can measure (RDRV itself gives one sample: 117 RPM steps).
-        """
-        n = len(self._hist) - 1
-        if n <= 0:
-            return 0.0
-        cps = (self._hist[-1] - self._hist[0]) / n
-        return cps / self.counts_per_rev / self.T * 60.0
-
-    # ---- host port
-    def read_status(self) -> int:
-        """RDSTAT: the status byte (allowed at any time, busy or not)."""
-        return self.status
-
-    def write_command(self, cmd: int) -> None:
-        """Write a byte to the command port."""
-        if self.busy:
-            self.ignored_writes += 1
-            return
-        if self._cmd is not None and self._want_words:
-            self._error()                      # previous command left unfinished
-        self._cmd, self._want_words, self._words = None, 0, []
-        self._reads.clear()
-        try:
-            c = Cmd(cmd)
-        except ValueError:
-            self._error()
-            return
-        if c == Cmd.RDSTAT:
-            self._error()                      # RDSTAT is not a command byte
-            return
-        self._busy_until = self.time_s + (self.reset_busy_s if c == Cmd.RESET else self.command_busy_s)
-        if c in READ_WORDS:
-            self._reads.extend(self._read_register(c))
-        elif expected_write_words(c) == 0:
-            self._execute(c, [])
-        else:
-            self._cmd, self._want_words = c, expected_write_words(c)
-
-    def write_data(self, word: int) -> None:
-        """Write a 16-bit word to the data port."""
-        if self.busy:
-            self.ignored_writes += 1
-            return
-        if self._cmd is None or self._want_words == 0:
-            self._error()
-            return
-        self._busy_until = self.time_s + self.command_busy_s
-        self._words.append(int(word) & 0xFFFF)
-        if len(self._words) == 1 and self._cmd in (Cmd.LFIL, Cmd.LTRJ):
-            self._want_words = expected_write_words(self._cmd, self._words[0])
-        if len(self._words) >= self._want_words:
-            c, words = self._cmd, self._words
-            self._cmd, self._want_words, self._words = None, 0, []
-            self._execute(c, words)
-
-    def read_data(self) -> int:
-        """Read a 16-bit word from the data port."""
-        if self.busy:
-            return self._port
-        if not self._reads:
-            self._error()
-            return 0
-        self._port = self._reads.popleft()
-        return self._port
-
-    def wait_ready(self) -> None:
-        """Let time pass until the busy bit clears (a firmware polling RDSTAT)."""
-        if self.busy:
-            self.step(self.busy_remaining_s)
-
-    def transact(self, txn: Transaction) -> TransactionResult:
-        """Run one transaction as a bridge firmware does: wait for not-busy before the
-        command byte and before every data word, then read the status byte.
-
-        Time advances by the busy waits (``command_busy_s`` per byte written, and the
-        RESET time if the chip was resetting).
-        """
-        if txn.cmd == Cmd.RDSTAT:
-            return TransactionResult(txn.cmd, (), self.read_status())
-        self.wait_ready()
-        self.write_command(txn.cmd)
-        for w in txn.write:
-            self.wait_ready()
-            self.write_data(w)
-        words = []
-        for _ in range(txn.read):
-            self.wait_ready()
-            words.append(self.read_data())
-        return TransactionResult(txn.cmd, tuple(words), self.read_status())
-
-    def run(self, txns: Iterable[Transaction]) -> list[TransactionResult]:
-        """Run transactions in order with :meth:`transact`; returns their results."""
-        return [self.transact(t) for t in txns]
-
-    # ---- command execution
-    def _error(self) -> None:
-        self.flags |= Status.COMMAND_ERROR
-
-    def _read_register(self, c: Cmd) -> list[int]:
-        if c == Cmd.RDSIGS:
-            return [self.signals]
-        if c == Cmd.RDRV:
-            return [self.rdrv & 0xFFFF]
-        if c == Cmd.RDSUM:
-            return [max(-0x8000, min(0x7FFF, self.i_term)) & 0xFFFF]
-        if c == Cmd.RDDV:
-            return list(split32(self.v_des))
-        if c == Cmd.RDDP:
-            return list(split32(self.desired_position))
-        if c == Cmd.RDRP:
-            return list(split32(self.position))
-        return list(split32(_wrap(self.index_position)))  # RDIP
-
-    def _execute(self, c: Cmd, w: list[int]) -> None:
-        if c == Cmd.RESET:
-            self._hw_reset()
-        elif c == Cmd.STT:
-            self._stt()
-        elif c == Cmd.DFH:
-            self._home += self.p
-            self.p_des_fx -= self.p << 16
-            if self.breakpoint is not None:
-                self.breakpoint -= self.p
-            self._hist = deque((h - self.p for h in self._hist), maxlen=self._hist.maxlen)
-            self.p = 0
-        elif c == Cmd.SIP:
-            self.acquire_index = True
-        elif c == Cmd.UDF:
-            self.ds, self.kp, self.ki, self.kd, self.il = self._filt_pending
-            self._udf_flag = True
-        elif c in (Cmd.PORT8, Cmd.PORT12):
-            self.eight_bit = c == Cmd.PORT8
-        elif c in (Cmd.LPEI, Cmd.LPES):
-            if w[0] > 0x7FFF:
-                self._error()
-                return
-            self.error_limit, self.stop_on_error = w[0], c == Cmd.LPES
-        elif c == Cmd.MSKI:
-            self.mask = w[0] & 0x7E
-        elif c == Cmd.RSTI:
-            self.flags &= w[0] | ~0x7E
-        elif c in (Cmd.SBPA, Cmd.SBPR):
-            bp = join32(w[0], w[1])
-            self.breakpoint = bp if c == Cmd.SBPA else (self.p_des_fx >> 16) + bp
-        elif c == Cmd.LFIL:
-            self._lfil(w)
-        elif c == Cmd.LTRJ:
-            self._ltrj(w)
-
-    def _lfil(self, w: list[int]) -> None:
-        ctrl, vals = w[0], list(w[1:])
-        ds, kp, ki, kd, il = self._filt_pending
-        for bit in (Filt.LOAD_KP, Filt.LOAD_KI, Filt.LOAD_KD, Filt.LOAD_IL):
-            if ctrl & bit:
-                v = vals.pop(0)
-                if v > 0x7FFF:
-                    self._error()
-                    return
-                if bit == Filt.LOAD_KP:
-                    kp = v
-                elif bit == Filt.LOAD_KI:
-                    ki = v
-                elif bit == Filt.LOAD_KD:
-                    kd = v
-                else:
-                    il = v
-        self._filt_pending = (ctrl >> 8, kp, ki, kd, il)
-
-    def _ltrj(self, w: list[int]) -> None:
-        ctrl = w[0]
-        vals = [join32(w[i], w[i + 1], signed=False) for i in range(1, len(w), 2)]
-        pend: dict[str, int] = {}
-        for bit, rel, name in ((Traj.LOAD_ACCEL, Traj.REL_ACCEL, "accel"),
-                               (Traj.LOAD_VELOCITY, Traj.REL_VELOCITY, "velocity"),
-                               (Traj.LOAD_POSITION, Traj.REL_POSITION, "position")):
-            if ctrl & bit:
-                v = vals.pop(0)
-                if name == "position":
-                    v = join32(*split32(v))
-                    if not -POSITION_SPAN <= v < POSITION_SPAN:
-                        self._error()
-                        return
-                elif v > MAX_TRAJ_WORD:
-                    self._error()
-                    return
-                pend[name] = v
-                pend[name + "_rel"] = int(bool(ctrl & rel))
-        self._traj_ctrl = ctrl
-        self._traj_pending.update(pend)
-        if "accel" in pend:
-            self._accel_loaded = True
-
-    def _stt(self) -> None:
-        ctrl = self._traj_ctrl
-        moving = not self.motor_off and not self.on_target
-        if self._accel_loaded and moving:
-            self._error()                      # acceleration changed during motion
-            return
-        if not (ctrl & (Traj.MOTOR_OFF | Traj.STOP_ABRUPTLY | Traj.STOP_SMOOTHLY)) \
-                and not ctrl & Traj.VELOCITY_MODE:
-            self._error()                      # position mode: not emulated
-            return
-        pend, self._traj_pending = self._traj_pending, {}
-        if "accel" in pend:
-            self.accel = self.accel + pend["accel"] if pend["accel_rel"] else pend["accel"]
-            self.accel = max(0, min(MAX_TRAJ_WORD, self.accel))
-        self._accel_loaded = False
-        if "velocity" in pend:
-            mag = pend["velocity"]
-            if pend["velocity_rel"]:
-                mag = self._v_mag + mag
-            self._v_mag = min(mag, MAX_TRAJ_WORD)
-        self.velocity_mode = bool(ctrl & Traj.VELOCITY_MODE)
-        self.on_target = False
-        if ctrl & Traj.MOTOR_OFF:
-            self._motor_off()
-            return
-        if ctrl & Traj.STOP_ABRUPTLY:
-            self.v_target = self.v_des = 0
-            self._stopping = True
-            return
-        if ctrl & Traj.STOP_SMOOTHLY:
-            self.v_target = 0
-            self._stopping = True
-            return
-        self.forward = bool(ctrl & Traj.FORWARD)
-        mag = self._v_mag
-        if self.motor_off:
-            self.p_des_fx = self.p << 16
-            self.v_des = 0
-        self.motor_off = False
-        self._stopping = False
-        self.v_target = mag if self.forward else -mag
-
-    def _motor_off(self) -> None:
-        was_on = not self.motor_off
-        self.motor_off = True
-        self.drive = 0.0
-        self.v_target = self.v_des = 0
-        self._stopping = False
-        self.on_target = True
-        if was_on:
-            self.flags |= Status.TRAJECTORY_COMPLETE
-
-    # ---- time
-    def step(self, dt: float) -> None:
-        """Advance time by ``dt`` seconds (runs every sample period that falls due)."""
-        if not (math.isfinite(dt) and dt >= 0):
-            raise ValueError(f"dt must be a finite non-negative time, got {dt!r}")
-        self.time_s += dt
-        due = int(math.floor(self.time_s / self.T + 1e-9))
-        for _ in range(due - self._samples):
-            self._sample()
-        self._samples = max(self._samples, due)
-
-    def _sample(self) -> None:
-        # 1. profile generator
-        if self.motor_off:
-            self.p_des_fx = self.p << 16
-        else:
-            if self.v_des != self.v_target and self.accel > 0:
-                if self.v_des < self.v_target:
-                    self.v_des = min(self.v_des + self.accel, self.v_target)
-                else:
-                    self.v_des = max(self.v_des - self.accel, self.v_target)
-            old = self.p_des_fx >> 16
-            self.p_des_fx += self.v_des
-            new = self.p_des_fx >> 16
-            if self.breakpoint is not None and (old - self.breakpoint) * (new - self.breakpoint) <= 0 \
-                    and old != new:
-                self.flags |= Status.BREAKPOINT
-            if self._stopping and self.v_des == 0:
-                self._stopping = False
-                self.on_target = True
-                self.flags |= Status.TRAJECTORY_COMPLETE
-        # 2. PID filter
-        e = (self.p_des_fx >> 16) - self.p
-        if self.error_limit is not None and abs(e) > self.error_limit:
-            self.flags |= Status.POSITION_ERROR
-            if self.stop_on_error and not self.motor_off:
-                self._motor_off()
-        e = max(-0x8000, min(0x7FFF, e))
-        if self._samples % (self.ds + 1) == 0:
-            self._d_term = e - self._e_prev_d
-            self._e_prev_d = e
-        if self.motor_off:
-            self.i_term = 0
-            self.drive = 0.0
-        else:
-            if self.ki:
-                self.i_term = max(-self.il, min(self.il, self.i_term + self.ki * e))
-            u = self.kp * e + self.kd * self._d_term + self.i_term
-            u = max(-0x8000, min(0x7FFF, u))
-            mag = min(abs(u) >> 8, 127)        # top 8 bits: sign + 7-bit PWM magnitude
-            self.drive = math.copysign(mag / 128.0, u) if mag else 0.0
-        self._udf_flag = False
-        # 3. motor, exact over one period
-        w_inf = self.drive * self._omega_max
-        d0 = self.omega - w_inf
-        self.angle += w_inf * self.T + d0 * self.motor.tau_s * (1.0 - self._a)
-        self.omega = w_inf + d0 * self._a
-        old_p = self.p
-        self.p = math.floor(self.angle) - self._home
-        self.rdrv = self.p - old_p
-        k_old = (old_p + self._home) // self.counts_per_rev
-        k_new = (self.p + self._home) // self.counts_per_rev
-        if self.acquire_index and k_old != k_new:      # index pulse once per revolution
-            self.acquire_index = False
-            self.index_position = max(k_old, k_new) * self.counts_per_rev - self._home
-            self.flags |= Status.INDEX
-        if (old_p + POSITION_SPAN) >> 31 != (self.p + POSITION_SPAN) >> 31:
-            self.flags |= Status.WRAPAROUND
-        self._hist.append(self.p)
-        self._samples += 1
-
-
-def _wrap(p: int) -> int:
-    return ((p + POSITION_SPAN) % (2 * POSITION_SPAN)) - POSITION_SPAN

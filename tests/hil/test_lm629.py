@@ -9,11 +9,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from star_twin.config import THRUSTER_RPM_LIMIT, load_config
-from star_twin.hil.lm629 import (Cmd, LM629Chip, LM629Host, MotorModel, Signals, Status, Traj,
-                                 Transaction, accel_word, clamp_rpm, decode_status, join32, lfil,
-                                 lfil_control_word, ltrj, parse_position, rdrv_to_rpm,
-                                 rpm_to_counts_per_sample, rpm_to_velocity_word,
-                                 rpm_to_velocity_words, sample_period_s, split32, status_events,
+from star_twin.config import clamp_rpm
+from star_twin.hil.emu_lm629 import NOT_EMULATED, LM629Chip, MotorModel
+from star_twin.hil.lm629 import (Cmd, LM629Host, Status, Traj,
+                                 Transaction, accel_word, join32, lfil,
+                                 lfil_control_word, ltrj, rdrv_to_rpm,
+                                 rpm_to_velocity_word,
+                                 sample_period_s, split32, status_events,
+                                 TransactionResult, to_s16,
                                  velocity_word_limit, velocity_word_to_rpm)
 
 PROPS = settings(max_examples=300, deadline=None, database=None)
@@ -27,7 +30,7 @@ W3200 = velocity_word_limit()
 
 def test_sample_period_and_datasheet_numbers():
     assert sample_period_s(8e6) == pytest.approx(256e-6)
-    assert rpm_to_counts_per_sample(3200) == pytest.approx(27.3, abs=0.01)
+    assert rpm_to_velocity_word(3200) / 65536 == pytest.approx(27.3, abs=0.01)   # counts/sample
     assert W3200 == math.floor(3200 / 60 * 2000 * 256e-6 * 65536) == 1_789_569
     assert rdrv_to_rpm(1) == pytest.approx(60 / (2000 * 256e-6))        # 117.19 RPM per count
 
@@ -63,8 +66,8 @@ def test_no_rpm_gives_a_word_above_the_3200_rpm_word(rpm):
         x = float(rpm)
     except OverflowError:
         x = math.inf if rpm > 0 else -math.inf
-    words = rpm_to_velocity_words(np.full(8, x))              # the vectorised path too
-    assert words.shape == (8,) and np.all(np.abs(words) <= W3200)
+    words = [rpm_to_velocity_word(v) for v in np.full(8, x)]   # via a float array too
+    assert np.all(np.abs(words) <= W3200)
 
 
 @PROPS
@@ -96,7 +99,7 @@ def test_host_driver_never_commands_above_3200_rpm(rpm, limit):
 
 def test_host_from_config_uses_the_configured_limit():
     cfg = load_config().with_changes(rpm_limit=2000.0)
-    host = LM629Host.from_config(cfg)
+    host = LM629Host(rpm_limit=cfg.rpm_limit)
     _, v = _ltrj_velocity(host.set_velocity(1e6))
     assert velocity_word_to_rpm(v) == pytest.approx(2000, abs=0.01)
 
@@ -153,7 +156,7 @@ def test_status_decoding_names_every_bit():
                                    "wraparound", "index pulse", "trajectory complete",
                                    "command error", "busy")
     assert status_events(0) == ()
-    assert decode_status(0x22) == Status.POSITION_ERROR | Status.COMMAND_ERROR
+    assert Status(0x22) == Status.POSITION_ERROR | Status.COMMAND_ERROR
 
 
 def test_words_helpers():
@@ -166,8 +169,67 @@ def test_words_helpers():
 
 def test_initialise_sequence():
     seq = LM629Host().initialise(error_limit=2000)
-    assert [t.cmd for t in seq] == [Cmd.RESET, Cmd.LFIL, Cmd.UDF, Cmd.LPEI, Cmd.LTRJ, Cmd.RSTI]
-    assert seq[1].write == (0x000F, 30, 0, 100, 0)            # thesis app. B: kp 30, kd 100
+    # datasheet p. 12: RESET, then RSTI; no RSTI after the configuration (it would clear,
+    # unseen, a command error the configuration latched)
+    assert [t.cmd for t in seq] == [Cmd.RESET, Cmd.RSTI, Cmd.LFIL, Cmd.UDF, Cmd.LPEI, Cmd.LTRJ]
+    assert seq[2].write == (0x000F, 30, 0, 100, 0)            # thesis app. B: kp 30, kd 100
+
+
+def test_initialise_status_checks_on_the_emulated_chip():
+    host, chip = LM629Host(), LM629Chip()
+    res = chip.run(host.initialise())
+    assert res[0].status in (0x84, 0xC4) and res[1].status in (0x80, 0xC0)
+    assert host.check_initialise(res) == []
+
+
+def test_initialise_checks_catch_a_bad_reset_and_a_latched_command_error():
+    host = LM629Host()
+    chip = LM629Chip()
+    res = chip.run(host.initialise())
+    bad_reset = [TransactionResult(Cmd.RESET, (), 0x85)] + res[1:]          # still busy
+    assert "after RESET" in host.check_initialise(bad_reset)[0]
+    bad_rsti = res[:1] + [TransactionResult(Cmd.RSTI, (), 0x84)] + res[2:]  # flags not cleared
+    assert "after RSTI" in host.check_initialise(bad_rsti)[0]
+    # a command error during the configuration stays latched and is reported
+    seq = host.initialise()
+    seq[2] = Transaction(Cmd.LFIL, (0x0008, 0x8000))          # kp out of range: command error
+    problems = host.check_initialise(LM629Chip().run(seq))
+    assert problems == ["command error after LFIL (status 0x82)"]
+
+
+def test_filter_output_wraps_to_16_bits_like_the_chip():
+    """kp e keeps its bottom 16 bits: with kp = 30 an error past 1,092 counts reverses
+    the drive (datasheet); the saturating variant (wrap16=False) does not."""
+    for wrap, sign in ((True, -1), (False, 1)):
+        chip = LM629Chip(wrap16=wrap)
+        chip.run(LM629Host().initialise(kd=0))
+        chip.motor_off = False
+        chip.p_des_fx = 1100 << 16                             # 1,100 counts ahead
+        chip.step(chip.T)
+        assert np.sign(chip.drive) == sign, (wrap, chip.drive)
+    chip = LM629Chip()
+    chip.run(LM629Host().initialise(kd=0))
+    chip.motor_off = False
+    chip.p_des_fx = 1000 << 16                                 # below the wrap: full forward drive
+    chip.step(chip.T)
+    assert chip.drive > 0.9
+
+
+def test_integral_term_is_the_24_bit_sum_shifted_8_times_ki_limited_to_il():
+    chip = LM629Chip()
+    chip.run(LM629Host().initialise(kp=0, ki=2, kd=0, il=100))
+    chip.motor_off = False
+    chip.p_des_fx = 10 << 16
+    chip.angle = 0.0
+    chip._omega_max = 0.0                                      # shaft held: e stays 10
+    s0 = chip._samples
+    for _ in range(30):
+        chip.step(chip.T)
+    n = chip._samples - s0
+    assert n >= 29 and chip.i_sum == 10 * n and chip.i_term == 2 * ((10 * n) >> 8)
+    for _ in range(2000):
+        chip.step(chip.T)
+    assert chip.i_term == 100                                  # limited to il
 
 
 # --------------------------------------------------------------------------- emulator
@@ -183,7 +245,7 @@ def test_reset_state_and_busy():
     chip.write_command(Cmd.RESET)
     assert chip.read_status() & Status.BUSY
     assert chip.read_status() & Status.MOTOR_OFF
-    chip.write_command(Cmd.SIP)                               # ignored while busy, no error
+    chip.write_command(Cmd.STT)                               # ignored while busy, no error
     assert chip.ignored_writes == 1
     assert not chip.read_status() & Status.COMMAND_ERROR
     chip.step(1.6e-3)
@@ -211,11 +273,9 @@ def test_reaches_1000_rpm_within_0p1_s_with_thesis_gains():
     assert chip.time_s - t0 == pytest.approx(0.3)
     assert np.all(np.abs(np.array(speeds) - 1000) < 50)       # within 5 % and staying there
     assert chip.velocity_rpm() == pytest.approx(1000, abs=25)
-    (rdrv,) = chip.run(host.read_velocity())
-    assert host.parse_velocity(rdrv) in (pytest.approx(rdrv_to_rpm(8)), pytest.approx(rdrv_to_rpm(9)))
-    (sigs,) = chip.run(host.read_signals())
-    s = host.parse_signals(sigs)
-    assert Signals.VELOCITY_MODE in s and Signals.FORWARD in s and Signals.MOTOR_OFF not in s
+    (rdrv,) = chip.run([Transaction(Cmd.RDRV, read=1)])
+    assert rdrv_to_rpm(to_s16(rdrv.words[0])) in (pytest.approx(rdrv_to_rpm(8)), pytest.approx(rdrv_to_rpm(9)))
+    assert chip.velocity_mode and chip.forward and not chip.read_status() & Status.MOTOR_OFF
 
 
 def test_reverse_and_readback():
@@ -223,18 +283,17 @@ def test_reverse_and_readback():
     chip.run(host.set_velocity(-2000))
     chip.step(0.3)
     assert chip.shaft_rpm == pytest.approx(-2000, rel=0.03)
-    (pos,) = chip.run(host.read_position())
-    assert host.parse_position(pos) == chip.position < -10_000
-    (sigs,) = chip.run(host.read_signals())
-    assert Signals.FORWARD not in host.parse_signals(sigs)
+    (pos,) = chip.run([Transaction(Cmd.RDRP, read=2)])
+    assert join32(*pos.words) == chip.position < -10_000
+    assert not chip.forward
 
 
 def test_quantised_encoder_position_is_integer_counts():
     chip, host = ready_chip()
     chip.run(host.set_velocity(600))
     chip.step(0.5)
-    (pos,) = chip.run(host.read_position())
-    revs = parse_position(pos.words) / 2000
+    (pos,) = chip.run([Transaction(Cmd.RDRP, read=2)])
+    revs = join32(*pos.words) / 2000
     assert isinstance(chip.position, int)
     # 600 RPM = 10 rev/s; after the 12 ms ramp and the servo lag the shaft is a few
     # revolutions behind the ideal 5 rev, never ahead
@@ -315,7 +374,7 @@ def test_command_errors(action):
     assert not chip.read_status() & Status.COMMAND_ERROR
 
 
-def test_busy_after_every_byte_and_writes_while_busy_are_lost():
+def test_busy_after_every_command_byte_and_word_and_writes_while_busy_are_lost():
     chip, host = ready_chip()
     chip.wait_ready()
     chip.write_command(Cmd.LPEI)
@@ -328,8 +387,9 @@ def test_busy_after_every_byte_and_writes_while_busy_are_lost():
     assert chip.error_limit == 100
     t0 = chip.time_s
     chip.transact(lfil(kp=1, ki=2, kd=3, il=4))               # transact polls busy itself:
-    # before the command byte (LPEI's word is still busy) and before each of 5 words
-    assert chip.time_s - t0 == pytest.approx(6 * chip.command_busy_s)
+    # before the command byte (LPEI's word is still busy), before each of 5 words (one
+    # busy per byte pair: it rises after the word's second byte), and before the status
+    assert chip.time_s - t0 == pytest.approx(7 * chip.command_busy_s)
     chip.transact(Transaction(Cmd.UDF))
     assert (chip.kp, chip.ki, chip.kd, chip.il) == (1, 2, 3, 4) and chip.ignored_writes == 1
 
@@ -348,18 +408,14 @@ def test_excessive_position_error_flag_and_stop_on_error():
     assert status_events(chip.read_status())[:1] == ("motor off",)
 
 
-def test_index_breakpoint_and_home():
+@pytest.mark.parametrize("cmd", sorted(NOT_EMULATED))
+def test_commands_not_emulated_are_command_errors(cmd):
+    """Index capture, breakpoints, DFH, port size, masks and the other read-backs are not
+    modelled (velocity-mode PD never uses them): the emulator says so, it does not fake them."""
     chip, host = ready_chip()
-    chip.run([Transaction(Cmd.SIP), Transaction(Cmd.SBPA, split32(5000))])
-    assert chip.signals & Signals.ACQUIRE_INDEX
-    chip.run(host.set_velocity(1200))
-    chip.step(0.4)
-    st_ = chip.read_status()
-    assert st_ & Status.INDEX and st_ & Status.BREAKPOINT
-    (ip,) = chip.run([Transaction(Cmd.RDIP, read=2)])
-    assert 0 < parse_position(ip.words) <= 2000
-    chip.run(host.stop("off") + [Transaction(Cmd.DFH)])
-    assert chip.position == 0
+    chip.wait_ready()
+    chip.write_command(cmd)
+    assert chip.read_status() & Status.COMMAND_ERROR
 
 
 def test_wraparound_flag():
