@@ -54,6 +54,9 @@ def _setup(case: str, tmp: Path) -> tuple[list[str], list[str]]:
         return ["run", "y_step", "--duration", "1e9", "--out", str(tmp / "r")], ["--duration", "3600"]
     if case == "validate-duration-huge":
         return ["validate", "y_step", "--duration", "1e9", "--out", str(tmp / "v")], ["--duration", "3600"]
+    if case == "hil-duration-huge":
+        return (["hil", "y_step", "--frame-grabber", "/dev/null", "--bridge", "/dev/null", "--duration", "1e9"],
+                ["--duration", "3600"])
     if case == "run-duration-tiny":
         return ["run", "y_step", "--duration", "1e-3", "--out", str(tmp / "r")], ["--duration", "control period"]
     if case == "validate-duration-tiny":
@@ -91,7 +94,7 @@ def _setup(case: str, tmp: Path) -> tuple[list[str], list[str]]:
 
 
 CASES = ["validate-out-proc", "config-dev-zero", "config-fifo", "config-huge", "config-deep",
-         "run-duration-huge", "validate-duration-huge", "run-duration-tiny", "validate-duration-tiny",
+         "run-duration-huge", "validate-duration-huge", "hil-duration-huge", "run-duration-tiny", "validate-duration-tiny",
          "replay-folder", "estimate-cut-png", "estimate-garbled-png", "estimate-dev-zero",
          "render-out-not-png", "run-folder-holds-a-run", "validate-folder-holds-a-run"]
 

@@ -17,7 +17,7 @@ import os
 import sys
 from pathlib import Path
 
-from star_twin.argtypes import float_in, positive_float
+from star_twin.argtypes import duration_arg, float_in, positive_float
 from star_twin.errors import UserError
 
 
@@ -132,7 +132,7 @@ def cmd_hil(args) -> int:
     try:
         res = run_hil(sc, cfg, gains, args.frame_grabber, args.bridge, args.baud, args.out, args.duration,
                       truth=truth, rrd=not args.no_rrd, grabber_baud=args.grabber_baud, bridge_baud=args.bridge_baud,
-                      rpm_feed=args.rpm_feed, lm629_clock_hz=args.lm629_clock)
+                      rpm_feed=args.rpm_feed, lm629_clock_hz=args.lm629_clock, force=args.force)
     except HilAbort as err:
         where = f"; partial run in {err.out_dir}/" if err.out_dir is not None else ""
         print(f"star-twin hil: stopped: {err}; thrusters commanded to zero{where}", file=sys.stderr)
@@ -160,7 +160,9 @@ def add_hil_parser(sub) -> argparse.ArgumentParser:
     h.add_argument("--grabber-baud", type=_baud, default=None, metavar="B", help="frame-grabber line rate")
     h.add_argument("--bridge-baud", type=_baud, default=None, metavar="B", help="bridge line rate")
     h.add_argument("--out", help="run folder (default runs/<scenario>-<timestamp>/)")
-    h.add_argument("--duration", type=positive_float, metavar="S", help="override the length, s")
+    h.add_argument("--duration", type=duration_arg, metavar="S",
+                   help="override the length, s (one control period to 3600)")
+    h.add_argument("--force", action="store_true", help="replace the run already in --out")
     h.add_argument("--gains", help="gain file (default config/gains.toml)")
     h.add_argument("--config", help="flight configuration (default config/flight.toml)")
     h.add_argument("--no-rrd", action="store_true", help="do not write run.rrd")

@@ -47,7 +47,9 @@ from star_twin.hil.host_grabber import SerialFrameGrabber
 from star_twin.hil.host_link import (DEFAULT_BRIDGE_BAUD, DEFAULT_GRABBER_BAUD, DEFAULT_STRIPS_PER_MESSAGE,
                                      LINK_LOST, check_baud, realtime_priority, restore_priority)
 from star_twin.ports import N_THRUSTERS
-from star_twin.runner import Progress, RunBook, default_out_dir, make_flight_computer, recorder_geometry
+from star_twin.rundir import mark_finished, mark_started, prepare_run_dir
+from star_twin.runner import Progress, RunBook, make_flight_computer, recorder_geometry
+from star_twin.scenario import run_duration
 from star_twin.scenario import Scenario
 
 #: Start each step this long after the (latest) arrival of the STRIPS frame it will use, s.
@@ -150,7 +152,7 @@ def run_hil(scenario: Scenario, cfg: FlightConfig, gains: Gains, frame_grabber_p
             rrd: bool = True, progress: bool = True, grabber_baud: int | None = None,
             bridge_baud: int | None = None, rpm_feed: str | None = None, image_every: int = 1,
             on_step: Callable[[int, float], None] | None = None, realtime: bool = True,
-            lm629_clock_hz: float = CLOCK_HZ) -> HilResult:
+            lm629_clock_hz: float = CLOCK_HZ, force: bool = False) -> HilResult:
     """Fly a scenario on the serial devices in real time and write the run folder.
 
     Parameters
@@ -206,11 +208,17 @@ def run_hil(scenario: Scenario, cfg: FlightConfig, gains: Gains, frame_grabber_p
     P = float(cfg.period_s)
     gb = check_baud(grabber_baud or baud or DEFAULT_GRABBER_BAUD, "frame-grabber baud")
     bb = check_baud(bridge_baud or baud or DEFAULT_BRIDGE_BAUD, "bridge baud")
-    duration = float(duration_s or scenario.duration_s)
+    duration = run_duration(scenario, duration_s, P)
     fc = make_flight_computer(cfg, gains, scenario.estimator, scenario.subpixel)
+    if getattr(fc.est, "needs_image", False):
+        raise UserError(f"{scenario.path}: the {fc.est.name} estimator needs full images every frame; "
+                        "the HIL frame-grabber link carries scan strips (allowed: linear, direct)")
     n_scan, l_scan = fc.est.scans.flat_index.shape
     link_budget_check(P, gb, bb, n_scan, l_scan)
-    out = Path(out_dir) if out_dir else default_out_dir(scenario.name)
+    out = prepare_run_dir(out_dir, scenario.name, force=force)
+    mark_started(out, kind="hil", scenario=scenario.name, scenario_file=str(scenario.path),
+                 duration_s=duration, config=cfg.source, gains=gains.source,
+                 frame_grabber=frame_grabber_port, bridge=bridge_port)
 
     priority, token = realtime_priority() if realtime else ("normal", None)
     try:
@@ -312,6 +320,7 @@ def _run(scenario, cfg, gains, fc, frame_grabber_port, bridge_port, gb, bb, out,
     if stopped:
         t_lost = bridge.t_tripped if bridge.tripped else camera.t_lost
         raise LinkLostError(stopped, metrics, out, t_lost, bridge.commanded_rpm.copy())
+    mark_finished(out)
     return HilResult(out, metrics)
 
 

@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 
 from star_twin.config import FlightConfig
-from star_twin.vision.camera import CameraModel, points_in_displaced_camera
+from star_twin.vision.camera import CameraModel, compose, points_in_displaced_camera
 from star_twin.vision.sensitivity import point_jacobian_px
 from star_twin.vision.target import square_corners_nominal
 
@@ -56,8 +56,6 @@ def find_squares(image: np.ndarray, threshold: float) -> tuple[np.ndarray | None
 def pose_from_corners(cfg: FlightConfig, corners_px: np.ndarray, cam: CameraModel,
                       iterations: int = 10) -> np.ndarray | None:
     """Camera state (6,) that reprojects the model corners onto ``corners_px`` (12, 2); None if it diverges."""
-    from star_twin.vision.tracking import compose
-
     model = square_corners_nominal(cfg)
     P_n = np.vstack([model[k] for k in ("L", "C", "R")])
     x = np.zeros(6)

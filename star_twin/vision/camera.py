@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from star_twin.config import FlightConfig
-from star_twin.frames import R_nc_from_angles
+from star_twin.frames import R_nc_from_angles, angles_from_R_nc
 
 
 @dataclass(frozen=True)
@@ -93,3 +93,15 @@ def points_in_displaced_camera(P_n: np.ndarray, x_c: np.ndarray) -> np.ndarray:
     x_c = np.asarray(x_c, float)
     R_nc = R_nc_from_angles(x_c[3], x_c[4], x_c[5])
     return (np.asarray(P_n, float) - x_c[:3]) @ R_nc
+
+
+def compose(x_c: np.ndarray, delta: np.ndarray) -> np.ndarray:
+    """The camera state after a displacement ``delta`` expressed in the camera's own frame.
+
+    t' = t + R_nc delta_t and R' = R_nc R(delta_angles), so that
+    ``points_in_displaced_camera(P, x')`` equals displacing ``points_in_displaced_camera(P, x)``
+    by ``delta``. Shapes (6,), (6,) -> (6,).
+    """
+    R = R_nc_from_angles(*x_c[3:])
+    t = x_c[:3] + R @ delta[:3]
+    return np.concatenate([t, angles_from_R_nc(R @ R_nc_from_angles(*delta[3:]))])

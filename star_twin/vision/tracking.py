@@ -33,9 +33,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from star_twin.config import FlightConfig
-from star_twin.frames import (R_nc_from_angles, angles_from_R_nc, body_state_from_camera_state,
-                              mount_position)
-from star_twin.vision.camera import CameraModel, points_in_displaced_camera
+from star_twin.frames import body_state_from_camera_state, mount_position
+from star_twin.vision.camera import CameraModel, compose, points_in_displaced_camera
 from star_twin.vision.sensitivity import MAX_CONDITION, point_jacobian_px, scaled_condition
 from star_twin.vision.target import R_aligned_to_nominal, target_edges
 
@@ -94,18 +93,6 @@ class TrackEstimate:
     @property
     def edges_total(self) -> int:
         return int(self.edges.found.size)
-
-
-def compose(x_c: np.ndarray, delta: np.ndarray) -> np.ndarray:
-    """The camera state after a displacement ``delta`` expressed in the camera's own frame.
-
-    t' = t + R_nc delta_t and R' = R_nc R(delta_angles), so that
-    ``points_in_displaced_camera(P, x')`` equals displacing ``points_in_displaced_camera(P, x)``
-    by ``delta``. Shapes (6,), (6,) -> (6,).
-    """
-    R = R_nc_from_angles(*x_c[3:])
-    t = x_c[:3] + R @ delta[:3]
-    return np.concatenate([t, angles_from_R_nc(R @ R_nc_from_angles(*delta[3:]))])
 
 
 class TrackingEstimator:
@@ -284,4 +271,4 @@ class TrackingEstimator:
         raise ValueError("the tracking estimator needs full images (its scans move with the target)")
 
 
-__all__ = ["TrackingEstimator", "TrackEstimate", "TrackEdges", "compose", "MAX_RESIDUAL_PX"]
+__all__ = ["TrackingEstimator", "TrackEstimate", "TrackEdges", "MAX_RESIDUAL_PX"]

@@ -10,9 +10,9 @@ from star_twin.config import load_config
 from star_twin.frames import camera_state_from_body_state, mount_position
 from star_twin.synth import render_target
 from star_twin.vision.acquire import acquire, find_squares
-from star_twin.vision.camera import points_in_displaced_camera
+from star_twin.vision.camera import compose, points_in_displaced_camera
 from star_twin.vision.estimator import ESTIMATORS, LinearEstimator
-from star_twin.vision.tracking import TrackingEstimator, compose
+from star_twin.vision.tracking import TrackingEstimator
 
 CFG = load_config()
 MOUNT = mount_position(CFG.camera_body_m)
