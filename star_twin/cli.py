@@ -12,6 +12,7 @@ import time
 
 import numpy as np
 
+from star_twin.cli_core import OneLineParser, dispatch
 from star_twin.errors import UserError
 from star_twin.argtypes import duration_arg, float_in, non_negative_int, positive_int
 
@@ -166,8 +167,8 @@ def cmd_demo(args) -> int:
 
 # ---------------------------------------------------------------------------- parser
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="star-twin", description=__doc__.splitlines()[0])
-    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
+    p = OneLineParser(prog="star-twin", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=OneLineParser)
 
     e = sub.add_parser("estimate", help="estimate the pose from target images")
     e.add_argument("images", nargs="+", metavar="IMAGE", help="8-bit PNG or uint8 .npy")
@@ -233,13 +234,6 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-class _Parser(argparse.ArgumentParser):
-    """argparse with one-line errors (exit code 2)."""
-
-    def error(self, message: str):  # noqa: D102
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog.split()[0]} --help)\n")
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     try:
@@ -247,18 +241,6 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as e:                 # --help, or a one-line usage error (code 2)
         return int(e.code or 0)
     return dispatch(args)
-
-
-def dispatch(args) -> int:
-    """Run a parsed subcommand: UserError -> one line and exit 2; Ctrl-C -> 130."""
-    try:
-        return int(args.func(args) or 0)
-    except UserError as err:
-        print(f"star-twin {args.command}: error: {err}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"star-twin {args.command}: interrupted", file=sys.stderr)
-        return 130
 
 
 if __name__ == "__main__":

@@ -18,6 +18,7 @@ import sys
 from pathlib import Path
 
 from star_twin.argtypes import duration_arg, float_in, positive_float
+from star_twin.cli_core import OneLineParser, dispatch
 from star_twin.errors import UserError
 
 
@@ -197,26 +198,17 @@ def read_ports_file(path: str | Path) -> dict:
 __all__ = ["add_bench_parser", "add_hil_parser", "cmd_bench", "cmd_hil", "read_ports_file", "main"]
 
 
-class _Parser(argparse.ArgumentParser):
-    """argparse with one-line errors (exit code 2)."""
-
-    def error(self, message: str):  # noqa: D102
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
-
-
 def main(argv: list[str] | None = None) -> int:
     """Stand-alone entry point: ``python -m star_twin.hil.cli bench|hil ...``.
 
     The same subcommands as ``star-twin bench`` / ``star-twin hil`` (and the same exit
     codes), for use before, or without, the main command line.
     """
-    p = _Parser(prog="star-twin", description="STAR HIL bench and runs")
-    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
+    p = OneLineParser(prog="star-twin", description="STAR HIL bench and runs")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=OneLineParser)
     add_bench_parser(sub)
     add_hil_parser(sub)
     args = p.parse_args(argv)
-    from star_twin.cli import dispatch   # the main CLI imports this module: import late
-
     return dispatch(args)
 
 
