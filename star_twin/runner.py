@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from star_twin.config import FlightConfig
+from star_twin.control.events import EventKind
 from star_twin.control.flight import FlightComputer
 from star_twin.control.gains import Gains
 from star_twin.control.loop import ControlLoop, LoopRecord
@@ -134,11 +135,11 @@ class RunBook:
             if o.saturated.any() or np.any(np.abs(o.rpm) >= self.fc.mixer.rpm_limit - 1e-6):
                 self.saturated += 1
         for ev in o.events:
-            if ev.startswith("target lost"):
+            if ev.kind is EventKind.TARGET_LOST:
                 self.lock_lost += 1
             self.events.append((r.t, ev))
             if self.rec:
-                self.rec.log_event(r.t, ev, "warn" if "lost" in ev else "info")
+                self.rec.log_event(r.t, ev, "warn" if ev.kind.lost else "info")
         for f in r.thrusters.faults:
             self.events.append((r.t, f))
             if self.rec:

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from star_twin.control.compensators import LeadCompensator, pd_attitude
+from star_twin.control.events import EventKind, FlightEvent
 from star_twin.control.gains import Gains
 from star_twin.control.mixer import Mixer
 from star_twin.control.observer import AttitudeObserver, TranslationObserver
@@ -55,7 +56,8 @@ class StepOutput:
         ``calibrating``, ``engaged`` or ``lost``.
     saturated : np.ndarray
         Axes limited by the mixer, shape (6,), bool.
-    events : tuple of str
+    events : tuple of FlightEvent
+        Typed events (``str`` text plus ``kind``, :mod:`star_twin.control.events`).
     edges : object
         The estimator's EdgeResult (for display).
     """
@@ -111,10 +113,10 @@ class FlightComputer:
         return StepOutput(meas, rates, np.zeros(6), z8, z8, locked, self.mode,
                           np.zeros(6, bool), tuple(events), edges)
 
-    def _lose(self, events: list, reason: str) -> None:
+    def _lose(self, events: list, kind: EventKind, reason: str) -> None:
         """Vision control off: thrusters reset, compensators forget (sec. 3.4)."""
         if self.mode == "engaged":
-            events.append(f"{reason}; thrusters reset")
+            events.append(FlightEvent(kind, f"{reason}; thrusters reset"))
         self.mode = "lost"
         self._locked_run = 0
         if hasattr(self.est, "reset"):
@@ -156,16 +158,18 @@ class FlightComputer:
                 self.bias = self._bias_sum / self._bias_n
                 self.mode = "lost"
                 self._locked_run = 0
-                events.append(f"gyro bias measured: {np.round(self.bias, 5).tolist()} rad/s")
+                events.append(FlightEvent(EventKind.GYRO_BIAS,
+                                          f"gyro bias measured: {np.round(self.bias, 5).tolist()} rad/s"))
             return self._off(e.state_body, pqr, e.locked, events, e.edges)
         if faults:
-            self._lose(events, "thruster fault: " + "; ".join(faults))
+            self._lose(events, EventKind.THRUSTER_FAULT, "thruster fault: " + "; ".join(faults))
             return self._off(e.state_body, pqr, e.locked, events, e.edges)
         if stale:
-            self._lose(events, f"stale frame (counter {frame.counter}, t = {frame.t:.3f} s): no new image")
+            self._lose(events, EventKind.STALE_FRAME,
+                       f"stale frame (counter {frame.counter}, t = {frame.t:.3f} s): no new image")
             return self._off(e.state_body, pqr, e.locked, events, e.edges)
         if not e.locked:
-            self._lose(events, f"target lost: {e.why}")
+            self._lose(events, EventKind.TARGET_LOST, f"target lost: {e.why}")
             return self._off(e.state_body, pqr, False, events, e.edges)
         if self.mode == "lost":
             self._locked_run += 1
@@ -179,7 +183,7 @@ class FlightComputer:
                 self._integral[:] = 0.0
                 self._force_prev[:] = 0.0
                 self._sat_prev[:] = False
-            events.append("vision control engaged")
+            events.append(FlightEvent(EventKind.ENGAGED, "vision control engaged"))
         if self.modern is not None:
             return self._modern_step(e, rates, np.asarray(ref, float), events)
         err = np.asarray(ref, float) - e.state_body
