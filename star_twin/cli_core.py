@@ -20,11 +20,15 @@ class OneLineParser(argparse.ArgumentParser):
 
 
 def dispatch(args) -> int:
-    """Run a parsed subcommand: UserError -> one line and exit 2; Ctrl-C -> 130."""
+    """Run a parsed subcommand: UserError or OSError -> one line and exit 2; Ctrl-C -> 130."""
     try:
         return int(args.func(args) or 0)
     except UserError as err:
         print(f"star-twin {args.command}: error: {err}", file=sys.stderr)
+        return 2
+    except OSError as err:                 # a file or device the command could not use
+        where = f"{err.filename}: " if err.filename else ""
+        print(f"star-twin {args.command}: error: {where}{err.strerror or err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"star-twin {args.command}: interrupted", file=sys.stderr)

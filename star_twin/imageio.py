@@ -23,8 +23,9 @@ def png_problem(data: bytes) -> str | None:
     """What is wrong with a PNG's chunk structure, or None if it is whole.
 
     Walks the chunks (4-byte big-endian length, 4-byte type, data, 4-byte CRC)
-    up to IEND, so that a cut or garbled file is refused here, in one line,
-    before OpenCV or libpng print warnings of their own.
+    up to IEND, so that a cut file, or one whose chunk lengths are broken, is refused
+    here in one line before OpenCV or libpng print warnings of their own (CRCs are not
+    checked: libpng's own complaint about garbled data is caught by the decoder).
     """
     off = len(_PNG_SIGNATURE)
     first = True

@@ -517,8 +517,11 @@ def read_back(path, *, timeline: str = TIMELINE, static: bool = False,
     p = Path(path)
     if not p.is_file():
         raise InputError(f"{p}: recording not found" + (" (it is a folder)" if p.is_dir() else ""))
-    size = p.stat().st_size
-    n = complete_prefix_length(p)
+    try:
+        size = p.stat().st_size
+        n = complete_prefix_length(p)
+    except OSError as e:
+        raise InputError(f"{p}: cannot read the recording ({e.strerror})") from None
     if n is None or n <= _RRD_HEADER_LEN:
         raise InputError(f"{p}: not a readable rerun recording (no RRF2 stream header or no "
                          f"complete message in its {size} bytes)")

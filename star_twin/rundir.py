@@ -37,15 +37,25 @@ def safe_name(name: str) -> str:
 
 
 def default_run_dir(name: str) -> Path:
-    """``runs/<safe name>-<YYYYmmdd-HHMMSS>``, always inside ``runs/``."""
-    return Path("runs") / f"{safe_name(name)}-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
+    """``runs/<safe name>-<YYYYmmdd-HHMMSS>``, always inside ``runs/``; ``-2``, ``-3``...
+    appended when a run of the same name started in the same second."""
+    base = Path("runs") / f"{safe_name(name)}-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
+    out, k = base, 2
+    while out.exists():
+        out, k = base.with_name(f"{base.name}-{k}"), k + 1
+    return out
 
 
 def held_run_files(folder: Path) -> list[str]:
-    """The run files in ``folder`` and, for a suite, in its sub-folders (relative names)."""
+    """The run files in ``folder`` and in those of its sub-folders that hold a run.
+
+    Relative names. A sub-folder holds a run only when it has its own ``run.json``
+    (a suite's scenario runs, compare's ``twin/``): other folders and their files
+    are not a run's and are never touched.
+    """
     found = [f for f in RUN_FILES if (folder / f).exists()]
     if folder.is_dir():
-        for sub in sorted(p for p in folder.iterdir() if p.is_dir()):
+        for sub in sorted(p for p in folder.iterdir() if p.is_dir() and (p / MARKER).is_file()):
             found += [f"{sub.name}/{f}" for f in RUN_FILES if (sub / f).exists()]
     return found
 
@@ -120,7 +130,10 @@ def mark_finished(folder: Path) -> None:
     """Rewrite ``run.json`` with ``finished: true`` and the end time."""
     doc = run_status(folder) or {}
     doc.update(finished=True, ended=datetime.now().isoformat(timespec="seconds"))
-    (Path(folder) / MARKER).write_text(json.dumps(doc, indent=2))
+    try:
+        (Path(folder) / MARKER).write_text(json.dumps(doc, indent=2))
+    except OSError as e:
+        raise UserError(f"{folder}: cannot write {MARKER} ({e.strerror})") from None
 
 
 def run_status(folder) -> dict | None:

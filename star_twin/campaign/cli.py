@@ -16,8 +16,8 @@ def cmd_sweep(args) -> int:
     sweep = load_sweep(args.file)
     if args.sample is not None:
         return _refly(sweep, args)
-    if args.scenario:
-        raise UserError("--scenario: only with --sample (which run to re-fly)")
+    if args.scenario or args.gains:
+        raise UserError("--scenario, --gains: only with --sample (which run to re-fly)")
     out = Path(args.out) if args.out else Path("runs") / f"sweep-{sweep.name}"
     res = run_campaign(sweep, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume)
     s = write_report(sweep, res.rows, out)
@@ -34,11 +34,8 @@ def cmd_sweep(args) -> int:
 
 def _refly(sweep, args) -> int:
     """One run of the campaign, again, with its recording and plots (for a person to look at)."""
-    from dataclasses import replace
-
-    from star_twin.campaign.execute import _config, _gains, _scenario, jobs_of
+    from star_twin.campaign.execute import _config, _gains, _scenario, flown_scenario, jobs_of
     from star_twin.runner import run_sim
-    from star_twin.twin.params import apply_overrides
 
     if not 0 <= args.sample < sweep.n_samples:
         raise UserError(f"--sample {args.sample}: allowed: 0..{sweep.n_samples - 1}")
@@ -49,10 +46,14 @@ def _refly(sweep, args) -> int:
         jobs = [j for j in jobs if _scenario(j["scenario"]).name == args.scenario]
         if not jobs:
             raise UserError(f"--scenario {args.scenario}: not in the sweep; allowed: {', '.join(names)}")
+    if args.gains:
+        want = str(Path(args.gains).resolve())
+        jobs = [j for j in jobs if j["gains"] == want]
+        if not jobs:
+            raise UserError(f"--gains {args.gains}: not a gain file of the sweep; allowed: "
+                            + ", ".join(str(g) for g in sweep.gains))
     for j in jobs:
-        sc = _scenario(j["scenario"])
-        flown = replace(sc, params=apply_overrides(sc.params, j["overrides"], f"sample {args.sample}"),
-                        seed=sc.seed if j["seed"] is None else j["seed"])
+        sc, flown = _scenario(j["scenario"]), flown_scenario(j)
         run_dir = out if len(jobs) == 1 else Path(j["out"])
         res = run_sim(flown, _config(j["config"]), _gains(j["gains"]), run_dir, j["duration"],
                       force=args.force)
@@ -72,6 +73,7 @@ def add_sweep_parser(sub) -> None:
     s.add_argument("--resume", action="store_true", help="keep the finished runs in --out, fly the rest")
     s.add_argument("--sample", type=int, metavar="I", help="re-fly sample I only, with run.rrd and plots")
     s.add_argument("--scenario", metavar="NAME", help="with --sample: that scenario only")
+    s.add_argument("--gains", metavar="FILE", help="with --sample: that gain file only")
     s.add_argument("--force", action="store_true", help="with --sample: replace the run in --out")
     s.set_defaults(func=cmd_sweep)
 

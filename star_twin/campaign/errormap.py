@@ -40,6 +40,7 @@ def parse_pairs(text: str) -> list[tuple[str, str]]:
 
 @functools.lru_cache(maxsize=1)
 def _camera():
+    """One twin and camera per worker process, kept for the process's life (closed at exit)."""
     from star_twin.config import load_config
     from star_twin.twin.devices import SimCamera
     from star_twin.twin.params import PlantParams
@@ -70,12 +71,17 @@ def grid_row(job: dict) -> list[dict]:
         twin.set_body_state(x)
         if hasattr(est, "reset"):
             est.reset()                          # no prior: each point from its image alone
-        e = est.from_image(cam.render_gray())
-        err = np.asarray(e.state_body, float) - x
-        ok = bool(e.locked) and bool(np.all(np.isfinite(err)))
+        try:
+            e = est.from_image(cam.render_gray())
+            err = np.asarray(e.state_body, float) - x
+            found, total = int(e.edges_found), int(e.edges_total)
+        except Exception:  # noqa: BLE001 - an estimator failure is a lost point, not a lost map
+            err, found, total = np.full(6, np.nan), 0, 0
+            e = None
+        ok = e is not None and bool(e.locked) and bool(np.all(np.isfinite(err)))
         rows.append({"estimator": job["estimator"], "pair": f"{job['pair'][0]}:{job['pair'][1]}",
-                     "a": job["a"], "b": b, "locked": ok, "edges_found": int(e.edges_found),
-                     "edges_total": int(e.edges_total),
+                     "a": job["a"], "b": b, "locked": ok, "edges_found": found,
+                     "edges_total": total,
                      **{f"err_{d}": (float(err[k]) if ok else None) for k, d in enumerate(DOFS)},
                      "pos_err_mm": float(np.linalg.norm(err[:3]) * 1e3) if ok else None,
                      "ang_err_mrad": float(np.linalg.norm(err[3:]) * 1e3) if ok else None})

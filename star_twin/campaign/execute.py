@@ -81,19 +81,35 @@ def one_thread() -> None:
 def margin(checks) -> float | None:
     """Smallest normalised distance to a bound over a run's checks (< 0: outside).
 
-    For a max bound: (max - v) / max(|max|, 1e-9); for a min bound: (v - min) / ...;
-    a check with no measured value counts as -1. None when there are no checks.
+    Each bound contributes (max - v) / |max| or (v - min) / |min|. A bound of 0 (a
+    count such as ``lock_lost <= 0``) has no scale: it contributes only when violated,
+    by the raw amount (-1 per lock loss), so that passing runs are ranked by the
+    envelopes that do have room. A check with no measured value counts as -1.
+    None when no check contributes.
     """
     out = []
     for c in checks:
         if c.measured is None:
             out.append(-1.0)
             continue
-        if c.max is not None:
-            out.append((c.max - c.measured) / max(abs(c.max), 1e-9))
-        if c.min is not None:
-            out.append((c.measured - c.min) / max(abs(c.min), 1e-9))
+        for bound, dist in ((c.max, None if c.max is None else c.max - c.measured),
+                            (c.min, None if c.min is None else c.measured - c.min)):
+            if bound is None:
+                continue
+            if abs(bound) > 1e-12:
+                out.append(dist / abs(bound))
+            elif dist < 0:
+                out.append(dist)
     return min(out) if out else None
+
+
+def flown_scenario(job: dict):
+    """The job's scenario with the sample's plant parameters and noise seed."""
+    from star_twin.twin.params import apply_overrides
+
+    sc = _scenario(job["scenario"])
+    params = apply_overrides(sc.params, job["overrides"], f"sample {job['index']}")
+    return replace(sc, params=params, seed=sc.seed if job["seed"] is None else job["seed"])
 
 
 def fly_run(job: dict) -> dict:
@@ -113,7 +129,6 @@ def fly_run(job: dict) -> dict:
         reason when the run failed.
     """
     from star_twin.runner import run_sim
-    from star_twin.twin.params import apply_overrides
     from star_twin.validate import check_acceptance, metric_value
 
     one_thread()
@@ -122,8 +137,7 @@ def fly_run(job: dict) -> dict:
     row = {"index": job["index"], "scenario": sc.name, "gains": job["gains"],
            "seed": sc.seed if job["seed"] is None else job["seed"], **job["params"]}
     try:
-        params = apply_overrides(sc.params, job["overrides"], f"sample {job['index']}")
-        flown = replace(sc, params=params, seed=row["seed"])
+        flown = flown_scenario(job)
         res = run_sim(flown, _config(job["config"]), _gains(job["gains"]), Path(job["out"]),
                       job["duration"], rrd=False, progress=False, force=True, plots=False)
     except Exception as e:  # noqa: BLE001 - a failed run is a row of the table
@@ -142,17 +156,23 @@ def fly_run(job: dict) -> dict:
     return row
 
 
+def error_row(job: dict, exc: BaseException) -> dict:
+    """The row of a run whose task failed outside :func:`fly_run` (its worker died)."""
+    text = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+    return {"index": job["index"], "scenario": _scenario(job["scenario"]).name, "gains": job["gains"],
+            "seed": job["seed"], **job["params"], "status": "error", "passed": False,
+            "error": f"{type(exc).__name__}: {text}"}
+
+
 def jobs_of(sweep: Sweep, out: Path, done: set | frozenset = frozenset(),
             samples: list[int] | None = None) -> list[dict]:
     """The jobs of a campaign (each sample on each scenario and gain file), less ``done``."""
-    from star_twin.twin.params import PlantParams
-
     jobs = []
     for i in (range(sweep.n_samples) if samples is None else samples):
         s = draw_sample(sweep, i)
         for path in sweep.scenarios:
             sc = _scenario(path)
-            ov = overrides(sc.params if sc.params is not None else PlantParams(), sweep, s)
+            ov = overrides(sc.params, sweep, s)
             for k, g in enumerate(sweep.gains):
                 if (i, sc.name, str(g)) in done:
                     continue
@@ -220,14 +240,20 @@ def _client(workers: int, scheduler: str | None):
                             "allowed: the address of a running Dask scheduler, tcp://host:port") from None
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                            dashboard_address=None, silence_logs=logging.ERROR)
-    return Client(cluster), cluster, f"local cluster of {workers} worker process{'es' * (workers != 1)}"
+    try:
+        client = Client(cluster)
+    except BaseException:
+        cluster.close()
+        raise
+    return client, cluster, f"local cluster of {workers} worker process{'es' * (workers != 1)}"
 
 
 def dask_map(fn, jobs: list, *, workers: int, scheduler: str | None, on_result, label: str,
-             stream=None) -> str:
+             stream=None, on_error=None) -> str:
     """Run ``fn(job)`` for every job on Dask; call ``on_result(result)`` as each comes back.
 
-    The one place this project schedules work: a ``distributed.LocalCluster`` of
+    A task that raised, or whose worker died, gives ``on_result(on_error(job, exc))``;
+    without ``on_error`` its exception propagates. The one place this project schedules work: a ``distributed.LocalCluster`` of
     ``workers`` processes (one thread each), or the scheduler at ``scheduler``. Results
     arrive in completion order; on any exception (Ctrl-C included) the remaining tasks
     are cancelled and the cluster is closed before it propagates.
@@ -246,8 +272,15 @@ def dask_map(fn, jobs: list, *, workers: int, scheduler: str | None, on_result, 
     try:
         futures = [client.submit(fn, j, key=f"star-twin-{label}-{tag}-{i}", pure=False)
                    for i, j in enumerate(jobs)]
+        job_of = {f.key: j for f, j in zip(futures, jobs)}
         for fut in as_completed(futures):
-            on_result(fut.result())
+            try:
+                res = fut.result()
+            except Exception as exc:  # noqa: BLE001 - a task error or a worker death
+                if on_error is None:
+                    raise
+                res = on_error(job_of[fut.key], exc)
+            on_result(res)
     finally:
         for f in futures:
             f.cancel()
@@ -304,7 +337,7 @@ def run_campaign(sweep: Sweep, out: str | Path, *, workers: int = 2, scheduler: 
 
             try:
                 where = dask_map(fly_run, jobs, workers=workers, scheduler=scheduler, on_result=keep,
-                                 label="sweep", stream=stream)
+                                 label="sweep", stream=stream, on_error=error_row)
             finally:
                 bar.close()
     finally:

@@ -69,7 +69,7 @@ def sensitivity(rows: list[dict], param_columns: list[str]) -> list[dict]:
 def refly_command(sweep_path: Path, row: dict, out: Path) -> str:
     """The exact command that re-flies one run of the campaign, with its recording."""
     parts = ["star-twin", "sweep", str(sweep_path), "--sample", str(row["index"]),
-             "--scenario", str(row["scenario"]), "--out",
+             "--scenario", str(row["scenario"]), "--gains", str(row["gains"]), "--out",
              str(out / "refly" / f"{int(row['index']):05d}-{row['scenario']}")]
     return " ".join(shlex.quote(p) for p in parts)
 
@@ -77,15 +77,20 @@ def refly_command(sweep_path: Path, row: dict, out: Path) -> str:
 def summarise(sweep, rows: list[dict], out: Path) -> dict:
     """The report's model: every figure the Markdown and HTML show."""
     ok = lambda r: r.get("passed") in ("1", True)  # noqa: E731
+    several = len(sweep.gains) > 1                 # then each gain file is its own population
+    name = lambda r: (f"{r['scenario']} [{Path(str(r['gains'])).name}]" if several  # noqa: E731
+                      else str(r["scenario"]))
     by_scen: dict[str, list[dict]] = {}
     for r in rows:
-        by_scen.setdefault(str(r["scenario"]), []).append(r)
+        by_scen.setdefault(name(r), []).append(r)
     scen = {s: _prob([ok(r) for r in rs]) for s, rs in sorted(by_scen.items())}
     env = {}
     for k in (c for c in (rows[0] if rows else {}) if c.startswith("pass:")):
-        name = k[len("pass:"):]
-        rs = by_scen.get(name.split("/", 1)[0], [])
-        env[name] = _prob([r.get(k) in ("1", True) for r in rs])
+        scen_name, key = k[len("pass:"):].split("/", 1)
+        for group, rs in by_scen.items():
+            rs = [r for r in rs if str(r["scenario"]) == scen_name]
+            if rs:
+                env[f"{group}/{key}"] = _prob([r.get(k) in ("1", True) for r in rs])
     by_sample: dict[int, bool] = {}
     for r in rows:
         by_sample[int(r["index"])] = by_sample.get(int(r["index"]), True) and ok(r)

@@ -38,9 +38,11 @@ from star_twin.config import REPO_ROOT
 from star_twin.errors import ConfigError
 from star_twin.schema import Field, parse_table, read_toml
 from star_twin.twin.params import SCHEMA as PARAM_SCHEMA
-from star_twin.twin.params import PlantParams, apply_overrides
+from star_twin.twin.params import PlantParams, apply_overrides  # noqa: F401
 
 SWEEPS_DIR = REPO_ROOT / "sweeps"
+#: Samples range-checked on every scenario when a sweep file is loaded.
+MAX_CHECKED = 2000
 DISTRIBUTIONS = ("uniform", "normal", "choice", "grid")
 _SWEEP = {
     "name": Field("str"),
@@ -215,9 +217,15 @@ def load_sweep(path: str | Path) -> Sweep:
                   vary=tuple(vary))
     if sweep.n_samples > 100_000:
         raise ConfigError(f"{w}: {sweep.n_samples} samples (grid x samples); allowed: at most 100000")
-    # every sample's parameters must be valid: check the extremes of each law on the defaults
-    for i in range(min(sweep.n_samples, 8)):
-        apply_sample(PlantParams(), sweep, draw_sample(sweep, i), where=f"{w}: sample {i}")
+    # every sample's parameters must be valid for every scenario, before anything flies
+    # (the first MAX_CHECKED samples of a very large campaign)
+    from star_twin.scenario import load_scenario
+
+    bases = [load_scenario(sp).params for sp in sweep.scenarios]
+    for i in range(min(sweep.n_samples, MAX_CHECKED)):
+        s_i = draw_sample(sweep, i)
+        for sp, base in zip(sweep.scenarios, bases):
+            apply_sample(base, sweep, s_i, where=f"{w}: sample {i} on {Path(sp).stem}")
     return sweep
 
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+import os
 from pathlib import Path
 
 from star_twin.errors import UserError
@@ -73,7 +74,9 @@ class ResultTable:
         w = csv.DictWriter(text, fieldnames=header)
         w.writeheader()
         w.writerows(done)                       # complete rows (strings) kept as they were
-        p.write_text(text.getvalue(), encoding="utf-8")
+        tmp = p.with_name(p.name + ".tmp")              # a kill now leaves the old table whole
+        tmp.write_text(text.getvalue(), encoding="utf-8")
+        os.replace(tmp, p)
         return cls(p, header, done)
 
     def add(self, row: dict) -> None:

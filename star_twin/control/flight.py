@@ -202,13 +202,17 @@ class FlightComputer:
         th_hat, w_hat = self.obs_a.update(e.state_body[3:], rates.pqr)
         self.bias = self.obs_a.bias                                   # gyro bias, tracked
         e_p = ref[:3] - p_hat
-        # anti-windup: no integration on an axis the mixer limited last period, and a bound
-        grow = ~self._sat_prev[:3]
-        self._integral[grow] += e_p[grow] * self.period
+        # anti-windup: on an axis the mixer limited last period, integrate only what
+        # unwinds the integral; and a bound on |Ki integral|
+        step = e_p * self.period
+        grow = ~self._sat_prev[:3] | (np.sign(step) != np.sign(self._integral))
+        self._integral[grow] += step[grow]
         with np.errstate(divide="ignore", invalid="ignore"):
             cap = np.where(law.Ki > 0, law.limit_n / law.Ki, 0.0)
         self._integral = np.clip(self._integral, -cap, cap)
-        # PID on the observer's state: u = Kp e - Kd v_hat + Ki integral(e)
+        # PID on the observer's state: u = Kp e - Kd v_hat + Ki integral(e). Here Kd is a
+        # damping in N per m/s (the thesis lead's Kd is N per m of error difference per
+        # period, eq. 3.7), and the lead's a_prime is not used.
         force = g.Kp_t * e_p - g.Kd_t * v_hat + law.Ki * self._integral
         # eq. 3.3 on the observer's angles and bias-tracked rates
         torque = pd_attitude(ref[3:] - th_hat, -w_hat, g.Kp_a, g.Kd_a)

@@ -23,8 +23,8 @@ def steady_kalman_gain(Phi: np.ndarray, H: np.ndarray, Q: np.ndarray, R: float,
                        iterations: int = 2000) -> np.ndarray:
     """Steady-state Kalman gain of x' = Phi x + w (cov Q), y = H x + v (var R).
 
-    Iterates the discrete Riccati equation to convergence. Shapes: Phi (n, n),
-    H (1, n), Q (n, n); returns K (n,).
+    Iterates the discrete Riccati equation to convergence (ValueError if it does not).
+    Shapes: Phi (n, n), H (1, n), Q (n, n); returns K (n,).
     """
     P = np.eye(Phi.shape[0])
     for _ in range(iterations):
@@ -36,6 +36,8 @@ def steady_kalman_gain(Phi: np.ndarray, H: np.ndarray, Q: np.ndarray, R: float,
             P = P_new
             break
         P = P_new
+    else:
+        raise ValueError("the Riccati iteration did not converge (is the model observable?)")
     Pp = Phi @ P @ Phi.T + Q
     return (Pp @ H.T / ((H @ Pp @ H.T).item() + R)).ravel()
 
@@ -80,7 +82,11 @@ class TranslationObserver:
             # exact zero-order-hold discretisation: expm([[A, B], [0, 0]] T)
             E = expm(np.block([[A, B[:, None]], [np.zeros((1, 4))]]) * T)
             Phi, Gam = E[:3, :3], E[:3, 3]
-            Q = np.diag([qs[i] ** 2 * T ** 4 / 4, qs[i] ** 2 * T * T, force_walk ** 2 * T])
+            # white acceleration over a period (with its position-velocity cross term),
+            # and the disturbance force's random walk
+            Q = np.zeros((3, 3))
+            Q[:2, :2] = qs[i] ** 2 * np.array([[T ** 4 / 4, T ** 3 / 2], [T ** 3 / 2, T * T]])
+            Q[2, 2] = force_walk ** 2 * T
             self.Phi.append(Phi)
             self.Gam.append(Gam)
             self.K.append(steady_kalman_gain(Phi, Hm, Q, rs[i] ** 2))

@@ -34,6 +34,7 @@ import numpy as np
 
 from star_twin.config import FlightConfig
 from star_twin.frames import body_state_from_camera_state, mount_position
+from star_twin.vision.acquire import acquire
 from star_twin.vision.camera import CameraModel, compose, points_in_displaced_camera
 from star_twin.vision.sensitivity import MAX_CONDITION, point_jacobian_px, scaled_condition
 from star_twin.vision.target import R_aligned_to_nominal, target_edges
@@ -84,7 +85,7 @@ class TrackEstimate:
     why: str = ""
     residual_px: float = float("nan")
     acquired: bool = False
-    missing: int = 0
+    missing: int = 0          # as Estimate.missing: no strips are ever missing from a full image
 
     @property
     def edges_found(self) -> int:
@@ -250,8 +251,6 @@ class TrackingEstimator:
     # ---------------------------------------------------------------- estimator API
     def from_image(self, image: np.ndarray) -> TrackEstimate:
         """Estimate from a full frame (rows, cols) uint8: track from the prior, else acquire."""
-        from star_twin.vision.acquire import acquire
-
         img = np.asarray(image)
         acquired = False
         if self.x is None:

@@ -34,3 +34,16 @@ def test_sensitivity_ranks_the_parameter_that_drives_failures_first():
     assert ranked[0]["parameter"] == "p.drag"
     assert ranked[0]["rho_failure"] > 0.6 and ranked[0]["rho_margin"] < -0.9
     assert abs(ranked[1]["rho_failure"]) < 0.4
+
+
+def test_margin_ranks_by_envelopes_with_room_and_counts_zero_bounds_only_when_broken():
+    from star_twin.campaign.execute import margin
+    from star_twin.validate import Check
+
+    ok_lock = Check("lock_lost", 0, None, 0, True)
+    assert margin([ok_lock, Check("y.settling_time_s", 15.0, None, 20.0, True)]) == pytest.approx(0.25)
+    assert margin([ok_lock, Check("y.settling_time_s", 5.0, None, 20.0, True)]) == pytest.approx(0.75)
+    assert margin([Check("lock_lost", 2, None, 0, False),
+                   Check("y.settling_time_s", 5.0, None, 20.0, True)]) == pytest.approx(-2.0)
+    assert margin([Check("x.noise_pp", None, None, 1e-3, False)]) == -1.0
+    assert margin([ok_lock]) is None

@@ -74,7 +74,8 @@ def test_partial_occlusion_keeps_lock():
     img[int(v0) - 3:int(v1) + 4, int(u0) - 6:int(u1) + 7] = 20
     e = est.from_image(img)
     assert e.locked, e.why
-    assert e.edges_found < e.edges_total               # the covered scans were dropped
+    assert not e.edges.found[2 * n:2 * n + 5].any()    # the covered scans were dropped
+    assert e.edges.found[:2 * n].all()                 # and the others used
     assert np.abs(e.state_body - x_b).max() < 3e-3
 
 
