@@ -23,6 +23,36 @@ from star_twin.twin.params import PlantParams
 G = 9.81
 
 
+def motor_update_steps(n_steps: int, steps_per_period: int, motor_substeps: int) -> list[int]:
+    """Physics steps between motor-model updates over ``n_steps`` steps (what
+    :meth:`Twin.advance` does; the replay model of ``compare --fit`` uses the same grid).
+
+    Returns
+    -------
+    list of int
+        Chunk lengths in physics steps, summing to ``n_steps``.
+    """
+    chunk = max(1, steps_per_period // max(1, motor_substeps))
+    out, done = [], 0
+    while done < n_steps:
+        out.append(min(chunk, n_steps - done))
+        done += out[-1]
+    return out
+
+
+def make_motors(cfg: FlightConfig, params: PlantParams) -> MotorBank:
+    """The twin's thruster motors for a configuration and plant (thrust_gain included)."""
+    p = params
+    return MotorBank(cfg.rpm_limit, cfg.thrust_coeff * p.thrust_gain, p.thruster_mode,
+                     p.motor_tau_s, p.pwm_tau_s, p.pwm_deadband, p.pwm_breakaway)
+
+
+def apply_due_commands(pending: list, motors, t: float) -> None:
+    """Command ``motors`` with every pending (time of effect, rpm) due at time ``t`` (s)."""
+    while pending and pending[0][0] <= t + 1e-9:
+        motors.command(pending.pop(0)[1])
+
+
 @dataclass(frozen=True)
 class Disturbance:
     """A force on the vehicle at a body-fixed point.
@@ -66,8 +96,7 @@ class Twin:
         self.data = mujoco.MjData(self.model)
         self.rng = np.random.default_rng(seed)
         p = self.params
-        self.motors = MotorBank(cfg.rpm_limit, cfg.thrust_coeff * p.thrust_gain, p.thruster_mode,
-                                p.motor_tau_s, p.pwm_tau_s, p.pwm_deadband, p.pwm_breakaway)
+        self.motors = make_motors(cfg, p)
         self.disturbances: list[Disturbance] = []
         self.steps_per_period = int(round(cfg.period_s / p.physics_dt))
         self._ids = self.lm.ids
@@ -152,8 +181,7 @@ class Twin:
         self.pending_rpm.append((t_effect, np.asarray(rpm, float)))
 
     def _apply_due(self) -> None:
-        while self.pending_rpm and self.pending_rpm[0][0] <= self.time + 1e-9:
-            self.motors.command(self.pending_rpm.pop(0)[1])
+        apply_due_commands(self.pending_rpm, self.motors, self.time)
 
     def advance(self, duration: float | None = None) -> None:
         """Step physics for ``duration`` (default one control period) in lockstep.
@@ -164,13 +192,9 @@ class Twin:
         """
         periods = 1.0 if duration is None else duration / self.cfg.period_s
         n_steps = int(round(periods * self.steps_per_period))
-        sub = max(1, self.params.motor_substeps)
-        chunk = max(1, self.steps_per_period // sub)
         b = self._ids["body"]
-        done = 0
         dt = self.params.physics_dt
-        while done < n_steps:
-            k = min(chunk, n_steps - done)
+        for k in motor_update_steps(n_steps, self.steps_per_period, self.params.motor_substeps):
             self._apply_due()
             thrust = self.motors.advance(k * dt)
             self.last_thrust = thrust
@@ -178,7 +202,6 @@ class Twin:
             if self.disturbances or self._balance_error:
                 self.data.xfrc_applied[b] = self._external_wrench()
             mujoco.mj_step(self.model, self.data, nstep=k)
-            done += k
 
     def warnings(self) -> dict[str, int]:
         """MuJoCo warnings raised so far: name -> count (empty when clean)."""
