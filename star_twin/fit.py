@@ -59,6 +59,9 @@ RATE_ABS_MAX = 10.0
 #: Physics steps by which the twin's sensors (render, gyro) trail the row's time.
 SENSOR_LAG_STEPS = 1
 Z95 = 1.959964
+#: Vision channels whose cross-coupling with the other axes is projected out.
+COUPLED = (0, 1, 2)
+DROP = ()
 _UNITS = ("m", "m", "m", "rad", "rad", "rad")
 DRAG_NAMES = tuple(f"drag_{d}" for d in DOFS)
 
@@ -307,11 +310,43 @@ def _demean(e: np.ndarray, groups: np.ndarray) -> np.ndarray:
     return e - mean[groups]
 
 
-def channel_errors(rp: Replay, g, D, m) -> np.ndarray:
-    """Recorded - model, offsets removed: (K, 9) = 6 states then 3 rates; NaN where missing."""
+def _project(e: np.ndarray, groups: np.ndarray, other: np.ndarray | None) -> np.ndarray:
+    """e minus its least-squares fit by per-window offsets and the columns of ``other``.
+
+    Parameters
+    ----------
+    e : (K,) residual, NaN where missing;  groups : (K,) window index
+    other : (K, n) or None
+        The model's motion on the other axes: the vision estimate's cross-coupling
+        (a few % of x shows in y and z, docs/vision.md) is linear in it.
+    """
+    if other is None:
+        return _demean(e, groups)
+    ok = np.isfinite(e)
+    n_w = groups.max() + 1
+    A = np.zeros((int(ok.sum()), n_w + other.shape[1]))
+    A[np.arange(len(A)), groups[ok]] = 1.0
+    A[:, n_w:] = other[ok]
+    coef, *_ = np.linalg.lstsq(A, e[ok], rcond=None)
+    out = np.full_like(e, np.nan)
+    out[ok] = e[ok] - A @ coef
+    return out
+
+
+def channel_errors(rp: Replay, g, D, m, coupling: bool = True) -> np.ndarray:
+    """Recorded - model, offsets removed: (K, 9) = 6 states then 3 rates; NaN where missing.
+
+    With ``coupling``, each vision state also loses the part that is linear in the
+    model's motion on the other five axes (the estimator's cross-coupling).
+    """
     pos, rates = predict(rp, g, D, m)
     e = np.hstack([rp.X - pos, rp.rates - rates])
-    return np.stack([_demean(e[:, c], rp.groups) for c in range(9)], 1)
+    cols = [_project(e[:, c], rp.groups, np.delete(pos, c, 1) if (coupling and c in COUPLED) else None)
+            for c in range(6)]
+    for c in DROP:
+        cols[c] = np.full(len(e), np.nan)
+    cols += [_demean(e[:, c], rp.groups) for c in range(6, 9)]
+    return np.stack(cols, 1)
 
 
 # --------------------------------------------------------------------- results

@@ -248,15 +248,22 @@ def _axis_excitation(prob: _Problem, D0, g0, m):
     prob.D0 = np.array(D0, float)
     e0 = prob.errors(np.zeros(0))
     prob.D0 = D_keep
+    preds = [predict(rp, g0, D0, m) for rp in prob.replays]
     for j, d in enumerate(DOFS):
-        motion = []
-        for rp in prob.replays:
-            pos, _ = predict(rp, g0, D0, m)
-            xm = np.where(np.isfinite(rp.X[:, j]), pos[:, j], np.nan)
-            motion.append(_demean(xm, rp.groups))
+        chans = [(j, 0)] + ([(j + 3, 1)] if j >= 3 else [])     # (error column, 0 state / 1 rate)
+        snr2 = 0.0
+        for c, kind in chans:
+            motion = []
+            for rp, (pos, rates) in zip(prob.replays, preds):
+                obs = rp.X[:, j] if kind == 0 else rp.rates[:, j - 3]
+                mod = pos[:, j] if kind == 0 else rates[:, j - 3]
+                motion.append(_demean(np.where(np.isfinite(obs), mod, np.nan), rp.groups))
+            res = _rms(np.concatenate([e[:, c] for e in e0]))
+            mot = _rms(np.concatenate(motion)) or 0.0
+            snr2 += (mot / max(res, 1e-300)) ** 2 if res else 0.0
+        # independent signal-to-residual ratios add in quadrature (vision angle and gyro)
+        exc[j] = math.sqrt(snr2)
         res = _rms(np.concatenate([e[:, j] for e in e0]))
-        mot = _rms(np.concatenate(motion)) or 0.0
-        exc[j] = mot / max(res or 0.0, 1e-300) if res is not None else 0.0
         axes[d] = {"source": prob.replays[0].source[j], "unit": _UNITS[j],
                    "excitation": float(exc[j]), "rms_prior": res}
     return axes, exc
