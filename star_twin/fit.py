@@ -59,9 +59,6 @@ RATE_ABS_MAX = 10.0
 #: Physics steps by which the twin's sensors (render, gyro) trail the row's time.
 SENSOR_LAG_STEPS = 1
 Z95 = 1.959964
-#: Vision channels whose cross-coupling with the other axes is projected out.
-COUPLED = (0, 1, 2)
-DROP = ()
 _UNITS = ("m", "m", "m", "rad", "rad", "rad")
 DRAG_NAMES = tuple(f"drag_{d}" for d in DOFS)
 
@@ -341,10 +338,10 @@ def channel_errors(rp: Replay, g, D, m, coupling: bool = True) -> np.ndarray:
     """
     pos, rates = predict(rp, g, D, m)
     e = np.hstack([rp.X - pos, rp.rates - rates])
-    cols = [_project(e[:, c], rp.groups, np.delete(pos, c, 1) if (coupling and c in COUPLED) else None)
-            for c in range(6)]
-    for c in DROP:
-        cols[c] = np.full(len(e), np.nan)
+    # translation: the other axes' motion; rotation: all six (the vision angles' own
+    # scale error too, e.g. -2.5 % in pitch: the gyros, not vision, fix the angular gains)
+    cols = [_project(e[:, c], rp.groups, (np.delete(pos, c, 1) if c < 3 else pos)
+                     if coupling else None) for c in range(6)]
     cols += [_demean(e[:, c], rp.groups) for c in range(6, 9)]
     return np.stack(cols, 1)
 

@@ -70,6 +70,7 @@ class _Problem:
         self.replays, self.g0, self.D0, self.m = replays, g0, np.array(D0, float), m
         self.free: list[str] = []
         self.sigma = [np.ones(9) for _ in replays]
+        self.use = np.ones(9, bool)          # channels in the fit: 6 states, 3 rates
 
     def values(self, x) -> tuple[float, np.ndarray]:
         g, D = self.g0, self.D0.copy()
@@ -85,7 +86,7 @@ class _Problem:
         return [channel_errors(rp, g, D, self.m) for rp in self.replays]
 
     def __call__(self, x) -> np.ndarray:
-        out = [np.nan_to_num(e / s).ravel() for e, s in zip(self.errors(x), self.sigma)]
+        out = [np.nan_to_num(e / s * self.use).ravel() for e, s in zip(self.errors(x), self.sigma)]
         return np.concatenate(out)
 
     def set_sigma(self, x) -> None:
@@ -95,7 +96,7 @@ class _Problem:
             self.sigma[i] = np.where(np.isfinite(s) & (s > 0), s, 1.0)
 
     def n_valid(self) -> int:
-        return int(sum(np.isfinite(e).sum() for e in self.errors(self.x0())))
+        return int(sum(np.isfinite(e[:, self.use]).sum() for e in self.errors(self.x0())))
 
     def x0(self) -> np.ndarray:
         return np.array([math.log(self.g0) if n == "thrust_gain"
@@ -127,7 +128,7 @@ def _solve(prob: _Problem):
     res = least_squares(prob, x, method="trf", diff_step=1e-5)
     x, J, r = res.x, res.jac, res.fun
     n = prob.n_valid()
-    n_off = sum(9 * (rp.groups.max() + 1) for rp in prob.replays)
+    n_off = sum(int(prob.use.sum()) * (rp.groups.max() + 1) for rp in prob.replays)
     dof = max(n - len(x) - n_off, 1)
     s2 = float(r @ r) / dof
     rho = min(_lag1(r, 9), 0.95)
@@ -200,6 +201,14 @@ def fit_plant(logs: list[dict], cfg, params, mode: str = "joint",
             reasons[free[worst]] = (f"95 % interval +-{100 * Z95 * sd[worst]:.1f} % is wider than "
                                     f"{100 * REL_CI_MAX:g} %; held")
         free = free[:worst] + free[worst + 1:]
+        continue
+    if "thrust_gain" in free:
+        why = _gain_consistency(prob, free)
+        if why:
+            reasons["thrust_gain"] = why
+            free = [n for n in free if n != "thrust_gain"]
+            prob.free = free
+            x, cov = _solve(prob) if free else (np.zeros(0), np.zeros((0, 0)))
     prob.free = free
     g, D = prob.values(x) if free else (g0, D0)
     sd = np.sqrt(np.maximum(np.diag(cov), 0.0)) if free else np.zeros(0)
@@ -232,6 +241,36 @@ def fit_plant(logs: list[dict], cfg, params, mode: str = "joint",
         axes[d]["rms_fit"] = _rms(np.concatenate([e[:, j] for e in e_fit]))
     mode_name = {"joint": "joint", "drag": "drag", "thrust_gain": "thrust_gain"}[mode]
     return FitResult(mode_name, out, axes, list(names), window_s, corr)
+
+
+def _gain_consistency(prob: _Problem, free: list[str]) -> str:
+    """Check that translation and rotation give the same thrust gain ("" when they do).
+
+    The thrust gain is seen only through the time constants m_j / D_j, a few ms at a
+    10 Hz log: estimation errors that the residuals do not show (vision errors that
+    follow the motion) bias it. Two independent estimates, from the x, y, z states and
+    from the roll, pitch, yaw states and rates, must agree within REL_CI_MAX.
+    """
+    keep_free, keep_use = prob.free, prob.use.copy()
+    est = {}
+    for label, axes, chans in (("x, y, z", (0, 1, 2), (0, 1, 2)),
+                               ("roll, pitch, yaw", (3, 4, 5), (3, 4, 5, 6, 7, 8))):
+        sub = ["thrust_gain"] + [DRAG_NAMES[j] for j in axes if DRAG_NAMES[j] in free]
+        if len(sub) < 2:
+            continue
+        prob.free, prob.use = sub, np.isin(np.arange(9), chans)
+        x, cov = _solve(prob)
+        est[label] = (float(x[0]), float(math.sqrt(max(cov[0, 0], 0.0))))
+    prob.free, prob.use = keep_free, keep_use
+    prob.set_sigma(prob.x0())
+    if len(est) < 2:
+        return ""
+    (la, (a, sa)), (lb, (b, sb)) = est.items()
+    if abs(a - b) <= REL_CI_MAX and abs(a - b) <= Z95 * math.hypot(sa, sb) + REL_CI_MAX / 2:
+        return ""
+    return (f"not separable from the drag in these logs: the time constants give "
+            f"thrust_gain {math.exp(a):.3g} from {la} and {math.exp(b):.3g} from {lb}; held "
+            f"(only thrust_gain / drag is identified)")
 
 
 def _rms(a) -> float | None:
