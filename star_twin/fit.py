@@ -173,6 +173,9 @@ def replay_thrusters(log: dict, cfg, params, latency_s: float):
     spp = int(round(cfg.period_s / dt))
     ends = np.append(t[1:], t[-1] + cfg.period_s)
     h, thrust, node, rpm_rows = [], [], np.zeros(len(t), int), np.zeros((len(t), 8))
+    rpm0 = np.array([log[f"rpm_{i}"][0] for i in range(1, 9)])
+    if np.all(np.isfinite(rpm0)):            # a log cut from a longer run starts spinning
+        shim.motors.rpm = np.clip(rpm0, -shim.motors.limit, shim.motors.limit)
     for k in range(len(t)):
         shim.time = float(t[k])
         node[k] = len(h)

@@ -306,3 +306,49 @@ def _axis_excitation(prob: _Problem, D0, g0, m):
         axes[d] = {"source": prob.replays[0].source[j], "unit": _UNITS[j],
                    "excitation": float(exc[j]), "rms_prior": res}
     return axes, exc
+
+
+def write_overrides(path, fit: FitResult, params, note: str = "") -> Path:
+    """Write a parameter override file (``[twin]``) with what the fit identified, only.
+
+    ``command_latency_s`` and ``thrust_gain`` appear when identified; ``drag_diag``
+    only when all six axes are (the file cannot hold part of it, and a base value must
+    not pass for a fitted one). Everything else is listed in the header as not written,
+    with the reason. When the base has a full ``drag_matrix`` a diagonal one is written
+    with ``drag_diag`` (the matrix would shadow it).
+
+    Raises
+    ------
+    OSError
+        The file cannot be written (the caller reports it).
+    """
+    p = Path(path)
+    fmt = lambda v: repr(float(f"{v:.6g}"))  # noqa: E731
+    ps = fit.params
+    lines = ["# Parameter override file written by star-twin compare --fit"]
+    lines += [f"# {s}" for s in note.splitlines() if s.strip()]
+    lines.append(f"# logs: {', '.join(fit.logs)}")
+    for n, q in ps.items():
+        if q.identified:
+            lines.append(f"# fitted {n} = {q.value:.6g} {q.unit}, 95 % [{q.ci[0]:.6g}, {q.ci[1]:.6g}], "
+                         f"excitation {q.excitation:.3g}")
+        else:
+            lines.append(f"# NOT fitted, not written: {n}: {q.reason}")
+    drag_all = all(ps[n].identified for n in DRAG_NAMES)
+    if not drag_all:
+        lines.append("# drag_diag not written: not every axis identified (fly scenarios/sysid.toml, "
+                     "or fit several logs together)")
+    lines.append("[twin]")
+    if ps["command_latency_s"].identified:
+        lines.append(f"command_latency_s = {fmt(ps['command_latency_s'].value)}")
+    if ps["thrust_gain"].identified:
+        lines.append(f"thrust_gain = {fmt(ps['thrust_gain'].value)}")
+    if drag_all:
+        lines.append("drag_diag = [" + ", ".join(fmt(v) for v in fit.drag_diag) + "]")
+        if params.drag_matrix is not None:
+            rows = [[fit.drag_diag[i] if i == j else 0.0 for j in range(6)] for i in range(6)]
+            lines.append("# the base had a full drag_matrix: replaced by the fitted diagonal")
+            lines.append("drag_matrix = [" + ", ".join("[" + ", ".join(fmt(v) for v in r) + "]"
+                                                       for r in rows) + "]")
+    p.write_text("\n".join(lines) + "\n")
+    return p

@@ -176,7 +176,10 @@ def _run_one(job: dict) -> dict:
 
         cfg = load_config(job["config"])
         gains = load_gains(job["gains"])
-        sc = load_scenario(job["scenario"])
+        from star_twin.twin.params import load_overrides
+
+        base = load_overrides(job["params"]) if job.get("params") else None
+        sc = load_scenario(job["scenario"], base_params=base)
         res = run_sim(sc, cfg, gains, out, job["duration"], rrd=False, progress=False)
         return {"ok": True, "metrics": _jsonable(res.metrics), "plots": [str(p) for p in res.plots],
                 "elapsed_s": time.monotonic() - t0}
@@ -291,7 +294,7 @@ def _safe(name: str) -> str:
     return s or "scenario"
 
 
-def _prepare(scenarios, gains, config):
+def _prepare(scenarios, gains, config, params=None):
     """Load and cross-check every input before any run (UserError on the first problem)."""
     import hashlib
 
@@ -306,7 +309,10 @@ def _prepare(scenarios, gains, config):
     names = list(scenarios) if scenarios else all_scenarios()
     if not names:
         raise ConfigError("no scenario given and none found in scenarios/")
-    loaded = [load_scenario(n) for n in names]
+    from star_twin.twin.params import load_overrides
+
+    base = load_overrides(params) if params is not None else None
+    loaded = [load_scenario(n, base_params=base) for n in names]
     seen: dict[str, Path] = {}
     for sc in loaded:
         if sc.name in seen:
@@ -323,7 +329,7 @@ def _prepare(scenarios, gains, config):
 
 
 def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int | None = None,
-              duration_s: float | None = None, stream=None) -> SuiteResult:
+              duration_s: float | None = None, stream=None, params=None) -> SuiteResult:
     """Fly the acceptance suite and write the reports.
 
     Parameters
@@ -340,6 +346,9 @@ def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int |
         Fly every scenario for this long instead of its own duration_s, s.
     stream : file, optional
         Progress lines (default stderr).
+    params : str or Path, optional
+        Parameter override file (``[twin]``, e.g. compare --fit's fit.toml): the base
+        plant of every scenario (a scenario's own [twin] keys still apply on top).
 
     Returns
     -------
@@ -356,7 +365,7 @@ def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int |
         raise UserError(f"--jobs {jobs}: allowed: an integer >= 1")
     if duration_s is not None and not (duration_s > 0 and math.isfinite(duration_s)):
         raise UserError(f"--duration {duration_s}: allowed: a number > 0 (s)")
-    cfg, g, loaded, cpath, csha = _prepare(scenarios, gains, config)
+    cfg, g, loaded, cpath, csha = _prepare(scenarios, gains, config, params)
     out = Path(out_dir) if out_dir else default_out_dir()
     if out.exists() and not out.is_dir():
         raise UserError(f"--out {out}: exists and is not a folder")
@@ -374,10 +383,12 @@ def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int |
                         jobs=jobs, duration_s=duration_s)
     job_of = [{"scenario": str(sc.path), "config": None if config is None else str(config),
                "gains": None if gains is None else str(gains), "out": str(r.out_dir),
-               "duration": duration_s} for sc, r in zip(loaded, results)]
+               "duration": duration_s, "params": None if params is None else str(params)}
+              for sc, r in zip(loaded, results)]
     print(f"validate: {len(loaded)} scenario{'s' * (len(loaded) != 1)} on {jobs} process"
           f"{'es' * (jobs != 1)}, gains {g.source} (sha256 {g.sha256[:12]}), "
-          f"{'duration ' + format(duration_s, 'g') + ' s, ' if duration_s else ''}-> {out}/",
+          f"{'duration ' + format(duration_s, 'g') + ' s, ' if duration_s else ''}"
+          f"{'plant ' + str(params) + ', ' if params is not None else ''}-> {out}/",
           file=stream, flush=True)
     t0 = time.monotonic()
     done = [0]
@@ -637,7 +648,7 @@ def _md_extra(r: ScenarioResult, suite: SuiteResult | None = None) -> list[str]:
 def cmd_validate(args) -> int:
     """``star-twin validate``: 0 all pass, 1 any fail (UserError -> 2 through the CLI)."""
     suite = run_suite(args.scenarios or None, args.gains, args.config, args.out, args.jobs,
-                      args.duration)
+                      args.duration, params=args.params)
     print(f"{'PASS' if suite.passed else 'FAIL'}: {sum(r.passed for r in suite.results)}/"
           f"{len(suite.results)} scenarios passed; report {suite.report_md} and {suite.report_html}")
     for r in suite.results:
@@ -660,6 +671,8 @@ def add_validate_parser(sub) -> argparse.ArgumentParser:
                    help=f"parallel processes (default min(2, CPUs) = {_DEFAULT_JOBS})")
     v.add_argument("--duration", type=positive_float, default=None, metavar="S",
                    help="fly every scenario for S seconds instead of its own duration")
+    v.add_argument("--params", metavar="FILE", help="parameter override file ([twin]) for the "
+                   "twin, e.g. compare --fit's fit.toml: fly the identified vehicle")
     v.set_defaults(func=cmd_validate)
     return v
 
