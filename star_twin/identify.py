@@ -190,7 +190,10 @@ def fit_plant(logs: list[dict], cfg, params, mode: str = "joint",
         bad = [i for i in range(len(free)) if not Z95 * sd[i] <= REL_CI_MAX]
         if not bad:
             break
-        worst = max(bad, key=lambda i: sd[i])
+        # the thrust gain goes first: it is what the drags share; held, they keep
+        # their ratio to it (the speed per thrust), which one log does identify
+        g_i = free.index("thrust_gain") if "thrust_gain" in free else -1
+        worst = g_i if g_i in bad else max(bad, key=lambda i: sd[i])
         corr = cov[worst] / np.maximum(sd[worst] * sd, 1e-300)
         corr[worst] = 0.0
         k = int(np.argmax(np.abs(corr)))

@@ -1,9 +1,9 @@
 """``star-twin compare``: twin vs recorded run, and the drag fit of the replay model.
 
-The fit test makes its "recorded" run with the twin itself, on a copy of y_step whose
-[twin] drag is 1.3x the default, and fits it against the unmodified y_step (the fit
-starts from the default drag): the identified drag of every excited axis must be
-within 10 % of the truth.
+The fit tests make their "recorded" run with the twin itself, on a copy of y_step whose
+[twin] drag is 1.3x the default, and fit it against the unmodified y_step (the fit
+starts from the default drag). The full identification (sysid, every axis) is in
+tests/test_fit.py; the bad inputs of issue 10 are parametrised at the end.
 """
 from __future__ import annotations
 
@@ -16,8 +16,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from star_twin.compare import (EXCITATION_MIN, add_compare_parser, compare_run, fit_plant,
-                               read_recorded, recorded_state)
+from star_twin.cli import main
+from star_twin.compare import (add_compare_parser, compare_run, fit_plant, max_duration_s,
+                               read_recorded, recorded_state, run_unfinished)
 from star_twin.config import load_config
 from star_twin.control.gains import load_gains
 from star_twin.errors import InputError, UserError
@@ -59,55 +60,68 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def test_fit_recovers_drag_within_10_percent(drag_log, tmp_path):
-    res = compare_run(drag_log, "y_step", out_dir=tmp_path / "cmp", fit=True, progress=False)
+def test_fit_of_one_y_step(drag_log, tmp_path):
+    """One y step, vision only: drag_y is identified (thrust gain held: the step cannot
+    separate them), the quiet axes are reported as not identified, fit.toml holds the latency
+    and no drag_diag (not every axis) and no thrust_gain."""
+    pool = _edit_log(drag_log, tmp_path / "pool.csv", _set([f"true_{d}" for d in DOFS], ""))
+    res = compare_run(pool, "y_step", out_dir=tmp_path / "cmp", fit=True, progress=False)
     fit = res.fit
-    excited = fit.identified
-    # y is stepped, roll is driven by the 0.015 rad roll offset at engagement
-    assert "y" in excited and "roll" in excited and len(excited) >= 2
-    for a in fit.axes:
-        j = DOFS.index(a.axis)
-        if a.identified:
-            assert a.excitation >= EXCITATION_MIN
-            assert abs(a.drag_fit / TRUE_DRAG[j] - 1) < 0.10, (a.axis, a.drag_fit, TRUE_DRAG[j])
-            assert fit.drag_diag[j] == a.drag_fit
-            assert a.rms_fit < a.rms_prior           # the fit explains the log better
-        else:
-            assert fit.drag_diag[j] == DEFAULT_DRAG[j]   # unexcited axes keep the base
-    assert fit.thrust_gain == 1.0 and fit.mode == "drag"
-    # the override file reads back and a scenario can use it
+    assert [a["source"] for a in fit.axes.values()] == ["meas"] * 6
+    y = fit.params["drag_y"]
+    assert y.identified and abs(y.value / TRUE_DRAG[1] - 1) < 0.03
+    assert y.ci[0] <= TRUE_DRAG[1] <= y.ci[1]
+    assert not fit.params["thrust_gain"].identified and fit.params["thrust_gain"].reason
+    quiet = [d for d in DOFS if not fit.params[f"drag_{d}"].identified]
+    assert {"x", "z", "pitch", "yaw"} <= set(quiet)
+    for d in quiet:
+        assert fit.params[f"drag_{d}"].reason
+    lat = fit.params["command_latency_s"]
+    assert lat.identified and lat.ci[0] < PlantParams().command_latency_s <= lat.ci[1] + 1e-12
+    text = (tmp_path / "cmp" / "fit.toml").read_text()
+    body = text.split("[twin]", 1)[1]
+    assert "command_latency_s" in body and "drag_diag" not in body and "thrust_gain" not in body
     fitted = load_overrides(tmp_path / "cmp" / "fit.toml")
-    assert np.allclose(fitted.drag_diag, fit.drag_diag, rtol=1e-5)
-    assert fitted.thrust_gain == 1.0
-    sc = load_scenario("y_step", base_params=fitted)
-    assert np.allclose(sc.params.drag_diag, fit.drag_diag, rtol=1e-5)
+    assert fitted.drag_diag == PlantParams().drag_diag         # nothing written
     summary = json.loads((tmp_path / "cmp" / "compare.json").read_text())
-    assert summary["fit"]["identified_axes"] == excited
+    assert summary["fit"]["identified"] == fit.identified
+    assert summary["fit"]["params"]["drag_y"]["ci95"] is not None
     assert (tmp_path / "cmp" / "compare.png").stat().st_size > 1000
+
+
+def test_true_states_of_one_y_step_identify_what_they_can(drag_log):
+    """With the twin's true states even one y step (and the roll offset's engagement)
+    fixes the time constants: whatever is identified is right within 3 %."""
+    fit = fit_plant([read_recorded(drag_log)], CFG, PlantParams())
+    truth = {"thrust_gain": 1.0, "command_latency_s": PlantParams().command_latency_s,
+             **{f"drag_{d}": v for d, v in zip(DOFS, TRUE_DRAG)}}
+    assert {"drag_y", "drag_roll", "command_latency_s"} <= set(fit.identified)
+    for n in fit.identified:
+        assert abs(fit.params[n].value / truth[n] - 1) < 0.03, (n, fit.params[n])
 
 
 def test_fit_thrust_gain_sees_the_ratio(drag_log):
     """Drag held at the default: the gain comes out as default/true drag = 1/1.3."""
-    fit = fit_plant(read_recorded(drag_log), CFG, PlantParams(), fit_thrust_gain=True)
-    assert fit.mode == "thrust_gain" and "y" in fit.identified
-    assert abs(fit.thrust_gain * 1.3 - 1) < 0.10
-    assert np.allclose(fit.drag_diag, DEFAULT_DRAG)
+    fit = fit_plant([read_recorded(drag_log)], CFG, PlantParams(), mode="thrust_gain")
+    assert fit.mode == "thrust_gain" and fit.params["thrust_gain"].identified
+    assert abs(fit.thrust_gain * 1.3 - 1) < 0.03
+    assert not any(fit.params[f"drag_{d}"].identified for d in DOFS)
 
 
 def test_fit_from_vision_only(drag_log):
-    """A pool log has no true_* columns: the fit uses meas_* and flags weak axes."""
+    """A pool log has no true_* columns: the fit uses meas_* and the rates."""
     log = read_recorded(drag_log)
     for d in DOFS:
         log[f"true_{d}"] = np.full(len(log["t"]), np.nan)
     assert recorded_state(log)[1] == ["meas"] * 6
-    fit = fit_plant(log, CFG, PlantParams())
-    assert "y" in fit.identified
-    for a in fit.axes:
-        j = DOFS.index(a.axis)
-        if a.identified:
-            assert abs(a.drag_fit / TRUE_DRAG[j] - 1) < 0.10, a
+    fit = fit_plant([log], CFG, PlantParams())
+    assert fit.params["drag_y"].identified
+    for d in DOFS:
+        p = fit.params[f"drag_{d}"]
+        if p.identified:
+            assert abs(p.value / TRUE_DRAG[DOFS.index(d)] - 1) < 0.03, p
         else:
-            assert fit.drag_diag[j] == DEFAULT_DRAG[j]
+            assert p.value == DEFAULT_DRAG[DOFS.index(d)] and p.reason
 
 
 def test_cli_compare_short_run(tmp_path, capsys):
@@ -159,3 +173,114 @@ def test_log_too_short_and_unknown_scenario(tmp_path, drag_log):
     with pytest.raises(UserError, match="scenario not found"):
         compare_run(drag_log, "no_such_scenario", out_dir=tmp_path / "o", progress=False)
     assert not (tmp_path / "o").exists()
+
+
+# ------------------------------------------------------------- bad inputs (issue 10)
+@pytest.fixture(scope="module")
+def short_log(tmp_path_factory) -> Path:
+    """A 3 s twin run of y_step (no run.json: like an old run or a pool log)."""
+    d = tmp_path_factory.mktemp("short")
+    return run_sim(load_scenario("y_step"), CFG, load_gains(), d / "rec", 3.0,
+                   rrd=False, progress=False).out_dir / "log.csv"
+
+
+def _edit_log(src: Path, dst: Path, edit) -> Path:
+    """Copy a log.csv, applying ``edit(row_index, row_dict)`` to each data row."""
+    rows = list(csv.DictReader(src.read_text().splitlines()))
+    for k, r in enumerate(rows):
+        edit(k, r)
+    with dst.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(COLUMNS))
+        w.writeheader()
+        w.writerows(rows)
+    return dst
+
+
+def _set(cols, value, rows=lambda k: True):
+    def edit(k, r):
+        if rows(k):
+            for c in cols:
+                r[c] = value
+    return edit
+
+
+def _bad_case(name: str, short_log: Path, tmp: Path) -> tuple[list[str], str, str]:
+    """(argv after 'compare', file that must be named, problem text) for one case."""
+    if name == "out_is_a_file":
+        f = tmp / "taken.txt"
+        f.write_text("not a folder")
+        return [str(short_log), "y_step", "--out", str(f)], str(f), "not a folder"
+    if name == "out_unwritable":
+        return [str(short_log), "y_step", "--out", "/proc/x"], "/proc/x", "cannot create"
+    if name == "log_too_long":
+        log = _edit_log(short_log, tmp / "long.csv",
+                        lambda k, r: r.update(t=repr(1e5)) if k == 29 else None)
+        return [str(log), "y_step"], str(log), f"at most {max_duration_s():g} s"
+    if name == "mostly_nan":
+        log = _edit_log(short_log, tmp / "nan.csv", _set(["meas_y", "true_y"], "nan", lambda k: k > 5))
+        return [str(log), "y_step"], str(log), "rows usable"
+    if name == "mostly_absurd":
+        log = _edit_log(short_log, tmp / "huge.csv", _set(["rpm_2"], "1e308", lambda k: k % 4 != 0))
+        return [str(log), "y_step"], str(log), "rows usable"
+    if name == "inf_everywhere":
+        log = _edit_log(short_log, tmp / "inf.csv", _set(["thrust_cmd_5"], "inf"))
+        return [str(log), "y_step", "--fit"], str(log), "rows usable"
+    raise AssertionError(name)
+
+
+@pytest.mark.parametrize("case", ["out_is_a_file", "out_unwritable", "log_too_long", "mostly_nan",
+                                  "mostly_absurd", "inf_everywhere"])
+def test_bad_input_exits_2_with_one_line(case, short_log, tmp_path, capsys):
+    argv, where, problem = _bad_case(case, short_log, tmp_path)
+    rc = main(["compare", *argv])
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert rc == 2
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    assert where in lines[0] and problem in lines[0], lines[0]
+    assert not (tmp_path / "o").exists()
+
+
+def test_some_bad_rows_are_skipped_counted_and_reported(short_log, tmp_path, capsys):
+    """A few NaN, inf and 1e308 rows: skipped, counted, reported; the RMS stays finite."""
+    def edit(k, r):
+        if k in (3, 4):
+            r["meas_y"] = r["true_y"] = "nan"
+        if k == 10:
+            r["true_z"] = "1e308"
+        if k == 11:
+            r["rpm_1"] = "inf"
+    log = _edit_log(short_log, tmp_path / "some.csv", edit)
+    res = compare_run(log, "y_step", out_dir=tmp_path / "cmp", progress=False)
+    s = res.summary
+    assert s["rows_skipped"] == 4
+    assert any("4 of 30 rows skipped" in n for n in s["notes"])
+    for a in s["axes"].values():
+        assert a["rms_error"] is not None and np.isfinite(a["rms_error"]) and a["rms_error"] < 1e-3
+    assert "4 of 30 rows skipped" in json.loads((tmp_path / "cmp" / "compare.json").read_text())[
+        "notes"][0]
+
+
+@pytest.mark.parametrize("content, unfinished", [
+    ('{"finished": false}', True), ('{"finished": true}', False), (None, False),
+    ("{not json", False), ('["finished", false]', False)])
+def test_unfinished_run_is_said(content, unfinished, short_log, tmp_path, capsys):
+    d = tmp_path / "run"
+    d.mkdir()
+    log = d / "log.csv"
+    log.write_text(short_log.read_text())
+    if content is not None:
+        (d / "run.json").write_text(content)
+    assert run_unfinished(log) is unfinished
+    rc = main(["compare", str(log), "y_step", "--out", str(tmp_path / "cmp")])
+    cap = capsys.readouterr()
+    assert rc == 0 and "Traceback" not in cap.err
+    warn = [ln for ln in cap.err.splitlines() if "did not finish" in ln]
+    assert len(warn) == (1 if unfinished else 0)
+    if unfinished:
+        assert str(log) in warn[0] and warn[0].startswith("star-twin compare: warning:")
+    s = json.loads((tmp_path / "cmp" / "compare.json").read_text())
+    assert bool(s["unfinished"]) is unfinished
+    assert any("did not finish" in n for n in s["notes"]) is unfinished
+    assert ("did not finish" in cap.out) is unfinished
