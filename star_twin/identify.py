@@ -47,7 +47,8 @@ def fit_latency(logs: list[dict], cfg, params) -> ParamFit:
     resid = math.sqrt(sse[i] / max(n, 1))
     near = [j for j in (i - 1, i + 1) if 0 <= j < len(cands)]
     change = min(math.sqrt(np.mean((sims[j] - sims[i]) ** 2)) for j in near) if near else 0.0
-    exc = change / max(resid, 1e-9 * max(change, 1e-300))
+    # an exact match (the twin's own log) is capped at 1e6
+    exc = min(change / max(resid, 1e-300), 1e6)
     prior = float(params.command_latency_s)
     ok = exc >= EXCITATION_MIN and n > 0
     if not ok:
@@ -216,7 +217,7 @@ def fit_plant(logs: list[dict], cfg, params, mode: str = "joint",
     g, D = prob.values(x) if free else (g0, D0)
     sd = np.sqrt(np.maximum(np.diag(cov), 0.0)) if free else np.zeros(0)
     out = {"command_latency_s": lat}
-    for n, prior, val, unit, e in ([("thrust_gain", g0, g, "1", None)]
+    for n, prior, val, unit, e in ([("thrust_gain", g0, g, "", None)]
                                    + [(DRAG_NAMES[j], D0[j], D[j], _DRAG_UNITS[j], exc[j])
                                       for j in range(6)]):
         if n in free:
@@ -333,7 +334,8 @@ def write_overrides(path, fit: FitResult, params, note: str = "") -> Path:
     lines.append(f"# logs: {', '.join(fit.logs)}")
     for n, q in ps.items():
         if q.identified:
-            lines.append(f"# fitted {n} = {q.value:.6g} {q.unit}, 95 % [{q.ci[0]:.6g}, {q.ci[1]:.6g}], "
+            unit = f" {q.unit}" if q.unit else ""
+            lines.append(f"# fitted {n} = {q.value:.6g}{unit}, 95 % [{q.ci[0]:.6g}, {q.ci[1]:.6g}], "
                          f"excitation {q.excitation:.3g}")
         else:
             lines.append(f"# NOT fitted, not written: {n}: {q.reason}")
