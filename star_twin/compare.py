@@ -343,6 +343,7 @@ def format_table(summary: dict) -> str:
                             else ("yes" if q["identified"] and all(
                                 fit["params"][f"drag_{d}"]["identified"] for d in DOFS) else
                                   f"no: {q['reason'] or 'not every axis identified'}")))
+        lines += [f"fit note: {n}" for n in fit.get("notes", [])]
         lines.append(f"wrote {fit['override_file']}")
     for n in summary.get("notes", []):
         lines.append(f"note: {n}")

@@ -403,6 +403,8 @@ class FitResult:
     window_s : float or None
     correlation : dict
         "a|b" -> correlation of the estimated pairs.
+    notes : list of str
+        Caveats (e.g. drags fitted with the thrust gain held).
     """
 
     mode: str
@@ -411,6 +413,7 @@ class FitResult:
     logs: list
     window_s: float | None = WINDOW_S
     correlation: dict = field(default_factory=dict)
+    notes: list = field(default_factory=list)
 
     @property
     def identified(self) -> list[str]:
@@ -433,6 +436,6 @@ class FitResult:
                 "excitation_min": EXCITATION_MIN, "rel_ci_max": REL_CI_MAX,
                 "identified": self.identified,
                 "params": {n: p.as_dict() for n, p in self.params.items()},
-                "axes": self.axes, "correlation": self.correlation,
+                "axes": self.axes, "correlation": self.correlation, "notes": self.notes,
                 "drag_diag": self.drag_diag, "thrust_gain": self.thrust_gain,
                 "command_latency_s": self.command_latency_s}

@@ -243,8 +243,12 @@ def fit_plant(logs: list[dict], cfg, params, mode: str = "joint",
     e_fit = prob.errors(x if free else np.zeros(0))
     for j, d in enumerate(DOFS):
         axes[d]["rms_fit"] = _rms(np.concatenate([e[:, j] for e in e_fit]))
-    mode_name = {"joint": "joint", "drag": "drag", "thrust_gain": "thrust_gain"}[mode]
-    return FitResult(mode_name, out, axes, list(names), window_s, corr)
+    notes = []
+    if not out["thrust_gain"].identified and any(out[n].identified for n in DRAG_NAMES):
+        notes.append(f"thrust_gain held at {g0:g}: the fitted drags are conditional on it (their "
+                     "intervals leave its uncertainty out) and right as thrust_gain / drag; if the "
+                     "real thrust gain differs, their time constants m / D differ too")
+    return FitResult(mode, out, axes, list(names), window_s, corr, notes)
 
 
 def _gain_consistency(prob: _Problem, free: list[str]) -> str:
@@ -339,6 +343,7 @@ def write_overrides(path, fit: FitResult, params, note: str = "") -> Path:
                          f"excitation {q.excitation:.3g}")
         else:
             lines.append(f"# NOT fitted, not written: {n}: {q.reason}")
+    lines += [f"# note: {n}" for n in fit.notes]
     drag_all = all(ps[n].identified for n in DRAG_NAMES)
     if not drag_all:
         lines.append("# drag_diag not written: not every axis identified (fly scenarios/sysid.toml, "

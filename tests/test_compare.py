@@ -72,6 +72,7 @@ def test_fit_of_one_y_step(drag_log, tmp_path):
     assert y.identified and abs(y.value / TRUE_DRAG[1] - 1) < 0.03
     assert y.ci[0] <= TRUE_DRAG[1] <= y.ci[1]
     assert not fit.params["thrust_gain"].identified and fit.params["thrust_gain"].reason
+    assert any("conditional" in n for n in fit.notes)      # the drag rests on the held gain
     quiet = [d for d in DOFS if not fit.params[f"drag_{d}"].identified]
     assert {"x", "z", "pitch", "yaw"} <= set(quiet)
     for d in quiet:
@@ -81,6 +82,7 @@ def test_fit_of_one_y_step(drag_log, tmp_path):
     text = (tmp_path / "cmp" / "fit.toml").read_text()
     body = text.split("[twin]", 1)[1]
     assert "command_latency_s" in body and "drag_diag" not in body and "thrust_gain" not in body
+    assert "# note: thrust_gain held" in text
     fitted = load_overrides(tmp_path / "cmp" / "fit.toml")
     assert fitted.drag_diag == PlantParams().drag_diag         # nothing written
     summary = json.loads((tmp_path / "cmp" / "compare.json").read_text())
