@@ -92,15 +92,22 @@ def main(argv=None) -> int:
               if not ln.startswith("# against") and not ln.startswith("# use:")]
     lines.append("```")
     if not a.no_validate:
-        buf = io.StringIO()
-        t0 = time.perf_counter()
-        with redirect_stdout(buf):
-            rc = cli(["validate", "--params", str(out / "cmp" / "fit.toml"), "--out",
-                      str(out / "validate"), "--jobs", "2"])
-        lines += ["", f"`star-twin validate --params fit.toml` (default gains, every scenario, "
-                  f"{time.perf_counter() - t0:.0f} s): exit {rc}, "
-                  + buf.getvalue().strip().splitlines()[0]]
-        lines += [f"    {ln.strip()}" for ln in buf.getvalue().strip().splitlines()[1:]]
+        true_toml = out / "true_plant.toml"
+        true_toml.write_text("[twin]\n" + "".join(f"{k} = {v!r}\n" for k, v in (
+            ("command_latency_s", TRUE.command_latency_s), ("thrust_gain", TRUE.thrust_gain),
+            ("drag_diag", [float(v) for v in TRUE.drag_diag]))))
+        for label, params, folder in (("fit.toml", out / "cmp" / "fit.toml", "validate"),
+                                      ("the true plant (for comparison)", true_toml,
+                                       "validate-true")):
+            buf = io.StringIO()
+            t0 = time.perf_counter()
+            with redirect_stdout(buf):
+                rc = cli(["validate", "--params", str(params), "--out", str(out / folder),
+                          "--jobs", "2"])
+            text = buf.getvalue().strip().splitlines()
+            lines += ["", f"`star-twin validate --params` {label} (default gains, every scenario, "
+                      f"{time.perf_counter() - t0:.0f} s): exit {rc}, {text[0].split(';')[0]}"]
+            lines += [f"    {ln.strip()}" for ln in text[1:]]
     write_section("fit-figures", "\n".join(lines), DOC)
     print("\n".join(lines))
     return 0

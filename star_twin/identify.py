@@ -138,6 +138,37 @@ def _solve(prob: _Problem):
     return x, cov
 
 
+def _eliminate(prob: _Problem, free: list[str], reasons: dict):
+    """Fit ``free``; hold (and give the reason for) parameters whose interval is too wide.
+
+    Returns the parameters kept, their estimate x (log space) and its covariance.
+    """
+    x, cov = np.zeros(0), np.zeros((0, 0))
+    while free:
+        prob.free = free
+        x, cov = _solve(prob)
+        sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
+        bad = [i for i in range(len(free)) if not Z95 * sd[i] <= REL_CI_MAX]
+        if not bad:
+            break
+        # the thrust gain goes first: it is what the drags share; held, they keep
+        # their ratio to it (the speed per thrust), which one log does identify
+        g_i = free.index("thrust_gain") if "thrust_gain" in free else -1
+        worst = g_i if g_i in bad else max(bad, key=lambda i: sd[i])
+        corr = cov[worst] / np.maximum(sd[worst] * sd, 1e-300)
+        corr[worst] = 0.0
+        k = int(np.argmax(np.abs(corr)))
+        if len(free) > 1 and abs(corr[k]) >= CORR_SEPARABLE:
+            reasons[free[worst]] = (f"not separable from {free[k]} in these logs "
+                                    f"(correlation {corr[k]:+.2f}); held")
+        else:
+            reasons[free[worst]] = (f"95 % interval +-{100 * Z95 * sd[worst]:.1f} % is wider than "
+                                    f"{100 * REL_CI_MAX:g} %; held")
+        free = free[:worst] + free[worst + 1:]
+    prob.free = free
+    return free, (x if free else np.zeros(0)), (cov if free else np.zeros((0, 0)))
+
+
 def fit_plant(logs: list[dict], cfg, params, mode: str = "joint",
               window_s: float | None = WINDOW_S, names: list[str] | None = None) -> FitResult:
     """Identify latency, thrust gain and per-axis drag jointly from one or more logs.
@@ -170,6 +201,10 @@ def fit_plant(logs: list[dict], cfg, params, mode: str = "joint",
                  and D0[j] > 0]
     D_pre = prob.values(_solve(prob)[0])[1] if prob.free else D0
     axes, exc = _axis_excitation(prob, D_pre, g0, m)
+    prob.free = []
+    e_base = prob.errors(np.zeros(0))                   # residuals with the base plant
+    for j, d in enumerate(DOFS):
+        axes[d]["rms_prior"] = _rms(np.concatenate([e[:, j] for e in e_base]))
     reasons: dict[str, str] = {}
     free = []
     if mode in ("joint", "thrust_gain"):
@@ -183,36 +218,12 @@ def fit_plant(logs: list[dict], cfg, params, mode: str = "joint",
             reasons[n] = f"too little excitation ({exc[j]:.1f} < {EXCITATION_MIN:g})"
         else:
             free.append(n)
-    x, cov = np.zeros(0), np.zeros((0, 0))
-    while free:
-        prob.free = free
-        x, cov = _solve(prob)
-        sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
-        bad = [i for i in range(len(free)) if not Z95 * sd[i] <= REL_CI_MAX]
-        if not bad:
-            break
-        # the thrust gain goes first: it is what the drags share; held, they keep
-        # their ratio to it (the speed per thrust), which one log does identify
-        g_i = free.index("thrust_gain") if "thrust_gain" in free else -1
-        worst = g_i if g_i in bad else max(bad, key=lambda i: sd[i])
-        corr = cov[worst] / np.maximum(sd[worst] * sd, 1e-300)
-        corr[worst] = 0.0
-        k = int(np.argmax(np.abs(corr)))
-        if len(free) > 1 and abs(corr[k]) >= CORR_SEPARABLE:
-            reasons[free[worst]] = (f"not separable from {free[k]} in these logs "
-                                    f"(correlation {corr[k]:+.2f}); held")
-        else:
-            reasons[free[worst]] = (f"95 % interval +-{100 * Z95 * sd[worst]:.1f} % is wider than "
-                                    f"{100 * REL_CI_MAX:g} %; held")
-        free = free[:worst] + free[worst + 1:]
-        continue
+    free, x, cov = _eliminate(prob, free, reasons)
     if "thrust_gain" in free:
         why = _gain_consistency(prob, free)
         if why:
             reasons["thrust_gain"] = why
-            free = [n for n in free if n != "thrust_gain"]
-            prob.free = free
-            x, cov = _solve(prob) if free else (np.zeros(0), np.zeros((0, 0)))
+            free, x, cov = _eliminate(prob, [n for n in free if n != "thrust_gain"], reasons)
     prob.free = free
     g, D = prob.values(x) if free else (g0, D0)
     sd = np.sqrt(np.maximum(np.diag(cov), 0.0)) if free else np.zeros(0)
