@@ -281,6 +281,7 @@ def _body_response(dt: float, w: np.ndarray, m: float, D: float):
     """
     from scipy.signal import lfilter
 
+    # m v' = w - D v: neutrally buoyant, drag linear in velocity (sec. 3.3.1)
     a = m / (m + dt * D)
     b = dt / (m + dt * D)
     v = lfilter([0.0, b], [1.0, -a], np.append(w, w[-1]))
