@@ -259,6 +259,8 @@ class SuiteResult:
     jobs : int
     duration_s : float or None
         The --duration override.
+    params_path : str or None
+        The --params plant file (None: each scenario's own plant).
     report_md, report_html : Path or None
     """
 
@@ -273,6 +275,7 @@ class SuiteResult:
     finished: datetime | None = None
     jobs: int = 1
     duration_s: float | None = None
+    params_path: str | None = None
     report_md: Path | None = None
     report_html: Path | None = None
 
@@ -380,7 +383,8 @@ def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int |
         used.add(d)
         results.append(ScenarioResult(sc.name, sc.path, out / d))
     suite = SuiteResult(out, results, g.source, g.sha256, g.text, cpath, csha, datetime.now(),
-                        jobs=jobs, duration_s=duration_s)
+                        jobs=jobs, duration_s=duration_s,
+                        params_path=None if params is None else str(params))
     job_of = [{"scenario": str(sc.path), "config": None if config is None else str(config),
                "gains": None if gains is None else str(gains), "out": str(r.out_dir),
                "duration": duration_s, "params": None if params is None else str(params)}
@@ -503,6 +507,8 @@ def write_reports(suite: SuiteResult) -> tuple[Path, Path]:
             ("configuration", suite.config_path), ("configuration sha256", suite.config_sha256),
             ("duration", "each scenario's own" if suite.duration_s is None
              else f"{suite.duration_s:g} s for every scenario (--duration)"),
+            ("plant", "each scenario's own" if suite.params_path is None
+             else f"{suite.params_path} under each scenario's [twin] (--params)"),
             ("processes", str(suite.jobs)),
             ("machine", ", ".join(f"{k} {v}" for k, v in mach.items()))]
 
@@ -601,6 +607,7 @@ def write_reports(suite: SuiteResult) -> tuple[Path, Path]:
             "gains": suite.gains_path, "gains_sha256": suite.gains_sha256,
             "config": suite.config_path, "config_sha256": suite.config_sha256,
             "duration_s": suite.duration_s, "jobs": suite.jobs, "machine": mach,
+            "params": suite.params_path,
             "scenarios": [{"name": r.name, "path": str(r.path), "out_dir": str(r.out_dir),
                            "passed": r.passed, "error": r.error, "elapsed_s": r.elapsed_s,
                            "checks": [{"key": c.key, "measured": c.measured, "min": c.min,

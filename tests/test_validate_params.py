@@ -2,6 +2,8 @@
 (compare --fit's fit.toml), under each scenario's own [twin] keys."""
 from __future__ import annotations
 
+import json
+
 import numpy as np
 
 from star_twin.cli import main
@@ -21,6 +23,9 @@ def test_validate_flies_the_identified_vehicle(tmp_path):
     suite = run_suite(["y_step"], out_dir=tmp_path / "val", jobs=1, duration_s=3.0, params=fit)
     (r,) = suite.results
     assert r.error is None
+    assert suite.params_path == str(fit)
+    assert f"{fit} under each scenario's [twin] (--params)" in (tmp_path / "val" / "report.md").read_text()
+    assert json.loads((tmp_path / "val" / "summary.json").read_text())["params"] == str(fit)
     flown = read_log(r.out_dir / "log.csv")
     sc = load_scenario("y_step", base_params=load_overrides(fit))
     assert sc.params.thrust_gain == 0.8 and sc.params.video_noise_std == 2.0   # scenario keys on top
