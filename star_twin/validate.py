@@ -177,7 +177,10 @@ def _run_one(job: dict) -> dict:
 
         cfg = load_config(job["config"])
         gains = load_gains(job["gains"])
-        sc = load_scenario(job["scenario"])
+        from star_twin.twin.params import load_overrides
+
+        base = load_overrides(job["params"]) if job.get("params") else None
+        sc = load_scenario(job["scenario"], base_params=base)
         res = run_sim(sc, cfg, gains, out, job["duration"], rrd=False, progress=False)
         return {"ok": True, "metrics": _jsonable(res.metrics), "plots": [str(p) for p in res.plots],
                 "elapsed_s": time.monotonic() - t0}
@@ -257,6 +260,8 @@ class SuiteResult:
     jobs : int
     duration_s : float or None
         The --duration override.
+    params_path : str or None
+        The --params plant file (None: each scenario's own plant).
     report_md, report_html : Path or None
     """
 
@@ -271,6 +276,7 @@ class SuiteResult:
     finished: datetime | None = None
     jobs: int = 1
     duration_s: float | None = None
+    params_path: str | None = None
     report_md: Path | None = None
     report_html: Path | None = None
 
@@ -284,7 +290,7 @@ class SuiteResult:
 
 
 
-def _prepare(scenarios, gains, config):
+def _prepare(scenarios, gains, config, params=None):
     """Load and cross-check every input before any run (UserError on the first problem)."""
     import hashlib
 
@@ -299,7 +305,10 @@ def _prepare(scenarios, gains, config):
     names = list(scenarios) if scenarios else all_scenarios()
     if not names:
         raise ConfigError("no scenario given and none found in scenarios/")
-    loaded = [load_scenario(n) for n in names]
+    from star_twin.twin.params import load_overrides
+
+    base = load_overrides(params) if params is not None else None
+    loaded = [load_scenario(n, base_params=base) for n in names]
     seen: dict[str, Path] = {}
     for sc in loaded:
         if sc.name in seen:
@@ -316,7 +325,8 @@ def _prepare(scenarios, gains, config):
 
 
 def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int | None = None,
-              duration_s: float | None = None, stream=None, force: bool = False) -> SuiteResult:
+              duration_s: float | None = None, stream=None, force: bool = False,
+              params=None) -> SuiteResult:
     """Fly the acceptance suite and write the reports.
 
     Parameters
@@ -335,6 +345,9 @@ def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int |
         Progress lines (default stderr).
     force : bool
         Replace a suite or run already in ``out_dir`` (else that is refused).
+    params : str or Path, optional
+        Parameter override file (``[twin]``, e.g. compare --fit's fit.toml): the base
+        plant of every scenario (a scenario's own [twin] keys still apply on top).
 
     Returns
     -------
@@ -349,7 +362,7 @@ def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int |
     stream = stream or sys.stderr
     if jobs is not None and jobs < 1:
         raise UserError(f"--jobs {jobs}: allowed: an integer >= 1")
-    cfg, g, loaded, cpath, csha = _prepare(scenarios, gains, config)
+    cfg, g, loaded, cpath, csha = _prepare(scenarios, gains, config, params)
     from star_twin.scenario import run_duration
 
     for sc in loaded:                              # the same duration rule as `run`, before any run
@@ -366,13 +379,16 @@ def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int |
         used.add(d)
         results.append(ScenarioResult(sc.name, sc.path, out / d))
     suite = SuiteResult(out, results, g.source, g.sha256, g.text, cpath, csha, datetime.now(),
-                        jobs=jobs, duration_s=duration_s)
+                        jobs=jobs, duration_s=duration_s,
+                        params_path=None if params is None else str(params))
     job_of = [{"scenario": str(sc.path), "config": None if config is None else str(config),
                "gains": None if gains is None else str(gains), "out": str(r.out_dir),
-               "duration": duration_s} for sc, r in zip(loaded, results)]
+               "duration": duration_s, "params": None if params is None else str(params)}
+              for sc, r in zip(loaded, results)]
     print(f"validate: {len(loaded)} scenario{'s' * (len(loaded) != 1)} on {jobs} process"
           f"{'es' * (jobs != 1)}, gains {g.source} (sha256 {g.sha256[:12]}), "
-          f"{'duration ' + format(duration_s, 'g') + ' s, ' if duration_s else ''}-> {out}/",
+          f"{'duration ' + format(duration_s, 'g') + ' s, ' if duration_s else ''}"
+          f"{'plant ' + str(params) + ', ' if params is not None else ''}-> {out}/",
           file=stream, flush=True)
     t0 = time.monotonic()
     done = [0]
@@ -499,6 +515,8 @@ def write_reports(suite: SuiteResult) -> tuple[Path, Path]:
             ("configuration", suite.config_path), ("configuration sha256", suite.config_sha256),
             ("duration", "each scenario's own" if suite.duration_s is None
              else f"{suite.duration_s:g} s for every scenario (--duration)"),
+            ("plant", "each scenario's own" if suite.params_path is None
+             else f"{suite.params_path} under each scenario's [twin] (--params)"),
             ("processes", str(suite.jobs)),
             ("machine", ", ".join(f"{k} {v}" for k, v in mach.items()))]
 
@@ -597,6 +615,7 @@ def write_reports(suite: SuiteResult) -> tuple[Path, Path]:
             "gains": suite.gains_path, "gains_sha256": suite.gains_sha256,
             "config": suite.config_path, "config_sha256": suite.config_sha256,
             "duration_s": suite.duration_s, "jobs": suite.jobs, "machine": mach,
+            "params": suite.params_path,
             "scenarios": [{"name": r.name, "path": str(r.path), "out_dir": str(r.out_dir),
                            "passed": r.passed, "error": r.error, "elapsed_s": r.elapsed_s,
                            "checks": [{"key": c.key, "measured": c.measured, "min": c.min,
@@ -644,7 +663,7 @@ def _md_extra(r: ScenarioResult, suite: SuiteResult | None = None) -> list[str]:
 def cmd_validate(args) -> int:
     """``star-twin validate``: 0 all pass, 1 any fail (UserError -> 2 through the CLI)."""
     suite = run_suite(args.scenarios or None, args.gains, args.config, args.out, args.jobs,
-                      args.duration, force=args.force)
+                      args.duration, force=args.force, params=args.params)
     print(f"{'PASS' if suite.passed else 'FAIL'}: {sum(r.passed for r in suite.results)}/"
           f"{len(suite.results)} scenarios passed; report {suite.report_md} and {suite.report_html}")
     for r in suite.results:
@@ -669,6 +688,8 @@ def add_validate_parser(sub) -> argparse.ArgumentParser:
                    help="fly every scenario for S seconds instead of its own duration (<= 3600)")
     v.add_argument("--force", action="store_true",
                    help="replace the suite already in --out (its reports and run files)")
+    v.add_argument("--params", metavar="FILE", help="parameter override file ([twin]) for the "
+                   "twin, e.g. compare --fit's fit.toml: fly the identified vehicle")
     v.set_defaults(func=cmd_validate)
     return v
 
