@@ -27,7 +27,8 @@ def cmd_estimate(args) -> int:
     from star_twin.vision.estimator import ESTIMATORS
 
     cfg = load_config(args.config)
-    est = ESTIMATORS[args.estimator](cfg, subpixel=False if args.integer else None)
+    est = ESTIMATORS[args.estimator](cfg, subpixel=False if args.integer else
+                                     (True if getattr(args, "subpixel", False) else None))
     images = [(path, load_gray8(path, cfg.resolution_px)) for path in args.images]
     for path, img in images:
         e = est.from_image(img)
@@ -173,7 +174,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also time the estimate (median of N repeats)")
     e.add_argument("--estimator", choices=("linear", "direct"), default="linear",
                    help="linear: M = T H+ (eq. 2.23); direct: appendix A")
-    e.add_argument("--integer", action="store_true", help="thesis integer-pixel edges")
+    px = e.add_mutually_exclusive_group()
+    px.add_argument("--integer", action="store_true",
+                    help="thesis integer edges, binary search (the default of config/flight.toml)")
+    px.add_argument("--subpixel", action="store_true", help="sub-pixel edges (interpolated crossing)")
     e.set_defaults(func=cmd_estimate)
 
     s = sub.add_parser("sensitivity", help="print H, H+, M of the configuration")

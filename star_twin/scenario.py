@@ -29,7 +29,7 @@ _SCENARIO = {
     "duration_s": Field("float", lo=0.1, hi=3600.0),
     "seed": Field("int", 0, lo=0, hi=2**31 - 1),
     "estimator": Field("str", "linear", choices=("linear", "direct")),
-    "subpixel": Field("bool", True),
+    "subpixel": Field("bool", None),            # None: the flight configuration's scans.subpixel
     "initial_body_offset": Field("floats", [0.0] * 6, length=6, lo=-0.5, hi=0.5),
 }
 _STEP = {"dof": _DOF, "t": Field("float", lo=0.0, hi=3600.0), "value": Field("float", lo=-0.5, hi=0.5)}
@@ -57,7 +57,8 @@ class Scenario:
     duration_s : float
     seed : int
     estimator : str
-    subpixel : bool
+    subpixel : bool or None
+        Sub-pixel edges; None flies the flight configuration's ``scans.subpixel``.
     initial_body_offset : np.ndarray, shape (6,)
     reference : Reference
     params : PlantParams
@@ -73,7 +74,7 @@ class Scenario:
     duration_s: float
     seed: int
     estimator: str
-    subpixel: bool
+    subpixel: bool | None
     initial_body_offset: np.ndarray
     reference: Reference
     params: PlantParams

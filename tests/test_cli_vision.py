@@ -71,7 +71,7 @@ def files(tmp_path_factory, image):
     paths["missing"] = d / "no_such_image.png"
     paths["dir"] = d
     paths["bad_config"] = d / "bad.toml"
-    paths["bad_config"].write_text(DEFAULT_CONFIG.read_text().replace("window_px = 20 ",
+    paths["bad_config"].write_text(DEFAULT_CONFIG.read_text().replace("window_px = 23 ",
                                                                       "window_px = 0 "))
     return paths
 
@@ -130,13 +130,25 @@ def test_estimate_text_output(files, capsys):
     assert "edges 0/84" in lines[1] and "TARGET LOST" in lines[1]
 
 
-@pytest.mark.parametrize("opts", [["--estimator", "direct"], ["--integer"]])
+@pytest.mark.parametrize("opts", [["--estimator", "direct"], ["--integer"], ["--subpixel"]])
 def test_estimate_options(files, capsys, opts):
     rc, out, _ = run(["estimate", str(files["png"]), "--json", *opts], capsys)
     assert rc == 0
     row = _strict_json(out.strip())
     assert row["target_locked"] is True
     np.testing.assert_allclose(row["state_camera"][3:], TRUTH[3:], atol=4e-3)
+
+
+def test_estimate_default_is_thesis_integer_edges_subpixel_differs(files, capsys):
+    rows = {}
+    for opts in ([], ["--integer"], ["--subpixel"]):
+        rc, out, _ = run(["estimate", str(files["png"]), "--json", *opts], capsys)
+        assert rc == 0
+        rows[tuple(opts)] = _strict_json(out.strip())["state_camera"]
+    assert rows[()] == rows[("--integer",)]
+    assert rows[()] != rows[("--subpixel",)]
+    rc, _, err = run(["estimate", str(files["png"]), "--integer", "--subpixel"], capsys)
+    assert rc == 2 and "not allowed with" in err
 
 
 BAD = [

@@ -3,10 +3,22 @@
 The same function serves full frames (strips gathered with the scan table) and the
 strips a serial frame grabber sends, so both give identical edges.
 
-Each strip is ordered dark -> bright (see :mod:`star_twin.vision.scans`). A scan finds
-its edge when the thresholded strip is a single step from dark to bright: dark at
-the first sample, bright at the last, exactly one transition. Anything else (all
-dark, all bright, several crossings) is "not found"; it is reported, never raised.
+Each strip is ordered dark -> bright (see :mod:`star_twin.vision.scans`). Two searches:
+
+- **thesis** (``subpixel=False``, the default profile): "a very fast binary search for
+  the current position of the edge between the black and white region ... done from
+  the nominal edge position" (sec. 3.4). The first probe is the nominal sample; each
+  probe that reads bright moves the bright end to it, dark moves the dark end, until
+  the two ends are neighbours. The edge is the boundary between them, an integer
+  pixel boundary. A scan finds its edge when its dark end (at its reach) reads dark
+  and its bright end reads bright; like the thesis's search it does not look at the
+  pixels it skips, so noise near the edge moves the result by whole pixels.
+- **sub-pixel** (``subpixel=True``, opt-in): the thresholded strip must be a single
+  step from dark to bright (exactly one transition); the crossing is interpolated
+  linearly between the two samples that bracket the threshold.
+
+Anything else (all dark, all bright, wrong ends; for sub-pixel also several
+crossings) is "not found"; it is reported, never raised.
 """
 from __future__ import annotations
 
@@ -45,9 +57,9 @@ class EdgeFinder:
     threshold : int
         Brightness threshold, 0..255; a sample >= threshold is bright.
     subpixel : bool
-        Interpolate linearly between the two samples that bracket the threshold
-        (default); False gives the thesis's integer result, the boundary between
-        the last dark and the first bright pixel.
+        True: single-step check and linear interpolation between the two samples
+        that bracket the threshold; False: the thesis's binary search from the
+        nominal edge position, integer result (module docstring).
     """
 
     def __init__(self, scans: ScanTable, threshold: int, subpixel: bool = True):
@@ -59,6 +71,13 @@ class EdgeFinder:
         self._row_base = np.arange(scans.n) * scans.length   # flat index of each strip's sample 0
         self._start = scans.start_px
         self._step = scans.step
+        # binary search ends: the samples at each scan's reach (strip index R is nominal)
+        R = (scans.length - 1) // 2
+        reach = scans.reach_px if scans.reach_px is not None else np.full((scans.n, 2), R)
+        self._nominal = R
+        self._lo0 = R - reach[:, 0]
+        self._hi0 = R + reach[:, 1]
+        self._probes = int(np.ceil(np.log2(max(2, scans.length))))
 
     def strips(self, image: np.ndarray) -> np.ndarray:
         """Gather the strips from a full frame: shape (rows, cols) uint8 -> (N, L) uint8."""
@@ -66,22 +85,44 @@ class EdgeFinder:
 
     def find(self, strips: np.ndarray) -> EdgeResult:
         """Find the crossing on every strip, shape (N, L) uint8."""
+        if not self.subpixel:
+            return self._binary(strips)
         bright = strips >= self.threshold
         k = bright.argmax(axis=1)                     # first bright sample (0 if none)
         r = bright[:, ::-1].argmin(axis=1)            # samples after the last dark one
         # one dark->bright step: the last dark sample (L - 1 - r) is k - 1. This also
         # rejects k = 0 (a strip that starts bright, or has no bright sample).
         found = (r + k) == self._L
-        if self.subpixel:
-            flat = strips.reshape(-1)
-            idx = self._row_base + k
-            hi = flat.take(idx).astype(np.float64)
-            lo = flat.take(idx - 1).astype(np.float64)    # masked by `found` where k = 0
-            # lo < threshold <= hi wherever found; the tiny term keeps the rest finite
-            s = k + ((self.threshold - lo) / (hi - lo + 1e-12) - 1.0)
-        else:
-            s = k - 0.5
+        flat = strips.reshape(-1)
+        idx = self._row_base + k
+        hi = flat.take(idx).astype(np.float64)
+        lo = flat.take(idx - 1).astype(np.float64)    # masked by `found` where k = 0
+        # lo < threshold <= hi wherever found; the tiny term keeps the rest finite
+        s = k + ((self.threshold - lo) / (hi - lo + 1e-12) - 1.0)
         pos = self._start + self._step * s
+        all_found = bool(found.all())
+        if not all_found:
+            pos = np.where(found, pos, np.nan)
+        return EdgeResult(pos, found, all_found)
+
+    def _binary(self, strips: np.ndarray) -> EdgeResult:
+        """The thesis's binary search (sec. 3.4), every strip at once; shape (N, L) uint8."""
+        flat = strips.reshape(-1)
+        base, thr = self._row_base, self.threshold
+        lo, hi = self._lo0.copy(), self._hi0.copy()
+        found = (flat.take(base + lo) < thr) & (flat.take(base + hi) >= thr)
+        # first probe: the nominal edge position
+        mid = np.full_like(lo, self._nominal)
+        for _ in range(self._probes + 1):
+            open_ = hi - lo > 1
+            if not open_.any():
+                break
+            b = flat.take(base + mid) >= thr
+            hi = np.where(open_ & b, mid, hi)
+            lo = np.where(open_ & ~b, mid, lo)
+            mid = (lo + hi) // 2
+        # the edge lies on the boundary between the last dark and the first bright sample
+        pos = self._start + self._step * (hi - 0.5)
         all_found = bool(found.all())
         if not all_found:
             pos = np.where(found, pos, np.nan)

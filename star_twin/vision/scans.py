@@ -5,6 +5,16 @@ is a fixed image row (for vertical edges, axis ``u``) or column (horizontal edge
 axis ``v``). Its nominal crossing is where the nominal projection of the edge
 crosses that line. Strips are stored dark -> bright, so the search code needs no
 per-edge polarity.
+
+Reach. Each scan reaches from its nominal crossing, on each side, as far as the
+geometry lets it without meeting another edge: up to half-way to the nearest other
+edge that crosses the same image line at the nominal pose (neighbouring scans then
+never overlap, and the whole target may shift by that much before a strip holds two
+edges), and never past the image border. ``scans.window_px`` caps the reach on either
+side (the serial frame grabber's link carries N x (2 window + 1) pixels per frame,
+docs/vision.md). Strips share one length L = 2 R + 1, R the longest reach; a scan
+that reaches less on one side repeats its last pixel there (``reach_px`` says how far
+each side really goes), so the sample coordinates stay ``start_px + step k``.
 """
 from __future__ import annotations
 
@@ -39,11 +49,15 @@ class ScanTable:
         Unit image direction of the edge at the crossing, shape (N, 2).
     flat_index : np.ndarray
         Row-major flat pixel index of each strip sample, shape (N, L), ordered
-        dark -> bright; L = 2 * window + 1.
+        dark -> bright; L = 2 R + 1 with R the longest reach (module docstring).
+        Samples beyond a scan's own reach repeat the pixel at its end.
     start_px : np.ndarray
         Scan-axis coordinate of strip sample 0, shape (N,), px.
     step : np.ndarray
         +1 or -1: coordinate change per strip sample, shape (N,).
+    reach_px : np.ndarray
+        How far each scan reaches from its nominal sample (index R of the strip),
+        toward the dark end and toward the bright end, shape (N, 2), int px.
     """
 
     edge: np.ndarray
@@ -55,6 +69,7 @@ class ScanTable:
     flat_index: np.ndarray
     start_px: np.ndarray
     step: np.ndarray
+    reach_px: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -71,22 +86,60 @@ class ScanTable:
         return self.start_px[:, None] + self.step[:, None] * np.arange(self.length)[None, :]
 
 
+def _crossings(cam: CameraModel, segments: list[tuple[np.ndarray, np.ndarray]], ax: int,
+               line: int) -> np.ndarray:
+    """Where the image of each 3-D segment (a, b) crosses image line ``line`` (a row when
+    ``ax`` = 0, a column when ``ax`` = 1): coordinates along axis ``ax``, px; segments
+    parallel to the line or not reaching it are left out."""
+    other = 1 - ax
+    out = []
+    for a, b in segments:
+        ua, ub = cam.project(a), cam.project(b)
+        da, db = ua[other] - line, ub[other] - line
+        if da == db or da * db > 0:
+            continue
+        lam = da / (da - db)
+        out.append(ua[ax] + lam * (ub[ax] - ua[ax]))
+    return np.array(out)
+
+
+def geometric_reach(cam: CameraModel, segments, ax: int, line: int, nom: float, own: int,
+                    sgn: int) -> tuple[int, int]:
+    """(dark side, bright side) reach of one scan from its nominal sample, px.
+
+    Half-way to the nearest other edge crossing the same line at the nominal pose, or
+    to the image border; ``own`` is the index of the scan's own edge in ``segments``
+    and ``sgn`` (+1 / -1) the direction of increasing brightness along axis ``ax``.
+    """
+    c0 = int(np.rint(nom))
+    cross = _crossings(cam, [s for k, s in enumerate(segments) if k != own], ax, line)
+    limit = (cam.cols if ax == 0 else cam.rows) - 1
+    up = cross[cross > nom] - nom
+    down = nom - cross[cross < nom]
+    # short of the half-way point to a neighbour, so two neighbours never share a pixel
+    r_up = min(int(np.ceil(nom + up.min() / 2 - c0)) - 1 if up.size else limit, limit - c0)
+    r_down = min(int(np.ceil(c0 - (nom - down.min() / 2))) - 1 if down.size else limit, c0)
+    return (r_down, r_up) if sgn > 0 else (r_up, r_down)
+
+
 def build_scan_table(cfg: FlightConfig, cam: CameraModel | None = None) -> ScanTable:
     """Build the scan table for the configuration's nominal pose.
 
     Raises
     ------
     ConfigError
-        When a scan window leaves the image.
+        When a scan cannot reach one pixel on either side of its nominal crossing.
     """
     cam = cam or CameraModel.from_config(cfg)
     R = R_aligned_to_nominal(cfg)
     n = cfg.samples_per_edge
     w = cfg.window_px
     offs = np.linspace(-cfg.span_m / 2, cfg.span_m / 2, n) if n > 1 else np.zeros(1)
-    rows = dict(edge=[], is_u=[], line=[], nom=[], pt=[], tan=[], idx=[], start=[], step=[])
-    for k, e in enumerate(target_edges(cfg)):
-        a, b = R @ e.a, R @ e.b
+    rows = dict(edge=[], is_u=[], line=[], nom=[], pt=[], tan=[], c0=[], sgn=[], reach=[])
+    edges = target_edges(cfg)
+    segments = [(R @ e.a, R @ e.b) for e in edges]
+    for k, e in enumerate(edges):
+        a, b = segments[k]
         d3 = b - a
         mid = (a + b) / 2
         ua, ub = cam.project(a), cam.project(b)
@@ -104,27 +157,37 @@ def build_scan_table(cfg: FlightConfig, cam: CameraModel | None = None) -> ScanT
             lam = (f_other * a[other] - q * a[2]) / (q * d3[2] - f_other * d3[other])
             P = a + lam * d3
             nom = float(cam.project(P)[ax])
-            c0 = int(np.rint(nom))
             sgn = 1 if e.rising else -1       # |nominal roll| <= 0.5 rad keeps polarity
-            coords = c0 - sgn * w + sgn * np.arange(2 * w + 1)
             limit = cam.cols if ax == 0 else cam.rows
-            if coords.min() < 0 or coords.max() > limit - 1:
-                raise ConfigError(f"{cfg.source}: scans.window_px = {w}: the scan of edge {e.name} "
-                                  f"at {'row' if ax == 0 else 'column'} {line} leaves the image; "
-                                  f"allowed: windows inside the {cam.cols}x{cam.rows} image")
-            idx = line * cam.cols + coords if ax == 0 else coords * cam.cols + line
+            c0 = int(np.rint(nom))
+            r_dark, r_bright = geometric_reach(cam, segments, ax, line, nom, k, sgn)
+            r_dark, r_bright = min(r_dark, w), min(r_bright, w)
+            if min(r_dark, r_bright) < 1 or not 0 <= c0 <= limit - 1:
+                raise ConfigError(f"{cfg.source}: the scan of edge {e.name} at "
+                                  f"{'row' if ax == 0 else 'column'} {line} cannot reach a pixel on "
+                                  f"both sides of its edge (reach {r_dark}, {r_bright} px); allowed: "
+                                  f"edges at least 2 px apart, inside the {cam.cols}x{cam.rows} image")
             rows["edge"].append(k)
             rows["is_u"].append(ax == 0)
             rows["line"].append(line)
             rows["nom"].append(nom)
             rows["pt"].append(P)
             rows["tan"].append(tan)
-            rows["idx"].append(idx)
-            rows["start"].append(float(coords[0]))
-            rows["step"].append(float(sgn))
+            rows["c0"].append(c0)
+            rows["sgn"].append(sgn)
+            rows["reach"].append((r_dark, r_bright))
+    reach = np.array(rows["reach"], dtype=int)
+    Rmax = int(reach.max())
+    j = np.arange(2 * Rmax + 1) - Rmax                 # sample offset from the nominal sample
+    idx = []
+    for ax_u, line, c0, sgn, (r_dark, r_bright) in zip(rows["is_u"], rows["line"], rows["c0"],
+                                                       rows["sgn"], reach):
+        # samples beyond the scan's reach repeat its end pixel
+        coords = c0 + sgn * np.clip(j, -r_dark, r_bright)
+        idx.append(line * cam.cols + coords if ax_u else coords * cam.cols + line)
+    sgn = np.array(rows["sgn"], float)
     return ScanTable(
         edge=np.array(rows["edge"]), is_u=np.array(rows["is_u"]), line_px=np.array(rows["line"]),
         nominal_px=np.array(rows["nom"]), point_n=np.array(rows["pt"]),
-        tangent_px=np.array(rows["tan"]), flat_index=np.array(rows["idx"], dtype=np.intp),
-        start_px=np.array(rows["start"]), step=np.array(rows["step"]))
-
+        tangent_px=np.array(rows["tan"]), flat_index=np.array(idx, dtype=np.intp),
+        start_px=np.array(rows["c0"], float) - sgn * Rmax, step=sgn, reach_px=reach)

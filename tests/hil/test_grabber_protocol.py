@@ -249,18 +249,18 @@ def test_grabber_link_budget_matches_protocol_md(flat_index, image):
     parts = g.strips_messages(image, flat_index, 0, 0, per_message=1)
     one = max_wire_size(len(g.encode_message(parts[0])))
     hb = max_wire_size(0)
-    assert (whole, one, len(parts) * one, hb) == (3484, 68, 5712, 6)
+    assert (whole, one, len(parts) * one, hb) == (3990, 74, 6216, 6)
     # one message per frame (0) and one per strip (1, the host's default); 10 Hz: one
     # grabber heartbeat fits between frames (50 ms interval); 30 Hz: none
-    for per_frame, b10, b30 in [(whole, 349_000, 1_045_200), (len(parts) * one, 571_800, 1_713_600)]:
+    for per_frame, b10, b30 in [(whole, 399_600, 1_197_000), (len(parts) * one, 622_200, 1_864_800)]:
         assert ((per_frame + hb) * 10 * 10, per_frame * 30 * 10) == (b10, b30)
-    assert [lowest_standard_baud(b) for b in (349_000, 1_045_200, 571_800, 1_713_600)] == \
+    assert [lowest_standard_baud(b) for b in (399_600, 1_197_000, 622_200, 1_864_800)] == \
         [460_800, 1_500_000, 921_600, 2_000_000]
-    assert wire_time_s(whole, 921_600) == pytest.approx(0.0378, abs=1e-4)
-    assert wire_time_s(5712, 921_600) == pytest.approx(0.0620, abs=1e-4)
-    # at 1 % of bytes corrupted: a whole-frame message is intact with probability 6e-16,
-    # a one-strip message with 0.50
-    assert 0.99 ** whole == pytest.approx(6.2e-16, rel=0.01) and 0.99 ** one == pytest.approx(0.505, abs=1e-3)
+    assert wire_time_s(whole, 921_600) == pytest.approx(0.0433, abs=1e-4)
+    assert wire_time_s(6216, 921_600) == pytest.approx(0.0674, abs=1e-4)
+    # at 1 % of bytes corrupted: a whole-frame message is intact with probability 4e-18,
+    # a one-strip message with 0.48
+    assert 0.99 ** whole == pytest.approx(3.84e-18, rel=0.01) and 0.99 ** one == pytest.approx(0.475, abs=1e-3)
     # full frame, for set-up only
     total = sum(max_wire_size(len(g.encode_message(c))) for c in g.full_frame_messages(image, 0, 0))
     assert total == 310_880
@@ -277,7 +277,7 @@ def test_real_strips_frame_fits_the_budget(flat_index):
     ep.take_output()                                          # the one-off 0x00 after opening
     ep.send_stream(g.encode_message(g.strips_messages(worst, flat_index, 0xFFFFFFFF, 2 ** 64 - 1)[0]), 0.0)
     wire = ep.take_output()
-    assert len(wire) <= 3484
+    assert len(wire) <= 3990
     (fr,) = Decoder().feed(wire)
     assert fr.type == FrameType.STREAM
 

@@ -62,7 +62,7 @@ def test_strips_and_full_frame_give_identical_edges(bench):
     """The same edge code on the streamed strips and on grab_full's image, same twin state."""
     x_b = np.array([0.01, 0.02, -0.01, 0.015, 0.01, -0.008])
     bench.set_body_state(x_b)
-    est = LinearEstimator(CFG)
+    est = LinearEstimator(CFG, subpixel=True)      # first-order pose check below
     cam = _grabber(bench)
     try:
         cam.set_scan_table(est.scans.flat_index)

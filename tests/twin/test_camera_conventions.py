@@ -14,7 +14,7 @@ from star_twin.vision.estimator import LinearEstimator
 def rig():
     cfg = load_config()
     tw = Twin(cfg)
-    return cfg, tw, SimCamera(tw), LinearEstimator(cfg)
+    return cfg, tw, SimCamera(tw), LinearEstimator(cfg, subpixel=True)   # conventions to 0.15 px need sub-pixel edges
 
 
 def analytic_crossings(est, x_c):
@@ -56,7 +56,7 @@ def test_principal_point_sign_is_what_the_model_says(rig):
     moved = cfg.with_changes(principal_point_px=(cfg.principal_point_px[0] + 4.0, cfg.principal_point_px[1] - 3.0))
     tw = Twin(moved)
     cam = SimCamera(tw)
-    e_moved = LinearEstimator(moved).finder.find_in_image(cam.render_gray())
+    e_moved = LinearEstimator(moved, subpixel=True).finder.find_in_image(cam.render_gray())
     e_nom = est.finder.find_in_image(SimCamera(Twin(cfg)).render_gray())
     du = np.mean((e_moved.position_px - e_nom.position_px)[est.scans.is_u])
     dv = np.mean((e_moved.position_px - e_nom.position_px)[~est.scans.is_u])

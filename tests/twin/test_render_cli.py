@@ -14,7 +14,7 @@ def test_render_writes_an_8_bit_image_the_estimator_reads_back(tmp_path, capsys)
     cfg = load_config()
     img = load_gray8(out, cfg.resolution_px)
     assert img.dtype == np.uint8 and img.shape == (480, 640)
-    e = LinearEstimator(cfg).from_image(img)
+    e = LinearEstimator(cfg, subpixel=True).from_image(img)
     assert e.locked
     np.testing.assert_allclose(e.state_body, np.array(offset, float), atol=1e-3)
 

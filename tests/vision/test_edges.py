@@ -83,6 +83,21 @@ def _strips(rows: list[list[int]]) -> np.ndarray:
     return s
 
 
+def _binary_by_hand(strip, lo: int, hi: int, nominal: int, thr: int = THR):
+    """Sec. 3.4's binary search on one strip, scalar: strip index of the first bright
+    sample, or None when the ends do not read dark and bright."""
+    if not (strip[lo] < thr <= strip[hi]):
+        return None
+    mid = nominal
+    while hi - lo > 1:
+        if strip[mid] >= thr:
+            hi = mid
+        else:
+            lo = mid
+        mid = (lo + hi) // 2
+    return hi
+
+
 def test_two_crossings_not_found():
     dark, bright = 10, 240
     pad = L - 33                                                         # patterns drawn for L = 33
@@ -94,11 +109,65 @@ def test_two_crossings_not_found():
     ends_dark = [dark] * L
     rows = [two, spike, dip, inverted, starts_bright, ends_dark]
     assert all(len(r) == L for r in rows)
-    for sub in (True, False):
-        e = EdgeFinder(SCANS, THR, sub).find(_strips(rows))
-        assert not e.found[:len(rows)].any()
-        assert np.isnan(e.position_px[:len(rows)]).all()
-        assert e.found[len(rows):].all()                               # the clean steps are found
+    e = EdgeFinder(SCANS, THR, True).find(_strips(rows))
+    assert not e.found[:len(rows)].any()
+    assert np.isnan(e.position_px[:len(rows)]).all()
+    assert e.found[len(rows):].all()                               # the clean steps are found
+    # the thesis's binary search reads only its probes: wrong ends are "not found", but
+    # several crossings give whichever boundary the probes land on (as on STAR)
+    eb = EdgeFinder(SCANS, THR, False).find(_strips(rows))
+    assert not eb.found[3:6].any() and np.isnan(eb.position_px[3:6]).all()
+    assert eb.found[:3].all() and eb.found[len(rows):].all()
+    R = (L - 1) // 2
+    for i, r in enumerate(rows[:3]):
+        lo, hi = R - SCANS.reach_px[i, 0], R + SCANS.reach_px[i, 1]
+        k = _binary_by_hand(np.array(r), lo, hi, R)
+        assert _pos_to_s(i, eb.position_px[i]) == k - 0.5
+
+
+def test_binary_search_matches_scalar_search_on_noisy_images():
+    """The vectorised search equals the scalar one of sec. 3.4 on every scan, noise or not,
+    and reads from the nominal edge position: a clean step there is found exactly."""
+    from star_twin.synth import render_target
+    rng = np.random.default_rng(11)
+    f = EdgeFinder(SCANS, THR, False)
+    R = (L - 1) // 2
+    for pose in (np.zeros(6), np.array([0.01, -0.02, 0.015, 0.01, -0.005, 0.008])):
+        img = render_target(CFG, pose, noise_std=25.0, rng=rng)
+        strips = f.strips(img)
+        e = f.find(strips)
+        for i in range(N):
+            lo, hi = R - SCANS.reach_px[i, 0], R + SCANS.reach_px[i, 1]
+            k = _binary_by_hand(strips[i], lo, hi, R)
+            if k is None:
+                assert not e.found[i]
+            else:
+                assert e.found[i] and _pos_to_s(i, e.position_px[i]) == k - 0.5
+
+
+def test_binary_search_probes_only_log2_samples():
+    """A strip that is wrong everywhere except the probed samples still gives the
+    probed answer: the search looks at ceil(log2 L) + 2 samples, not the whole strip."""
+    R = (L - 1) // 2
+    target = R + 3                                 # first bright sample
+    probes = []
+    lo, hi, mid = R - SCANS.reach_px[0, 0], R + SCANS.reach_px[0, 1], R
+    probes += [lo, hi]
+    while hi - lo > 1:
+        probes.append(mid)
+        if mid >= target:
+            hi = mid
+        else:
+            lo = mid
+        mid = (lo + hi) // 2
+    assert len(probes) <= int(np.ceil(np.log2(L))) + 3
+    s = np.full((N, L), 128, np.uint8)              # bright everywhere ...
+    s[:] = [0] * (L // 2) + [255] * (L - L // 2)
+    s[0, :] = 200                                   # scan 0: bright everywhere ...
+    for p in probes:                                # ... except where it probes
+        s[0, p] = 0 if p < target else 255
+    e = EdgeFinder(SCANS, THR, False).find(s)
+    assert e.found[0] and _pos_to_s(0, e.position_px[0]) == target - 0.5
 
 
 def _pos_to_s(i: int, pos: float) -> float:

@@ -48,14 +48,14 @@ def test_poses_within_stated_range():
 
 def test_subpixel_camera_state_error(renders):
     cfg, poses, images = renders
-    err = _errors(LinearEstimator(cfg), poses, images)
+    err = _errors(LinearEstimator(cfg, subpixel=True), poses, images)
     assert np.abs(err[:, :3]).max() <= 2e-3       # m
     assert np.abs(err[:, 3:]).max() <= 2e-3       # rad
 
 
 def test_body_state_error(renders):
     cfg, poses, images = renders
-    est = LinearEstimator(cfg)
+    est = LinearEstimator(cfg, subpixel=True)
     mount = mount_position(cfg.camera_body_m)
     for x, img in zip(poses, images):
         e = est.from_image(img)
@@ -82,9 +82,12 @@ def test_integer_edges_are_worse(renders):
 
 def test_cfg_subpixel_flag_used(renders):
     cfg, poses, images = renders
-    a = LinearEstimator(cfg.with_changes(subpixel=False)).from_image(images[0])
-    b = LinearEstimator(cfg, subpixel=False).from_image(images[0])
+    assert cfg.subpixel is False                   # the thesis profile is the default
+    a = LinearEstimator(cfg.with_changes(subpixel=True)).from_image(images[0])
+    b = LinearEstimator(cfg, subpixel=True).from_image(images[0])
+    c = LinearEstimator(cfg).from_image(images[0])
     np.testing.assert_array_equal(a.state_camera, b.state_camera)
+    assert not np.array_equal(a.state_camera, c.state_camera)
 
 
 def test_nominal_image_reads_near_zero():
@@ -127,7 +130,7 @@ def test_partly_hidden_target_lost():
 
 
 def test_large_motion_target_lost():
-    # 5 cm sideways is past the +-20 px window for every vertical edge
+    # 5 cm sideways is past the 23 px reach of every vertical edge
     e = LinearEstimator(BASE).from_image(render_target(BASE, [0.05, 0, 0, 0, 0, 0]))
     assert not e.locked and e.edges_found <= 42
 
@@ -166,7 +169,7 @@ def test_direct_estimator_reads_single_dof(single_dof_renders):
     Tolerances: 5 % for y, z and the angles; 20 % for x, whose A.4 sum (outer squares'
     sizes negated, as printed) has the smallest signal (noise gain ~11 mm/px)."""
     cfg, cases = single_dof_renders
-    d = DirectEstimator(cfg)
+    d = DirectEstimator(cfg, subpixel=True)   # the sums, not quantization
     for i, v, img in cases:
         e = d.from_image(img)
         assert e.locked, BODY_NAMES[i]
@@ -176,7 +179,7 @@ def test_direct_estimator_reads_single_dof(single_dof_renders):
 
 def test_linear_estimator_reads_single_dof(single_dof_renders):
     cfg, cases = single_dof_renders
-    est = LinearEstimator(cfg)
+    est = LinearEstimator(cfg, subpixel=True)
     for i, v, img in cases:
         e = est.from_image(img)
         assert e.state_body[i] == pytest.approx(v, rel=0.08), (BODY_NAMES[i], v, e.state_body)
@@ -219,9 +222,9 @@ def test_direct_y_decoupled_from_yaw():
 @pytest.mark.parametrize("name", ["linear", "direct"])
 def test_missing_strips_are_left_out(renders, name):
     """Half the strips lost at random (zeros, as a corrupted link delivers them): the
-    estimate over the rest stays within 2.5x the whole-frame error bound."""
+    estimate over the rest stays within 2.5x the whole-frame (sub-pixel) error bound."""
     cfg, poses, images = renders
-    est = ESTIMATORS[name](cfg)
+    est = ESTIMATORS[name](cfg, subpixel=True)
     rng = np.random.default_rng(4)
     worst = 0.0
     for x, img in zip(poses, images):
