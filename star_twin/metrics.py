@@ -14,6 +14,15 @@
 - max_abs_error: largest |true - ref| over the settled window (since engagement when
   the run is too short to have one).
 - late_pp: peak-to-peak of the true state over the second half of the run.
+
+Propeller stress (per thruster, over the engaged samples; the thesis's plastic
+propellers broke under derivative action, sec. 4.1): ``rpm_slew_rms`` and
+``rpm_slew_p99``, the RMS and 99th percentile of |delta RPM| between consecutive
+control steps of the speed each thruster reached (rev/min per step), and
+``reversals_per_min``, how often a propeller changes its direction of rotation
+(sign changes of the speed, speeds below ``REVERSAL_DEADBAND_RPM`` ignored), per
+minute. The run-wide ``*_max`` values (worst thruster) are what acceptance envelopes
+bound.
 """
 from __future__ import annotations
 
@@ -22,6 +31,8 @@ import numpy as np
 from star_twin.runlog import DOFS
 
 SETTLE_BAND = 0.10
+#: |speed| below this (rev/min) counts as stopped, not as a direction (reversals).
+REVERSAL_DEADBAND_RPM = 20.0
 
 
 def _pp(a: np.ndarray) -> float | None:
@@ -72,5 +83,53 @@ def run_metrics(log: dict, reference, t_engage, lock_lost: int, saturated_steps:
     for d in DOFS:
         dof[d] = dof_metrics(t, log[f"ref_{d}"], log[f"meas_{d}"], log[f"true_{d}"], log["locked"],
                              reference.step_of(d) if reference is not None else None, t_engage)
-    return {"dof": dof, "lock_lost": int(lock_lost),
-            "thrust_saturation_frac": float(saturated_steps / engaged_steps) if engaged_steps else 0.0}
+    rpm = np.stack([log[f"rpm_{i}"] for i in range(1, 9)], axis=1)
+    ps = propeller_stress(t, rpm, t_engage)
+    out = {"dof": dof, "lock_lost": int(lock_lost),
+           "thrust_saturation_frac": float(saturated_steps / engaged_steps) if engaged_steps else 0.0}
+    # per-thruster lists under "propeller", the worst thruster's values at the top level
+    out["propeller"] = {k: ps[k] for k in ("rpm_slew_rms", "rpm_slew_p99", "reversals_per_min")}
+    out.update({k: ps[k] for k in ("rpm_slew_rms_max", "rpm_slew_p99_max", "reversals_per_min_max")})
+    return out
+
+
+def propeller_stress(t: np.ndarray, rpm: np.ndarray, t_engage, period_s: float | None = None) -> dict:
+    """Propeller stress of each thruster over the engaged part of a run.
+
+    Parameters
+    ----------
+    t : np.ndarray
+        Sample times, shape (K,), s (one per control step).
+    rpm : np.ndarray
+        Speeds reached, shape (K, 8), rev/min.
+    t_engage : float or None
+        First engaged sample; None: nothing engaged (all values None).
+
+    Returns
+    -------
+    dict
+        ``rpm_slew_rms``, ``rpm_slew_p99`` (lists of 8, rev/min per control step),
+        ``reversals_per_min`` (list of 8, 1/min) and their maxima over the thrusters,
+        ``rpm_slew_rms_max``, ``rpm_slew_p99_max``, ``reversals_per_min_max``.
+    """
+    keys = ("rpm_slew_rms", "rpm_slew_p99", "reversals_per_min")
+    out: dict = {k: None for k in keys} | {f"{k}_max": None for k in keys}
+    if t_engage is None:
+        return out
+    sel = (t >= t_engage) & np.all(np.isfinite(rpm), axis=1)
+    r = rpm[sel]
+    if len(r) < 3:
+        return out
+    d = np.abs(np.diff(r, axis=0))                       # |delta RPM| per control step
+    slew_rms = np.sqrt(np.mean(d ** 2, axis=0))
+    slew_p99 = np.percentile(d, 99, axis=0)
+    minutes = (t[sel][-1] - t[sel][0]) / 60.0
+    rev = []
+    for i in range(r.shape[1]):
+        s = np.sign(r[:, i])[np.abs(r[:, i]) >= REVERSAL_DEADBAND_RPM]
+        rev.append(float(np.count_nonzero(s[1:] != s[:-1]) / minutes) if minutes > 0 else 0.0)
+    out.update(rpm_slew_rms=[float(v) for v in slew_rms], rpm_slew_p99=[float(v) for v in slew_p99],
+               reversals_per_min=rev)
+    out.update(rpm_slew_rms_max=float(slew_rms.max()), rpm_slew_p99_max=float(slew_p99.max()),
+               reversals_per_min_max=float(max(rev)))
+    return out

@@ -48,17 +48,30 @@ def plot_response(log: dict, path: str | Path, title: str) -> Path:
 
 
 def plot_thrust(log: dict, path: str | Path, title: str) -> Path:
-    """Thrust commands and thruster speeds against time (fig. 4-3, 4-14)."""
+    """Thrust commands, thruster speeds and propeller stress against time (fig. 4-3,
+    4-14): the bottom panel is |delta RPM| per control step of each thruster, with its
+    RMS and 99th percentile (star_twin.metrics.propeller_stress) in the legend."""
+    from star_twin.metrics import propeller_stress
+
     t = log["t"]
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(11, 6), sharex=True)
+    fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(11, 8), sharex=True)
+    rpm = np.stack([log[f"rpm_{i}"] for i in range(1, 9)], axis=1)
+    engaged = t[log["locked"] > 0.5]
+    ps = propeller_stress(t, rpm, float(engaged[0]) if engaged.size else None)
     for i in range(1, 9):
         a1.plot(t, log[f"thrust_cmd_{i}"], lw=0.8, label=f"T{i}")
         a2.plot(t, log[f"rpm_{i}"], lw=0.8, label=f"T{i}")
+        lab = f"T{i}"
+        if ps["rpm_slew_rms"] is not None:
+            lab += f" rms {ps['rpm_slew_rms'][i - 1]:.0f}, p99 {ps['rpm_slew_p99'][i - 1]:.0f}"
+        a3.plot(t[1:], np.abs(np.diff(log[f"rpm_{i}"])), lw=0.6, label=lab)
     a1.set_ylabel("thrust command (N)")
     a2.set_ylabel("speed reached (rev/min)")
-    a2.set_xlabel("time (s)")
+    a3.set_ylabel("|dRPM| per step")
+    a3.set_xlabel("time (s)")
     a1.legend(ncol=8, fontsize=7, loc="upper right")
-    for a in (a1, a2):
+    a3.legend(ncol=4, fontsize=6, loc="upper right")
+    for a in (a1, a2, a3):
         a.grid(alpha=0.3)
     fig.suptitle(title)
     fig.tight_layout()

@@ -196,7 +196,8 @@ def run_sim(scenario: Scenario, cfg: FlightConfig, gains: Gains, out_dir: Path |
     twin = Twin(cfg, scenario.params, seed=scenario.seed)
     twin.reset(scenario.initial_body_offset)
     twin.disturbances = [Disturbance(np.array(d["force_fixed_n"]), np.array(d["point_body_m"]),
-                                     d["t_start"], d["t_end"]) for d in scenario.disturbances]
+                                     d["t_start"], d["t_end"], d.get("ramp_s", 0.0))
+                         for d in scenario.disturbances]
     fc = make_flight_computer(cfg, gains, scenario.estimator, scenario.subpixel)
     # The camera renders a full image only when the recording keeps one (every
     # image_every-th frame); the flight code needs the scan strips alone.

@@ -20,7 +20,8 @@ from star_twin.twin.params import PlantParams, apply_overrides
 SCENARIOS_DIR = REPO_ROOT / "scenarios"
 DOF_METRICS = ("settling_time_s", "overshoot_frac", "steady_state_error", "noise_pp", "rms_error",
                "max_abs_error", "late_pp")
-RUN_METRICS = ("lock_lost", "thrust_saturation_frac", "end_effector_std_m", "real_time_factor")
+RUN_METRICS = ("lock_lost", "thrust_saturation_frac", "end_effector_std_m", "real_time_factor",
+               "rpm_slew_rms_max", "rpm_slew_p99_max", "reversals_per_min_max")
 _DOF = Field("str", choices=tuple(DOF_INDEX))
 
 _SCENARIO = {
@@ -41,7 +42,8 @@ _REFERENCE = {"offset": Field("floats", [0.0] * 6, length=6, lo=-0.5, hi=0.5),
 _DISTURBANCE = {"force_fixed_n": Field("floats", length=3, lo=-1e4, hi=1e4),
                 "point_body_m": Field("floats", [0.0] * 3, length=3, lo=-5.0, hi=5.0),
                 "t_start": Field("float", 0.0, lo=0.0, hi=3600.0),
-                "t_end": Field("float", 1e9, lo=0.0, hi=1e9)}
+                "t_end": Field("float", 1e9, lo=0.0, hi=1e9),
+                "ramp_s": Field("float", 0.0, lo=0.0, hi=3600.0)}
 _END_EFFECTOR = {"point_body_m": Field("floats", length=3, lo=-5.0, hi=5.0)}
 _BOUND = {"min": Field("float", None, lo=-1e12, hi=1e12), "max": Field("float", None, lo=-1e12, hi=1e12)}
 
@@ -62,7 +64,7 @@ class Scenario:
     initial_body_offset : np.ndarray, shape (6,)
     reference : Reference
     params : PlantParams
-    disturbances : list of dict(force_fixed_n, point_body_m, t_start, t_end)
+    disturbances : list of dict(force_fixed_n, point_body_m, t_start, t_end, ramp_s)
     end_effector_body_m : np.ndarray or None, shape (3,)
     acceptance : dict
         Metric key (``"x.settling_time_s"``, ``"lock_lost"``...) -> {"min": .., "max": ..}.

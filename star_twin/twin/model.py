@@ -152,8 +152,10 @@ def apply_params(model: mujoco.MjModel, params: PlantParams, ids: dict, dt: floa
     b = ids["body"]
     model.body_mass[b] = params.mass_kg + params.added_mass_kg
     model.body_inertia[b] = np.add(params.inertia_kgm2, params.added_inertia_kgm2)
-    # gravcomp = buoyancy of the true mass only: the added mass has no weight
-    model.body_gravcomp[b] = 1.0 if params.added_mass_kg == 0 else params.mass_kg / model.body_mass[b]
+    # MuJoCo weighs body_mass = true + added mass. Buoyancy cancels the true mass's weight;
+    # the added mass (entrained water) has neither weight nor buoyancy. So all of the
+    # modelled weight is cancelled (balance errors come as explicit wrenches).
+    model.body_gravcomp[b] = 1.0
     D = params.drag()
     if np.count_nonzero(D - np.diag(np.diag(D))) == 0:
         lam, vec = np.diag(D).copy(), np.eye(6)       # keep drag_i on body axis i

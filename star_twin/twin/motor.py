@@ -28,8 +28,9 @@ class MotorBank:
         Command limit, rev/min (<= 3200).
     thrust_coeff : float
         k in thrust = k rpm |rpm|, N/rpm^2.
-    mode : str
-        ``"closed_loop"`` or ``"open_loop"``.
+    mode : str or sequence of str
+        ``"closed_loop"`` or ``"open_loop"`` for every motor, or one of them per motor
+        (length n): e.g. sec. 4.3.2's test, open loop except the two Z motors.
     tau_s : float
         Closed-loop time constant, s.
     pwm_tau_s, pwm_deadband, pwm_breakaway : float
@@ -40,7 +41,12 @@ class MotorBank:
                  pwm_tau_s: float, pwm_deadband: float, pwm_breakaway: float, n: int = N_THRUSTERS):
         self.limit = min(float(rpm_limit), THRUSTER_RPM_LIMIT)
         self.k = float(thrust_coeff)
-        self.mode = mode
+        modes = [mode] * n if isinstance(mode, str) else list(mode)
+        if len(modes) != n or any(m not in ("closed_loop", "open_loop") for m in modes):
+            raise ValueError(f"mode: expected 'closed_loop' or 'open_loop', or {n} of them; got {mode!r}")
+        self.modes = tuple(modes)
+        self.open = np.array([m == "open_loop" for m in modes])
+        self.mode = modes[0] if len(set(modes)) == 1 else "mixed"
         self.tau = tau_s
         self.pwm_tau = pwm_tau_s
         self.deadband = pwm_deadband
@@ -55,16 +61,17 @@ class MotorBank:
     def stop(self) -> None:
         self.cmd = np.zeros_like(self.cmd)
 
-    def _target(self) -> tuple[np.ndarray, float]:
-        if self.mode == "closed_loop":
-            return self.cmd, self.tau
+    def _target(self) -> tuple[np.ndarray, np.ndarray]:
+        """Speed each motor heads for (rev/min) and its time constant (s), shapes (n,)."""
         duty = self.cmd / self.limit
         # the thesis's fix for stiction: any nonzero command is raised to the breakaway level
         a = np.where(np.abs(duty) > 0.01, np.maximum(np.abs(duty), self.breakaway), 0.0)
         running = np.abs(self.rpm) > 1.0
         engaged = np.where(running, a > self.deadband, a >= self.breakaway)
-        speed = np.where(engaged, np.sign(duty) * self.limit * (a - self.deadband) / (1 - self.deadband), 0.0)
-        return speed, self.pwm_tau
+        pwm = np.where(engaged, np.sign(duty) * self.limit * (a - self.deadband) / (1 - self.deadband), 0.0)
+        target = np.where(self.open, pwm, self.cmd)
+        tau = np.where(self.open, self.pwm_tau, self.tau)
+        return target, tau
 
     def advance(self, dt: float) -> np.ndarray:
         """Advance dt seconds; return the mean thrust over the interval, shape (8,), N.
@@ -75,6 +82,7 @@ class MotorBank:
         target, tau = self._target()
         mid = target + (self.rpm - target) * np.exp(-0.5 * dt / tau)
         self.rpm = target + (self.rpm - target) * np.exp(-dt / tau)
-        if self.mode == "open_loop":
-            self.rpm = np.where(target == 0.0, np.where(np.abs(self.rpm) < 1.0, 0.0, self.rpm), self.rpm)
+        # an open-loop motor without drive stops (stiction) once it is nearly still
+        stopped = self.open & (target == 0.0) & (np.abs(self.rpm) < 1.0)
+        self.rpm = np.where(stopped, 0.0, self.rpm)
         return self.k * mid * np.abs(mid)

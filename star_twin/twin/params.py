@@ -39,7 +39,11 @@ class PlantParams:
     cob_offset_body_m : list of 3
         Centre of buoyancy relative to the CoM, body frame, m.
     thruster_mode : str
-        ``"closed_loop"`` (LM629 velocity loop) or ``"open_loop"`` (PWM).
+        ``"closed_loop"`` (LM629 velocity loop) or ``"open_loop"`` (PWM), every motor.
+    open_loop_thrusters : list of int, optional
+        Per motor instead: the thrusters (1..8) that run open-loop PWM; the others run
+        closed loop (sec. 4.3.2: all but the two Z motors T7, T8). Overrides
+        ``thruster_mode``.
     motor_tau_s : float
         Time constant of the LM629 velocity loop's response, s.
     pwm_tau_s, pwm_deadband, pwm_breakaway : float
@@ -72,6 +76,7 @@ class PlantParams:
     buoyancy_offset_n: float = 0.0
     cob_offset_body_m: tuple = (0.0, 0.0, 0.0)
     thruster_mode: str = "closed_loop"
+    open_loop_thrusters: tuple | None = None
     motor_tau_s: float = 0.03
     pwm_tau_s: float = 0.4
     pwm_deadband: float = 0.1
@@ -87,6 +92,13 @@ class PlantParams:
     command_latency_s: float = 0.05
     physics_dt: float = 0.005
     motor_substeps: int = 4
+
+    def thruster_modes(self, n: int = 8) -> tuple:
+        """The mode of each motor, length n."""
+        if self.open_loop_thrusters is None:
+            return (self.thruster_mode,) * n
+        ol = set(self.open_loop_thrusters)
+        return tuple("open_loop" if i + 1 in ol else "closed_loop" for i in range(n))
 
     def drag(self) -> np.ndarray:
         """D, shape (6, 6)."""
@@ -118,6 +130,7 @@ SCHEMA: dict[str, Field] = {
     "buoyancy_offset_n": Field("float", lo=-1e4, hi=1e4),
     "cob_offset_body_m": Field("floats", length=3, lo=-2.0, hi=2.0),
     "thruster_mode": Field("str", choices=("closed_loop", "open_loop")),
+    "open_loop_thrusters": Field("ints", lo=1, hi=8),
     "motor_tau_s": Field("float", lo=0.0, hi=5.0, lo_open=True),
     "pwm_tau_s": Field("float", lo=0.0, hi=5.0, lo_open=True),
     "pwm_deadband": Field("float", lo=0.0, hi=0.9),

@@ -36,12 +36,22 @@ class Disturbance:
         Point of application, body frame, shape (3,), m.
     t_start, t_end : float
         Active for t_start <= t < t_end, s (an impulse is a short interval).
+    ramp_s : float
+        The force grows linearly to its full value over this long from t_start, s
+        (0: a step; e.g. weights let go of by a diver's hand).
     """
 
     force_fixed_n: np.ndarray
     point_body_m: np.ndarray
     t_start: float = 0.0
     t_end: float = float("inf")
+    ramp_s: float = 0.0
+
+    def scale(self, t: float) -> float:
+        """Fraction of the force acting at time t, 0..1."""
+        if not self.t_start <= t < self.t_end:
+            return 0.0
+        return 1.0 if self.ramp_s <= 0 else min(1.0, (t - self.t_start) / self.ramp_s)
 
 
 class Twin:
@@ -66,7 +76,7 @@ class Twin:
         self.data = mujoco.MjData(self.model)
         self.rng = np.random.default_rng(seed)
         p = self.params
-        self.motors = MotorBank(cfg.rpm_limit, cfg.thrust_coeff * p.thrust_gain, p.thruster_mode,
+        self.motors = MotorBank(cfg.rpm_limit, cfg.thrust_coeff * p.thrust_gain, p.thruster_modes(N_THRUSTERS),
                                 p.motor_tau_s, p.pwm_tau_s, p.pwm_deadband, p.pwm_breakaway)
         self.disturbances: list[Disturbance] = []
         self.steps_per_period = int(round(cfg.period_s / p.physics_dt))
@@ -141,8 +151,9 @@ class Twin:
             f += up * p.buoyancy_offset_n
             tau += np.cross(R @ np.asarray(p.cob_offset_body_m), buoy + up * p.buoyancy_offset_n)
         for d in self.disturbances:
-            if d.t_start <= t < d.t_end:
-                fw = R_WF @ np.asarray(d.force_fixed_n, float)
+            k = d.scale(t)
+            if k > 0:
+                fw = k * (R_WF @ np.asarray(d.force_fixed_n, float))
                 f += fw
                 tau += np.cross(R @ np.asarray(d.point_body_m, float), fw)
         return np.concatenate([f, tau])

@@ -136,3 +136,27 @@ def test_balance_errors_and_added_mass(cfg):
         v = np.array(v)
         return (np.argmax(v > 0.95 * v[-1]) + 1) * 0.01
     assert t95(PlantParams(added_mass_kg=380.0)) > t95(PlantParams()) + 0.05
+
+
+def test_added_mass_has_no_weight(cfg):
+    """Entrained water adds inertia, not weight: a neutrally buoyant vehicle with added
+    mass stays where it is."""
+    tw = Twin(cfg, PlantParams(added_mass_kg=190.0))
+    tw.advance(2.0)
+    assert np.abs(tw.true_body_state()).max() < 1e-6
+
+
+def test_thruster_mode_per_motor(cfg):
+    """Sec. 4.3.2: open-loop PWM except the two Z motors; a small command turns only the
+    closed-loop motors (the open-loop ones are raised to breakaway, then run sluggishly)."""
+    p = PlantParams(open_loop_thrusters=(1, 2, 3, 4, 5, 6))
+    assert p.thruster_modes() == ("open_loop",) * 6 + ("closed_loop",) * 2
+    tw = Twin(cfg, p)
+    assert tw.motors.open.tolist() == [True] * 6 + [False] * 2
+    tw.motors.command(np.full(8, 300.0))
+    tw.advance(0.1)
+    rpm = tw.motors.rpm
+    assert rpm[6] == pytest.approx(300.0, rel=0.05) and rpm[7] == pytest.approx(300.0, rel=0.05)
+    assert np.all(np.abs(rpm[:6] - 300.0) > 50.0)          # PWM: breakaway level, 0.4 s lag
+    everything = Twin(cfg, PlantParams(thruster_mode="open_loop"))
+    assert everything.motors.open.all()
