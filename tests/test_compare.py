@@ -53,6 +53,18 @@ def drag_log(tmp_path_factory) -> Path:
     return res.out_dir / "log.csv"
 
 
+@pytest.fixture(scope="module")
+def drag_log_subpixel(tmp_path_factory) -> Path:
+    """The same run with sub-pixel edges: the vision-only fit needs their lower noise
+    (from the thesis's integer edges, meas_* alone does not identify y)."""
+    d = tmp_path_factory.mktemp("drag13sub")
+    drag = ", ".join(f"{v:.6g}" for v in TRUE_DRAG)
+    sc = load_scenario(_scenario_copy(d / "y_step_drag13.toml", "y_step_drag13", 15.0,
+                                      f"drag_diag = [{drag}]\n"))
+    res = run_sim(sc, CFG.with_changes(subpixel=True), load_gains(), d / "run", rrd=False, progress=False)
+    return res.out_dir / "log.csv"
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="star-twin")
     add_compare_parser(p.add_subparsers(dest="command", required=True))
@@ -94,9 +106,9 @@ def test_fit_thrust_gain_sees_the_ratio(drag_log):
     assert np.allclose(fit.drag_diag, DEFAULT_DRAG)
 
 
-def test_fit_from_vision_only(drag_log):
+def test_fit_from_vision_only(drag_log_subpixel):
     """A pool log has no true_* columns: the fit uses meas_* and flags weak axes."""
-    log = read_recorded(drag_log)
+    log = read_recorded(drag_log_subpixel)
     for d in DOFS:
         log[f"true_{d}"] = np.full(len(log["t"]), np.nan)
     assert recorded_state(log)[1] == ["meas"] * 6

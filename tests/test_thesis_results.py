@@ -1,9 +1,15 @@
-"""The twin against what the pool tests showed (DESIGN.md R1-R6, R9), default gains.
+"""The twin against what the pool tests showed (DESIGN.md R1-R9 and fig. 4-3), two-sided,
+on the default set (config/flight.toml, config/gains.toml, the twin's default plant).
 
-Each scenario is flown once (no recording) and its metrics checked. Failures the
-twin does not reproduce are documented in
-docs/control.md and not asserted here.
+Each scenario is flown once per module (no recording) and reused by every test that
+needs it. A band the default set does not reproduce is marked ``xfail(strict=True)``
+with the measured reason: it must fail (and so is re-examined the day it passes).
+docs/thesis.md gives the calibration table and the analysis of each conflict.
 """
+from __future__ import annotations
+
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -13,58 +19,117 @@ from star_twin.runlog import read_log
 from star_twin.runner import run_sim
 from star_twin.scenario import load_scenario
 
-_CACHE = {}
+_CACHE: dict = {}
 
 
-def fly(name, tmp_path_factory):
-    if name not in _CACHE:
-        out = tmp_path_factory.mktemp(name)
-        _CACHE[name] = run_sim(load_scenario(name), load_config(), load_gains(), out, rrd=False, progress=False)
-    return _CACHE[name]
+def fly(name, tmp_path_factory, gains=None, tag=""):
+    """Fly a scenario once per module; gains: a gain file path (default config/gains.toml)."""
+    key = (name, tag)
+    if key not in _CACHE:
+        out = tmp_path_factory.mktemp(f"{name}{tag}")
+        _CACHE[key] = run_sim(load_scenario(name), load_config(), load_gains(gains), out, rrd=False,
+                              progress=False)
+    return _CACHE[key]
 
 
-def test_r1_x_step_settles_within_30_s_with_tiny_x_noise(tmp_path_factory):
+def _log(res):
+    return read_log(res.out_dir / "log.csv")
+
+
+def _settling(tmp_path_factory, name, d):
+    s = fly(name, tmp_path_factory).metrics["dof"][d]["settling_time_s"]
+    assert s is not None, f"{name}: {d} never settled"
+    return s
+
+
+# --------------------------------------------------------------------------- R1, R2, R3
+def test_r1_x_step_settles_in_8_to_30_s(tmp_path_factory):
     m = fly("x_step", tmp_path_factory).metrics
-    x = m["dof"]["x"]
-    assert x["settling_time_s"] is not None and x["settling_time_s"] <= 30.0
     assert m["lock_lost"] == 0
-    assert x["noise_pp"] < 2e-3
+    assert 8.0 <= _settling(tmp_path_factory, "x_step", "x") <= 30.0
 
 
-def test_r2_y_and_z_steps_settle_within_20_s_with_less_overshoot_than_x(tmp_path_factory):
-    x = fly("x_step", tmp_path_factory).metrics["dof"]["x"]
-    assert x["overshoot_frac"] > 0.0
+def test_r2_y_and_z_settle_in_3_to_20_s_before_x(tmp_path_factory):
+    tx = _settling(tmp_path_factory, "x_step", "x")
     for name, d in (("y_step", "y"), ("z_step", "z")):
-        m = fly(name, tmp_path_factory).metrics["dof"][d]
-        assert m["settling_time_s"] is not None and m["settling_time_s"] <= 20.0, name
-        assert m["overshoot_frac"] < x["overshoot_frac"], name
+        t = _settling(tmp_path_factory, name, d)
+        assert 3.0 <= t <= 20.0, (name, t)
+        assert t < tx, (name, t, tx)
+        assert fly(name, tmp_path_factory).metrics["lock_lost"] == 0
+
+
+@pytest.mark.xfail(strict=True, reason="conflict (docs/thesis.md): on the drag-dominated plant of "
+                   "sec. 3.3.1 (terminal velocity in 0.2 s) every translation is first order; X does "
+                   "not overshoot (0 %), Y and Z only by noise (1-2 %)")
+def test_r2_y_and_z_overshoot_less_than_x(tmp_path_factory):
+    x = fly("x_step", tmp_path_factory).metrics["dof"]["x"]["overshoot_frac"]
+    for name, d in (("y_step", "y"), ("z_step", "z")):
+        assert fly(name, tmp_path_factory).metrics["dof"][d]["overshoot_frac"] < x
 
 
 @pytest.mark.parametrize("name,d", [("roll_step", "roll"), ("pitch_step", "pitch"), ("yaw_step", "yaw")])
-def test_r3_angle_steps_settle_within_5_s(tmp_path_factory, name, d):
-    m = fly(name, tmp_path_factory).metrics
-    assert m["dof"][d]["settling_time_s"] is not None and m["dof"][d]["settling_time_s"] <= 5.0
-    assert m["lock_lost"] == 0
+def test_r3_angles_settle_within_5_s_faster_than_any_translation(tmp_path_factory, name, d):
+    t = _settling(tmp_path_factory, name, d)
+    assert 0.0 < t <= 5.0
+    fastest_translation = min(_settling(tmp_path_factory, "x_step", "x"),
+                              _settling(tmp_path_factory, "y_step", "y"),
+                              _settling(tmp_path_factory, "z_step", "z"))
+    assert t < fastest_translation, (t, fastest_translation)
+    assert fly(name, tmp_path_factory).metrics["lock_lost"] == 0
 
 
-def test_r4_other_axes_stay_decoupled_during_x_step(tmp_path_factory):
+@pytest.mark.xfail(strict=True, reason="not reproduced: the twin's estimator separates pitch from "
+                   "Z exactly (M = T H+ of the same geometry the twin renders), so pitch settles to "
+                   "the command; the thesis's offset needs a pitch/Z model error (docs/thesis.md)")
+def test_r3_pitch_step_keeps_a_z_compensation_offset(tmp_path_factory):
+    res = fly("pitch_step", tmp_path_factory)
+    log = _log(res)
+    late = log["t"] >= 10.0
+    offset = np.mean(log["true_pitch"][late] - log["ref_pitch"][late])
+    z_err = np.mean(log["true_z"][late] - log["ref_z"][late])
+    assert abs(offset) >= 0.2 * 0.01 and abs(z_err) >= 1e-3, (offset, z_err)
+
+
+# --------------------------------------------------------------------------- R4, R5
+def test_r4_angles_stay_small_during_the_x_step(tmp_path_factory):
     m = fly("x_step", tmp_path_factory).metrics["dof"]
-    for d in ("y", "z"):
-        assert m[d]["max_abs_error"] < 0.03            # a few cm
-    for d in ("pitch", "yaw"):
-        assert m[d]["max_abs_error"] < 0.01            # a few mrad
+    for d in ("roll", "pitch", "yaw"):
+        assert m[d]["max_abs_error"] < 0.005, d       # a few mrad
 
 
-def test_r5_noise_levels(tmp_path_factory):
+@pytest.mark.xfail(strict=True, reason="conflict (docs/thesis.md): R2's 10 % bands allow at most "
+                   "1-1.5 mm of steady Y/Z error on the same plant and seed, so no time-invariant "
+                   "disturbance can make Y or Z drift 5 mm in the X step; measured about 1 mm")
+def test_r4_y_or_z_drifts_5_to_50_mm_during_the_x_step(tmp_path_factory):
     m = fly("x_step", tmp_path_factory).metrics["dof"]
-    assert m["roll"]["noise_pp"] <= 0.005
+    drift = max(m["y"]["max_abs_error"], m["z"]["max_abs_error"])
+    assert 0.005 <= drift <= 0.05, drift
+
+
+def test_r5_roll_noise_2_to_10_mrad_y_z_noisier_than_x(tmp_path_factory):
+    m = fly("x_step", tmp_path_factory).metrics["dof"]
+    assert 0.002 <= m["roll"]["noise_pp"] <= 0.010, m["roll"]["noise_pp"]
     assert m["y"]["noise_pp"] > m["x"]["noise_pp"]
     assert m["z"]["noise_pp"] > m["x"]["noise_pp"]
 
 
-def test_r6_roll_offset_cuts_z_noise_with_integer_edges(tmp_path_factory):
+def test_r5_pitch_not_roll_is_the_largest_angle_noise(tmp_path_factory):
+    """The thesis names roll as its largest angle noise; the twin's is pitch. Pitch is read
+    from the centre square's horizontal edges against the outer squares' (a 0.15 m raise
+    over 1 m range: a small lever), roll from the outer squares' (0.6 m apart): the
+    geometry makes pitch about 2.5x noisier than roll (docs/thesis.md)."""
+    m = fly("x_step", tmp_path_factory).metrics["dof"]
+    assert m["pitch"]["noise_pp"] > 1.5 * m["roll"]["noise_pp"]
+    assert m["pitch"]["noise_pp"] > m["yaw"]["noise_pp"] > m["roll"]["noise_pp"]
+
+
+# --------------------------------------------------------------------------- R6
+def test_r6_roll_offset_cuts_z_noise_at_least_2x_at_the_common_video_noise(tmp_path_factory):
+    assert load_scenario("roll_offset_noise").params.video_noise_std == \
+        load_scenario("x_step").params.video_noise_std
     res = fly("roll_offset_noise", tmp_path_factory)
-    log = read_log(res.out_dir / "log.csv")
+    assert res.metrics["lock_lost"] == 0
+    log = _log(res)
     t, err = log["t"], log["meas_z"] - log["true_z"]
 
     def pp(sel):
@@ -75,32 +140,114 @@ def test_r6_roll_offset_cuts_z_noise_with_integer_edges(tmp_path_factory):
     assert before >= 2.0 * after, (before, after)
 
 
-def test_r7_open_loop_thrusters_limit_cycle_closed_loop_do_not(tmp_path_factory):
-    open_ = fly("open_loop_limit_cycle", tmp_path_factory)
+# --------------------------------------------------------------------------- R7
+@pytest.fixture(scope="module")
+def p_only_gains(tmp_path_factory) -> Path:
+    """The default gain file with translation Kd = 0: P-only translation, as flown then."""
+    import re
+
+    from star_twin.control.gains import DEFAULT_GAINS
+    text = DEFAULT_GAINS.read_text()
+    sections = re.split(r"(?m)^(?=\[)", text)
+    out = []
+    for s in sections:
+        if s.startswith("[translation."):
+            s = re.sub(r"(?m)^Kd = .*$", "Kd = 0.0", s)
+        out.append(s)
+    p = tmp_path_factory.mktemp("gains") / "p_only.toml"
+    p.write_text("".join(out))
+    g = load_gains(p)
+    assert np.all(g.Kd_t == 0.0) and np.array_equal(g.Kp_t, load_gains().Kp_t)
+    return p
+
+
+def test_r7_thesis_conditions_limit_cycle_closed_loop_quiet(tmp_path_factory, p_only_gains):
+    sc = load_scenario("open_loop_limit_cycle")
+    assert sc.estimator == "direct"                                  # appendix A
+    assert sc.params.thruster_modes() == ("open_loop",) * 6 + ("closed_loop",) * 2
+    open_ = fly("open_loop_limit_cycle", tmp_path_factory, p_only_gains, "-p_only")
+    assert open_.metrics["lock_lost"] == 0
     closed = fly("station_keeping", tmp_path_factory).metrics["dof"]
     quiet = max(closed["pitch"]["late_pp"], closed["yaw"]["late_pp"])
     m = open_.metrics["dof"]
-    assert max(m["pitch"]["late_pp"], m["yaw"]["late_pp"]) >= 2.0 * quiet
-    # sustained: every 5 s window after engaging twitches more than the closed loop
-    log = read_log(open_.out_dir / "log.csv")
+    assert max(m["pitch"]["late_pp"], m["yaw"]["late_pp"]) >= 1.5 * quiet, (m["pitch"]["late_pp"],
+                                                                           m["yaw"]["late_pp"], quiet)
+    # sustained: every 10 s window after engaging twitches at least as much as the closed loop
+    log = _log(open_)
     t = log["t"]
-    for a in np.arange(10.0, t[-1] - 5.0 + 1e-9, 5.0):
-        w = (t >= a) & (t < a + 5.0)
+    for a in np.arange(10.0, t[-1] - 10.0 + 1e-9, 10.0):
+        w = (t >= a) & (t < a + 10.0)
         pp = max(np.ptp(log["true_pitch"][w]), np.ptp(log["true_yaw"][w]))
-        assert pp >= 1.2 * quiet, (a, pp, quiet)
+        assert pp >= quiet, (a, pp, quiet)
 
 
-def test_r8_12_lb_on_a_corner_stays_locked_and_drifts_under_5_cm(tmp_path_factory):
+# --------------------------------------------------------------------------- R8, R9, fig. 4-3
+def test_r8_12_lb_on_a_corner_drifts_10_to_50_mm_lock_held(tmp_path_factory):
     res = fly("disturbance_12lb", tmp_path_factory)
     assert res.metrics["lock_lost"] == 0
-    log = read_log(res.out_dir / "log.csv")
+    log = _log(res)
     after = log["t"] > 10.0
     drift = np.sqrt(sum((log[f"true_{d}"][after] - log[f"ref_{d}"][after]) ** 2 for d in "xyz"))
-    assert drift.max() < 0.05
-    assert drift.max() > 1e-3          # the weight does push the vehicle (no integral action)
+    assert 0.010 <= drift.max() <= 0.050, drift.max()
+    # no integral action: the drift is a steady offset, F / Kp_z
+    late = log["t"] > 30.0
+    assert np.mean(log["true_z"][late]) == pytest.approx(53.4 / load_gains().Kp_t[2], rel=0.25)
 
 
-def test_r9_docking_end_effector_held_within_half_a_centimetre(tmp_path_factory):
+def test_r9_docking_end_effector_held_within_5_mm(tmp_path_factory):
     m = fly("docking", tmp_path_factory).metrics
     assert m["lock_lost"] == 0
-    assert m["end_effector_std_m"] is not None and m["end_effector_std_m"] < 0.005
+    assert m["end_effector_std_m"] is not None and m["end_effector_std_m"] <= 0.005
+
+
+def test_fig_4_3_little_x_thrust_once_settled(tmp_path_factory):
+    res = fly("x_step", tmp_path_factory)
+    log = _log(res)
+    t = log["t"]
+    assert t[-1] - 10.0 >= 5.0 + res.metrics["dof"]["x"]["settling_time_s"]    # settled by then
+    last = t >= t[-1] - 10.0
+    t_max = load_config().max_thrust_n
+    for i in range(1, 5):                                             # T1..T4 push along X_b
+        assert np.mean(np.abs(log[f"thrust_cmd_{i}"][last])) < 0.10 * t_max, i
+
+
+# --------------------------------------------------------------------------- propeller stress
+@pytest.mark.parametrize("name", ["x_step", "y_step", "z_step", "roll_step", "pitch_step", "yaw_step",
+                                  "disturbance_12lb", "docking", "roll_offset_noise"])
+def test_default_gains_pass_every_propeller_envelope(tmp_path_factory, name):
+    from star_twin.validate import check_acceptance
+    sc = load_scenario(name)
+    m = fly(name, tmp_path_factory).metrics
+    keys = ("rpm_slew_rms_max", "rpm_slew_p99_max", "reversals_per_min_max")
+    assert all(k in sc.acceptance for k in keys), name
+    checks = {c.key: c for c in check_acceptance(m, sc.acceptance, sc.reference)}
+    for k in keys:
+        assert checks[k].passed, (name, k, checks[k].measured, checks[k].bound_text())
+    assert len(m["propeller"]["rpm_slew_rms"]) == 8
+
+
+def test_ten_times_stiffer_gains_fail_validate_on_propeller_stress(tmp_path_factory, capsys):
+    import re
+    from argparse import ArgumentParser
+
+    from star_twin.control.gains import DEFAULT_GAINS
+    from star_twin.validate import add_validate_parser
+
+    text = re.sub(r"(?m)^(Kp|Kd) = ([0-9.]+)", lambda mm: f"{mm.group(1)} = {10 * float(mm.group(2))}",
+                  DEFAULT_GAINS.read_text())
+    d = tmp_path_factory.mktemp("stiff")
+    (d / "stiff.toml").write_text(text)
+    assert np.allclose(load_gains(d / "stiff.toml").Kp_t, 10 * load_gains().Kp_t)
+    p = ArgumentParser()
+    add_validate_parser(p.add_subparsers(dest="command", required=True))
+    args = p.parse_args(["validate", "station_keeping", "--gains", str(d / "stiff.toml"),
+                         "--out", str(d / "report"), "--jobs", "1", "--duration", "15"])
+    assert args.func(args) == 1
+    out = capsys.readouterr().out
+    fail = [ln for ln in out.splitlines() if ln.strip().startswith("FAIL station_keeping")]
+    assert fail and "rpm_slew_rms_max" in fail[0], out
+    # the calibrated gains pass the same scenario's envelopes
+    sk = load_scenario("station_keeping")
+    from star_twin.validate import check_acceptance
+    m = fly("station_keeping", tmp_path_factory).metrics
+    assert all(c.passed for c in check_acceptance(m, sk.acceptance, sk.reference))

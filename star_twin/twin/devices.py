@@ -17,11 +17,47 @@ from star_twin.twin.plant import Twin
 _OFF_FLAGS = ("mjRND_SHADOW", "mjRND_REFLECTION", "mjRND_SKYBOX", "mjRND_FOG", "mjRND_HAZE")
 
 
+def snell_remap(cfg, cols: int, rows: int) -> tuple[np.ndarray, np.ndarray]:
+    """Maps for ``cv2.remap``: exact flat-port refraction from the paraxial render.
+
+    The camera sits in air behind a flat port; a ray meeting the port at angle theta_w
+    in water leaves it at theta_a with sin(theta_a) = n sin(theta_w) (Snell, n =
+    ``camera.water_factor``), and the lens of focal length f (``camera.lens_focal_m``)
+    images it at radius f tan(theta_a). The twin renders the paraxial model instead,
+    radius f' tan(theta_w) with f' = n f (eq. 2.19). For every output pixel the map
+    gives the render pixel that shows the same ray: theta_a = atan(r / f),
+    theta_w = asin(sin(theta_a) / n), r_render = n f tan(theta_w) (< r: the exact image is
+    the paraxial one stretched outward, so every output pixel samples inside the render).
+
+    Returns
+    -------
+    map_u, map_v : np.ndarray
+        Render column and row of each output pixel, shapes (rows, cols), float32, px.
+    """
+    Sx, Sy = cfg.pixel_scale_m
+    u0, v0 = cfg.principal_point_px
+    f, n = cfg.lens_focal_m, cfg.water_factor
+    u, v = np.meshgrid(np.arange(cols, dtype=np.float64), np.arange(rows, dtype=np.float64))
+    x, y = (u - u0) * Sx, (v - v0) * Sy                      # on the sensor, m
+    r = np.hypot(x, y)
+    theta_a = np.arctan(r / f)
+    # Snell at the flat port
+    theta_w = np.arcsin(np.sin(theta_a) / n)
+    scale = np.where(r > 0, n * f * np.tan(theta_w) / np.where(r > 0, r, 1.0), 1.0)
+    return ((u0 + (u - u0) * scale).astype(np.float32), (v0 + (v - v0) * scale).astype(np.float32))
+
+
 class SimCamera:
     """The navigation camera: MuJoCo offscreen render -> 8-bit grayscale.
 
     Video model: gray = gain * render + offset + N(0, noise_std), optional Gaussian
     blur, clipped to 0..255 (``PlantParams.video_*``).
+
+    Optics: ``PlantParams.refraction`` = ``"paraxial"`` (default) renders through the
+    f' = 4/3 f model the estimator assumes; ``"snell"`` remaps each full render through
+    the exact flat-port refraction (:func:`snell_remap`), so the twin shows the pose
+    bias the paraxial flight code makes on the vehicle (docs/vision.md). With refraction
+    every grab renders the whole image (the band shortcut does not apply).
 
     Like the HIL frame grabber, :meth:`grab` delivers the scan strips of every frame
     and the full image only when asked: on every ``full_every``-th grab (1: always,
@@ -58,6 +94,8 @@ class SimCamera:
         self._flat_in_region: np.ndarray | None = None
         self._noise = np.empty((rows, cols), np.float32)
         cv2.setRNGSeed(int(twin.rng.integers(2**31)))
+        self._refract = (snell_remap(twin.cfg, cols, rows) if twin.params.refraction == "snell"
+                         else None)
         self.counter = 0
         self._grabs = 0
 
@@ -80,10 +118,21 @@ class SimCamera:
         """The current view, shape (rows, cols), uint8; or only ``region``
         ((col0, row0, col1, row1), px, ends exclusive), shape (row1 - row0, col1 - col0)."""
         p = self.twin.params
-        rgba = self._renderer.render_rgba(self.twin.data, self._cam, self._opt, region=region)
-        gray = cv2.cvtColor(rgba, cv2.COLOR_RGBA2GRAY)
-        if p.video_blur_px > 0:
-            gray = cv2.GaussianBlur(gray, (0, 0), p.video_blur_px)
+        if self._refract is not None:
+            # exact refraction: remap the whole paraxial render, then cut the region out
+            rgba = self._renderer.render_rgba(self.twin.data, self._cam, self._opt)
+            gray = cv2.remap(cv2.cvtColor(rgba, cv2.COLOR_RGBA2GRAY), *self._refract, cv2.INTER_LINEAR,
+                             borderMode=cv2.BORDER_REPLICATE)
+            if p.video_blur_px > 0:
+                gray = cv2.GaussianBlur(gray, (0, 0), p.video_blur_px)
+            if region is not None:
+                c0, r0, c1, r1 = region
+                gray = np.ascontiguousarray(gray[r0:r1, c0:c1])
+        else:
+            rgba = self._renderer.render_rgba(self.twin.data, self._cam, self._opt, region=region)
+            gray = cv2.cvtColor(rgba, cv2.COLOR_RGBA2GRAY)
+            if p.video_blur_px > 0:
+                gray = cv2.GaussianBlur(gray, (0, 0), p.video_blur_px)
         if p.video_noise_std > 0:
             # noise for the whole image, whatever is drawn: the same seed then gives the
             # same pixels (and the same run) with or without full images

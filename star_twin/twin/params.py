@@ -57,6 +57,9 @@ class PlantParams:
     video_noise_std, video_gain, video_offset, video_blur_px : float
         Camera: grey-level noise, gain and offset (day/night lighting), Gaussian
         blur sigma (px, 0 = none).
+    refraction : str
+        Camera optics: ``"paraxial"`` (f' = 4/3 f, what the estimator assumes) or
+        ``"snell"`` (exact flat-port refraction, star_twin.twin.devices.snell_remap).
     command_latency_s : float
         Delay from the frame's exposure to its thrust commands reaching the motors
         (vision on the surface station, then the umbilical to the vehicle, sec. 3.4),
@@ -80,7 +83,7 @@ class PlantParams:
     motor_tau_s: float = 0.03
     pwm_tau_s: float = 0.4
     pwm_deadband: float = 0.1
-    pwm_breakaway: float = 0.35
+    pwm_breakaway: float = 0.5
     thrust_gain: float = 1.0
     gyro_noise_std: float = 0.002
     gyro_bias_std: float = 0.01
@@ -89,6 +92,7 @@ class PlantParams:
     video_gain: float = 0.85
     video_offset: float = 20.0
     video_blur_px: float = 0.0
+    refraction: str = "paraxial"
     command_latency_s: float = 0.05
     physics_dt: float = 0.005
     motor_substeps: int = 4
@@ -143,6 +147,7 @@ SCHEMA: dict[str, Field] = {
     "video_gain": Field("float", lo=0.0, hi=10.0),
     "video_offset": Field("float", lo=-255.0, hi=255.0),
     "video_blur_px": Field("float", lo=0.0, hi=20.0),
+    "refraction": Field("str", choices=("paraxial", "snell")),
     "command_latency_s": Field("float", lo=0.0, hi=2.0),
     "physics_dt": Field("float", lo=1e-4, hi=0.05),
     "motor_substeps": Field("int", lo=1, hi=1000),

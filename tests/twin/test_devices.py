@@ -92,3 +92,40 @@ def test_bad_arguments_are_refused(cfg):
     cam = SimCamera(tw)
     with pytest.raises(ValueError, match="scan table"):
         cam.set_scan_table(np.array([[0, 640 * 480]]))
+
+
+def test_snell_refraction_is_an_option_with_the_documented_bias():
+    """Exact flat-port refraction (PlantParams.refraction = "snell"): the paraxial flight
+    code sees the outer edges about 13.7 px further out at the nominal pose and reads a
+    false x of about 44 mm toward the target (docs/vision.md sec. 12)."""
+    from star_twin.twin.devices import snell_remap
+    from star_twin.twin.params import PlantParams
+    from star_twin.vision.estimator import LinearEstimator
+
+    cfg = load_config()
+    mu, mv = snell_remap(cfg, *cfg.resolution_px)
+    u, v = np.meshgrid(np.arange(640.0), np.arange(480.0))
+    u0, v0 = cfg.principal_point_px
+    r_out, r_src = np.hypot(u - u0, v - v0), np.hypot(mu - u0, mv - v0)
+    assert np.all(r_src <= r_out + 1e-3)                   # samples inside the paraxial render
+    assert r_src[int(v0), int(u0)] == pytest.approx(0.0, abs=1e-3)
+    est = LinearEstimator(cfg, subpixel=True)
+    out = {}
+    for refr in ("paraxial", "snell"):
+        tw = Twin(cfg, PlantParams(refraction=refr))
+        cam = SimCamera(tw)
+        try:
+            img = cam.render_gray()
+            band = cam.render_gray((0, 200, 640, 360))
+        finally:
+            cam.close()
+        np.testing.assert_array_equal(band, img[200:360])   # a region is the full image's cut
+        out[refr] = (est.finder.find_in_image(img), est.from_image(img))
+    (e_p, s_p), (e_s, s_s) = out["paraxial"], out["snell"]
+    assert s_p.locked and s_s.locked
+    shift = e_s.position_px - e_p.position_px
+    left = est.scans.edge == 0                              # L.left, 228 px from u0: moves left
+    assert np.mean(shift[left]) == pytest.approx(-13.7, abs=0.7)
+    assert abs(s_p.state_body[0]) < 2e-3
+    assert s_s.state_body[0] == pytest.approx(0.044, abs=0.004)
+    assert np.abs(s_s.state_body[1:]).max() < 1e-3         # symmetric: no lateral bias at nominal

@@ -153,10 +153,10 @@ def test_thruster_mode_per_motor(cfg):
     assert p.thruster_modes() == ("open_loop",) * 6 + ("closed_loop",) * 2
     tw = Twin(cfg, p)
     assert tw.motors.open.tolist() == [True] * 6 + [False] * 2
-    tw.motors.command(np.full(8, 300.0))
+    tw.motors.command(np.full(8, 100.0))
     tw.advance(0.1)
     rpm = tw.motors.rpm
-    assert rpm[6] == pytest.approx(300.0, rel=0.05) and rpm[7] == pytest.approx(300.0, rel=0.05)
-    assert np.all(np.abs(rpm[:6] - 300.0) > 50.0)          # PWM: breakaway level, 0.4 s lag
+    assert rpm[6] == pytest.approx(100.0, rel=0.05) and rpm[7] == pytest.approx(100.0, rel=0.05)
+    assert np.all(rpm[:6] > 200.0)          # PWM: raised to the breakaway level (0.4 s lag)
     everything = Twin(cfg, PlantParams(thruster_mode="open_loop"))
     assert everything.motors.open.all()

@@ -187,12 +187,6 @@ def test_linear_estimator_reads_single_dof(single_dof_renders):
         assert np.abs(others).max() < 2e-3
 
 
-_A5_A6_BUG = ("star_twin/vision/estimator.py:131 DirectEstimator._matrices divides every term "
-              "by counts * n_used (= 6n for A.5/A.6), so the outer-square and centre-square "
-              "groups get equal per-scan weights instead of the /4n and /2n averages of "
-              "eq. A.5, A.6: y and z are then not decoupled from yaw and pitch")
-
-
 @pytest.mark.parametrize("dof,outer,centre", [(1, [0, 1, 2, 3], [4, 5]),        # A.5: y
                                               (2, [6, 7, 8, 9], [10, 11])])     # A.6: z
 def test_direct_A5_A6_are_differences_of_averages(dof, outer, centre):
