@@ -203,7 +203,8 @@ def run_sim(scenario: Scenario, cfg: FlightConfig, gains: Gains, out_dir: Path |
     # image_every-th frame); the flight code needs the scan strips alone.
     camera = SimCamera(twin, full_every=image_every if rrd else 0)
     rates, thrusters = SimRateSensor(twin), SimThrusters(twin)
-    loop = ControlLoop(fc, camera, rates, thrusters, scenario.reference)
+    loop = ControlLoop(fc, camera, rates, thrusters, scenario.reference,
+                       pilot=scenario.pilot_wrench if scenario.pilot else None)
     book = RunBook(out, fc, rrd, 1, world=_world_for_recorder(twin, cfg, fc))
     bar = Progress(scenario.name, duration, progress)
     n = int(round(duration / cfg.period_s))

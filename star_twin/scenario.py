@@ -44,6 +44,9 @@ _DISTURBANCE = {"force_fixed_n": Field("floats", length=3, lo=-1e4, hi=1e4),
                 "t_start": Field("float", 0.0, lo=0.0, hi=3600.0),
                 "t_end": Field("float", 1e9, lo=0.0, hi=1e9),
                 "ramp_s": Field("float", 0.0, lo=0.0, hi=3600.0)}
+_PILOT = {"wrench_body": Field("floats", length=6, lo=-1e3, hi=1e3),
+          "t_start": Field("float", 0.0, lo=0.0, hi=3600.0),
+          "t_end": Field("float", lo=0.0, hi=3600.0)}
 _END_EFFECTOR = {"point_body_m": Field("floats", length=3, lo=-5.0, hi=5.0)}
 _BOUND = {"min": Field("float", None, lo=-1e12, hi=1e12), "max": Field("float", None, lo=-1e12, hi=1e12)}
 
@@ -65,6 +68,9 @@ class Scenario:
     reference : Reference
     params : PlantParams
     disturbances : list of dict(force_fixed_n, point_body_m, t_start, t_end, ramp_s)
+    pilot : list of dict(wrench_body, t_start, t_end)
+        Manual flight before vision engages (star_twin.control.loop.ControlLoop): the
+        body wrench [N, N m] the pilot holds over [t_start, t_end).
     end_effector_body_m : np.ndarray or None, shape (3,)
     acceptance : dict
         Metric key (``"x.settling_time_s"``, ``"lock_lost"``...) -> {"min": .., "max": ..}.
@@ -83,6 +89,12 @@ class Scenario:
     disturbances: list = field(default_factory=list)
     end_effector_body_m: np.ndarray | None = None
     acceptance: dict = field(default_factory=dict)
+    pilot: list = field(default_factory=list)
+
+    def pilot_wrench(self, t: float):
+        """The pilot's body wrench at time t, shape (6,), or None when there is none."""
+        active = [np.asarray(p["wrench_body"], float) for p in self.pilot if p["t_start"] <= t < p["t_end"]]
+        return np.sum(active, axis=0) if active else None
 
 
 def _list_of_tables(data, fields, where):
@@ -136,7 +148,7 @@ def load_scenario(name_or_path: str | Path, base_params: PlantParams | None = No
     p = resolve(name_or_path)
     raw = read_toml(p)
     w = str(p)
-    allowed = {"scenario", "reference", "twin", "disturbance", "end_effector", "acceptance"}
+    allowed = {"scenario", "reference", "twin", "disturbance", "end_effector", "acceptance", "pilot"}
     for key in raw:
         if key not in allowed:
             raise ConfigError(f"{w}: unknown section [{key}]; allowed: {', '.join(sorted(allowed))}")
@@ -165,6 +177,10 @@ def load_scenario(name_or_path: str | Path, base_params: PlantParams | None = No
     for i, d in enumerate(dist):
         if d["t_end"] <= d["t_start"]:
             raise ConfigError(f"{w}: disturbance[{i}].t_end: must be after t_start ({d['t_start']:g} s)")
+    pilot = _list_of_tables(raw.get("pilot", []), _PILOT, f"{w}: pilot")
+    for i, d in enumerate(pilot):
+        if d["t_end"] <= d["t_start"]:
+            raise ConfigError(f"{w}: pilot[{i}].t_end: must be after t_start ({d['t_start']:g} s)")
     ee = None
     if "end_effector" in raw:
         ee = np.array(parse_table(_END_EFFECTOR, raw["end_effector"], f"{w}: end_effector")["point_body_m"])
@@ -188,7 +204,7 @@ def load_scenario(name_or_path: str | Path, base_params: PlantParams | None = No
                     duration_s=sc["duration_s"], seed=sc["seed"], estimator=sc["estimator"],
                     subpixel=sc["subpixel"], initial_body_offset=np.array(sc["initial_body_offset"]),
                     reference=reference, params=params, disturbances=dist,
-                    end_effector_body_m=ee, acceptance=acc)
+                    end_effector_body_m=ee, acceptance=acc, pilot=pilot)
 
 
 def all_scenarios() -> list[Path]:

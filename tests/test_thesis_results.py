@@ -251,3 +251,23 @@ def test_ten_times_stiffer_gains_fail_validate_on_propeller_stress(tmp_path_fact
     from star_twin.validate import check_acceptance
     m = fly("station_keeping", tmp_path_factory).metrics
     assert all(c.passed for c in check_acceptance(m, sk.acceptance, sk.reference))
+
+
+# --------------------------------------------------------------------------- engaging (sec. 4.1)
+def test_engage_flown_in_by_hand_engages_when_every_edge_is_found(tmp_path_factory):
+    sc = load_scenario("engage")
+    res = fly("engage", tmp_path_factory)
+    m, log = res.metrics, _log(res)
+    t = log["t"]
+    engaged = [e["t"] for e in m["events"] if e["text"] == "vision control engaged"]
+    assert len(engaged) == 1 and m["lock_lost"] == 0
+    t_eng = engaged[0]
+    before = (t >= 1.0) & (t < t_eng - 0.35)                   # after calibration, before the lock
+    assert before.any() and not log["locked"][before].any()   # outside the scan limits: no lock
+    assert abs(log["true_y"][0] - sc.initial_body_offset[1]) < 1e-9
+    # the pilot's hand moved the vehicle while vision was off
+    assert np.any(np.abs(log["rpm_5"][before]) > 100.0)
+    assert log["true_y"][t <= t_eng][-1] < 0.5 * sc.initial_body_offset[1]
+    # engaged only on locked frames (every edge found), then vision holds the nominal pose
+    assert np.all(log["locked"][(t >= t_eng - 0.25) & (t <= t_eng)] > 0.5)
+    assert abs(np.mean(log["true_y"][t > t[-1] - 5.0])) < 0.002

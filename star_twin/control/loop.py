@@ -35,11 +35,18 @@ class ControlLoop:
     thrusters : Thrusters
     reference : callable
         t (s) -> reference body state, shape (6,).
+    pilot : callable, optional
+        t (s) -> the pilot's manual body wrench [Fx, Fy, Fz, tau_roll, tau_pitch, tau_yaw]
+        (N, N m), or None for no input. Manual flight (sec. 4.1: the vehicle is flown
+        close to the nominal state, then vision control engages): it drives the
+        thrusters through the mixer only while vision control is not engaged and not
+        calibrating, and never after a thruster fault; engaged, vision has authority.
     """
 
     def __init__(self, fc: FlightComputer, camera: Camera, rates: RateSensor,
-                 thrusters: Thrusters, reference):
+                 thrusters: Thrusters, reference, pilot=None):
         self.fc = fc
+        self.pilot = pilot
         self.camera = camera
         self.rates = rates
         self.thrusters = thrusters
@@ -57,8 +64,12 @@ class ControlLoop:
             rates = self.rates.read()
             ref = self.reference(t)
             out = self.fc.step(frame, rates, ref, self._faults)
+            manual = (self.pilot(t) if self.pilot is not None and out.mode == "lost"
+                      and not self._faults else None)
             if out.mode == "engaged":
                 self.thrusters.command_rpm(out.rpm)
+            elif manual is not None and np.any(np.asarray(manual, float) != 0.0):
+                self.thrusters.command_rpm(self.fc.mixer.mix(manual)[1])   # flown by hand
             else:
                 self.thrusters.stop()      # lost, stale, faulted or calibrating: thrusters reset
             state = self.thrusters.read()
