@@ -145,7 +145,7 @@ def test_y_step_hil_matches_sim(tmp_path):
     first clean one is checked. Spoilt attempts are reported in a warning; no clean one
     in 3 is a failure.
     """
-    sc = _scenario(tmp_path, 12.0)
+    sc = _scenario(tmp_path, 15.0)       # the calibrated y loop settles in about 6.5 s
     sim = run_sim(sc, CFG, GAINS, tmp_path / "sim", rrd=False, progress=False).metrics
     notes = []
     for attempt in range(ATTEMPTS):
@@ -191,7 +191,7 @@ def test_y_step_hil_matches_sim(tmp_path):
         assert (out / name).stat().st_size > 0, name
     assert json.loads((out / "metrics.json").read_text())["timing"] == tm
     hil_log, sim_log = read_log(out / "log.csv"), read_log(tmp_path / "sim" / "log.csv")
-    assert len(hil_log["t"]) == len(sim_log["t"]) == 120
+    assert len(hil_log["t"]) == len(sim_log["t"]) == 150
     assert all(np.all(np.isfinite(hil_log[f"true_{d}"])) for d in DOFS)
     # the metrics match the lockstep sim
     y, ys = m["dof"]["y"], sim["dof"]["y"]
@@ -267,7 +267,8 @@ def test_one_percent_of_bytes_corrupted_the_loop_goes_on(tmp_path):
     the loop goes on to the end. A strip arrives whole about half the time (one per
     STRIPS message) and the estimator uses those present; a bridge exchange succeeds
     about 30 % of the time per try, and failed commands are sent again."""
-    sc = _scenario(tmp_path, 10.0)
+    # 15 s: the calibrated y loop settles a 1 cm step in about 6.5 s (docs/thesis.md)
+    sc = _scenario(tmp_path, 15.0)
     with BenchProcess(CFG, sc) as bench:
         def hook(k, t):
             if k == 15:
@@ -278,7 +279,7 @@ def test_one_percent_of_bytes_corrupted_the_loop_goes_on(tmp_path):
         snap = bench.snapshot()
     m, tm = res.metrics, res.metrics["timing"]
     log = read_log(tmp_path / "hil" / "log.csv")
-    assert len(log["t"]) == 100                                      # flown to the end
+    assert len(log["t"]) == 150                                      # flown to the end
     assert "stopped" not in m
     assert corrupted > 1000
     assert tm["crc_errors"] + tm["frame_grabber"]["framing_errors"] + tm["bridge"]["framing_errors"] > 100
