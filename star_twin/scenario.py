@@ -20,7 +20,8 @@ from star_twin.twin.params import PlantParams, apply_overrides
 SCENARIOS_DIR = REPO_ROOT / "scenarios"
 DOF_METRICS = ("settling_time_s", "overshoot_frac", "steady_state_error", "noise_pp", "rms_error",
                "max_abs_error", "late_pp")
-RUN_METRICS = ("lock_lost", "thrust_saturation_frac", "end_effector_std_m", "real_time_factor")
+RUN_METRICS = ("lock_lost", "thrust_saturation_frac", "end_effector_std_m", "real_time_factor",
+               "rpm_slew_rms_max", "rpm_slew_p99_max", "reversals_per_min_max")
 _DOF = Field("str", choices=tuple(DOF_INDEX))
 
 _SCENARIO = {
@@ -29,7 +30,7 @@ _SCENARIO = {
     "duration_s": Field("float", lo=0.1, hi=MAX_DURATION_S),
     "seed": Field("int", 0, lo=0, hi=2**31 - 1),
     "estimator": Field("str", "linear", choices=("linear", "direct", "tracking")),
-    "subpixel": Field("bool", True),
+    "subpixel": Field("bool", None),            # None: the flight configuration's scans.subpixel
     "initial_body_offset": Field("floats", [0.0] * 6, length=6, lo=-0.5, hi=0.5),
 }
 _STEP = {"dof": _DOF, "t": Field("float", lo=0.0, hi=MAX_DURATION_S), "value": Field("float", lo=-0.5, hi=0.5)}
@@ -41,7 +42,11 @@ _REFERENCE = {"offset": Field("floats", [0.0] * 6, length=6, lo=-0.5, hi=0.5),
 _DISTURBANCE = {"force_fixed_n": Field("floats", length=3, lo=-1e4, hi=1e4),
                 "point_body_m": Field("floats", [0.0] * 3, length=3, lo=-5.0, hi=5.0),
                 "t_start": Field("float", 0.0, lo=0.0, hi=MAX_DURATION_S),
-                "t_end": Field("float", 1e9, lo=0.0, hi=1e9)}
+                "t_end": Field("float", 1e9, lo=0.0, hi=1e9),
+                "ramp_s": Field("float", 0.0, lo=0.0, hi=MAX_DURATION_S)}
+_PILOT = {"wrench_body": Field("floats", length=6, lo=-1e3, hi=1e3),
+          "t_start": Field("float", 0.0, lo=0.0, hi=MAX_DURATION_S),
+          "t_end": Field("float", lo=0.0, hi=MAX_DURATION_S)}
 _END_EFFECTOR = {"point_body_m": Field("floats", length=3, lo=-5.0, hi=5.0)}
 _BOUND = {"min": Field("float", None, lo=-1e12, hi=1e12), "max": Field("float", None, lo=-1e12, hi=1e12)}
 
@@ -57,11 +62,15 @@ class Scenario:
     duration_s : float
     seed : int
     estimator : str
-    subpixel : bool
+    subpixel : bool or None
+        Sub-pixel edges; None flies the flight configuration's ``scans.subpixel``.
     initial_body_offset : np.ndarray, shape (6,)
     reference : Reference
     params : PlantParams
-    disturbances : list of dict(force_fixed_n, point_body_m, t_start, t_end)
+    disturbances : list of dict(force_fixed_n, point_body_m, t_start, t_end, ramp_s)
+    pilot : list of dict(wrench_body, t_start, t_end)
+        Manual flight before vision engages (star_twin.control.loop.ControlLoop): the
+        body wrench [N, N m] the pilot holds over [t_start, t_end).
     end_effector_body_m : np.ndarray or None, shape (3,)
     acceptance : dict
         Metric key (``"x.settling_time_s"``, ``"lock_lost"``...) -> {"min": .., "max": ..}.
@@ -73,13 +82,19 @@ class Scenario:
     duration_s: float
     seed: int
     estimator: str
-    subpixel: bool
+    subpixel: bool | None
     initial_body_offset: np.ndarray
     reference: Reference
     params: PlantParams
     disturbances: list = field(default_factory=list)
     end_effector_body_m: np.ndarray | None = None
     acceptance: dict = field(default_factory=dict)
+    pilot: list = field(default_factory=list)
+
+    def pilot_wrench(self, t: float):
+        """The pilot's body wrench at time t, shape (6,), or None when there is none."""
+        active = [np.asarray(p["wrench_body"], float) for p in self.pilot if p["t_start"] <= t < p["t_end"]]
+        return np.sum(active, axis=0) if active else None
 
 
 def _list_of_tables(data, fields, where):
@@ -133,7 +148,7 @@ def load_scenario(name_or_path: str | Path, base_params: PlantParams | None = No
     p = resolve(name_or_path)
     raw = read_toml(p)
     w = str(p)
-    allowed = {"scenario", "reference", "twin", "disturbance", "end_effector", "acceptance"}
+    allowed = {"scenario", "reference", "twin", "disturbance", "end_effector", "acceptance", "pilot"}
     for key in raw:
         if key not in allowed:
             raise ConfigError(f"{w}: unknown section [{key}]; allowed: {', '.join(sorted(allowed))}")
@@ -162,6 +177,10 @@ def load_scenario(name_or_path: str | Path, base_params: PlantParams | None = No
     for i, d in enumerate(dist):
         if d["t_end"] <= d["t_start"]:
             raise ConfigError(f"{w}: disturbance[{i}].t_end: must be after t_start ({d['t_start']:g} s)")
+    pilot = _list_of_tables(raw.get("pilot", []), _PILOT, f"{w}: pilot")
+    for i, d in enumerate(pilot):
+        if d["t_end"] <= d["t_start"]:
+            raise ConfigError(f"{w}: pilot[{i}].t_end: must be after t_start ({d['t_start']:g} s)")
     ee = None
     if "end_effector" in raw:
         ee = np.array(parse_table(_END_EFFECTOR, raw["end_effector"], f"{w}: end_effector")["point_body_m"])
@@ -185,7 +204,7 @@ def load_scenario(name_or_path: str | Path, base_params: PlantParams | None = No
                     duration_s=sc["duration_s"], seed=sc["seed"], estimator=sc["estimator"],
                     subpixel=sc["subpixel"], initial_body_offset=np.array(sc["initial_body_offset"]),
                     reference=reference, params=params, disturbances=dist,
-                    end_effector_body_m=ee, acceptance=acc)
+                    end_effector_body_m=ee, acceptance=acc, pilot=pilot)
 
 
 def run_duration(scenario: Scenario, override_s: float | None, period_s: float,

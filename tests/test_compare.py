@@ -54,6 +54,18 @@ def drag_log(tmp_path_factory) -> Path:
     return res.out_dir / "log.csv"
 
 
+@pytest.fixture(scope="module")
+def drag_log_subpixel(tmp_path_factory) -> Path:
+    """The same run with sub-pixel edges: the vision-only fit needs their lower noise
+    (from the thesis's integer edges, meas_* alone does not identify y)."""
+    d = tmp_path_factory.mktemp("drag13sub")
+    drag = ", ".join(f"{v:.6g}" for v in TRUE_DRAG)
+    sc = load_scenario(_scenario_copy(d / "y_step_drag13.toml", "y_step_drag13", 15.0,
+                                      f"drag_diag = [{drag}]\n"))
+    res = run_sim(sc, CFG.with_changes(subpixel=True), load_gains(), d / "run", rrd=False, progress=False)
+    return res.out_dir / "log.csv"
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="star-twin")
     add_compare_parser(p.add_subparsers(dest="command", required=True))

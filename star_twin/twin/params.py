@@ -39,7 +39,11 @@ class PlantParams:
     cob_offset_body_m : list of 3
         Centre of buoyancy relative to the CoM, body frame, m.
     thruster_mode : str
-        ``"closed_loop"`` (LM629 velocity loop) or ``"open_loop"`` (PWM).
+        ``"closed_loop"`` (LM629 velocity loop) or ``"open_loop"`` (PWM), every motor.
+    open_loop_thrusters : list of int, optional
+        Per motor instead: the thrusters (1..8) that run open-loop PWM; the others run
+        closed loop (sec. 4.3.2: all but the two Z motors T7, T8). Overrides
+        ``thruster_mode``.
     motor_tau_s : float
         Time constant of the LM629 velocity loop's response, s.
     pwm_tau_s, pwm_deadband, pwm_breakaway : float
@@ -53,6 +57,9 @@ class PlantParams:
     video_noise_std, video_gain, video_offset, video_blur_px : float
         Camera: grey-level noise, gain and offset (day/night lighting), Gaussian
         blur sigma (px, 0 = none).
+    refraction : str
+        Camera optics: ``"paraxial"`` (f' = 4/3 f, what the estimator assumes) or
+        ``"snell"`` (exact flat-port refraction, star_twin.twin.devices.snell_remap).
     command_latency_s : float
         Delay from the frame's exposure to its thrust commands reaching the motors
         (vision on the surface station, then the umbilical to the vehicle, sec. 3.4),
@@ -72,10 +79,11 @@ class PlantParams:
     buoyancy_offset_n: float = 0.0
     cob_offset_body_m: tuple = (0.0, 0.0, 0.0)
     thruster_mode: str = "closed_loop"
+    open_loop_thrusters: tuple | None = None
     motor_tau_s: float = 0.03
     pwm_tau_s: float = 0.4
     pwm_deadband: float = 0.1
-    pwm_breakaway: float = 0.35
+    pwm_breakaway: float = 0.5
     thrust_gain: float = 1.0
     gyro_noise_std: float = 0.002
     gyro_bias_std: float = 0.01
@@ -84,9 +92,17 @@ class PlantParams:
     video_gain: float = 0.85
     video_offset: float = 20.0
     video_blur_px: float = 0.0
+    refraction: str = "paraxial"
     command_latency_s: float = 0.05
     physics_dt: float = 0.005
     motor_substeps: int = 4
+
+    def thruster_modes(self, n: int = 8) -> tuple:
+        """The mode of each motor, length n."""
+        if self.open_loop_thrusters is None:
+            return (self.thruster_mode,) * n
+        ol = set(self.open_loop_thrusters)
+        return tuple("open_loop" if i + 1 in ol else "closed_loop" for i in range(n))
 
     def drag(self) -> np.ndarray:
         """D, shape (6, 6)."""
@@ -118,6 +134,7 @@ SCHEMA: dict[str, Field] = {
     "buoyancy_offset_n": Field("float", lo=-1e4, hi=1e4),
     "cob_offset_body_m": Field("floats", length=3, lo=-2.0, hi=2.0),
     "thruster_mode": Field("str", choices=("closed_loop", "open_loop")),
+    "open_loop_thrusters": Field("ints", lo=1, hi=8),
     "motor_tau_s": Field("float", lo=0.0, hi=5.0, lo_open=True),
     "pwm_tau_s": Field("float", lo=0.0, hi=5.0, lo_open=True),
     "pwm_deadband": Field("float", lo=0.0, hi=0.9),
@@ -130,6 +147,7 @@ SCHEMA: dict[str, Field] = {
     "video_gain": Field("float", lo=0.0, hi=10.0),
     "video_offset": Field("float", lo=-255.0, hi=255.0),
     "video_blur_px": Field("float", lo=0.0, hi=20.0),
+    "refraction": Field("str", choices=("paraxial", "snell")),
     "command_latency_s": Field("float", lo=0.0, hi=2.0),
     "physics_dt": Field("float", lo=1e-4, hi=0.05),
     "motor_substeps": Field("int", lo=1, hi=1000),
