@@ -2,4 +2,5 @@
 <mujoco model="star_pool">
   <include file="target.xml"/>
   <include file="star.xml"/>
+  <include file="occluder.xml"/>
 </mujoco>

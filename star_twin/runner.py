@@ -209,6 +209,7 @@ def run_sim(scenario: Scenario, cfg: FlightConfig, gains: Gains, out_dir: Path |
                  duration_s=duration, config=cfg.source, gains=gains.source)
     twin = Twin(cfg, scenario.params, seed=scenario.seed)
     twin.reset(scenario.initial_body_offset)
+    twin.set_occluder_path(scenario.occluder)
     twin.disturbances = [Disturbance(np.array(d["force_fixed_n"]), np.array(d["point_body_m"]),
                                      d["t_start"], d["t_end"], d.get("ramp_s", 0.0))
                          for d in scenario.disturbances]

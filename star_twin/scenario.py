@@ -47,6 +47,8 @@ _DISTURBANCE = {"force_fixed_n": Field("floats", length=3, lo=-1e4, hi=1e4),
 _PILOT = {"wrench_body": Field("floats", length=6, lo=-1e3, hi=1e3),
           "t_start": Field("float", 0.0, lo=0.0, hi=MAX_DURATION_S),
           "t_end": Field("float", lo=0.0, hi=MAX_DURATION_S)}
+_OCCLUDER = {"t": Field("float", lo=0.0, hi=MAX_DURATION_S), "y": Field("float", lo=-2.0, hi=2.0),
+             "z": Field("float", lo=-2.0, hi=2.0)}
 _END_EFFECTOR = {"point_body_m": Field("floats", length=3, lo=-5.0, hi=5.0)}
 _BOUND = {"min": Field("float", None, lo=-1e12, hi=1e12), "max": Field("float", None, lo=-1e12, hi=1e12)}
 
@@ -68,6 +70,9 @@ class Scenario:
     reference : Reference
     params : PlantParams
     disturbances : list of dict(force_fixed_n, point_body_m, t_start, t_end, ramp_s)
+    occluder : np.ndarray
+        The occluder's path (t, y, z), shape (K, 3), s and m (empty: no occluder);
+        :meth:`star_twin.twin.plant.Twin.set_occluder_path`.
     pilot : list of dict(wrench_body, t_start, t_end)
         Manual flight before vision engages (star_twin.control.loop.ControlLoop): the
         body wrench [N, N m] the pilot holds over [t_start, t_end).
@@ -90,6 +95,7 @@ class Scenario:
     end_effector_body_m: np.ndarray | None = None
     acceptance: dict = field(default_factory=dict)
     pilot: list = field(default_factory=list)
+    occluder: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
     def pilot_wrench(self, t: float):
         """The pilot's body wrench at time t, shape (6,), or None when there is none."""
@@ -148,7 +154,8 @@ def load_scenario(name_or_path: str | Path, base_params: PlantParams | None = No
     p = resolve(name_or_path)
     raw = read_toml(p)
     w = str(p)
-    allowed = {"scenario", "reference", "twin", "disturbance", "end_effector", "acceptance", "pilot"}
+    allowed = {"scenario", "reference", "twin", "disturbance", "end_effector", "acceptance", "pilot",
+               "occluder"}
     for key in raw:
         if key not in allowed:
             raise ConfigError(f"{w}: unknown section [{key}]; allowed: {', '.join(sorted(allowed))}")
@@ -177,6 +184,8 @@ def load_scenario(name_or_path: str | Path, base_params: PlantParams | None = No
     for i, d in enumerate(dist):
         if d["t_end"] <= d["t_start"]:
             raise ConfigError(f"{w}: disturbance[{i}].t_end: must be after t_start ({d['t_start']:g} s)")
+    occ = sorted(_list_of_tables(raw.get("occluder", []), _OCCLUDER, f"{w}: occluder"), key=lambda o: o["t"])
+    occluder = np.array([[o["t"], o["y"], o["z"]] for o in occ]).reshape(-1, 3)
     pilot = _list_of_tables(raw.get("pilot", []), _PILOT, f"{w}: pilot")
     for i, d in enumerate(pilot):
         if d["t_end"] <= d["t_start"]:
@@ -204,7 +213,7 @@ def load_scenario(name_or_path: str | Path, base_params: PlantParams | None = No
                     duration_s=sc["duration_s"], seed=sc["seed"], estimator=sc["estimator"],
                     subpixel=sc["subpixel"], initial_body_offset=np.array(sc["initial_body_offset"]),
                     reference=reference, params=params, disturbances=dist,
-                    end_effector_body_m=ee, acceptance=acc, pilot=pilot)
+                    end_effector_body_m=ee, acceptance=acc, pilot=pilot, occluder=occluder)
 
 
 def run_duration(scenario: Scenario, override_s: float | None, period_s: float,

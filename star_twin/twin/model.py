@@ -243,6 +243,9 @@ def load_model(cfg: FlightConfig, params: PlantParams | None = None,
     ids["qpos"] = model.jnt_qposadr[ids["joint"]]
     ids["qvel"] = model.jnt_dofadr[ids["joint"]]
     ids["gyro_adr"] = model.sensor_adr[ids["gyro"]]
+    occ = name("body", "occluder")                 # optional: scenes without one fly too
+    if occ >= 0 and model.body_mocapid[occ] >= 0:
+        ids["occluder_mocap"] = int(model.body_mocapid[occ])
     apply_config(model, cfg, ids)
     apply_params(model, params, ids, params.physics_dt)
     data = mujoco.MjData(model)

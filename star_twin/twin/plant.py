@@ -213,6 +213,43 @@ class Twin:
             if self.disturbances or self._balance_error:
                 self.data.xfrc_applied[b] = self._external_wrench()
             mujoco.mj_step(self.model, self.data, nstep=k)
+        self._place_occluder()
+
+    #: where the occluder waits when the scenario has none, world frame, m (far out of view)
+    OCCLUDER_PARKED_W = np.array([0.0, 0.0, 20.0])
+
+    def set_occluder_path(self, path: np.ndarray) -> None:
+        """Move the occluder along ``path`` from now on (the scene's ``occluder`` body).
+
+        Parameters
+        ----------
+        path : np.ndarray
+            Knots (t, y, z), shape (K, 3), s and m: the bar's offset across the target
+            (y to the target's right as the camera sees it, z down, thesis fixed frame),
+            ``OCCLUDER_GAP_M`` in front of the target's outer squares; linear in
+            between, held after. An empty path parks it out of view.
+        """
+        self._occluder_path = np.asarray(path, float).reshape(-1, 3)
+        self._place_occluder()
+
+    #: distance of the occluder in front of the target's outer squares, m
+    OCCLUDER_GAP_M = 0.4
+
+    def _place_occluder(self) -> None:
+        bid = self.lm.ids.get("occluder_mocap")
+        path = getattr(self, "_occluder_path", None)
+        if bid is None or path is None:
+            return
+        if len(path) == 0:
+            self.data.mocap_pos[bid] = self.OCCLUDER_PARKED_W
+            mujoco.mj_kinematics(self.model, self.data)
+            return
+        t = self.time
+        y, z = np.interp(t, path[:, 0], path[:, 1]), np.interp(t, path[:, 0], path[:, 2])
+        target_w = self.model.body_pos[self.lm.ids["target"]]
+        # the thesis fixed frame (Y right, Z down) seen from the vehicle: world -Y, -Z (R_WF)
+        self.data.mocap_pos[bid] = target_w + np.array([-self.OCCLUDER_GAP_M, -y, -z])
+        mujoco.mj_kinematics(self.model, self.data)      # the camera sees it where it is now
 
     def warnings(self) -> dict[str, int]:
         """MuJoCo warnings raised so far: name -> count (empty when clean)."""
