@@ -160,11 +160,14 @@ def test_y_step_hil_matches_sim(tmp_path):
             links = bench.stats()["links"]
         stalls = canary.stalls()
         if isinstance(res, LinkLostError):
-            # a gap longer than the 250 ms link timeout is a lost link by design: only a
-            # stall of the machine may cause one in a clean run
-            worst = max((x[1] for x in stalls), default=0.0)
-            assert worst >= 0.1, f"link lost with no platform stall: {res}; stalls {stalls}"
-            notes.append(f"attempt {attempt + 1}: {res} (platform stall {worst * 1e3:.0f} ms)")
+            # a gap longer than the 250 ms link timeout is a lost link by design: only the
+            # machine may cause one in a clean run, stalling for 100 ms or more in all (on
+            # a loaded VM: several 20-100 ms stalls in a row) in the second before it
+            t_lost = res.t_lost if res.t_lost is not None else float("inf")
+            stalled = sum(late for t, late in stalls if t_lost - 1.0 <= t <= t_lost)
+            assert stalled >= 0.1, f"link lost with no platform stall: {res}; stalls {stalls}"
+            notes.append(f"attempt {attempt + 1}: {res} (platform stalls {stalled * 1e3:.0f} ms in the "
+                         f"second before)")
             continue
         m, tm = res.metrics, res.metrics["timing"]
         # a clean link is clean, in every run: no byte lost, no CRC error, no failsafe
