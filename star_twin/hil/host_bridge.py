@@ -15,7 +15,7 @@ from star_twin.config import THRUSTER_RPM_LIMIT, FlightConfig
 from star_twin.hil.bridge_protocol import (FLAG_FAILSAFE, AdcReading, CycleStatus, RateScale, ReadAdc, ReadStatus,
                                            SetVelocities, Transact, TransactReply, counts_to_rad_s, decode_reply,
                                            encode_request, rpm_between)
-from star_twin.hil.host_link import (DEFAULT_BRIDGE_BAUD, LINK_LOST, REFRESH_WAIT_S, STALE_PERIODS, DeviceError,
+from star_twin.hil.host_link import (DEFAULT_BRIDGE_BAUD, _setup_left, LINK_LOST, REFRESH_WAIT_S, STALE_PERIODS, DeviceError,
                                      DeviceTimeout, LinkCounters, SerialLink, _Clock, check_baud)
 from star_twin.hil.link import Failed, LinkError, LinkLost, LinkUp, PayloadError, Reply, max_wire_size, wire_time_s
 from star_twin.hil.lm629 import CLOCK_HZ, COUNTS_PER_REV, LM629Host, velocity_word_to_rpm
@@ -268,13 +268,15 @@ class SerialBridge:
         """Send a set-up request until it is answered (a request that fails all its
         tries on a noisy line is sent again: set-up requests are idempotent), at most
         ``timeout`` s in all; the decoded reply."""
-        end = time.monotonic() + timeout
-        why = "no answer"
+        t0 = time.monotonic()
+        why, tries = "no answer", 0
         while True:
-            left = end - time.monotonic()
+            left = _setup_left(self.link, t0, timeout)
             if left <= 0:
                 raise DeviceTimeout(f"bridge on {self.link.port_name} did not answer {what} within "
-                                    f"{timeout:g} s ({why}; wrong port or baud, or not powered?)")
+                                    f"{time.monotonic() - t0:.1f} s, {tries} requests ({why}; wrong port or "
+                                    f"baud, or not powered?)")
+            tries += 1
             tok = self._ask(req)
             if tok is None:
                 raise DeviceError(f"bridge on {self.link.port_name}: {what}: send queue full")

@@ -15,7 +15,7 @@ from star_twin.hil.grabber_protocol import (FullFrameAssembler, FullFrameChunk, 
                                             StreamControl, Strips, StripsAssembler, StripsFrame, TableStatus,
                                             decode_message, encode_message, interleaved_order,
                                             scan_table_messages, strips_frame_bytes)
-from star_twin.hil.host_link import (DEFAULT_GRABBER_BAUD, DEFAULT_STRIPS_PER_MESSAGE, TABLE_MESSAGE_BYTES,
+from star_twin.hil.host_link import (DEFAULT_GRABBER_BAUD, _setup_left, DEFAULT_STRIPS_PER_MESSAGE, TABLE_MESSAGE_BYTES,
                                      TAIL_LATE_S, TAIL_QUIET_S, DeviceError, DeviceTimeout, LinkCounters,
                                      SerialLink, _Clock, check_baud)
 from star_twin.hil.link import Failed, LinkError, LinkLost, LinkUp, PayloadError, Reply, Streamed, max_wire_size, wire_time_s
@@ -177,13 +177,15 @@ class SerialFrameGrabber:
         A request that fails all its tries (a noisy line) is sent again until
         ``timeout`` s have passed: set-up requests are idempotent.
         """
-        end = time.monotonic() + timeout
-        why = "no answer"
+        t0 = time.monotonic()
+        why, tries = "no answer", 0
         while True:
-            left = end - time.monotonic()
+            left = _setup_left(self.link, t0, timeout)
             if left <= 0:
                 raise DeviceTimeout(f"frame grabber on {self.link.port_name} did not answer {what} within "
-                                    f"{timeout:g} s ({why}; wrong port or baud, or not powered?)")
+                                    f"{time.monotonic() - t0:.1f} s, {tries} requests ({why}; wrong port or "
+                                    f"baud, or not powered?)")
+            tries += 1
             try:
                 tok = self.link.send(encode_message(msg))
             except LinkError as err:

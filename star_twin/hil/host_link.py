@@ -427,6 +427,19 @@ class SerialLink:
         return into
 
 
+#: A set-up request to a device that is heard (valid frames arrive) but whose requests
+#: keep failing (a noisy line) is retried for up to this many times its timeout.
+SETUP_NOISY_FACTOR = 5.0
+
+
+def _setup_left(link: "SerialLink", t0: float, timeout: float) -> float:
+    """Time left for a set-up request first sent at ``t0``, s: ``timeout`` for a silent
+    device, up to ``SETUP_NOISY_FACTOR * timeout`` while valid frames still arrive."""
+    now = time.monotonic()
+    heard = link.ep.link_up and link.ep.last_rx_time is not None and now - link.ep.last_rx_time < 0.5
+    return t0 + (SETUP_NOISY_FACTOR * timeout if heard else timeout) - now
+
+
 class _Clock:
     """Maps a device clock (us, u64) to the host's monotonic clock (s).
 
