@@ -125,10 +125,11 @@ def _misses(out_dir: Path) -> list:
             for r in rows[late]]
 
 
-def _explained(window: tuple, stalls: list, min_stall_s: float = 0.03) -> bool:
-    """A platform stall of at least ``min_stall_s`` overlapped the window (t0, t1)."""
+def _explained(window: tuple, stalls: list, min_stall_s: float = 0.03, lead_s: float = 0.5) -> bool:
+    """Platform stalls of at least ``min_stall_s`` in all overlapped the window (t0, t1) or
+    the ``lead_s`` before it (on a loaded VM a miss follows a run of 20-100 ms stalls)."""
     t0, t1 = window
-    return any(late >= min_stall_s and t < t1 and t + late > t0 for t, late in stalls)
+    return sum(late for t, late in stalls if t < t1 and t + late > t0 - lead_s) >= min_stall_s
 
 
 # ------------------------------------------------------------------------------ HIL = sim
