@@ -1,9 +1,8 @@
 """Emulator: the bench, STAR's serial devices behind pseudo-terminals, driven by the twin.
 
-One bench loop (in this thread: :meth:`Bench.serve`, as ``star-twin bench`` runs it; in
-a background thread: :meth:`Bench.start`, for the adapter tests; or in a process of its
-own: :class:`~star_twin.hil.emu_process.BenchProcess`) emulates, in real time
-(``time.monotonic``):
+One bench loop, run by ``star-twin bench`` (:meth:`Bench.serve`) or from Python in a
+process of its own (:class:`~star_twin.hil.emu_process.BenchProcess`, which tests and
+drills use), emulates, in real time (``time.monotonic``):
 
 - the **frame grabber** (:class:`~star_twin.hil.emu_grabber.GrabberNode`): renders the
   twin's camera every control period (:class:`~star_twin.hil.emu_render.RenderProcess`,
@@ -274,7 +273,11 @@ class Bench:
         return d
 
     def start(self, timeout_s: float = 30.0) -> "Bench":
-        """Run the bench in a background thread; return once the ports are ready.
+        """Run :meth:`serve`'s loop in a background thread; return once the ports are ready.
+
+        For :class:`~star_twin.hil.emu_process.BenchProcess`, whose child process also
+        answers its parent's commands: there are two ways to run a bench, ``star-twin
+        bench`` (:meth:`serve`) and ``BenchProcess`` (this, in a process of its own).
 
         Raises
         ------
@@ -316,12 +319,6 @@ class Bench:
         self._stop.set()
         if self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(timeout=5.0)
-
-    def __enter__(self) -> "Bench":
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
 
     # ---- thread-safe controls
     def _later(self, fn: Callable[[], None]) -> None:

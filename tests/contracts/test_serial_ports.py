@@ -1,6 +1,7 @@
 """The serial HIL adapters pass the port contract, over real pseudo-terminals.
 
-The devices behind the ptys are the bench emulator's (star_twin.hil.bench): the frame
+The devices behind the ptys are the bench emulator's (star_twin.hil.bench, in a process of
+its own as `star-twin bench` runs it): the frame
 grabber renders the twin, the bridge runs 8 emulated LM629s. No mocks: every byte goes
 through the kernel's pty pairs and pyserial.
 """
@@ -9,7 +10,7 @@ import time
 import pytest
 
 from star_twin.config import load_config
-from star_twin.hil.bench import Bench
+from star_twin.hil.emu_process import BenchProcess
 from star_twin.hil.host_bridge import SerialBridge
 from star_twin.hil.host_grabber import SerialFrameGrabber
 from star_twin.vision.scans import build_scan_table
@@ -19,7 +20,7 @@ from tests.contracts.port_contract import check_camera, check_rate_sensor, check
 @pytest.fixture(scope="module")
 def rig():
     cfg = load_config()
-    bench = Bench(cfg).start()
+    bench = BenchProcess(cfg).start()
     cols, rows = cfg.resolution_px
     cam = SerialFrameGrabber(bench.ports["frame_grabber"], 921_600, image_shape=(rows, cols),
                              period_s=cfg.period_s)

@@ -11,7 +11,7 @@ import pytest
 
 from star_twin.config import THRUSTER_RPM_LIMIT, load_config
 from star_twin.errors import UserError
-from star_twin.hil.bench import Bench
+from star_twin.hil.emu_process import BenchProcess
 from star_twin.hil.emu_grabber import GrabberNode
 from star_twin.hil.emu_pty import Corruptor
 from star_twin.hil.link import Decoder, encode_frame
@@ -46,7 +46,7 @@ def _fresh(cam, tries=10):
 
 @pytest.fixture(scope="module")
 def bench():
-    b = Bench(CFG).start()
+    b = BenchProcess(CFG).start()
     yield b
     b.stop()
 
@@ -54,7 +54,7 @@ def bench():
 @pytest.fixture
 def fresh_bench():
     """A bench of its own (for tests that cut its cables)."""
-    b = Bench(CFG).start()
+    b = BenchProcess(CFG).start()
     yield b
     b.stop()
 
@@ -206,7 +206,7 @@ def test_corrupted_bytes_are_counted_and_survived(bench):
             bridge.thrusters.read()
             time.sleep(0.01)
         c = bridge.counters()
-        assert bench.corrupted_bytes() > 0
+        assert bench.stats()["corrupted"] > 0
         assert c.crc_errors + c.framing_errors > 0
         assert c.retries > 0                                  # lost requests and replies were resent
         assert not bridge.tripped
@@ -296,7 +296,7 @@ def test_corruptor_rates():
 # ----------------------------------------------------------------------------- mixed rigs
 
 def test_only_bridge_emulates_the_bridge_alone():
-    with Bench(CFG, only="bridge") as b:
+    with BenchProcess(CFG, only="bridge") as b:
         assert b.ports["frame_grabber"] is None and os.path.exists(b.ports["bridge"])
         assert "rpm_feed" not in b.ports
         bridge = SerialBridge(b.ports["bridge"], 115_200, CFG)
@@ -313,7 +313,7 @@ def test_only_camera_moves_the_twin_with_the_fed_back_speeds():
 
     from star_twin.hil.hil_run import send_rpm_feed
 
-    with Bench(CFG, only="camera") as b:
+    with BenchProcess(CFG, only="camera") as b:
         assert b.ports["bridge"] is None and os.path.exists(b.ports["frame_grabber"])
         x0 = b.true_body_state()
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
