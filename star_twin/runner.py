@@ -189,6 +189,22 @@ def end_effector_std(log: dict, point_body: np.ndarray, t_from: float) -> float 
     return float(np.sqrt(np.sum(np.var(np.array(errs), axis=0))))
 
 
+def twin_for(scenario: Scenario, cfg: FlightConfig):
+    """The twin a scenario flies: its plant, seed, start offset, disturbances, occluder.
+
+    The one place a scenario becomes a twin (the sim runs and the HIL bench both use it).
+    """
+    from star_twin.twin.plant import Disturbance, Twin
+
+    twin = Twin(cfg, scenario.params, seed=scenario.seed)
+    twin.reset(scenario.initial_body_offset)
+    twin.set_occluder_path(scenario.occluder)
+    twin.disturbances = [Disturbance(np.array(d["force_fixed_n"]), np.array(d["point_body_m"]),
+                                     d["t_start"], d["t_end"], d.get("ramp_s", 0.0))
+                         for d in scenario.disturbances]
+    return twin
+
+
 def run_sim(scenario: Scenario, cfg: FlightConfig, gains: Gains, out_dir: Path | None = None,
             duration_s: float | None = None, rrd: bool = True, progress: bool = True,
             image_every: int = 1, force: bool = False, plots: bool = True) -> RunResult:
@@ -201,18 +217,11 @@ def run_sim(scenario: Scenario, cfg: FlightConfig, gains: Gains, out_dir: Path |
     """
     from star_twin.plots import plot_response, plot_thrust
     from star_twin.twin.devices import SimCamera, SimRateSensor, SimThrusters
-    from star_twin.twin.plant import Disturbance, Twin
-
     duration = run_duration(scenario, duration_s, cfg.period_s)
     out = prepare_out_dir(out_dir, scenario.name, force)
     mark_started(out, kind="sim", scenario=scenario.name, scenario_file=str(scenario.path),
                  duration_s=duration, config=cfg.source, gains=gains.source)
-    twin = Twin(cfg, scenario.params, seed=scenario.seed)
-    twin.reset(scenario.initial_body_offset)
-    twin.set_occluder_path(scenario.occluder)
-    twin.disturbances = [Disturbance(np.array(d["force_fixed_n"]), np.array(d["point_body_m"]),
-                                     d["t_start"], d["t_end"], d.get("ramp_s", 0.0))
-                         for d in scenario.disturbances]
+    twin = twin_for(scenario, cfg)
     fc = make_flight_computer(cfg, gains, scenario.estimator, scenario.subpixel)
     # The camera renders a full image only when the recording keeps one (every
     # image_every-th frame); the flight code needs the scan strips alone.

@@ -388,15 +388,16 @@ class Bench:
         return self._renderer.expose(self.twin.data, t_us)
 
     def _setup(self) -> None:
+        from star_twin.runner import twin_for
         from star_twin.twin.devices import SimRateSensor
-        from star_twin.twin.plant import Disturbance, Twin
+        from star_twin.twin.plant import Twin
 
         sc = self.scenario
-        twin = Twin(self.cfg, sc.params if sc else None, seed=sc.seed if sc else 0)
-        twin.reset(sc.initial_body_offset if sc else None)
         if sc:
-            twin.disturbances = [Disturbance(np.array(d["force_fixed_n"]), np.array(d["point_body_m"]),
-                                             d["t_start"], d["t_end"]) for d in sc.disturbances]
+            twin = twin_for(sc, self.cfg)           # the same twin the sim flies (ramps, occluder)
+        else:
+            twin = Twin(self.cfg, None, seed=0)
+            twin.reset(None)
         self.twin = twin
         k = twin.motors.k
         cols, rows = self.cfg.resolution_px
