@@ -19,7 +19,7 @@ import pytest
 from star_twin.cli import main
 from star_twin.compare import (add_compare_parser, compare_run, fit_plant, max_duration_s,
                                read_recorded, recorded_state, run_unfinished)
-from star_twin.config import load_config
+from star_twin.config import REPO_ROOT, load_config
 from star_twin.control.gains import load_gains
 from star_twin.errors import InputError, UserError
 from star_twin.runlog import COLUMNS, DOFS
@@ -42,6 +42,10 @@ def _scenario_copy(path: Path, name: str, duration_s: float, twin_extra: str = "
     return path
 
 
+#: the recorded runs are flown with the identification gains (config/sysid_gains.toml)
+ID_GAINS = REPO_ROOT / "config" / "sysid_gains.toml"
+
+
 @pytest.fixture(scope="module")
 def drag_log(tmp_path_factory) -> Path:
     """A 15 s twin run of y_step with 1.3x drag: the 'recorded' run to fit."""
@@ -50,7 +54,7 @@ def drag_log(tmp_path_factory) -> Path:
     sc = load_scenario(_scenario_copy(d / "y_step_drag13.toml", "y_step_drag13", 15.0,
                                       f"drag_diag = [{drag}]\n"))
     assert np.allclose(sc.params.drag_diag, TRUE_DRAG)
-    res = run_sim(sc, CFG, load_gains(), d / "run", rrd=False, progress=False)
+    res = run_sim(sc, CFG, load_gains(ID_GAINS), d / "run", rrd=False, progress=False)
     return res.out_dir / "log.csv"
 
 
@@ -62,7 +66,8 @@ def drag_log_subpixel(tmp_path_factory) -> Path:
     drag = ", ".join(f"{v:.6g}" for v in TRUE_DRAG)
     sc = load_scenario(_scenario_copy(d / "y_step_drag13.toml", "y_step_drag13", 15.0,
                                       f"drag_diag = [{drag}]\n"))
-    res = run_sim(sc, CFG.with_changes(subpixel=True), load_gains(), d / "run", rrd=False, progress=False)
+    res = run_sim(sc, CFG.with_changes(subpixel=True), load_gains(ID_GAINS), d / "run", rrd=False,
+                  progress=False)
     return res.out_dir / "log.csv"
 
 
@@ -73,20 +78,18 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def test_fit_of_one_y_step(drag_log, tmp_path):
-    """One y step, vision only: drag_y is identified (thrust gain held: the step cannot
-    separate them), the quiet axes are reported as not identified, fit.toml holds the latency
-    and no drag_diag (not every axis) and no thrust_gain."""
+    """One y step, vision only, with the thesis's integer edges: too little excitation to
+    identify any drag (the fit says so for each axis and writes none of them; sysid does,
+    tests/test_fit.py); the latency is identified; fit.toml holds it alone."""
     pool = _edit_log(drag_log, tmp_path / "pool.csv", _set([f"true_{d}" for d in DOFS], ""))
-    res = compare_run(pool, "y_step", out_dir=tmp_path / "cmp", fit=True, progress=False)
+    res = compare_run(pool, "y_step", gains=ID_GAINS, out_dir=tmp_path / "cmp", fit=True, progress=False)
     fit = res.fit
     assert [a["source"] for a in fit.axes.values()] == ["meas"] * 6
     y = fit.params["drag_y"]
-    assert y.identified and abs(y.value / TRUE_DRAG[1] - 1) < 0.03
-    assert y.ci[0] <= TRUE_DRAG[1] <= y.ci[1]
+    assert not y.identified and "excitation" in y.reason and y.value == DEFAULT_DRAG[1]
     assert not fit.params["thrust_gain"].identified and fit.params["thrust_gain"].reason
-    assert any("conditional" in n for n in fit.notes)      # the drag rests on the held gain
     quiet = [d for d in DOFS if not fit.params[f"drag_{d}"].identified]
-    assert {"x", "z", "pitch", "yaw"} <= set(quiet)
+    assert {"x", "y", "z", "pitch", "yaw"} <= set(quiet)
     for d in quiet:
         assert fit.params[f"drag_{d}"].reason
     lat = fit.params["command_latency_s"]
@@ -94,12 +97,12 @@ def test_fit_of_one_y_step(drag_log, tmp_path):
     text = (tmp_path / "cmp" / "fit.toml").read_text()
     body = text.split("[twin]", 1)[1]
     assert "command_latency_s" in body and "drag_diag" not in body and "thrust_gain" not in body
-    assert "# note: thrust_gain held" in text
+    assert "drag" not in body
     fitted = load_overrides(tmp_path / "cmp" / "fit.toml")
     assert fitted.drag_diag == PlantParams().drag_diag         # nothing written
     summary = json.loads((tmp_path / "cmp" / "compare.json").read_text())
     assert summary["fit"]["identified"] == fit.identified
-    assert summary["fit"]["params"]["drag_y"]["ci95"] is not None
+    assert summary["fit"]["params"]["drag_y"]["ci95"] is None          # not identified: no interval
     assert (tmp_path / "cmp" / "compare.png").stat().st_size > 1000
 
 
@@ -122,14 +125,14 @@ def test_fit_thrust_gain_sees_the_ratio(drag_log):
     assert not any(fit.params[f"drag_{d}"].identified for d in DOFS)
 
 
-def test_fit_from_vision_only(drag_log):
-    """A pool log has no true_* columns: the fit uses meas_* and the rates."""
-    log = read_recorded(drag_log)
+def test_fit_from_vision_only(drag_log_subpixel):
+    """A pool log has no true_* columns: the fit uses meas_* and the rates; what it
+    identifies is within 3 %, what it does not is left at the prior with a reason."""
+    log = read_recorded(drag_log_subpixel)
     for d in DOFS:
         log[f"true_{d}"] = np.full(len(log["t"]), np.nan)
     assert recorded_state(log)[1] == ["meas"] * 6
     fit = fit_plant([log], CFG, PlantParams())
-    assert fit.params["drag_y"].identified
     for d in DOFS:
         p = fit.params[f"drag_{d}"]
         if p.identified:

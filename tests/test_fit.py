@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from star_twin.compare import read_recorded
-from star_twin.config import load_config
+from star_twin.config import REPO_ROOT, load_config
 from star_twin.control.gains import load_gains
 from star_twin.fit import latency_grid, replay_thrusters
 from star_twin.identify import fit_plant, write_overrides
@@ -25,6 +25,8 @@ from star_twin.twin.params import load_overrides
 
 CFG = load_config()
 SYSID = load_scenario("sysid")
+#: the identification gain file sysid is flown with (docs/validation.md)
+SYSID_GAINS = REPO_ROOT / "config" / "sysid_gains.toml"
 BASE = SYSID.params
 DRAG_FACTOR = np.array([1.2, 0.85, 1.15, 0.8, 1.25, 0.9])
 GAIN_FACTOR = 0.9
@@ -55,7 +57,7 @@ def _vision_only(log: dict) -> dict:
 def sysid_log(tmp_path_factory) -> dict:
     """The sysid scenario flown by the perturbed twin (lock held throughout)."""
     d = tmp_path_factory.mktemp("sysid")
-    res = run_sim(replace(SYSID, params=TRUE), CFG, load_gains(), d / "run", rrd=False,
+    res = run_sim(replace(SYSID, params=TRUE), CFG, load_gains(SYSID_GAINS), d / "run", rrd=False,
                   progress=False)
     assert res.metrics["lock_lost"] == 0          # flyable under vision control, in reach
     return read_recorded(res.out_dir / "log.csv")

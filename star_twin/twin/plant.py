@@ -205,6 +205,7 @@ class Twin:
         n_steps = int(round(periods * self.steps_per_period))
         b = self._ids["body"]
         dt = self.params.physics_dt
+        self._place_occluder(self.time + n_steps * dt)
         for k in motor_update_steps(n_steps, self.steps_per_period, self.params.motor_substeps):
             self._apply_due()
             thrust = self.motors.advance(k * dt)
@@ -213,7 +214,6 @@ class Twin:
             if self.disturbances or self._balance_error:
                 self.data.xfrc_applied[b] = self._external_wrench()
             mujoco.mj_step(self.model, self.data, nstep=k)
-        self._place_occluder()
 
     #: where the occluder waits when the scenario has none, world frame, m (far out of view)
     OCCLUDER_PARKED_W = np.array([0.0, 0.0, 20.0])
@@ -230,26 +230,32 @@ class Twin:
             between, held after. An empty path parks it out of view.
         """
         self._occluder_path = np.asarray(path, float).reshape(-1, 3)
-        self._place_occluder()
+        self._place_occluder(kinematics=True)
 
     #: distance of the occluder in front of the target's outer squares, m
     OCCLUDER_GAP_M = 0.4
 
-    def _place_occluder(self) -> None:
+    def _place_occluder(self, t: float | None = None, kinematics: bool = False) -> None:
+        """Put the occluder where its path is at time ``t`` (default: now).
+
+        ``advance`` places it for the end of the period before stepping, so the camera,
+        which sees the kinematics of the last physics step, shows it there; outside
+        ``advance`` (set-up, a still render) ``kinematics`` recomputes them at once.
+        """
         bid = self.lm.ids.get("occluder_mocap")
         path = getattr(self, "_occluder_path", None)
         if bid is None or path is None:
             return
         if len(path) == 0:
             self.data.mocap_pos[bid] = self.OCCLUDER_PARKED_W
+        else:
+            t = self.time if t is None else t
+            y, z = np.interp(t, path[:, 0], path[:, 1]), np.interp(t, path[:, 0], path[:, 2])
+            target_w = self.model.body_pos[self.lm.ids["target"]]
+            # the thesis fixed frame (Y right, Z down) in the world (R_WF): world -Y, -Z
+            self.data.mocap_pos[bid] = target_w + np.array([-self.OCCLUDER_GAP_M, -y, -z])
+        if kinematics:
             mujoco.mj_kinematics(self.model, self.data)
-            return
-        t = self.time
-        y, z = np.interp(t, path[:, 0], path[:, 1]), np.interp(t, path[:, 0], path[:, 2])
-        target_w = self.model.body_pos[self.lm.ids["target"]]
-        # the thesis fixed frame (Y right, Z down) seen from the vehicle: world -Y, -Z (R_WF)
-        self.data.mocap_pos[bid] = target_w + np.array([-self.OCCLUDER_GAP_M, -y, -z])
-        mujoco.mj_kinematics(self.model, self.data)      # the camera sees it where it is now
 
     def warnings(self) -> dict[str, int]:
         """MuJoCo warnings raised so far: name -> count (empty when clean)."""
