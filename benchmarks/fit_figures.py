@@ -30,7 +30,7 @@ from star_twin.config import load_config  # noqa: E402
 from star_twin.control.gains import load_gains  # noqa: E402
 from star_twin.runlog import DOFS  # noqa: E402
 from star_twin.runner import run_sim  # noqa: E402
-from tests.test_fit import BASE, SYSID, TRUE, TRUTH  # noqa: E402
+from tests.test_fit import BASE, SYSID, SYSID_GAINS, TRUE, TRUTH  # noqa: E402
 
 DOC = REPO / "docs" / "validation.md"
 
@@ -56,7 +56,7 @@ def main(argv=None) -> int:
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    run = run_sim(replace(SYSID, params=TRUE), load_config(), load_gains(), out / "pool-run",
+    run = run_sim(replace(SYSID, params=TRUE), load_config(), load_gains(SYSID_GAINS), out / "pool-run",
                   rrd=False, progress=False)
     t_fly = time.perf_counter() - t0
     log = pool_log(run.out_dir, out / "pool_log.csv")
