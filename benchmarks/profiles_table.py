@@ -26,8 +26,8 @@ PROFILES = {"thesis": REPO / "config" / "gains.toml", "modern": REPO / "config" 
 
 def _f(row, key, scale=1.0, nd=1):
     try:
-        v = float(row.get(f"m:{key}", ""))
-    except ValueError:
+        v = float(row.get(f"m:{key}"))
+    except (TypeError, ValueError):
         return "-"
     return "-" if not math.isfinite(v) else f"{v * scale:.{nd}f}"
 
@@ -73,16 +73,15 @@ def main(argv=None) -> int:
             if r["status"] != "ok":
                 lines.append(f"| {sc.name} | {name} | error: {r['error']} | | | | | | |")
                 continue
-            drift = max((abs(float(r.get(f"m:{d}.steady_state_error") or "nan")) for d in "xyz"),
-                        default=float("nan"))
-            slews = [float(r[k]) for k in r if k.startswith("m:") and "rpm_slew_p99" in k and r[k] not in ("", None)]
+            drift = max(abs(float(r.get(f"m:{d}.steady_state_error") or "nan")) for d in "xyz")
+            slew = r.get("m:rpm_slew_p99_max")
             lines.append(
                 f"| {sc.name} | {name} | {'yes' if r['passed'] else '**no**'} | {_f(r, 'lock_lost', nd=0)} "
                 f"| {_f(r, f'{ax}.settling_time_s') if ax else '-'} "
                 f"| {_f(r, f'{ax}.overshoot_frac', 100) if ax else '-'} "
                 f"| {drift * 1e3:.2f} "
                 f"| {_f(r, 'x.noise_pp', 1e3, 2)} / {_f(r, 'y.noise_pp', 1e3, 2)} / {_f(r, 'z.noise_pp', 1e3, 2)} "
-                f"| {max(slews) if slews else '-'} |")
+                f"| {'-' if slew is None else f'{slew:.0f}'} |")
     text = "\n".join(lines)
     print(text)
     if not a.no_doc:

@@ -19,7 +19,7 @@ Laws: the thesis's (eq. 3.3 attitude PD on gyro rates, eq. 3.7/3.8 lead on
 translation), or, when the gain file asks for ``profile.law = "modern"``, the modern
 profile's: translation PID on a Kalman observer's position and velocity, with an
 integral that stops integrating on an axis the mixer saturates and is bounded
-(anti-windup); attitude PD on the observer's angles and bias-tracked rates
+(anti-windup); attitude PD on the vision angles and the observer's bias-tracked rates
 (:mod:`star_twin.control.observer`).
 """
 from __future__ import annotations
@@ -199,7 +199,7 @@ class FlightComputer:
         """The modern profile's laws for one engaged period (module docstring)."""
         g, law = self.gains, self.modern
         p_hat, v_hat = self.obs_t.update(e.state_body[:3], self._force_prev)
-        th_hat, w_hat = self.obs_a.update(e.state_body[3:], rates.pqr)
+        _, w_hat = self.obs_a.update(e.state_body[3:], rates.pqr)
         self.bias = self.obs_a.bias                                   # gyro bias, tracked
         e_p = ref[:3] - p_hat
         # anti-windup: on an axis the mixer limited last period, integrate only what
@@ -214,8 +214,9 @@ class FlightComputer:
         # damping in N per m/s (the thesis lead's Kd is N per m of error difference per
         # period, eq. 3.7), and the lead's a_prime is not used.
         force = g.Kp_t * e_p - g.Kd_t * v_hat + law.Ki * self._integral
-        # eq. 3.3 on the observer's angles and bias-tracked rates
-        torque = pd_attitude(ref[3:] - th_hat, -w_hat, g.Kp_a, g.Kd_a)
+        # eq. 3.3 on this frame's vision angles and the observer's bias-tracked rates (the
+        # observer's filtered angles lag a step by its time constant: not used for P)
+        torque = pd_attitude(ref[3:] - e.state_body[3:], -w_hat, g.Kp_a, g.Kd_a)
         wrench = np.concatenate([force, torque])
         thrust, rpm, sat = self.mixer.mix(wrench)
         self._force_prev = (self.mixer.B @ thrust)[:3]              # what the thrusters will give
