@@ -188,12 +188,14 @@ def jobs_of(sweep: Sweep, out: Path, done: set | frozenset = frozenset(),
 class CampaignProgress:
     """One progress line on stderr: runs done, failures, errors, rate and time left."""
 
-    def __init__(self, total: int, stream=None, every_s: float = 2.0):
-        self.total, self.stream, self.every_s = total, stream or sys.stderr, every_s
+    def __init__(self, total: int, stream=None, every_s: float | None = None):
+        self.total, self.stream = total, stream or sys.stderr
         self.done = self.failed = self.errors = 0
         self.t0 = time.monotonic()
         self._last = -math.inf
         self._tty = hasattr(self.stream, "isatty") and self.stream.isatty()
+        # one line rewritten in place on a terminal; a line every 10 s in a log
+        self.every_s = every_s if every_s is not None else (1.0 if self._tty else 10.0)
 
     def add(self, row: dict) -> None:
         self.done += 1
