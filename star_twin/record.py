@@ -65,7 +65,11 @@ _RED = (230, 30, 30, 255)
 _SCAN = (255, 200, 0, 160)
 _DOF_COLOR = {"x": (230, 60, 60), "y": (60, 180, 60), "z": (60, 110, 230),
               "roll": (230, 60, 60), "pitch": (60, 180, 60), "yaw": (60, 110, 230)}
-_SQUARE_COLOR = {"L": (255, 140, 0), "C": (255, 255, 255), "R": (0, 200, 255)}
+# the centre square is not white: the 3-D view's background is light
+_SQUARE_COLOR = {"L": (255, 140, 0), "C": (200, 30, 160), "R": (0, 170, 230)}
+#: one distinguishable colour per thruster T1..T8 (matplotlib's tab10), the same in every panel
+THRUSTER_COLORS = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40),
+                   (148, 103, 189), (140, 86, 75), (227, 119, 194), (23, 190, 207))
 _LEVELS = {"trace": rr.TextLogLevel.TRACE, "debug": rr.TextLogLevel.DEBUG,
            "info": rr.TextLogLevel.INFO, "warn": rr.TextLogLevel.WARN,
            "warning": rr.TextLogLevel.WARN, "error": rr.TextLogLevel.ERROR,
@@ -99,7 +103,22 @@ def _vec(a, shape: tuple[int, ...], name: str) -> np.ndarray:
     return arr
 
 
-def default_blueprint() -> rrb.Blueprint:
+def world_eye(target_corners_world) -> rrb.EyeControls3D | None:
+    """A 3-D view eye that frames the target and the vehicle in front of it.
+
+    The vehicle sits about 1.5 m in front of the target (-X_w, the camera's range plus
+    the mount); the eye looks at the point half-way, from behind, the side and above.
+    None without target geometry (rerun's own default then).
+    """
+    if not target_corners_world:
+        return None
+    c = np.mean(np.vstack([np.asarray(v, float).reshape(-1, 3) for v in target_corners_world.values()]), axis=0)
+    look = c - np.array([0.8, 0.0, 0.0])
+    return rrb.EyeControls3D(position=look + np.array([-2.6, -2.2, 1.4]), look_target=look,
+                             eye_up=[0.0, 0.0, 1.0])
+
+
+def default_blueprint(eye: rrb.EyeControls3D | None = None) -> rrb.Blueprint:
     """The viewer layout sent with every recording.
 
     Left: the camera image with its edge / scan overlays above a 3-D view of the
@@ -117,7 +136,7 @@ def default_blueprint() -> rrb.Blueprint:
         rrb.Horizontal(
             rrb.Vertical(
                 rrb.Spatial2DView(origin="/camera", name="Camera"),
-                rrb.Spatial3DView(origin="/world", name="World"),
+                rrb.Spatial3DView(origin="/world", name="World", eye_controls=eye),
             ),
             rrb.Vertical(
                 rrb.TimeSeriesView(origin="/state", contents=translation, name="Translation (m)"),
@@ -202,7 +221,7 @@ class RunRecorder:
         if not self.rec.is_enabled():
             warnings.warn("rerun logging is disabled (RERUN environment variable); "
                           f"{self.path} will be empty", RuntimeWarning, stacklevel=2)
-        self.rec.save(self.path, default_blueprint=default_blueprint())
+        self.rec.save(self.path, default_blueprint=default_blueprint(world_eye(target_corners_world)))
         self.rec.send_recording_name(self.path.stem)
         self._log_static(target_corners_world, K, resolution, camera_pose_body)
 
@@ -244,8 +263,9 @@ class RunRecorder:
             rec.log(f"state/{dof}/true", rr.SeriesLines(names=[f"{dof} true"], colors=[_shade(base, 0.55)],
                                                         widths=[1.0]), static=True)
         for i in range(1, N_THRUSTERS + 1):
-            rec.log(f"thrusters/cmd/{i}", rr.SeriesLines(names=[f"T{i} cmd"]), static=True)
-            rec.log(f"thrusters/rpm/{i}", rr.SeriesLines(names=[f"T{i} rpm"]), static=True)
+            c = [THRUSTER_COLORS[i - 1]]
+            rec.log(f"thrusters/cmd/{i}", rr.SeriesLines(names=[f"T{i} cmd"], colors=c), static=True)
+            rec.log(f"thrusters/rpm/{i}", rr.SeriesLines(names=[f"T{i} rpm"], colors=c), static=True)
         rec.log("status/locked", rr.SeriesLines(names=["locked"]), static=True)
 
     # ------------------------------------------------------------------ helpers
