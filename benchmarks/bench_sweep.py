@@ -83,7 +83,7 @@ def main(argv=None) -> int:
     cost = statistics.median(x["cost_s"] for v in res.values() for x in v)
     over = statistics.median(x["overhead_s"] for v in res.values() for x in v)
     ratio = med[2] / med[1]
-    lines = [f"## Campaigns: runs per hour on local Dask workers (benchmarks/bench_sweep.py)", "",
+    lines = ["## Campaigns: runs per hour on local Dask workers (benchmarks/bench_sweep.py)", "",
              f"Machine: {machine()}.", "",
              f"Campaign: y_step, {a.runs} runs of {a.duration:g} s each (strips-only MuJoCo camera, no "
              f"plots, no run.rrd), {a.rounds} rounds alternating 1 and 2 workers.", "",

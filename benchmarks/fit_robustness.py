@@ -6,7 +6,7 @@ identified; "!": the 95 % interval misses the truth).
 
     PYTHONPATH=. python benchmarks/fit_robustness.py
 """
-import sys, numpy as np
+import numpy as np
 from dataclasses import replace
 from star_twin.config import load_config
 from star_twin.control.gains import load_gains

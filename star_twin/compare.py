@@ -218,7 +218,7 @@ def compare_run(log_path, scenario: str | Path, config: str | Path | None = None
                      "at the log's times")
     duration = log_duration(log, cfg.period_s)
     # out/ was checked (and, with force, cleared) above, twin/ included
-    res = run_sim(sc, cfg, g, out / "twin", duration, rrd=False, progress=progress, force=True)
+    run_sim(sc, cfg, g, out / "twin", duration, rrd=False, progress=progress, force=True)
     twin = read_log(out / "twin" / "log.csv")
     X, source = recorded_state(log)
     X = np.where(usable[:, None], X, np.nan)

@@ -36,7 +36,6 @@ Fitting, jointly over every log given:
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np

@@ -20,7 +20,6 @@ import math
 import multiprocessing as mp
 import os
 import platform
-import re
 import subprocess
 import sys
 import time

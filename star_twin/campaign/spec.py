@@ -38,7 +38,7 @@ from star_twin.config import REPO_ROOT
 from star_twin.errors import ConfigError
 from star_twin.schema import Field, parse_table, read_toml
 from star_twin.twin.params import SCHEMA as PARAM_SCHEMA
-from star_twin.twin.params import PlantParams, apply_overrides  # noqa: F401
+from star_twin.twin.params import PlantParams, apply_overrides
 
 SWEEPS_DIR = REPO_ROOT / "sweeps"
 #: Samples range-checked on every scenario when a sweep file is loaded.

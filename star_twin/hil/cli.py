@@ -17,7 +17,7 @@ import os
 import sys
 from pathlib import Path
 
-from star_twin.argtypes import duration_arg, float_in, positive_float
+from star_twin.argtypes import duration_arg, float_in
 from star_twin.cli_core import OneLineParser, dispatch
 from star_twin.errors import UserError
 
