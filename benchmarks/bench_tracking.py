@@ -2,7 +2,7 @@
 
 Over the large-offset workspace (body state within +-6 cm, +-0.06 rad; the fixed scans
 reach only about +-2 cm), on analytic 640x480 renders with video noise 2
-(star_twin.synth.render_target), in the same process and the same run:
+(star_twin.twin.synth.render_target), in the same process and the same run:
 
 - tracking: ``TrackingEstimator.refine`` from the previous frame's estimate, along a
   smooth path through the workspace (what the flight loop does at 10 Hz);
@@ -28,9 +28,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _doc import machine, write_section  # noqa: E402
 from bench_vision import OpenCVPipeline  # noqa: E402
 
-from star_twin.config import load_config  # noqa: E402
-from star_twin.frames import camera_state_from_body_state, mount_position  # noqa: E402
-from star_twin.synth import render_target  # noqa: E402
+from star_twin.core.config import load_config  # noqa: E402
+from star_twin.core.frames import camera_state_from_body_state, mount_position  # noqa: E402
+from star_twin.twin.synth import render_target  # noqa: E402
 from star_twin.vision.acquire import acquire  # noqa: E402
 from star_twin.vision.tracking import TrackingEstimator  # noqa: E402
 

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from star_twin.config import load_config
+from star_twin.core.config import load_config
 from star_twin.twin.devices import SimCamera
 from star_twin.twin.plant import Twin
 from star_twin.vision.estimator import LinearEstimator

@@ -1,7 +1,7 @@
 """Vision benchmark: STAR's fixed-scan linear estimator against an OpenCV PnP pipeline.
 
 Both run in the same process on the same pre-rendered 640x480 analytic images
-(star_twin.synth.render_target, area-sampled, in memory), cycling over several poses:
+(star_twin.twin.synth.render_target, area-sampled, in memory), cycling over several poses:
 
 - star-twin: ``LinearEstimator.from_image`` -- gather 84 strips of 33 pixels, threshold
   search with sub-pixel interpolation, one 6x84 matrix product (eq. 2.20, 2.23).
@@ -25,9 +25,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from star_twin.config import load_config
-from star_twin.frames import angles_from_R_nc
-from star_twin.synth import render_target
+from star_twin.core.config import load_config
+from star_twin.core.frames import angles_from_R_nc
+from star_twin.twin.synth import render_target
 from star_twin.vision.camera import CameraModel
 from star_twin.vision.estimator import LinearEstimator
 from star_twin.vision.target import square_corners_nominal
@@ -177,7 +177,7 @@ def table(r: dict) -> str:
         "",
         f"`benchmarks/bench_vision.py`: median of {r['frames']} frames per row, cycling over "
         f"{r['poses']} analytic renders (camera state within +-1 cm, +-10 mrad; "
-        "`star_twin.synth.render_target`), images in memory, all rows in the same run. "
+        "`star_twin.twin.synth.render_target`), images in memory, all rows in the same run. "
         f"The run repeats every row {r['rounds']} times; the table gives the lowest median "
         "(least disturbed by other processes) and the highest.",
         "",

@@ -8,13 +8,13 @@ identified; "!": the 95 % interval misses the truth).
 """
 import numpy as np
 from dataclasses import replace
-from star_twin.config import load_config
+from star_twin.core.config import load_config
 from star_twin.control.gains import load_gains
-from star_twin.runner import run_sim
-from star_twin.scenario import load_scenario
-from star_twin.compare import read_recorded
-from star_twin.identify import fit_plant
-from star_twin.runlog import DOFS
+from star_twin.session.runner import run_sim
+from star_twin.session.scenario import load_scenario
+from star_twin.analysis.compare import read_recorded
+from star_twin.analysis.identify import fit_plant
+from star_twin.recording.runlog import DOFS
 cfg = load_config(); sc = load_scenario("sysid"); base = sc.params
 for k, (fac, g, L, seed) in enumerate([(np.array([0.85, 1.2, 0.9, 1.25, 0.8, 1.15]), 1.1, 0.1, 3),
                                        (np.ones(6), 1.0, 0.05, 7),

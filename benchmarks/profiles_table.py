@@ -36,7 +36,7 @@ def _stepped(sc) -> str | None:
     steps = sc.reference.steps
     if not steps:
         return None
-    from star_twin.runlog import DOFS
+    from star_twin.recording.runlog import DOFS
 
     return DOFS[steps[0][0]]
 
@@ -47,7 +47,7 @@ def main(argv=None) -> int:
     ap.add_argument("--no-doc", action="store_true")
     a = ap.parse_args(argv)
     from star_twin.campaign.execute import _scenario, dask_map, fly_run
-    from star_twin.scenario import all_scenarios
+    from star_twin.session.scenario import all_scenarios
 
     paths = [str(p) for p in all_scenarios()]
     with tempfile.TemporaryDirectory() as d:

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from star_twin.config import load_config
+from star_twin.core.config import load_config
 from star_twin.twin.devices import SimCamera
 from star_twin.twin.params import PlantParams
 from star_twin.twin.plant import Twin

@@ -2,7 +2,7 @@
 
 For each body degree of freedom and each sign, the vehicle is displaced from the nominal
 pose by a pure body motion (exact conversion ``camera_state_from_body_state`` with the
-configured mount), the target is rendered analytically (``star_twin.synth.render_target``,
+configured mount), the target is rendered analytically (``star_twin.twin.synth.render_target``,
 area-sampled) and ``LinearEstimator.from_image`` is asked for a lock. The motion grows on
 a grid (0.25 mm / 0.25 mrad) until the lock is lost, then a bisection finds the limit to
 1 um / 1 urad. The table also gives the first-order prediction from H (the motion at which
@@ -22,9 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from star_twin.config import load_config
-from star_twin.frames import camera_state_from_body_state, mount_position
-from star_twin.synth import render_target
+from star_twin.core.config import load_config
+from star_twin.core.frames import camera_state_from_body_state, mount_position
+from star_twin.twin.synth import render_target
 from star_twin.vision.estimator import LinearEstimator
 from star_twin.vision.target import EDGE_NAMES
 

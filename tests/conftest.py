@@ -2,7 +2,7 @@
 
 Every process the tests start (CLIs in subprocesses included) inherits an
 ``XDG_CONFIG_HOME`` in which ``rerun analytics disable`` has been run
-(:func:`star_twin.replay.viewer_env`), in a temporary folder of the session.
+(:func:`star_twin.recording.replay.viewer_env`), in a temporary folder of the session.
 """
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ import pytest
 
 @pytest.fixture(scope="session", autouse=True)
 def _rerun_analytics_off(tmp_path_factory):
-    from star_twin.replay import viewer_env
+    from star_twin.recording.replay import viewer_env
 
     saved = {k: os.environ.get(k) for k in ("STAR_TWIN_RERUN_CONFIG", "XDG_CONFIG_HOME")}
     os.environ["STAR_TWIN_RERUN_CONFIG"] = str(tmp_path_factory.mktemp("rerun-config"))

@@ -64,7 +64,7 @@ def _flight_files() -> list[Path]:
     ("import importlib\nm = importlib.import_module('mujoco')", ["mujoco"]),
     ("m = __import__('serial')", ["serial"]),
     ("import serializer, mujoco_menagerie\nfrom . import serial\nfrom .mujoco import x", []),
-    ("import numpy as np\nfrom star_twin.config import load_config", []),
+    ("import numpy as np\nfrom star_twin.core.config import load_config", []),
 ])
 def test_checker_detects_forbidden_imports(src, expect):
     """The static check itself can fail (and does not flag look-alike names)."""
@@ -120,3 +120,94 @@ def test_campaigns_sit_on_top(sub):
     bad = [(p.name, m) for p in sorted((PKG / sub).rglob("*.py")) for m in _imported_modules(p)
            if m.startswith("star_twin.campaign") or m.split(".")[0] in ("dask", "distributed")]
     assert bad == [], bad
+
+
+# ------------------------------------------------------------------ package layering
+#: What each package may import from star_twin (besides itself). The package docstrings
+#: say the same in words; docs/architecture.md draws it.
+ALLOWED = {
+    "core": set(),
+    "vision": {"core"},
+    "control": {"core"},
+    "recording": {"core"},
+    "twin": {"core", "vision"},
+    "hil": {"core", "twin"},
+    "session": {"core", "vision", "control", "twin", "hil", "recording", "analysis"},
+    "analysis": {"core", "control", "twin", "recording", "session"},
+    "campaign": {"core", "vision", "control", "twin", "recording", "session", "analysis"},
+    "cli": {"core", "vision", "control", "twin", "hil", "recording", "session", "analysis", "campaign"},
+}
+
+
+def _package_of(path: Path) -> str | None:
+    parts = path.relative_to(PKG).parts
+    return parts[0] if len(parts) > 1 else None
+
+
+def _star_twin_imports(path: Path) -> set[str]:
+    return {m for m in _imported_modules(path) if m.startswith("star_twin.")}
+
+
+def test_every_package_has_a_rule_and_a_docstring():
+    pkgs = {p.parent.name for p in PKG.glob("*/__init__.py")}
+    assert pkgs == set(ALLOWED), pkgs ^ set(ALLOWED)
+    for name in pkgs:
+        doc = ast.get_docstring(ast.parse((PKG / name / "__init__.py").read_text()))
+        assert doc and "import" in doc.lower(), f"star_twin/{name}/__init__.py: say what it holds and may import"
+    loose = [p.name for p in PKG.glob("*.py") if p.name != "__init__.py"]
+    assert loose == [], f"modules outside any package: {loose}"
+
+
+@pytest.mark.parametrize("pkg", sorted(ALLOWED))
+def test_package_imports_follow_the_layering(pkg):
+    bad = []
+    for p in sorted((PKG / pkg).rglob("*.py")):
+        for m in _star_twin_imports(p):
+            q = m.split(".")[1]
+            if q != pkg and q not in ALLOWED[pkg] and (PKG / q).is_dir():
+                bad.append(f"{p.relative_to(PKG)} imports {m}")
+    assert bad == [], bad
+
+
+def test_flight_code_imports_no_session_twin_hil_or_cli():
+    for sub in FLIGHT_PACKAGES:
+        assert ALLOWED[sub] <= {"core", "vision", "control"}
+
+
+def find_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Cycles in a module graph (name -> imported names); an import of one's own
+    enclosing package (its ``__init__``) is not an edge."""
+    state, stack, cycles = {}, [], []
+
+    def visit(n):
+        state[n] = 1
+        stack.append(n)
+        for m in sorted(graph.get(n, ())):
+            if m not in graph or n.startswith(m + "."):
+                continue
+            if state.get(m) == 1:
+                cycles.append(stack[stack.index(m):] + [m])
+            elif m not in state:
+                visit(m)
+        stack.pop()
+        state[n] = 2
+
+    for n in sorted(graph):
+        if n not in state:
+            visit(n)
+    return cycles
+
+
+def test_cycle_finder_finds_cycles():
+    assert find_cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == [["a", "b", "c", "a"]]
+    assert find_cycles({"p": set(), "p.m": {"p"}, "q": {"p.m"}}) == []
+
+
+def test_no_import_cycles():
+    """Module graph over star_twin (every import, also inside functions): no cycle."""
+    graph = {}
+    for p in PKG.rglob("*.py"):
+        rel = p.relative_to(PKG.parent).with_suffix("")
+        name = ".".join(rel.parts[:-1] if rel.name == "__init__" else rel.parts)
+        graph[name] = _star_twin_imports(p)
+    assert find_cycles(graph) == []

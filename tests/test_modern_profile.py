@@ -1,10 +1,10 @@
 """The modern profile in closed loop: integral action nulls the drift the thesis lives with."""
 from __future__ import annotations
 
-from star_twin.config import REPO_ROOT, load_config
+from star_twin.core.config import REPO_ROOT, load_config
 from star_twin.control.gains import load_gains
-from star_twin.runner import run_sim
-from star_twin.scenario import load_scenario
+from star_twin.session.runner import run_sim
+from star_twin.session.scenario import load_scenario
 
 
 def test_modern_profile_nulls_the_12lb_drift_the_thesis_profile_keeps(tmp_path):

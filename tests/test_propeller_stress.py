@@ -1,8 +1,8 @@
-"""star_twin.metrics.propeller_stress: RPM slew and direction reversals per thruster."""
+"""star_twin.analysis.metrics.propeller_stress: RPM slew and direction reversals per thruster."""
 import numpy as np
 import pytest
 
-from star_twin.metrics import REVERSAL_DEADBAND_RPM, propeller_stress
+from star_twin.analysis.metrics import REVERSAL_DEADBAND_RPM, propeller_stress
 
 
 def test_slew_and_reversals_by_hand():

@@ -13,11 +13,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from star_twin.config import load_config
+from star_twin.core.config import load_config
 from star_twin.control.gains import load_gains
-from star_twin.runlog import read_log
-from star_twin.runner import run_sim
-from star_twin.scenario import load_scenario
+from star_twin.recording.runlog import read_log
+from star_twin.session.runner import run_sim
+from star_twin.session.scenario import load_scenario
 
 _CACHE: dict = {}
 
@@ -215,7 +215,7 @@ def test_fig_4_3_little_x_thrust_once_settled(tmp_path_factory):
 @pytest.mark.parametrize("name", ["x_step", "y_step", "z_step", "roll_step", "pitch_step", "yaw_step",
                                   "disturbance_12lb", "docking", "roll_offset_noise"])
 def test_default_gains_pass_every_propeller_envelope(tmp_path_factory, name):
-    from star_twin.validate import check_acceptance
+    from star_twin.analysis.acceptance import check_acceptance
     sc = load_scenario(name)
     m = fly(name, tmp_path_factory).metrics
     keys = ("rpm_slew_rms_max", "rpm_slew_p99_max", "reversals_per_min_max")
@@ -231,7 +231,7 @@ def test_ten_times_stiffer_gains_fail_validate_on_propeller_stress(tmp_path_fact
     from argparse import ArgumentParser
 
     from star_twin.control.gains import DEFAULT_GAINS
-    from star_twin.validate import add_validate_parser
+    from star_twin.cli.validate import add_validate_parser
 
     text = re.sub(r"(?m)^(Kp|Kd) = ([0-9.]+)", lambda mm: f"{mm.group(1)} = {10 * float(mm.group(2))}",
                   DEFAULT_GAINS.read_text())
@@ -248,7 +248,7 @@ def test_ten_times_stiffer_gains_fail_validate_on_propeller_stress(tmp_path_fact
     assert fail and "rpm_slew_rms_max" in fail[0], out
     # the calibrated gains pass the same scenario's envelopes
     sk = load_scenario("station_keeping")
-    from star_twin.validate import check_acceptance
+    from star_twin.analysis.acceptance import check_acceptance
     m = fly("station_keeping", tmp_path_factory).metrics
     assert all(c.passed for c in check_acceptance(m, sk.acceptance, sk.reference))
 

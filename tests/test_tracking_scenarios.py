@@ -5,11 +5,11 @@ from dataclasses import replace
 
 import pytest
 
-from star_twin.config import load_config
+from star_twin.core.config import load_config
 from star_twin.control.gains import load_gains
-from star_twin.runner import run_sim
-from star_twin.scenario import load_scenario
-from star_twin.validate import check_acceptance
+from star_twin.session.runner import run_sim
+from star_twin.session.scenario import load_scenario
+from star_twin.analysis.acceptance import check_acceptance
 
 
 def _fly(sc, tmp_path, name):
@@ -32,7 +32,7 @@ def test_reacquire_loses_the_target_finds_it_again_and_reengages(tmp_path):
     m = _fly(sc, tmp_path, "reacquire")
     failed = [c for c in check_acceptance(m, sc.acceptance, sc.reference) if not c.passed]
     assert not failed, failed
-    from star_twin.runlog import read_log
+    from star_twin.recording.runlog import read_log
 
     locked = read_log(tmp_path / "reacquire" / "log.csv")["locked"]
     drops = [k for k in range(1, len(locked)) if locked[k - 1] == 1 and locked[k] == 0]

@@ -9,9 +9,9 @@ Holds:
 - :mod:`.report`: pass probabilities (Wilson intervals), worst samples, histograms and
   the sensitivity ranking, as report.md and report.html;
 - :mod:`.errormap`: the estimators' error and lock region over a workspace grid;
-- :mod:`.cli`: the ``sweep`` and ``errormap`` subcommands.
+The ``sweep`` and ``errormap`` subcommands are in :mod:`star_twin.cli.campaign`.
 
-May import: the session-level modules (runner, scenario, validate's acceptance check),
+May import: session (runner, scenario), analysis (the acceptance check),
 the twin, the flight code's estimators, dask/distributed, numpy, scipy, matplotlib.
 Nothing in vision/, control/, twin/ or hil/ imports this package.
 """

@@ -19,9 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-from star_twin.errors import UserError
+from star_twin.core.errors import UserError
+from star_twin.recording.runlog import DOFS
 
-DOFS = ("x", "y", "z", "roll", "pitch", "yaw")
 CSV_COLUMNS = (["estimator", "pair", "a", "b", "locked", "edges_found", "edges_total"]
                + [f"err_{d}" for d in DOFS] + ["pos_err_mm", "ang_err_mrad"])
 
@@ -41,7 +41,7 @@ def parse_pairs(text: str) -> list[tuple[str, str]]:
 @functools.lru_cache(maxsize=1)
 def _camera():
     """One twin and camera per worker process, kept for the process's life (closed at exit)."""
-    from star_twin.config import load_config
+    from star_twin.core.config import load_config
     from star_twin.twin.devices import SimCamera
     from star_twin.twin.params import PlantParams
     from star_twin.twin.plant import Twin

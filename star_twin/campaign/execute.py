@@ -24,13 +24,13 @@ from pathlib import Path
 
 from star_twin.campaign.spec import Sweep, draw_sample, overrides
 from star_twin.campaign.table import ResultTable, columns, run_key
-from star_twin.errors import UserError
+from star_twin.core.errors import UserError
 
 
 def metric_keys() -> list[str]:
     """Every metric a run reports, as acceptance keys (``x.settling_time_s``, ``lock_lost``)."""
-    from star_twin.runlog import DOFS
-    from star_twin.scenario import DOF_METRICS, RUN_METRICS
+    from star_twin.recording.runlog import DOFS
+    from star_twin.session.scenario import DOF_METRICS, RUN_METRICS
 
     return [f"{d}.{m}" for d in DOFS for m in DOF_METRICS] + list(RUN_METRICS)
 
@@ -51,7 +51,7 @@ def header(sweep: Sweep) -> list[str]:
 # ------------------------------------------------------------------------------ worker
 @functools.lru_cache(maxsize=None)
 def _config(path: str | None):
-    from star_twin.config import load_config
+    from star_twin.core.config import load_config
 
     return load_config(path)
 
@@ -65,7 +65,7 @@ def _gains(path: str):
 
 @functools.lru_cache(maxsize=None)
 def _scenario(path: str):
-    from star_twin.scenario import load_scenario
+    from star_twin.session.scenario import load_scenario
 
     return load_scenario(path)
 
@@ -128,8 +128,8 @@ def fly_run(job: dict) -> dict:
         The row (:mod:`star_twin.campaign.table` columns); status ``error`` with the
         reason when the run failed.
     """
-    from star_twin.runner import run_sim
-    from star_twin.validate import check_acceptance, metric_value
+    from star_twin.session.runner import run_sim
+    from star_twin.analysis.acceptance import check_acceptance, metric_value
 
     one_thread()
     t0 = time.monotonic()

@@ -34,9 +34,9 @@ from pathlib import Path
 
 import numpy as np
 
-from star_twin.config import REPO_ROOT
-from star_twin.errors import ConfigError
-from star_twin.schema import Field, parse_table, read_toml
+from star_twin.core.config import REPO_ROOT
+from star_twin.core.errors import ConfigError
+from star_twin.core.schema import Field, parse_table, read_toml
 from star_twin.twin.params import SCHEMA as PARAM_SCHEMA
 from star_twin.twin.params import PlantParams, apply_overrides
 
@@ -188,7 +188,7 @@ def load_sweep(path: str | Path) -> Sweep:
         raise ConfigError(f"{w}: sweep.scenarios: name at least one scenario")
     if not s["gains"]:
         raise ConfigError(f"{w}: sweep.gains: name at least one gain file")
-    from star_twin.scenario import resolve
+    from star_twin.session.scenario import resolve
 
     scen = []
     for name in s["scenarios"]:
@@ -219,7 +219,7 @@ def load_sweep(path: str | Path) -> Sweep:
         raise ConfigError(f"{w}: {sweep.n_samples} samples (grid x samples); allowed: at most 100000")
     # every sample's parameters must be valid for every scenario, before anything flies
     # (the first MAX_CHECKED samples of a very large campaign)
-    from star_twin.scenario import load_scenario
+    from star_twin.session.scenario import load_scenario
 
     bases = [load_scenario(sp).params for sp in sweep.scenarios]
     for i in range(min(sweep.n_samples, MAX_CHECKED)):

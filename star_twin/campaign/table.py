@@ -17,7 +17,7 @@ import math
 import os
 from pathlib import Path
 
-from star_twin.errors import UserError
+from star_twin.core.errors import UserError
 
 ID_COLUMNS = ("index", "scenario", "gains", "seed")
 STATUS_COLUMNS = ("status", "passed", "margin", "error", "elapsed_s")

@@ -1,4 +1,5 @@
-"""Flight control: compensators (eq. 3.3, 3.8), thruster mixing, references, the loop.
+"""Flight control: compensators (eq. 3.3, 3.8), observers, thruster mixing, references, the loop.
 
-Pure numpy; imports neither mujoco nor serial.
+Runs on the vehicle. May import: star_twin.core, numpy, scipy; never mujoco, serial, or
+the session, twin, hil, analysis, recording or cli packages (``tests/test_architecture.py``).
 """

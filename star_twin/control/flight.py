@@ -29,11 +29,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from star_twin.control.compensators import LeadCompensator, pd_attitude
-from star_twin.control.events import EventKind, FlightEvent
+from star_twin.core.events import EventKind, FlightEvent, Mode
 from star_twin.control.gains import Gains
 from star_twin.control.mixer import Mixer
 from star_twin.control.observer import AttitudeObserver, TranslationObserver
-from star_twin.ports import N_THRUSTERS, Frame, Rates
+from star_twin.core.ports import N_THRUSTERS, Frame, Rates
 
 @dataclass(frozen=True)
 class StepOutput:
@@ -52,12 +52,12 @@ class StepOutput:
     rpm : np.ndarray
         RPM commands sent to the thrusters, shape (8,).
     locked : bool
-    mode : str
-        ``calibrating``, ``engaged`` or ``lost``.
+    mode : Mode
+        ``calibrating``, ``engaged`` or ``lost`` (:class:`~star_twin.core.events.Mode`).
     saturated : np.ndarray
         Axes limited by the mixer, shape (6,), bool.
     events : tuple of FlightEvent
-        Typed events (``str`` text plus ``kind``, :mod:`star_twin.control.events`).
+        Typed events (``str`` text plus ``kind``, :mod:`star_twin.core.events`).
     edges : object
         The estimator's EdgeResult (for display).
     """
@@ -68,7 +68,7 @@ class StepOutput:
     thrust: np.ndarray
     rpm: np.ndarray
     locked: bool
-    mode: str
+    mode: Mode
     saturated: np.ndarray
     events: tuple
     edges: object = None
@@ -95,7 +95,7 @@ class FlightComputer:
         self._bias_sum = np.zeros(3)
         self._bias_n = 0
         self._t0: float | None = None
-        self.mode = "calibrating"
+        self.mode = Mode.CALIBRATING
         self._locked_run = 0
         self._last_frame: tuple[float, int] | None = None
         self.modern = gains.modern
@@ -108,6 +108,36 @@ class FlightComputer:
             self._force_prev = np.zeros(3)
             self._sat_prev = np.zeros(6, bool)
 
+    # ------------------------------------------------------------------ what others may read
+    @property
+    def rpm_limit(self) -> float:
+        """The hard RPM limit the mixer clamps to, rev/min."""
+        return self.mixer.rpm_limit
+
+    @property
+    def estimator_name(self) -> str:
+        """``linear``, ``direct`` or ``tracking``."""
+        return self.est.name
+
+    @property
+    def needs_image(self) -> bool:
+        """The estimator reads whole images (else the scan strips are enough)."""
+        return bool(getattr(self.est, "needs_image", False))
+
+    @property
+    def scan_table(self):
+        """Flat pixel indices of the fixed scans, shape (N, L), int; None for a tracking estimator."""
+        return None if self.needs_image else self.est.scans.flat_index
+
+    @property
+    def camera_matrix(self) -> np.ndarray:
+        """The estimator's camera intrinsics K, shape (3, 3), px."""
+        return self.est.cam.K
+
+    def overlay(self, edges):
+        """Edge points (N, 2) px, found flags (N,) and scan segments (N, 2, 2) px or None, for display."""
+        return self.est.overlay(edges)
+
     def _off(self, meas, rates, locked, events, edges) -> StepOutput:
         z8 = np.zeros(N_THRUSTERS)
         return StepOutput(meas, rates, np.zeros(6), z8, z8, locked, self.mode,
@@ -115,9 +145,9 @@ class FlightComputer:
 
     def _lose(self, events: list, kind: EventKind, reason: str) -> None:
         """Vision control off: thrusters reset, compensators forget (sec. 3.4)."""
-        if self.mode == "engaged":
+        if self.mode is Mode.ENGAGED:
             events.append(FlightEvent(kind, f"{reason}; thrusters reset"))
-        self.mode = "lost"
+        self.mode = Mode.LOST
         self._locked_run = 0
         if hasattr(self.est, "reset"):
             self.est.reset()                 # tracking: search the whole image again
@@ -151,12 +181,12 @@ class FlightComputer:
         self._last_frame = (frame.t, frame.counter)
         if self._t0 is None:
             self._t0 = frame.t
-        if self.mode == "calibrating":
+        if self.mode is Mode.CALIBRATING:
             self._bias_sum += rates.pqr
             self._bias_n += 1
             if frame.t - self._t0 + 1e-9 >= self.gains.gyro_bias_s:
                 self.bias = self._bias_sum / self._bias_n
-                self.mode = "lost"
+                self.mode = Mode.LOST
                 self._locked_run = 0
                 events.append(FlightEvent(EventKind.GYRO_BIAS,
                                           f"gyro bias measured: {np.round(self.bias, 5).tolist()} rad/s"))
@@ -171,11 +201,11 @@ class FlightComputer:
         if not e.locked:
             self._lose(events, EventKind.TARGET_LOST, f"target lost: {e.why}")
             return self._off(e.state_body, pqr, False, events, e.edges)
-        if self.mode == "lost":
+        if self.mode is Mode.LOST:
             self._locked_run += 1
             if self._locked_run < self.gains.reengage_frames:
                 return self._off(e.state_body, pqr, True, events, e.edges)
-            self.mode = "engaged"
+            self.mode = Mode.ENGAGED
             self.lead.reset()
             if self.modern is not None:
                 self.obs_t.reset()

@@ -7,9 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
-from star_twin.config import REPO_ROOT
-from star_twin.errors import ConfigError
-from star_twin.schema import Field, parse_table, read_toml
+from star_twin.core.config import REPO_ROOT
+from star_twin.core.errors import ConfigError
+from star_twin.core.schema import Field, parse_table, read_toml
 
 DEFAULT_GAINS = REPO_ROOT / "config" / "gains.toml"
 _PD = {"Kp": Field("float", lo=0.0, hi=1e6), "Kd": Field("float", lo=0.0, hi=1e6)}

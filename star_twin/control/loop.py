@@ -10,7 +10,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from star_twin.control.flight import FlightComputer, StepOutput
-from star_twin.ports import Camera, Frame, RateSensor, Thrusters, ThrusterState
+from star_twin.core.events import Mode
+from star_twin.core.ports import Camera, Frame, RateSensor, Thrusters, ThrusterState
 
 
 @dataclass(frozen=True)
@@ -52,8 +53,8 @@ class ControlLoop:
         self.thrusters = thrusters
         self.reference = reference
         self._faults: tuple = ()
-        if not getattr(fc.est, "needs_image", False):   # fixed scans: the strips are enough
-            camera.set_scan_table(fc.est.scans.flat_index)
+        if fc.scan_table is not None:                  # fixed scans: the strips are enough
+            camera.set_scan_table(fc.scan_table)
 
     def step(self, t: float) -> LoopRecord:
         """Run one control period at time t (s, the caller's clock).
@@ -65,9 +66,9 @@ class ControlLoop:
             rates = self.rates.read()
             ref = self.reference(t)
             out = self.fc.step(frame, rates, ref, self._faults)
-            manual = (self.pilot(t) if self.pilot is not None and out.mode == "lost"
+            manual = (self.pilot(t) if self.pilot is not None and out.mode is Mode.LOST
                       and not self._faults else None)
-            if out.mode == "engaged":
+            if out.mode is Mode.ENGAGED:
                 self.thrusters.command_rpm(out.rpm)
             elif manual is not None and np.any(np.asarray(manual, float) != 0.0):
                 self.thrusters.command_rpm(self.fc.mixer.mix(manual)[1])   # flown by hand

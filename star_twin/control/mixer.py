@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from star_twin.config import THRUSTER_RPM_LIMIT, FlightConfig, clamp_rpm
-from star_twin.errors import ConfigError
+from star_twin.core.config import THRUSTER_RPM_LIMIT, FlightConfig, clamp_rpm
+from star_twin.core.errors import ConfigError
 
 AXES = ("x", "y", "z", "roll", "pitch", "yaw")
 

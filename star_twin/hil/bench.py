@@ -47,8 +47,8 @@ from typing import Callable
 
 import numpy as np
 
-from star_twin.config import FlightConfig, clamp_rpm
-from star_twin.errors import UserError
+from star_twin.core.config import FlightConfig, clamp_rpm
+from star_twin.core.errors import UserError
 from star_twin.hil.bridge_protocol import RateScale, rad_s_to_counts
 from star_twin.hil.emu_bridge import BridgeCore, BridgeNode
 from star_twin.hil.emu_grabber import GrabberNode
@@ -58,7 +58,7 @@ from star_twin.hil.emu_pty import Corruptor, PtyLink
 from star_twin.hil.emu_render import RenderProcess
 from star_twin.hil.host_link import realtime_priority, restore_priority
 from star_twin.hil.lm629 import CLOCK_HZ, LM629Host
-from star_twin.ports import N_THRUSTERS
+from star_twin.core.ports import N_THRUSTERS
 
 DEVICES = ("frame_grabber", "bridge")
 #: Real-time priority (SCHED_RR) of the bench loop (the host's loop uses the same,
@@ -388,7 +388,7 @@ class Bench:
         return self._renderer.expose(self.twin.data, t_us)
 
     def _setup(self) -> None:
-        from star_twin.runner import twin_for
+        from star_twin.session.runner import twin_for
         from star_twin.twin.devices import SimRateSensor
         from star_twin.twin.plant import Twin
 

@@ -18,11 +18,11 @@ from typing import Sequence, Union
 
 import numpy as np
 
-from star_twin.config import THRUSTER_RPM_LIMIT
+from star_twin.core.config import THRUSTER_RPM_LIMIT
 from star_twin.hil.link import PayloadError
 from star_twin.hil.lm629 import (CLOCK_HZ, COUNTS_PER_REV, FAULT_BITS, POSITION_SPAN, Transaction,
                                  TransactionResult, rdrv_to_rpm, rpm_to_velocity_word, status_events)
-from star_twin.ports import N_THRUSTERS
+from star_twin.core.ports import N_THRUSTERS
 
 N_AXES = N_THRUSTERS
 N_ADC = 3

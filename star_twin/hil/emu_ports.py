@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from star_twin.errors import UserError
+from star_twin.core.errors import UserError
 
 class TruthWriter:
     """The bench's ground truth on a side channel: a small memory-mapped file.

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from star_twin.config import FlightConfig
+from star_twin.core.config import FlightConfig
 from star_twin.hil.bench import Bench, BenchSnapshot
 from star_twin.hil.emu_ports import TruthReader
 

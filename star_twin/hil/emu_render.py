@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from star_twin.config import FlightConfig
+from star_twin.core.config import FlightConfig
 from star_twin.hil.host_link import realtime_priority
 
 #: Real-time priority (SCHED_RR) of the render process: below the bench loop's.

@@ -25,7 +25,7 @@ from typing import Union
 import numpy as np
 
 from star_twin.hil.link import MAX_PAYLOAD, PayloadError, max_wire_size
-from star_twin.ports import Frame
+from star_twin.core.ports import Frame
 
 MSG_SCAN_TABLE = 0x10
 MSG_STREAM_CONTROL = 0x11

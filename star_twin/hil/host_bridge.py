@@ -11,7 +11,7 @@ from collections import deque
 
 import numpy as np
 
-from star_twin.config import THRUSTER_RPM_LIMIT, FlightConfig
+from star_twin.core.config import THRUSTER_RPM_LIMIT, FlightConfig
 from star_twin.hil.bridge_protocol import (FLAG_FAILSAFE, AdcReading, CycleStatus, RateScale, ReadAdc, ReadStatus,
                                            SetVelocities, Transact, TransactReply, counts_to_rad_s, decode_reply,
                                            encode_request, rpm_between)
@@ -19,7 +19,7 @@ from star_twin.hil.host_link import (DEFAULT_BRIDGE_BAUD, _setup_left, LINK_LOST
                                      DeviceTimeout, LinkCounters, SerialLink, _Clock, check_baud)
 from star_twin.hil.link import Failed, LinkError, LinkLost, LinkUp, PayloadError, Reply, max_wire_size, wire_time_s
 from star_twin.hil.lm629 import CLOCK_HZ, COUNTS_PER_REV, LM629Host, velocity_word_to_rpm
-from star_twin.ports import N_THRUSTERS, Rates, ThrusterState
+from star_twin.core.ports import N_THRUSTERS, Rates, ThrusterState
 
 class SerialBridge:
     """The LM629 bridge behind a serial port: ``.thrusters`` and ``.rates``.
@@ -69,7 +69,7 @@ class SerialBridge:
                  reply_wait_s: float | None = None, clock_hz: float = CLOCK_HZ,
                  counts_per_rev: int = COUNTS_PER_REV, realtime: bool = False) -> None:
         if cfg is None:
-            from star_twin.config import load_config
+            from star_twin.core.config import load_config
             cfg = load_config()
         self.cfg = cfg
         self.baud = check_baud(baud, f"{port}: bridge baud")
@@ -370,7 +370,7 @@ class SerialBridge:
 
 
 class SerialThrusters:
-    """The 8 thrusters through the bridge (a :class:`~star_twin.ports.Thrusters`).
+    """The 8 thrusters through the bridge (a :class:`~star_twin.core.ports.Thrusters`).
 
     ``command_rpm`` sends one SET_VELOCITIES (34 bytes) without waiting; if the
     previous one is still in flight, only the newest command is kept and sent when it
@@ -436,7 +436,7 @@ class SerialThrusters:
 
 
 class SerialRateSensor:
-    """The 3 rate gyros on the bridge's A/D (a :class:`~star_twin.ports.RateSensor`).
+    """The 3 rate gyros on the bridge's A/D (a :class:`~star_twin.core.ports.RateSensor`).
 
     ``read`` does one READ_ADC round trip (at most ``reply_wait_s``); without an
     answer it returns the newest rates it has (zeros before the first), counted in

@@ -1,4 +1,4 @@
-"""Host: the frame grabber behind a serial port (a :class:`~star_twin.ports.Camera`).
+"""Host: the frame grabber behind a serial port (a :class:`~star_twin.core.ports.Camera`).
 
 Sends the scan table once, turns the STRIPS stream into ``Frame.strips`` and fetches
 full frames on request (``hil/PROTOCOL.md`` sec. 8). Threads, blocking and safety:
@@ -19,10 +19,10 @@ from star_twin.hil.host_link import (DEFAULT_GRABBER_BAUD, _setup_left, DEFAULT_
                                      TAIL_LATE_S, TAIL_QUIET_S, DeviceError, DeviceTimeout, LinkCounters,
                                      SerialLink, _Clock, check_baud)
 from star_twin.hil.link import Failed, LinkError, LinkLost, LinkUp, PayloadError, Reply, Streamed, max_wire_size, wire_time_s
-from star_twin.ports import Frame
+from star_twin.core.ports import Frame
 
 class SerialFrameGrabber:
-    """The frame grabber behind a serial port (a :class:`~star_twin.ports.Camera`).
+    """The frame grabber behind a serial port (a :class:`~star_twin.core.ports.Camera`).
 
     Parameters
     ----------

@@ -1,13 +1,13 @@
 """Host: serial ports, their I/O threads and real-time scheduling, for the HIL adapters.
 
-The adapters (the flight ports of :mod:`star_twin.ports` over pyserial) are:
+The adapters (the flight ports of :mod:`star_twin.core.ports` over pyserial) are:
 
-- :class:`~star_twin.hil.host_grabber.SerialFrameGrabber`, a :class:`~star_twin.ports.Camera`: it sends the scan
+- :class:`~star_twin.hil.host_grabber.SerialFrameGrabber`, a :class:`~star_twin.core.ports.Camera`: it sends the scan
   table once (``grabber_protocol.scan_table_messages``), then turns the STRIPS stream
   into ``Frame.strips``; :meth:`SerialFrameGrabber.grab_full` asks for a full frame.
 - :class:`~star_twin.hil.host_bridge.SerialBridge` talks to the LM629 bridge and gives two ports:
-  ``.thrusters`` (:class:`~star_twin.ports.Thrusters`: one SET_VELOCITIES per cycle,
-  clamped by the ``lm629`` helpers) and ``.rates`` (:class:`~star_twin.ports.RateSensor`:
+  ``.thrusters`` (:class:`~star_twin.core.ports.Thrusters`: one SET_VELOCITIES per cycle,
+  clamped by the ``lm629`` helpers) and ``.rates`` (:class:`~star_twin.core.ports.RateSensor`:
   the gyro A/D channels).
 
 Threads and blocking. Each port has one background I/O thread (:class:`SerialLink`)
@@ -74,7 +74,7 @@ from typing import Callable
 
 import serial
 
-from star_twin.errors import UserError
+from star_twin.core.errors import UserError
 from star_twin.hil.link import STANDARD_BAUDS, Endpoint, Event, LinkLost
 
 #: Default line rates, baud (``hil/PROTOCOL.md`` sec. 9: the recommended rates at 10 Hz).

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from enum import IntEnum, IntFlag
 from typing import Sequence
 
-from star_twin.config import THRUSTER_RPM_LIMIT, clamp_rpm
+from star_twin.core.config import THRUSTER_RPM_LIMIT, clamp_rpm
 
 #: LM629 clock, Hz: *assumed* 8 MHz (256 us sample period). The thesis does not state
 #: it; a 6 MHz chip runs the same velocity words at 0.75x the speed. It is a setting

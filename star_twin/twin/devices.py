@@ -1,6 +1,6 @@
 """The twin's devices: camera, rate gyros and thrusters behind the flight ports.
 
-They implement :mod:`star_twin.ports` exactly as the HIL adapters do and pass the same
+They implement :mod:`star_twin.core.ports` exactly as the HIL adapters do and pass the same
 contract tests (``tests/contracts``).
 """
 from __future__ import annotations
@@ -9,9 +9,9 @@ import cv2
 import mujoco
 import numpy as np
 
-from star_twin.ports import Frame, Rates, ThrusterState
+from star_twin.core.ports import Frame, Rates, ThrusterState
 from star_twin.twin.gl import OffscreenRenderer
-from star_twin.config import clamp_rpm
+from star_twin.core.config import clamp_rpm
 from star_twin.twin.plant import Twin
 
 _OFF_FLAGS = ("mjRND_SHADOW", "mjRND_REFLECTION", "mjRND_SKYBOX", "mjRND_FOG", "mjRND_HAZE")

@@ -20,7 +20,7 @@ import os
 
 import numpy as np
 
-from star_twin.errors import UserError
+from star_twin.core.errors import UserError
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 

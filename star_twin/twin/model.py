@@ -16,9 +16,9 @@ import numpy as np
 from star_twin.twin import gl  # noqa: F401  (sets MUJOCO_GL before mujoco loads)
 import mujoco
 
-from star_twin.config import REPO_ROOT, FlightConfig
-from star_twin.errors import ConfigError, UserError
-from star_twin.frames import R_WF, mount_position, rot_x
+from star_twin.core.config import REPO_ROOT, FlightConfig
+from star_twin.core.errors import ConfigError, UserError
+from star_twin.core.frames import R_WF, mount_position, rot_x
 from star_twin.twin.params import PlantParams
 
 MODELS = REPO_ROOT / "models"

@@ -15,8 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from star_twin.config import THRUSTER_RPM_LIMIT, clamp_rpm
-from star_twin.ports import N_THRUSTERS
+from star_twin.core.config import THRUSTER_RPM_LIMIT, clamp_rpm
+from star_twin.core.ports import N_THRUSTERS
 
 
 class MotorBank:

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from star_twin.errors import ConfigError
-from star_twin.schema import Field, parse_table, read_toml
+from star_twin.core.errors import ConfigError
+from star_twin.core.schema import Field, parse_table, read_toml
 
 #: Fresh water, kg/m^3, and the sealed body 3 ft x 2 ft x 2.25 ft (sec. 3.1.1).
 WATER_DENSITY = 998.0

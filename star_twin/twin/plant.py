@@ -13,9 +13,9 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from star_twin.config import FlightConfig
-from star_twin.frames import R_WF, R_nb_from_angles, angles_from_R_nb
-from star_twin.ports import N_THRUSTERS
+from star_twin.core.config import FlightConfig
+from star_twin.core.frames import R_WF, R_nb_from_angles, angles_from_R_nb
+from star_twin.core.ports import N_THRUSTERS
 from star_twin.twin.model import SCENE, LoadedModel, load_model
 from star_twin.twin.motor import MotorBank
 from star_twin.twin.params import PlantParams
@@ -83,6 +83,12 @@ class Disturbance:
             return 0.0
         return 1.0 if self.ramp_s <= 0 else min(1.0, (t - self.t_start) / self.ramp_s)
 
+    @classmethod
+    def from_spec(cls, d: dict) -> Disturbance:
+        """From a scenario's ``[[disturbance]]`` table (:mod:`star_twin.session.scenario`)."""
+        return cls(np.array(d["force_fixed_n"], float), np.array(d["point_body_m"], float),
+                   d["t_start"], d["t_end"], d.get("ramp_s", 0.0))
+
 
 class Twin:
     """STAR's plant.
@@ -111,7 +117,7 @@ class Twin:
         self.steps_per_period = int(round(cfg.period_s / p.physics_dt))
         self._ids = self.lm.ids
         self._thrust_adr = np.array(self._ids["thrust_actuators"])
-        self.last_thrust = np.zeros(N_THRUSTERS)
+        self._last_thrust = np.zeros(N_THRUSTERS)
         self.pending_rpm: list[tuple[float, np.ndarray]] = []   # (time of effect, rpm) in order
         self._balance_error = bool(self.params.buoyancy_offset_n or any(self.params.cob_offset_body_m))
         self.reset()
@@ -147,6 +153,19 @@ class Twin:
         """Body origin (3,) m and orientation (3, 3) in the MuJoCo world."""
         b = self._ids["body"]
         return self.data.xpos[b].copy(), self.data.xmat[b].reshape(3, 3).copy()
+
+    def nominal_world(self) -> tuple[np.ndarray, np.ndarray]:
+        """The nominal body pose in the MuJoCo world: origin (3,) m, orientation (3, 3)."""
+        return self.lm.p_nom_w.copy(), self.lm.R_nom_w.copy()
+
+    @property
+    def last_thrust(self) -> np.ndarray:
+        """Thrust the motors gave in the last physics sub-step, shape (8,), N."""
+        return self._last_thrust.copy()
+
+    def set_disturbances(self, specs) -> None:
+        """External forces from now on: :class:`Disturbance` objects or scenario tables (dicts)."""
+        self.disturbances = [d if isinstance(d, Disturbance) else Disturbance.from_spec(d) for d in specs]
 
     def true_body_state(self) -> np.ndarray:
         """Ground truth [x, y, z, roll, pitch, yaw] relative to nominal, (6,), m and rad."""
@@ -209,7 +228,7 @@ class Twin:
         for k in motor_update_steps(n_steps, self.steps_per_period, self.params.motor_substeps):
             self._apply_due()
             thrust = self.motors.advance(k * dt)
-            self.last_thrust = thrust
+            self._last_thrust = thrust
             self.data.ctrl[self._thrust_adr] = thrust
             if self.disturbances or self._balance_error:
                 self.data.xfrc_applied[b] = self._external_wrench()

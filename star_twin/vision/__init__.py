@@ -1,4 +1,6 @@
 """Flight vision chain: camera model, target, fixed scans, edges, sensitivity, estimators.
 
-Pure numpy; imports neither mujoco nor serial (``tests/test_architecture.py``).
+Runs on the vehicle. May import: star_twin.core, numpy, scipy, opencv; never mujoco,
+serial, or the session, twin, hil, analysis, recording or cli packages
+(``tests/test_architecture.py``).
 """

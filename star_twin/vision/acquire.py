@@ -17,7 +17,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from star_twin.config import FlightConfig
+from star_twin.core.config import FlightConfig
 from star_twin.vision.camera import CameraModel, compose, points_in_displaced_camera
 from star_twin.vision.sensitivity import point_jacobian_px
 from star_twin.vision.target import square_corners_nominal

@@ -10,8 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from star_twin.config import FlightConfig
-from star_twin.frames import R_nc_from_angles, angles_from_R_nc
+from star_twin.core.config import FlightConfig
+from star_twin.core.frames import R_nc_from_angles, angles_from_R_nc
 
 
 @dataclass(frozen=True)

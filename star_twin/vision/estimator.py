@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from star_twin.config import FlightConfig
+from star_twin.core.config import FlightConfig
 from star_twin.vision.camera import CameraModel
 from star_twin.vision.edges import EdgeFinder, EdgeResult
 from star_twin.vision.scans import ScanTable, build_scan_table
@@ -88,6 +88,17 @@ class LinearEstimator:
 
     def _matrices(self) -> tuple[np.ndarray, np.ndarray]:
         return self.sens.H_pinv, self.sens.M
+
+    def overlay(self, edges) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """For display: edge points (N, 2) px (the nominal edge where none was found),
+        found flags (N,) and the scan segments (N, 2, 2) px, (u, v) image coordinates."""
+        sc = self.scans
+        pos = np.where(edges.found, edges.position_px, sc.nominal_px)
+        pts = np.where(sc.is_u[:, None], np.stack([pos, sc.line_px], 1), np.stack([sc.line_px, pos], 1))
+        end = sc.start_px + sc.step * (sc.length - 1)
+        a = np.where(sc.is_u[:, None], np.stack([sc.start_px, sc.line_px], 1), np.stack([sc.line_px, sc.start_px], 1))
+        b = np.where(sc.is_u[:, None], np.stack([end, sc.line_px], 1), np.stack([sc.line_px, end], 1))
+        return pts.astype(float), edges.found.copy(), np.stack([a, b], 1).astype(float)
 
     def _unusable(self, present: np.ndarray) -> str:
         """Why the scans ``present`` (bool (N,)) cannot give a pose; "" when they can."""

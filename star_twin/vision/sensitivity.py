@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from star_twin.config import FlightConfig
-from star_twin.errors import ConfigError
+from star_twin.core.config import FlightConfig
+from star_twin.core.errors import ConfigError
 from star_twin.vision.camera import CameraModel
 from star_twin.vision.scans import ScanTable, build_scan_table
 

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from star_twin.config import FlightConfig
-from star_twin.frames import rot_z
+from star_twin.core.config import FlightConfig
+from star_twin.core.frames import rot_z
 
 EDGE_NAMES = ("L.left", "L.right", "R.left", "R.right", "C.left", "C.right",
               "L.top", "L.bottom", "R.top", "R.bottom", "C.top", "C.bottom")

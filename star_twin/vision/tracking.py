@@ -24,7 +24,7 @@ does that:
 With no prior (the first image, or after a loss) :func:`star_twin.vision.acquire.acquire`
 finds the three squares in the whole image and initialises the tracker.
 
-Imports: numpy, the vision package, star_twin.frames and the configuration (flight code).
+Imports: numpy, the vision package, star_twin.core.frames and the configuration (flight code).
 """
 from __future__ import annotations
 
@@ -32,8 +32,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from star_twin.config import FlightConfig
-from star_twin.frames import body_state_from_camera_state, mount_position
+from star_twin.core.config import FlightConfig
+from star_twin.core.frames import body_state_from_camera_state, mount_position
 from star_twin.vision.acquire import acquire
 from star_twin.vision.camera import CameraModel, compose, points_in_displaced_camera
 from star_twin.vision.sensitivity import MAX_CONDITION, point_jacobian_px, scaled_condition
@@ -111,6 +111,10 @@ class TrackingEstimator:
     name = "tracking"
     #: the flight computer must hand it full images (its scan lines follow the target)
     needs_image = True
+
+    def overlay(self, edges) -> tuple[np.ndarray, np.ndarray, None]:
+        """For display: measured edge points (N, 2) px, found flags (N,); the scans move, so no segments."""
+        return np.nan_to_num(edges.points_px), edges.found.copy(), None
 
     def __init__(self, cfg: FlightConfig, subpixel: bool | None = None, reach_px: int = 12,
                  passes: int = 2, iterations: int = 2):

@@ -6,7 +6,7 @@ import csv
 import pytest
 
 from star_twin.campaign.errormap import CSV_COLUMNS, parse_pairs, run_errormap
-from star_twin.errors import UserError
+from star_twin.core.errors import UserError
 
 
 def test_error_map_of_fixed_scan_and_tracking_estimators(tmp_path):

@@ -38,7 +38,7 @@ def test_sensitivity_ranks_the_parameter_that_drives_failures_first():
 
 def test_margin_ranks_by_envelopes_with_room_and_counts_zero_bounds_only_when_broken():
     from star_twin.campaign.execute import margin
-    from star_twin.validate import Check
+    from star_twin.analysis.acceptance import Check
 
     ok_lock = Check("lock_lost", 0, None, 0, True)
     assert margin([ok_lock, Check("y.settling_time_s", 15.0, None, 20.0, True)]) == pytest.approx(0.25)

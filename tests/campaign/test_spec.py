@@ -4,7 +4,7 @@ from __future__ import annotations
 import pytest
 
 from star_twin.campaign.spec import apply_sample, draw_sample, load_sweep, overrides
-from star_twin.errors import ConfigError
+from star_twin.core.errors import ConfigError
 from star_twin.twin.params import PlantParams
 
 BASE = """

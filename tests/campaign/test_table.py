@@ -4,7 +4,7 @@ from __future__ import annotations
 import pytest
 
 from star_twin.campaign.table import ResultTable, columns, read_rows
-from star_twin.errors import UserError
+from star_twin.core.errors import UserError
 
 HEAD = columns(["p.a"], ["s/lock_lost"], ["lock_lost"])
 

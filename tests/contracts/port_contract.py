@@ -5,8 +5,8 @@ these same checks.
 """
 import numpy as np
 
-from star_twin.config import THRUSTER_RPM_LIMIT
-from star_twin.ports import Camera, Frame, Rates, RateSensor, ThrusterState, Thrusters
+from star_twin.core.config import THRUSTER_RPM_LIMIT
+from star_twin.core.ports import Camera, Frame, Rates, RateSensor, ThrusterState, Thrusters
 
 
 def check_camera(cam, flat_index: np.ndarray, resolution=(640, 480)) -> None:

@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from star_twin.config import load_config
+from star_twin.core.config import load_config
 from star_twin.hil.emu_process import BenchProcess
 from star_twin.hil.host_bridge import SerialBridge
 from star_twin.hil.host_grabber import SerialFrameGrabber

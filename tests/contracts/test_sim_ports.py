@@ -1,7 +1,7 @@
 """The twin's devices pass the port contract."""
 import pytest
 
-from star_twin.config import load_config
+from star_twin.core.config import load_config
 from star_twin.twin.devices import SimCamera, SimRateSensor, SimThrusters
 from star_twin.twin.plant import Twin
 from star_twin.vision.scans import build_scan_table

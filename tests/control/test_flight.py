@@ -2,11 +2,11 @@
 import numpy as np
 import pytest
 
-from star_twin.config import load_config
+from star_twin.core.config import load_config
 from star_twin.control.gains import load_gains
-from star_twin.ports import Frame, Rates
-from star_twin.runner import make_flight_computer
-from star_twin.synth import render_target
+from star_twin.core.ports import Frame, Rates
+from star_twin.session.runner import make_flight_computer
+from star_twin.twin.synth import render_target
 
 
 def test_bias_then_engage_then_lost_resets_thrusters():

@@ -1,7 +1,7 @@
 import pytest
 
 from star_twin.control.gains import DEFAULT_GAINS, load_gains
-from star_twin.errors import ConfigError
+from star_twin.core.errors import ConfigError
 
 
 def test_default_gains_load():
@@ -26,7 +26,7 @@ def test_bad_gain_files_name_file_and_key(tmp_path, old, new, match):
 
 
 def test_modern_profile_gain_file(tmp_path):
-    from star_twin.config import REPO_ROOT
+    from star_twin.core.config import REPO_ROOT
 
     g = load_gains(REPO_ROOT / "config" / "modern_gains.toml")
     assert g.profile == "modern" and g.estimator == "tracking" and g.subpixel is True

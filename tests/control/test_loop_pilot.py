@@ -2,12 +2,12 @@
 vision control is off (lost), never while calibrating, engaged or after a fault."""
 import numpy as np
 
-from star_twin.config import load_config
+from star_twin.core.config import load_config
 from star_twin.control.gains import load_gains
 from star_twin.control.loop import ControlLoop
-from star_twin.ports import Frame, Rates, ThrusterState
-from star_twin.runner import make_flight_computer
-from star_twin.synth import render_target
+from star_twin.core.ports import Frame, Rates, ThrusterState
+from star_twin.session.runner import make_flight_computer
+from star_twin.twin.synth import render_target
 
 
 class Cam:

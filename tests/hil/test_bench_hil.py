@@ -17,14 +17,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from star_twin.config import THRUSTER_RPM_LIMIT, load_config
+from star_twin.core.config import THRUSTER_RPM_LIMIT, load_config
 from star_twin.control.gains import load_gains
 from star_twin.hil.emu_process import BenchProcess
-from star_twin.hil.hil_run import LinkLostError, run_hil
+from star_twin.session.hil import LinkLostError, run_hil
 from star_twin.hil.lm629 import velocity_word_limit
-from star_twin.runlog import DOFS, read_log
-from star_twin.runner import run_sim
-from star_twin.scenario import SCENARIOS_DIR, load_scenario
+from star_twin.recording.runlog import DOFS, read_log
+from star_twin.session.runner import run_sim
+from star_twin.session.scenario import SCENARIOS_DIR, load_scenario
 
 CFG = load_config()
 GAINS = load_gains(None)
@@ -343,13 +343,13 @@ def test_grabber_stall_loses_target_and_resets_thrusters(tmp_path):
 # ------------------------------------------------------------------------------------ CLI
 
 def _cli(*args, **kw):
-    return subprocess.run([sys.executable, "-m", "star_twin.hil.cli", *args], cwd=REPO,
+    return subprocess.run([sys.executable, "-m", "star_twin.cli.hil", *args], cwd=REPO,
                           capture_output=True, text=True, timeout=120, **kw)
 
 
 def test_cli_bench_then_hil_then_sigterm(tmp_path):
     ports = tmp_path / "ports.json"
-    bench = subprocess.Popen([sys.executable, "-m", "star_twin.hil.cli", "bench", "--ports-file", str(ports),
+    bench = subprocess.Popen([sys.executable, "-m", "star_twin.cli.hil", "bench", "--ports-file", str(ports),
                               "--scenario", "y_step"], cwd=REPO, stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True)
     try:
@@ -373,7 +373,7 @@ def test_cli_bench_then_hil_then_sigterm(tmp_path):
         assert all(np.all(np.isfinite(log[f"true_{d}"])) for d in DOFS)
         assert m["dof"]["y"]["steady_state_error"] is not None and m["dof"]["y"]["late_pp"] is not None
         # Ctrl-C mid-run: thrusters zeroed, logs kept, exit 130
-        run = subprocess.Popen([sys.executable, "-m", "star_twin.hil.cli", "hil", "y_step",
+        run = subprocess.Popen([sys.executable, "-m", "star_twin.cli.hil", "hil", "y_step",
                                 "--frame-grabber", p["frame_grabber"], "--bridge", p["bridge"],
                                 "--out", str(tmp_path / "int"), "--no-rrd"], cwd=REPO,
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

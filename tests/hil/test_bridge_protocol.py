@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from star_twin.config import THRUSTER_RPM_LIMIT
+from star_twin.core.config import THRUSTER_RPM_LIMIT
 from star_twin.hil.bridge_protocol import (CYCLE_STATUS_SIZE, FLAG_CLAMPED,
                                            FLAG_FAILSAFE, RESULT_CLAMPED,
                                            RESULT_NO_AXIS, RESULT_REFUSED, AdcReading, AxisResult,

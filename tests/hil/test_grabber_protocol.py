@@ -8,12 +8,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from star_twin.config import load_config
+from star_twin.core.config import load_config
 from star_twin.hil import grabber_protocol as g
 from star_twin.hil.link import (MAX_PAYLOAD, STANDARD_BAUDS, Decoder, Endpoint, FrameType,
                                  LinkError, PayloadError, Streamed, lowest_standard_baud,
                                  max_wire_size, wire_time_s)
-from star_twin.ports import Frame
+from star_twin.core.ports import Frame
 from star_twin.vision.scans import build_scan_table
 
 PROPS = settings(max_examples=100, deadline=None, database=None)

@@ -18,11 +18,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from star_twin.config import load_config
+from star_twin.core.config import load_config
 from star_twin.control.gains import load_gains
 from star_twin.hil.emu_process import BenchProcess
-from star_twin.hil.hil_run import LinkLostError, run_hil
-from star_twin.scenario import SCENARIOS_DIR, load_scenario
+from star_twin.session.hil import LinkLostError, run_hil
+from star_twin.session.scenario import SCENARIOS_DIR, load_scenario
 
 CFG = load_config()
 GAINS = load_gains(None)
@@ -40,7 +40,7 @@ def _scenario(tmp_path: Path, duration_s: float):
 
 
 def _cli(*args, **kw):
-    return [sys.executable, "-m", "star_twin.hil.cli", *args]
+    return [sys.executable, "-m", "star_twin.cli.hil", *args]
 
 
 def _rows(path: Path) -> int:

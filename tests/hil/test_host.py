@@ -9,8 +9,8 @@ import time
 import numpy as np
 import pytest
 
-from star_twin.config import THRUSTER_RPM_LIMIT, load_config
-from star_twin.errors import UserError
+from star_twin.core.config import THRUSTER_RPM_LIMIT, load_config
+from star_twin.core.errors import UserError
 from star_twin.hil.emu_process import BenchProcess
 from star_twin.hil.emu_grabber import GrabberNode
 from star_twin.hil.emu_pty import Corruptor
@@ -311,7 +311,7 @@ def test_only_camera_moves_the_twin_with_the_fed_back_speeds():
     host reads back from the real bridge and feeds to the bench (``--rpm-feed``)."""
     import socket
 
-    from star_twin.hil.hil_run import send_rpm_feed
+    from star_twin.session.hil import send_rpm_feed
 
     with BenchProcess(CFG, only="camera") as b:
         assert b.ports["bridge"] is None and os.path.exists(b.ports["frame_grabber"])

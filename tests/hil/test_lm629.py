@@ -8,8 +8,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from star_twin.config import THRUSTER_RPM_LIMIT, load_config
-from star_twin.config import clamp_rpm
+from star_twin.core.config import THRUSTER_RPM_LIMIT, load_config
+from star_twin.core.config import clamp_rpm
 from star_twin.hil.emu_lm629 import NOT_EMULATED, LM629Chip, MotorModel
 from star_twin.hil.lm629 import (Cmd, LM629Host, Status, Traj,
                                  Transaction, accel_word, join32, lfil,

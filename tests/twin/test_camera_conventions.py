@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from star_twin.config import load_config
-from star_twin.frames import camera_state_from_body_state, mount_position
+from star_twin.core.config import load_config
+from star_twin.core.frames import camera_state_from_body_state, mount_position
 from star_twin.twin.devices import SimCamera
 from star_twin.twin.plant import Twin
 from star_twin.vision.camera import points_in_displaced_camera

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from star_twin.config import load_config
+from star_twin.core.config import load_config
 from star_twin.twin.devices import SimCamera
 from star_twin.twin.params import PlantParams
 from star_twin.twin.plant import Twin

@@ -11,7 +11,7 @@ def _run(code: str, env_extra: dict) -> subprocess.CompletedProcess:
 
 
 RENDER = ("import mujoco\n"
-          "from star_twin.config import load_config\n"
+          "from star_twin.core.config import load_config\n"
           "from star_twin.twin.plant import Twin\n"
           "from star_twin.twin.devices import SimCamera\n"
           "img = SimCamera(Twin(load_config())).render_gray()\n"

@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from star_twin.config import load_config
-from star_twin.frames import mount_position
+from star_twin.core.config import load_config
+from star_twin.core.frames import mount_position
 from star_twin.twin.model import (MODELS, REQUIRED, ModelError, check_names, compile_file, load_model,
                                   principal_pixel_mujoco)
 from star_twin.twin.params import PlantParams
@@ -89,6 +89,6 @@ def test_missing_named_element_is_named(tmp_path):
 
 
 def test_control_period_must_be_a_multiple_of_the_physics_step(cfg):
-    from star_twin.errors import ConfigError
+    from star_twin.core.errors import ConfigError
     with pytest.raises(ConfigError, match="integer multiple"):
         load_model(cfg, PlantParams(physics_dt=0.003))

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from star_twin.config import load_config
+from star_twin.core.config import load_config
 from star_twin.twin.params import PlantParams
 from star_twin.twin.plant import Disturbance, Twin
 
@@ -57,7 +57,7 @@ def test_body_state_round_trip(cfg):
 
 def test_weight_on_a_corner_pushes_down_and_tilts(cfg):
     tw = Twin(cfg)
-    tw.disturbances = [Disturbance(np.array([0.0, 0.0, 53.4]), np.array([0.457, 0.305, 0.343]))]
+    tw.set_disturbances([Disturbance(np.array([0.0, 0.0, 53.4]), np.array([0.457, 0.305, 0.343]))])
     tw.advance(0.5)
     x = tw.true_body_state()
     assert x[2] > 0          # Z_b down: sinks

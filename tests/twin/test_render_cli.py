@@ -2,8 +2,8 @@
 import numpy as np
 
 from star_twin.cli import main
-from star_twin.config import load_config
-from star_twin.imageio import load_gray8
+from star_twin.core.config import load_config
+from star_twin.core.imageio import load_gray8
 from star_twin.vision.estimator import LinearEstimator
 
 

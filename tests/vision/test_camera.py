@@ -5,9 +5,9 @@ import cv2
 import numpy as np
 import pytest
 
-from star_twin.config import load_config
-from star_twin.frames import R_nc_from_angles
-from star_twin.synth import render_target
+from star_twin.core.config import load_config
+from star_twin.core.frames import R_nc_from_angles
+from star_twin.twin.synth import render_target
 from star_twin.vision.camera import CameraModel, points_in_displaced_camera
 
 CFG = load_config()

@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from star_twin.config import load_config
-from star_twin.synth import render_target
+from star_twin.core.config import load_config
+from star_twin.twin.synth import render_target
 from star_twin.vision.camera import CameraModel
 from star_twin.vision.edges import EdgeFinder
 from star_twin.vision.scans import build_scan_table
@@ -128,7 +128,7 @@ def test_two_crossings_not_found():
 def test_binary_search_matches_scalar_search_on_noisy_images():
     """The vectorised search equals the scalar one of sec. 3.4 on every scan, noise or not,
     and reads from the nominal edge position: a clean step there is found exactly."""
-    from star_twin.synth import render_target
+    from star_twin.twin.synth import render_target
     rng = np.random.default_rng(11)
     f = EdgeFinder(SCANS, THR, False)
     R = (L - 1) // 2

@@ -1,13 +1,13 @@
-"""star_twin.vision.estimator on area-sampled analytic renders (star_twin.synth)."""
+"""star_twin.vision.estimator on area-sampled analytic renders (star_twin.twin.synth)."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from star_twin.config import load_config
-from star_twin.frames import (body_state_from_camera_state, camera_state_from_body_state,
+from star_twin.core.config import load_config
+from star_twin.core.frames import (body_state_from_camera_state, camera_state_from_body_state,
                               mount_position)
-from star_twin.synth import render_target
+from star_twin.twin.synth import render_target
 from star_twin.vision.estimator import ESTIMATORS, DirectEstimator, LinearEstimator
 
 BASE = load_config()

@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from star_twin.config import load_config
-from star_twin.synth import render_target
+from star_twin.core.config import load_config
+from star_twin.twin.synth import render_target
 from star_twin.vision.camera import CameraModel
 from star_twin.vision.scans import build_scan_table
 from star_twin.vision.target import EDGE_NAMES, R_aligned_to_nominal, target_edges

@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from star_twin.config import load_config
-from star_twin.errors import ConfigError
+from star_twin.core.config import load_config
+from star_twin.core.errors import ConfigError
 from star_twin.vision.camera import CameraModel, points_in_displaced_camera
 from star_twin.vision.scans import build_scan_table
 from star_twin.vision.sensitivity import (compute_sensitivity, point_jacobian_px,

@@ -6,9 +6,9 @@ import json
 import numpy as np
 import pytest
 
-from star_twin.config import load_config
-from star_twin.frames import camera_state_from_body_state, mount_position
-from star_twin.synth import render_target
+from star_twin.core.config import load_config
+from star_twin.core.frames import camera_state_from_body_state, mount_position
+from star_twin.twin.synth import render_target
 from star_twin.vision.acquire import acquire, find_squares
 from star_twin.vision.camera import compose, points_in_displaced_camera
 from star_twin.vision.estimator import ESTIMATORS, LinearEstimator

@@ -1,0 +1,121 @@
+"""Acceptance checks: a run's metrics against a scenario's ``[acceptance]`` envelopes.
+
+Pure functions on the ``metrics.json`` dict. Imports: the standard library only.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+
+@dataclass
+class Check:
+    """One acceptance check.
+
+    Attributes
+    ----------
+    key : str
+        Metric key (``"x.settling_time_s"``, ``"lock_lost"``).
+    measured : float or None
+        The run's value (None: not computed, e.g. never settled).
+    min, max : float or None
+        The envelope.
+    passed : bool
+    note : str
+        Why a check failed ("above max", "null: did not settle", ...).
+    """
+
+    key: str
+    measured: float | None
+    min: float | None
+    max: float | None
+    passed: bool
+    note: str = ""
+
+    def bound_text(self) -> str:
+        return format_bound(self.min, self.max)
+
+
+def metric_value(metrics: dict, key: str):
+    """The value a metric key names: ``"d.m"`` -> metrics["dof"][d][m], else metrics[key].
+
+    Returns None when the run did not compute it.
+    """
+    if "." in key:
+        d, m = key.split(".", 1)
+        return (metrics.get("dof") or {}).get(d, {}).get(m)
+    return metrics.get(key)
+
+
+def _null_note(key: str) -> str:
+    if key.endswith("settling_time_s"):
+        return "null: did not settle within the run"
+    if key == "end_effector_std_m":
+        return "null: not computed (no [end_effector] or too few samples)"
+    return "null: not computed for this run"
+
+
+_STEP_METRICS = ("settling_time_s", "overshoot_frac")
+
+
+def check_acceptance(metrics: dict, acceptance: dict, reference=None) -> list[Check]:
+    """Check a run's metrics against a scenario's envelopes.
+
+    Parameters
+    ----------
+    metrics : dict
+        ``metrics.json`` content (``run_sim(...).metrics``).
+    acceptance : dict
+        ``Scenario.acceptance``: key -> {"min": float|None, "max": float|None}.
+    reference : Reference, optional
+        The scenario's reference: a step metric (settling time, overshoot) of a step
+        at or after the end of the run (``metrics["duration_s"]``, e.g. a short
+        ``--duration``) counts as not measured.
+
+    Returns
+    -------
+    list of Check
+        In the order of ``acceptance``. A null (or non-finite) measured value fails
+        every bound.
+    """
+    out = []
+    dur = metrics.get("duration_s")
+    for key, b in acceptance.items():
+        lo, hi = b.get("min"), b.get("max")
+        v = metric_value(metrics, key)
+        if reference is not None and dur is not None and "." in key:
+            d, m = key.split(".", 1)
+            st = reference.step_of(d) if m in _STEP_METRICS else None
+            if st is not None and st[0] >= dur:
+                out.append(Check(key, None, lo, hi, False,
+                                 f"not measured: the run ({dur:g} s) ends before the {d} step "
+                                 f"at {st[0]:g} s"))
+                continue
+        if v is None or isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            note = _null_note(key) if v is None else f"not a finite number: {v!r}"
+            out.append(Check(key, None, lo, hi, False, note))
+            continue
+        notes = []
+        if lo is not None and v < lo:
+            notes.append(f"below min by {lo - v:.4g}")
+        if hi is not None and v > hi:
+            notes.append(f"above max by {v - hi:.4g}")
+        out.append(Check(key, v, lo, hi, not notes, "; ".join(notes)))
+    return out
+
+
+def format_bound(lo: float | None, hi: float | None) -> str:
+    """``"<= 20"``, ``">= 0.002"`` or ``"0.1 .. 2"``."""
+    if lo is not None and hi is not None:
+        return f"{lo:g} .. {hi:g}"
+    if hi is not None:
+        return f"<= {hi:g}"
+    return f">= {lo:g}"
+
+
+def format_value(v) -> str:
+    if v is None:
+        return "null"
+    if isinstance(v, int) or (isinstance(v, float) and v.is_integer() and abs(v) < 1e9):
+        return f"{int(v)}"
+    return f"{v:.4g}"

@@ -1,0 +1,137 @@
+"""Step-response metrics from a run's log (docs/scenarios.md gives the definitions).
+
+- settling_time_s: from the step's time to the first sample after the last one whose
+  true state lies outside +-10 % of the step size around the command (the time it
+  is back inside the band for good); null if the last sample is
+  still outside (never settles), for an axis without a step, or when the run ends
+  before the step.
+- overshoot_frac: largest excursion of the true state past the command, in the step
+  direction, as a fraction of the step; null without a step.
+- steady_state_error: |mean(true - ref)| over the last 20 % of the run.
+- noise_pp: peak-to-peak of (meas - true) over the settled window (after settling,
+  or from 2 s after engagement for an axis without a step), locked samples only.
+- rms_error: RMS of (true - ref) over the settled window.
+- max_abs_error: largest |true - ref| over the settled window (since engagement when
+  the run is too short to have one).
+- late_pp: peak-to-peak of the true state over the second half of the run.
+
+Propeller stress (per thruster, over the engaged samples; the thesis's plastic
+propellers broke under derivative action, sec. 4.1): ``rpm_slew_rms`` and
+``rpm_slew_p99``, the RMS and 99th percentile of |delta RPM| between consecutive
+control steps of the speed each thruster reached (rev/min per step), and
+``reversals_per_min``, how often a propeller changes its direction of rotation
+(sign changes of the speed, speeds below ``REVERSAL_DEADBAND_RPM`` ignored), per
+minute. The run-wide ``*_max`` values (worst thruster) are what acceptance envelopes
+bound.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from star_twin.recording.runlog import DOFS
+
+SETTLE_BAND = 0.10
+#: |speed| below this (rev/min) counts as stopped, not as a direction (reversals).
+REVERSAL_DEADBAND_RPM = 20.0
+
+
+def peak_to_peak(a) -> float | None:
+    """max - min over the finite values of ``a`` (any shape); None when there are none."""
+    a = np.asarray(a, float)
+    a = a[np.isfinite(a)]
+    return float(a.max() - a.min()) if a.size else None
+
+
+def dof_metrics(t, ref, meas, true, locked, step, t_engage) -> dict:
+    """Metrics of one DOF; arrays shape (K,); step = (t_step, size) or None."""
+    out = {k: None for k in ("settling_time_s", "overshoot_frac", "steady_state_error",
+                             "noise_pp", "rms_error", "max_abs_error", "late_pp")}
+    if not np.isfinite(true).any():
+        return out
+    n = len(t)
+    err = true - ref
+    settled_from = (t_engage if t_engage is not None else t[0]) + 2.0
+    if step is not None and step[1] != 0 and t[-1] >= step[0]:
+        ts, size = step
+        after = t >= ts
+        final = ref[-1]
+        outside = after & (np.abs(true - final) > SETTLE_BAND * abs(size))
+        if outside.any():
+            last = np.flatnonzero(outside)[-1]
+            out["settling_time_s"] = None if last == n - 1 else round(float(t[last + 1] - ts), 6)
+        else:
+            out["settling_time_s"] = 0.0
+        exc = np.sign(size) * (true[after] - final)
+        out["overshoot_frac"] = float(max(0.0, np.nanmax(exc)) / abs(size)) if exc.size else None
+        settled_from = ts + out["settling_time_s"] if out["settling_time_s"] is not None else t[-1] + 1
+    win = t >= settled_from
+    tail = t >= t[0] + 0.8 * (t[-1] - t[0])
+    out["steady_state_error"] = float(abs(np.nanmean(err[tail])))
+    m = win & (locked > 0.5) & np.isfinite(meas)
+    out["noise_pp"] = peak_to_peak(meas[m] - true[m]) if m.any() else None
+    out["rms_error"] = float(np.sqrt(np.nanmean(err[win] ** 2))) if win.any() else None
+    # the settled window; a run too short to have one falls back to "since engagement"
+    ranged = win if win.any() else t >= (t_engage if t_engage is not None else t[0])
+    out["max_abs_error"] = float(np.nanmax(np.abs(err[ranged]))) if ranged.any() else None
+    out["late_pp"] = peak_to_peak(true[t >= t[0] + 0.5 * (t[-1] - t[0])])
+    return out
+
+
+def run_metrics(log: dict, reference, t_engage, lock_lost: int, saturated_steps: int,
+                engaged_steps: int) -> dict:
+    """The ``dof`` table plus run-wide metrics (without the caller's extras)."""
+    t = log["t"]
+    dof = {}
+    for d in DOFS:
+        dof[d] = dof_metrics(t, log[f"ref_{d}"], log[f"meas_{d}"], log[f"true_{d}"], log["locked"],
+                             reference.step_of(d) if reference is not None else None, t_engage)
+    rpm = np.stack([log[f"rpm_{i}"] for i in range(1, 9)], axis=1)
+    ps = propeller_stress(t, rpm, t_engage)
+    out = {"dof": dof, "lock_lost": int(lock_lost),
+           "thrust_saturation_frac": float(saturated_steps / engaged_steps) if engaged_steps else 0.0}
+    # per-thruster lists under "propeller", the worst thruster's values at the top level
+    out["propeller"] = {k: ps[k] for k in ("rpm_slew_rms", "rpm_slew_p99", "reversals_per_min")}
+    out.update({k: ps[k] for k in ("rpm_slew_rms_max", "rpm_slew_p99_max", "reversals_per_min_max")})
+    return out
+
+
+def propeller_stress(t: np.ndarray, rpm: np.ndarray, t_engage, period_s: float | None = None) -> dict:
+    """Propeller stress of each thruster over the engaged part of a run.
+
+    Parameters
+    ----------
+    t : np.ndarray
+        Sample times, shape (K,), s (one per control step).
+    rpm : np.ndarray
+        Speeds reached, shape (K, 8), rev/min.
+    t_engage : float or None
+        First engaged sample; None: nothing engaged (all values None).
+
+    Returns
+    -------
+    dict
+        ``rpm_slew_rms``, ``rpm_slew_p99`` (lists of 8, rev/min per control step),
+        ``reversals_per_min`` (list of 8, 1/min) and their maxima over the thrusters,
+        ``rpm_slew_rms_max``, ``rpm_slew_p99_max``, ``reversals_per_min_max``.
+    """
+    keys = ("rpm_slew_rms", "rpm_slew_p99", "reversals_per_min")
+    out: dict = {k: None for k in keys} | {f"{k}_max": None for k in keys}
+    if t_engage is None:
+        return out
+    sel = (t >= t_engage) & np.all(np.isfinite(rpm), axis=1)
+    r = rpm[sel]
+    if len(r) < 3:
+        return out
+    d = np.abs(np.diff(r, axis=0))                       # |delta RPM| per control step
+    slew_rms = np.sqrt(np.mean(d ** 2, axis=0))
+    slew_p99 = np.percentile(d, 99, axis=0)
+    minutes = (t[sel][-1] - t[sel][0]) / 60.0
+    rev = []
+    for i in range(r.shape[1]):
+        s = np.sign(r[:, i])[np.abs(r[:, i]) >= REVERSAL_DEADBAND_RPM]
+        rev.append(float(np.count_nonzero(s[1:] != s[:-1]) / minutes) if minutes > 0 else 0.0)
+    out.update(rpm_slew_rms=[float(v) for v in slew_rms], rpm_slew_p99=[float(v) for v in slew_p99],
+               reversals_per_min=rev)
+    out.update(rpm_slew_rms_max=float(slew_rms.max()), rpm_slew_p99_max=float(slew_p99.max()),
+               reversals_per_min_max=float(max(rev)))
+    return out

@@ -1,0 +1,338 @@
+"""The acceptance suite: every scenario flown in worker processes, then checked.
+
+Every scenario (all of ``scenarios/`` by default) is flown with one gain file in
+parallel worker processes (``spawn`` context: MuJoCo and the EGL renderer live only
+in the workers), each into DIR/<scenario>/ (log.csv, metrics.json, response.png,
+thrust.png; no run.rrd) through :func:`star_twin.session.runner.run_sim`. Each run's
+metrics are checked against the scenario's ``[acceptance]`` envelopes
+(:mod:`star_twin.analysis.acceptance`); DIR/report.md, DIR/report.html and
+DIR/summary.json (:mod:`star_twin.analysis.report`) say what passed, with the gain
+file's sha256 and full text.
+
+Exit code (``star-twin validate``): 0 when every scenario passes, 1 when any fails (a
+worker error counts as a failure; the suite goes on), 2 on bad input, found before any
+run starts.
+
+Imports: core, session (run folders, scenarios; run_sim in the workers), analysis.
+"""
+from __future__ import annotations
+
+import concurrent.futures as cf
+import multiprocessing as mp
+import os
+import sys
+import time
+import traceback
+from dataclasses import dataclass, field
+from datetime import datetime
+from pathlib import Path
+
+from star_twin.analysis.acceptance import check_acceptance
+from star_twin.core.errors import ConfigError, UserError
+from star_twin.core.jsonable import jsonable
+from star_twin.session.rundir import prepare_run_dir, safe_name, unfinished
+
+DEFAULT_JOBS = max(1, min(2, os.cpu_count() or 1))
+
+
+# ------------------------------------------------------------------------- worker
+def _run_one(job: dict) -> dict:
+    """Worker: fly one scenario (in a fresh process) and return JSON-able results.
+
+    Parameters
+    ----------
+    job : dict
+        scenario (path), config (path or None), gains (path or None), out (folder),
+        duration (s or None).
+
+    Returns
+    -------
+    dict
+        ok, metrics, plots, elapsed_s; or ok False with error and traceback (also
+        written to OUT/error.txt).
+    """
+    t0 = time.monotonic()
+    out = Path(job["out"])
+    try:
+        from star_twin.core.config import load_config
+        from star_twin.control.gains import load_gains
+        from star_twin.session.runner import run_sim
+        from star_twin.session.scenario import load_scenario
+
+        cfg = load_config(job["config"])
+        gains = load_gains(job["gains"])
+        from star_twin.twin.params import load_overrides
+
+        base = load_overrides(job["params"]) if job.get("params") else None
+        sc = load_scenario(job["scenario"], base_params=base)
+        res = run_sim(sc, cfg, gains, out, job["duration"], rrd=False, progress=False)
+        return {"ok": True, "metrics": jsonable(res.metrics), "plots": [str(p) for p in res.plots],
+                "elapsed_s": time.monotonic() - t0}
+    except BaseException as e:  # noqa: BLE001 - everything goes into the report
+        tb = traceback.format_exc()
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+            (out / "error.txt").write_text(tb)
+        except OSError:
+            pass
+        text = str(e).strip().splitlines()[0] if str(e).strip() else ""
+        return {"ok": False, "error": f"{type(e).__name__}: {text}" if text else type(e).__name__,
+                "traceback": tb, "elapsed_s": time.monotonic() - t0}
+
+
+# -------------------------------------------------------------------------- suite
+@dataclass
+class ScenarioResult:
+    """One scenario of the suite.
+
+    Attributes
+    ----------
+    name : str
+    path : Path
+        The scenario file.
+    out_dir : Path
+        Its run folder.
+    checks : list of Check
+    error : str or None
+        Worker error (the run failed): one line; ``traceback`` holds the rest.
+    elapsed_s : float
+        Wall time of the run in its worker, s.
+    metrics : dict or None
+    plots : list of Path
+    """
+
+    name: str
+    path: Path
+    out_dir: Path
+    checks: list = field(default_factory=list)
+    error: str | None = None
+    traceback: str = ""
+    elapsed_s: float = 0.0
+    metrics: dict | None = None
+    plots: list = field(default_factory=list)
+
+    @property
+    def passed(self) -> bool:
+        return self.error is None and all(c.passed for c in self.checks)
+
+
+@dataclass
+class SuiteResult:
+    """The whole validation.
+
+    Attributes
+    ----------
+    out_dir : Path
+    results : list of ScenarioResult
+        In the order the scenarios were given.
+    gains_path, config_path : str
+    gains_sha256, gains_text : str
+    config_sha256 : str
+    started, finished : datetime
+    jobs : int
+    duration_s : float or None
+        The --duration override.
+    params_path : str or None
+        The --params plant file (None: each scenario's own plant).
+    report_md, report_html : Path or None
+    """
+
+    out_dir: Path
+    results: list
+    gains_path: str
+    gains_sha256: str
+    gains_text: str
+    config_path: str
+    config_sha256: str
+    started: datetime
+    finished: datetime | None = None
+    jobs: int = 1
+    duration_s: float | None = None
+    params_path: str | None = None
+    report_md: Path | None = None
+    report_html: Path | None = None
+
+    @property
+    def passed(self) -> bool:
+        return all(r.passed for r in self.results)
+
+    @property
+    def exit_code(self) -> int:
+        return 0 if self.passed else 1
+
+
+
+def _prepare(scenarios, gains, config, params=None):
+    """Load and cross-check every input before any run (UserError on the first problem)."""
+    import hashlib
+
+    from star_twin.core.config import DEFAULT_CONFIG, load_config
+    from star_twin.control.gains import load_gains
+    from star_twin.control.mixer import Mixer
+    from star_twin.session.scenario import all_scenarios, load_scenario
+
+    cfg = load_config(config)
+    g = load_gains(gains)
+    Mixer(cfg, g.weights, g.source)                  # weights vs thruster layout
+    names = list(scenarios) if scenarios else all_scenarios()
+    if not names:
+        raise ConfigError("no scenario given and none found in scenarios/")
+    from star_twin.twin.params import load_overrides
+
+    base = load_overrides(params) if params is not None else None
+    loaded = [load_scenario(n, base_params=base) for n in names]
+    seen: dict[str, Path] = {}
+    for sc in loaded:
+        if sc.name in seen:
+            raise ConfigError(f"{sc.path}: scenario name {sc.name!r} is also used by {seen[sc.name]}; "
+                              f"each run needs its own folder: give each scenario once, with a unique name")
+        seen[sc.name] = sc.path
+        n = cfg.period_s / sc.params.physics_dt
+        if abs(n - round(n)) > 1e-9 or round(n) < 1:
+            raise ConfigError(f"{sc.path}: twin.physics_dt = {sc.params.physics_dt:g} s does not "
+                              f"divide control.period_s = {cfg.period_s:g} s of {cfg.source}")
+    cpath = Path(config) if config is not None else DEFAULT_CONFIG
+    csha = hashlib.sha256(cpath.read_bytes()).hexdigest()
+    return cfg, g, loaded, str(cpath), csha
+
+
+def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int | None = None,
+              duration_s: float | None = None, stream=None, force: bool = False,
+              params=None) -> SuiteResult:
+    """Fly the acceptance suite and write the reports.
+
+    Parameters
+    ----------
+    scenarios : list of str or Path, optional
+        Names (scenarios/) or .toml paths; every scenario in scenarios/ by default.
+    gains, config : str or Path, optional
+        Gain file and flight configuration (repository defaults when omitted).
+    out_dir : str or Path, optional
+        Report folder, default ``runs/validate-<timestamp>/``.
+    jobs : int, optional
+        Worker processes, default min(2, cpu count).
+    duration_s : float, optional
+        Fly every scenario for this long instead of its own duration_s, s.
+    stream : file, optional
+        Progress lines (default stderr).
+    force : bool
+        Replace a suite or run already in ``out_dir`` (else that is refused).
+    params : str or Path, optional
+        Parameter override file (``[twin]``, e.g. compare --fit's fit.toml): the base
+        plant of every scenario (a scenario's own [twin] keys still apply on top).
+
+    Returns
+    -------
+    SuiteResult
+
+    Raises
+    ------
+    UserError
+        Unknown scenario, bad gain/configuration/scenario file, bad option, all
+        before any run starts.
+    """
+    stream = stream or sys.stderr
+    if jobs is not None and jobs < 1:
+        raise UserError(f"--jobs {jobs}: allowed: an integer >= 1")
+    cfg, g, loaded, cpath, csha = _prepare(scenarios, gains, config, params)
+    from star_twin.session.scenario import run_duration
+
+    for sc in loaded:                              # the same duration rule as `run`, before any run
+        run_duration(sc, duration_s, cfg.period_s)
+    out = prepare_run_dir(out_dir, "validate", force=force)
+    _check_writable(out)
+    jobs = min(jobs or DEFAULT_JOBS, len(loaded))
+    results, used = [], set()
+    for sc in loaded:
+        d = safe_name(sc.name)
+        k = 2
+        while d in used:
+            d, k = f"{safe_name(sc.name)}-{k}", k + 1
+        used.add(d)
+        results.append(ScenarioResult(sc.name, sc.path, out / d))
+    suite = SuiteResult(out, results, g.source, g.sha256, g.text, cpath, csha, datetime.now(),
+                        jobs=jobs, duration_s=duration_s,
+                        params_path=None if params is None else str(params))
+    job_of = [{"scenario": str(sc.path), "config": None if config is None else str(config),
+               "gains": None if gains is None else str(gains), "out": str(r.out_dir),
+               "duration": duration_s, "params": None if params is None else str(params)}
+              for sc, r in zip(loaded, results)]
+    print(f"validate: {len(loaded)} scenario{'s' * (len(loaded) != 1)} on {jobs} process"
+          f"{'es' * (jobs != 1)}, gains {g.source} (sha256 {g.sha256[:12]}), "
+          f"{'duration ' + format(duration_s, 'g') + ' s, ' if duration_s else ''}"
+          f"{'plant ' + str(params) + ', ' if params is not None else ''}-> {out}/",
+          file=stream, flush=True)
+    t0 = time.monotonic()
+    done = [0]
+
+    def finish(i: int, r: dict) -> None:
+        res = results[i]
+        res.elapsed_s = float(r.get("elapsed_s") or 0.0)
+        if r.get("ok"):
+            res.metrics = r["metrics"]
+            res.plots = [Path(p) for p in r["plots"]]
+            res.checks = check_acceptance(res.metrics, loaded[i].acceptance, loaded[i].reference)
+        else:
+            res.error = r.get("error") or "unknown error"
+            if unfinished(res.out_dir):
+                res.error += " (run unfinished: its partial log.csv is kept, run.json says finished false)"
+            res.traceback = r.get("traceback", "")
+        done[0] += 1
+        n_bad = sum(not c.passed for c in res.checks)
+        why = (f": {res.error}" if res.error else
+               f": {n_bad} of {len(res.checks)} checks failed" if n_bad else
+               "" if res.checks else " (no acceptance checks)")
+        print(f"[{done[0]:{len(str(len(results)))}d}/{len(results)}] "
+              f"{'PASS' if res.passed else 'FAIL'}  {res.name}  {res.elapsed_s:.1f} s{why}",
+              file=stream, flush=True)
+
+    broken = _run_pool(job_of, jobs, finish)
+    for i in broken:                               # a process died: retry each alone
+        _run_pool([job_of[i]], 1, lambda _j, r, i=i: finish(i, r), retry=False)
+    suite.finished = datetime.now()
+    print(f"validate: {sum(r.passed for r in results)}/{len(results)} passed in "
+          f"{time.monotonic() - t0:.1f} s", file=stream, flush=True)
+    from star_twin.analysis.report import write_reports
+
+    suite.report_md, suite.report_html = write_reports(suite)
+    return suite
+
+
+def _check_writable(out: Path) -> None:
+    """Refuse, before any run, a report folder that cannot be written to."""
+    probe = out / ".write-test"
+    try:
+        probe.write_text("")
+        probe.unlink()
+    except OSError as e:
+        raise UserError(f"--out {out}: cannot write there ({e.strerror})") from None
+
+
+def _run_pool(jobs_list: list, n: int, finish, retry: bool = True) -> list[int]:
+    """Run jobs in a spawn pool; call finish(i, result). Returns indices to retry."""
+    ctx = mp.get_context("spawn")
+    broken = []
+    ex = cf.ProcessPoolExecutor(max_workers=n, mp_context=ctx)
+    try:
+        futs = {ex.submit(_run_one, j): i for i, j in enumerate(jobs_list)}
+        for f in cf.as_completed(futs):
+            i = futs[f]
+            try:
+                r = f.result()
+            except cf.process.BrokenProcessPool as e:
+                if retry:
+                    broken.append(i)
+                    continue
+                r = {"ok": False, "error": f"worker process died ({e})", "traceback": "",
+                     "elapsed_s": 0.0}
+            except Exception as e:  # noqa: BLE001 - e.g. a result that does not unpickle
+                r = {"ok": False, "error": f"{type(e).__name__}: {e}",
+                     "traceback": traceback.format_exc(), "elapsed_s": 0.0}
+            finish(i, r)
+    except BaseException:                          # Ctrl-C: stop the workers we started
+        ex.shutdown(wait=False, cancel_futures=True)
+        for proc in list((getattr(ex, "_processes", None) or {}).values()):
+            proc.terminate()
+        raise
+    ex.shutdown(wait=True)
+    return sorted(broken)

@@ -1,0 +1,78 @@
+"""argparse value types shared by the subcommands (bad values: exit 2, one line)."""
+from __future__ import annotations
+
+import argparse
+import math
+
+from star_twin.core.schema import MAX_DURATION_S
+
+
+def positive_int(text: str) -> int:
+    """An integer >= 1."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"{text} must be >= 1")
+    return v
+
+
+def positive_float(text: str) -> float:
+    """A finite number > 0."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (v > 0 and math.isfinite(v)):
+        raise argparse.ArgumentTypeError(f"{text} must be > 0")
+    return v
+
+
+def float_in(lo: float, hi: float, unit: str = ""):
+    """An argparse type: a number within [lo, hi]."""
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        if not lo <= v <= hi:
+            raise argparse.ArgumentTypeError(f"{text}: allowed {lo:g}..{hi:g}{unit}")
+        return v
+    return parse
+
+
+def non_negative_int(text: str) -> int:
+    """An integer >= 0 (a seed)."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"{text} must be >= 0")
+    return v
+
+
+def duration_arg(text: str) -> float:
+    """A run length, s: finite, > 0 and at most MAX_DURATION_S (the scenario files' cap).
+
+    The lower bound of one control period depends on the configuration and is
+    checked where the run starts (:func:`star_twin.session.scenario.run_duration`).
+    """
+    v = positive_float(text)
+    if v > MAX_DURATION_S:
+        raise argparse.ArgumentTypeError(f"{text}: allowed: up to {MAX_DURATION_S:g} s")
+    return v
+
+
+def window_arg(text: str) -> float | None:
+    """A time window, s: a finite number > 0, or ``none`` (also ``0``, ``inf``) for no window."""
+    if text.lower() in ("none", "0", "inf"):
+        return None
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (v > 0 and math.isfinite(v)):
+        raise argparse.ArgumentTypeError(f"{text} must be > 0 (or 'none')")
+    return v

@@ -1,0 +1,144 @@
+"""Reading camera images from files (PNG or .npy) with clear errors."""
+from __future__ import annotations
+
+import io
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from star_twin.core.errors import InputError
+from star_twin.core.schema import read_bounded
+
+#: Largest image file read, bytes (a 640x480 8-bit frame is 307,200 as .npy).
+MAX_IMAGE_BYTES = 50_000_000
+
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def png_problem(data: bytes) -> str | None:
+    """What is wrong with a PNG's chunk structure, or None if it is whole.
+
+    Walks the chunks (4-byte big-endian length, 4-byte type, data, 4-byte CRC)
+    up to IEND, so that a cut file, or one whose chunk lengths are broken, is refused
+    here in one line before OpenCV or libpng print warnings of their own (CRCs are not
+    checked: libpng's own complaint about garbled data is caught by the decoder).
+    """
+    off = len(_PNG_SIGNATURE)
+    first = True
+    while True:
+        if off + 8 > len(data):
+            return f"truncated PNG: it ends at byte {len(data)}, before its IEND chunk"
+        n = int.from_bytes(data[off:off + 4], "big")
+        kind = data[off + 4:off + 8]
+        if first and kind != b"IHDR":
+            return "malformed PNG: the first chunk is not IHDR"
+        first = False
+        if off + 12 + n > len(data):
+            return (f"truncated PNG: it ends at byte {len(data)}, inside its "
+                    f"{kind.decode('latin-1')!r} chunk")
+        off += 12 + n
+        if kind == b"IEND":
+            return None
+
+
+def _decode_quietly(data: np.ndarray) -> tuple[np.ndarray | None, str]:
+    """``cv2.imdecode`` with OpenCV's and libpng's own stderr lines caught.
+
+    Returns the image (or None) and the first line the decoders wrote, so that a
+    failure is reported as one line of ours. The C libraries write to file
+    descriptor 2 directly, so it is pointed at a temporary file meanwhile.
+    """
+    if not data.size:
+        return None, ""
+    level = cv2.utils.logging.getLogLevel()
+    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
+    sys.stderr.flush()
+    saved = os.dup(2)
+    try:
+        with tempfile.TemporaryFile() as tmp:
+            os.dup2(tmp.fileno(), 2)
+            try:
+                img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
+            finally:
+                os.dup2(saved, 2)
+            tmp.seek(0)
+            said = tmp.read(4096).decode("utf-8", "replace").strip().splitlines()
+    finally:
+        os.close(saved)
+        cv2.utils.logging.setLogLevel(level)
+    return img, (said[0].strip() if said else "")
+
+
+def load_gray8(path: str | Path, resolution_px: tuple[int, int]) -> np.ndarray:
+    """Load an 8-bit grayscale image; colour is converted to gray.
+
+    Parameters
+    ----------
+    path : str or Path
+        A PNG (any format OpenCV reads) or a uint8 ``.npy`` array.
+    resolution_px : (int, int)
+        Required (columns, rows).
+
+    Returns
+    -------
+    np.ndarray
+        Shape (rows, cols), uint8, C-contiguous.
+
+    Raises
+    ------
+    InputError
+        Missing or unreadable file, not 8-bit, or the wrong size.
+    """
+    p = Path(path)
+    raw = read_bounded(p, MAX_IMAGE_BYTES, "an image file (PNG or .npy)", InputError)
+    if p.suffix.lower() == ".npy":
+        try:
+            img = np.load(io.BytesIO(raw), allow_pickle=False)
+        except (ValueError, OSError, EOFError) as e:
+            raise InputError(f"{p}: not a readable .npy array ({e})") from None
+        if not isinstance(img, np.ndarray) or img.dtype != np.uint8:
+            raise InputError(f"{p}: array dtype is {getattr(img, 'dtype', '?')}; allowed: uint8 (8-bit)")
+    else:
+        data = np.frombuffer(raw, dtype=np.uint8)
+        if data[:8].tobytes() == _PNG_SIGNATURE:
+            why = png_problem(data.tobytes())
+            if why:
+                raise InputError(f"{p}: {why}")
+        img, said = _decode_quietly(data)
+        if img is None:
+            raise InputError(f"{p}: not a readable image (PNG or .npy expected)"
+                             + (f" ({said})" if said else ""))
+        if img.dtype != np.uint8:
+            raise InputError(f"{p}: image is {img.dtype.itemsize * 8}-bit; allowed: 8-bit grayscale")
+    if img.ndim == 3 and img.shape[2] in (3, 4):
+        code = cv2.COLOR_BGRA2GRAY if img.shape[2] == 4 else cv2.COLOR_BGR2GRAY
+        img = cv2.cvtColor(np.ascontiguousarray(img), code)
+    elif img.ndim == 3 and img.shape[2] == 1:
+        img = img[:, :, 0]
+    if img.ndim != 2:
+        raise InputError(f"{p}: array shape {img.shape}; allowed: (rows, cols) grayscale or colour")
+    cols, rows = resolution_px
+    if img.shape != (rows, cols):
+        raise InputError(f"{p}: image is {img.shape[1]}x{img.shape[0]}; the configured camera "
+                         f"is {cols}x{rows}")
+    return np.ascontiguousarray(img)
+
+
+def save_gray8(path: str | Path, image: np.ndarray) -> None:
+    """Write an 8-bit grayscale PNG (or .npy by suffix)."""
+    p = Path(path)
+    try:
+        p.parent.mkdir(parents=True, exist_ok=True)
+        if p.suffix.lower() == ".npy":
+            np.save(p, image)
+            return
+        ok, buf = cv2.imencode(".png", image)
+        if not ok:  # pragma: no cover - OpenCV failure
+            raise InputError(f"{p}: cannot encode PNG")
+        buf.tofile(p)
+    except OSError as e:
+        raise InputError(f"{p}: cannot write ({e.strerror or e})") from None

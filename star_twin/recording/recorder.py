@@ -1,0 +1,434 @@
+"""Run recordings: log a twin / HIL run to a rerun ``.rrd`` file, and read one back.
+
+A :class:`RunRecorder` owns its own :class:`rerun.RecordingStream` (never the
+global one, so several recorders can coexist) whose only sink is a file: it
+never spawns a viewer and never opens a network port.  Everything is logged on
+the timeline ``"sim_time"`` (a duration, seconds of simulated time).
+
+Entity layout (paths without the leading ``/``)::
+
+    camera/image                 rr.Image, gray (every ``image_every``-th frame)
+    camera/image/edges           rr.Points2D, green found / red not found
+    camera/image/scans           rr.LineStrips2D, the scan segments
+    state/<dof>/{ref,meas,true}  rr.Scalars, dof in x y z (m) roll pitch yaw (rad)
+    thrusters/cmd/<i>            rr.Scalars, commanded thrust, N, i = 1..8
+    thrusters/rpm/<i>            rr.Scalars, propeller speed, rev/min
+    status/locked                rr.Scalars, 1.0 locked on target / 0.0 lost
+    events                       rr.TextLog
+    world                        static rr.ViewCoordinates RIGHT_HAND_Z_UP (MuJoCo world)
+    world/target                 static rr.LineStrips3D, squares L, C, R
+    world/vehicle/true           rr.Transform3D per log_pose call
+    world/vehicle/true/body      static rr.Boxes3D, the hull box
+    world/vehicle/true/camera    static rr.Transform3D + rr.Pinhole (if K given)
+    world/vehicle/true/thrust    rr.Arrows3D, thrust vectors at the thrusters
+    world/vehicle/estimated      rr.Transform3D (when an estimate is given)
+    world/vehicle/estimated/body static rr.Boxes3D
+
+The file sink streams as it goes (rerun's batcher flushes every 200 ms by
+default, and the recorder forces a flush every ``flush_every_s`` seconds of wall
+time), so a run that dies before :meth:`RunRecorder.close` leaves a readable
+prefix (without the footer; :func:`read_back` handles that, and also a file cut
+in the middle of a message).
+
+Rerun 0.41 calls used: ``rr.RecordingStream(application_id, recording_id=...)``,
+``rec.save(path, default_blueprint=...)``, ``rec.set_time("sim_time",
+duration=t)``, ``rec.log(...)``, ``rec.flush()``, ``rec.disconnect()``; reading:
+``rerun.chunk.RrdReader(path).stream()`` (chunks with ``entity_path``,
+``num_rows``, ``is_static``, ``timeline_names``).
+"""
+from __future__ import annotations
+
+import time
+import uuid
+import warnings
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from star_twin.core.frames import C_CB, quat_wxyz_from_R
+from star_twin.core.ports import N_THRUSTERS
+# reading recordings back lives in record_read (re-exported here)
+from star_twin.recording.reader import TIMELINE, complete_prefix_length, read_back  # noqa: F401
+from star_twin.recording.runlog import DOFS
+
+#: Half size of the STAR hull box in the body frame (x, y, z), m.
+HULL_HALF_SIZE_M = (0.61, 0.57, 0.46)
+
+_GREEN = (0, 200, 0, 255)
+_RED = (230, 30, 30, 255)
+_SCAN = (255, 200, 0, 160)
+_DOF_COLOR = {"x": (230, 60, 60), "y": (60, 180, 60), "z": (60, 110, 230),
+              "roll": (230, 60, 60), "pitch": (60, 180, 60), "yaw": (60, 110, 230)}
+# the centre square is not white: the 3-D view's background is light
+_SQUARE_COLOR = {"L": (255, 140, 0), "C": (200, 30, 160), "R": (0, 170, 230)}
+#: one distinguishable colour per thruster T1..T8 (matplotlib's tab10), the same in every panel
+THRUSTER_COLORS = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40),
+                   (148, 103, 189), (140, 86, 75), (227, 119, 194), (23, 190, 207))
+_LEVELS = {"trace": rr.TextLogLevel.TRACE, "debug": rr.TextLogLevel.DEBUG,
+           "info": rr.TextLogLevel.INFO, "warn": rr.TextLogLevel.WARN,
+           "warning": rr.TextLogLevel.WARN, "error": rr.TextLogLevel.ERROR,
+           "critical": rr.TextLogLevel.CRITICAL}
+
+
+def _shade(rgb, f: float) -> tuple[int, int, int]:
+    """Blend an RGB colour towards white (f > 0) or black (f < 0), |f| <= 1."""
+    c = np.asarray(rgb, float)
+    c = c + (255.0 - c) * f if f >= 0 else c * (1.0 + f)
+    return tuple(int(round(v)) for v in c)
+
+
+def _xyzw(quat_wxyz) -> rr.Quaternion:
+    """A rerun quaternion from a (w, x, y, z) array, shape (4,)."""
+    q = np.asarray(quat_wxyz, float).reshape(4)
+    return rr.Quaternion(xyzw=[q[1], q[2], q[3], q[0]])
+
+
+def _vec(a, shape: tuple[int, ...], name: str) -> np.ndarray:
+    arr = np.asarray(a, dtype=float)
+    if arr.shape != shape:
+        raise ValueError(f"{name}: expected shape {shape}, got {arr.shape}")
+    return arr
+
+
+def world_eye(target_corners_world) -> rrb.EyeControls3D | None:
+    """A 3-D view eye that frames the target and the vehicle in front of it.
+
+    The vehicle sits about 1.5 m in front of the target (-X_w, the camera's range plus
+    the mount); the eye looks at the point half-way, from behind, the side and above.
+    None without target geometry (rerun's own default then).
+    """
+    if not target_corners_world:
+        return None
+    c = np.mean(np.vstack([np.asarray(v, float).reshape(-1, 3) for v in target_corners_world.values()]), axis=0)
+    look = c - np.array([0.8, 0.0, 0.0])
+    return rrb.EyeControls3D(position=look + np.array([-2.6, -2.2, 1.4]), look_target=look,
+                             eye_up=[0.0, 0.0, 1.0])
+
+
+def default_blueprint(eye: rrb.EyeControls3D | None = None) -> rrb.Blueprint:
+    """The viewer layout sent with every recording.
+
+    Left: the camera image with its edge / scan overlays above a 3-D view of the
+    world (target squares, true and estimated vehicle, camera frustum, thrust
+    arrows).  Right: time series of translation (x, y, z), angles (roll, pitch,
+    yaw), thruster commands and speeds, lock status, and the event log.
+
+    Returns
+    -------
+    rerun.blueprint.Blueprint
+    """
+    translation = [f"+ /state/{d}/**" for d in ("x", "y", "z")]
+    angles = [f"+ /state/{d}/**" for d in ("roll", "pitch", "yaw")]
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
+                rrb.Spatial2DView(origin="/camera", name="Camera"),
+                rrb.Spatial3DView(origin="/world", name="World", eye_controls=eye),
+            ),
+            rrb.Vertical(
+                rrb.TimeSeriesView(origin="/state", contents=translation, name="Translation (m)"),
+                rrb.TimeSeriesView(origin="/state", contents=angles, name="Angles (rad)"),
+                # one slot, two tabs: each panel tall enough for its eight legend rows
+                rrb.Tabs(
+                    rrb.TimeSeriesView(origin="/thrusters/cmd", name="Thrust command (N)"),
+                    rrb.TimeSeriesView(origin="/thrusters/rpm", name="Thruster speed (rev/min)"),
+                ),
+                rrb.Horizontal(
+                    rrb.TimeSeriesView(origin="/status", name="Target lock"),
+                    rrb.TextLogView(origin="/events", name="Events"),
+                ),
+                # translation and angles show 9 series each (ref, meas, true per axis)
+                row_shares=[4, 4, 4, 2],
+            ),
+            column_shares=[1, 1],
+        ),
+        collapse_panels=True,
+    )
+
+
+class RunRecorder:
+    """Record one run to a rerun ``.rrd`` file.
+
+    Parameters
+    ----------
+    path : str or Path
+        Output file; parent directories are created.  Overwritten if present.
+    image_every : int
+        Log the camera image on every ``image_every``-th :meth:`log_camera`
+        call only (calls 0, n, 2n, ...); edge points and scans are logged on
+        every call.  >= 1.
+    target_corners_world : dict of str to np.ndarray, optional
+        Corners of the target squares in the world frame, {"L"|"C"|"R": shape
+        (4, 3)}, m, in drawing order; logged once (static) at ``world/target``.
+    K : np.ndarray, optional
+        Camera intrinsics, shape (3, 3), px.  When given, a camera frustum
+        (rr.Pinhole) is logged at ``world/vehicle/true/camera``.
+    resolution : tuple of int
+        Image (width, height), px.
+    camera_pose_body : tuple of (np.ndarray, np.ndarray), optional
+        Camera pose in the body frame: position, shape (3,), m, and orientation
+        of the camera axes (X right, Y down, Z optical axis) as a quaternion
+        (w, x, y, z), shape (4,).  Default: at the body origin looking along X_b
+        with X_c = Y_b, Y_c = Z_b (body X forward, Y right, Z down).
+    thruster_positions_body : np.ndarray, optional
+        Thruster positions in the body frame, shape (8, 3), m: the origins of
+        the thrust arrows.  Default: all at the body origin.
+    thrust_arrow_scale : float
+        Arrow length per newton of thrust, m/N.
+    recording_id : str, optional
+        Rerun recording id; default a fresh UUID.
+    flush_every_s : float or None
+        Force a blocking flush to the file at most this often (wall-clock
+        seconds) so a killed run leaves data on disk; None: rely on rerun's
+        own 200 ms batcher tick only.
+
+    Notes
+    -----
+    If the ``RERUN`` environment variable is ``off``/``0`` rerun disables
+    logging and the file stays empty; a warning is issued in that case.
+    """
+
+    def __init__(self, path, *, image_every: int = 1, target_corners_world=None, K=None,
+                 resolution=(640, 480), camera_pose_body=None, thruster_positions_body=None,
+                 thrust_arrow_scale: float = 0.02, recording_id: str | None = None,
+                 flush_every_s: float | None = 1.0) -> None:
+        if int(image_every) < 1:
+            raise ValueError(f"image_every must be >= 1, got {image_every}")
+        self.path = Path(path)
+        self.image_every = int(image_every)
+        self.thrust_arrow_scale = float(thrust_arrow_scale)
+        self.flush_every_s = flush_every_s
+        self._n_camera = 0
+        self._closed = False
+        self._last_flush = time.monotonic()
+        self._thruster_pos = (None if thruster_positions_body is None else
+                              _vec(thruster_positions_body, (N_THRUSTERS, 3), "thruster_positions_body"))
+
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.recording_id = str(recording_id) if recording_id is not None else str(uuid.uuid4())
+        self.rec = rr.RecordingStream(application_id="star_twin", recording_id=self.recording_id,
+                                      make_default=False, make_thread_default=False,
+                                      default_enabled=True)
+        if not self.rec.is_enabled():
+            warnings.warn("rerun logging is disabled (RERUN environment variable); "
+                          f"{self.path} will be empty", RuntimeWarning, stacklevel=2)
+        self.rec.save(self.path, default_blueprint=default_blueprint(world_eye(target_corners_world)))
+        self.rec.send_recording_name(self.path.stem)
+        self._log_static(target_corners_world, K, resolution, camera_pose_body)
+
+    # ------------------------------------------------------------------ static
+    def _log_static(self, target_corners_world, K, resolution, camera_pose_body) -> None:
+        rec = self.rec
+        rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        if target_corners_world is not None:
+            names, strips, colors = [], [], []
+            for name in sorted(target_corners_world):
+                c = _vec(target_corners_world[name], (4, 3), f"target_corners_world[{name!r}]")
+                strips.append(np.vstack([c, c[:1]]))
+                names.append(str(name))
+                colors.append(_SQUARE_COLOR.get(str(name), (255, 255, 255)))
+            rec.log("world/target", rr.LineStrips3D(strips, labels=names, colors=colors,
+                                                    radii=0.005), static=True)
+        for who, color in (("true", (80, 160, 255, 255)), ("estimated", (255, 170, 0, 255))):
+            rec.log(f"world/vehicle/{who}/body",
+                    rr.Boxes3D(half_sizes=[HULL_HALF_SIZE_M], colors=[color], labels=[who]),
+                    static=True)
+        if K is not None:
+            K = _vec(K, (3, 3), "K")
+            if camera_pose_body is None:
+                pos, quat = np.zeros(3), quat_wxyz_from_R(C_CB.T)
+            else:
+                pos = _vec(camera_pose_body[0], (3,), "camera_pose_body position")
+                quat = _vec(camera_pose_body[1], (4,), "camera_pose_body quaternion")
+            rec.log("world/vehicle/true/camera",
+                    rr.Transform3D(translation=pos, quaternion=_xyzw(quat)),
+                    rr.Pinhole(image_from_camera=K, resolution=[float(resolution[0]), float(resolution[1])],
+                               camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=0.3),
+                    static=True)
+        for dof in DOFS:
+            base = _DOF_COLOR[dof]
+            rec.log(f"state/{dof}/ref", rr.SeriesLines(names=[f"{dof} ref"], colors=[_shade(base, -0.45)],
+                                                       widths=[1.0]), static=True)
+            rec.log(f"state/{dof}/meas", rr.SeriesLines(names=[f"{dof} meas"], colors=[base],
+                                                        widths=[2.0]), static=True)
+            rec.log(f"state/{dof}/true", rr.SeriesLines(names=[f"{dof} true"], colors=[_shade(base, 0.55)],
+                                                        widths=[1.0]), static=True)
+        for i in range(1, N_THRUSTERS + 1):
+            c = [THRUSTER_COLORS[i - 1]]
+            rec.log(f"thrusters/cmd/{i}", rr.SeriesLines(names=[f"T{i} cmd"], colors=c), static=True)
+            rec.log(f"thrusters/rpm/{i}", rr.SeriesLines(names=[f"T{i} rpm"], colors=c), static=True)
+        rec.log("status/locked", rr.SeriesLines(names=["locked"]), static=True)
+
+    # ------------------------------------------------------------------ helpers
+    def _time(self, t: float) -> None:
+        if self._closed:
+            raise RuntimeError(f"RunRecorder({self.path}) is closed")
+        self.rec.set_time(TIMELINE, duration=float(t))
+
+    def _maybe_flush(self) -> None:
+        if self.flush_every_s is not None and time.monotonic() - self._last_flush >= self.flush_every_s:
+            self.flush()
+
+    def _scalar(self, path: str, value: float) -> None:
+        self.rec.log(path, rr.Scalars(float(value)))
+
+    # ------------------------------------------------------------------ public
+    def log_camera(self, t: float, image, scan_points_px, found, *, scan_segments_px=None) -> None:
+        """Log a camera frame, its edge points and (optionally) its scan lines.
+
+        Parameters
+        ----------
+        t : float
+            Sim time, s.
+        image : np.ndarray or None
+            Grayscale frame, shape (480, 640) (height, width), uint8.  Logged
+            only on every ``image_every``-th call; None logs no image.
+        scan_points_px : np.ndarray
+            Edge points (found or nominal), shape (N, 2), pixel (u, v).  Rows
+            with non-finite coordinates are dropped.
+        found : np.ndarray
+            Whether each edge was found, shape (N,), bool: green if True, red
+            if False.
+        scan_segments_px : np.ndarray, optional
+            Scan lines, shape (N, 2, 2): [[u0, v0], [u1, v1]] per scan, px.
+        """
+        self._time(t)
+        if image is not None and self._n_camera % self.image_every == 0:
+            img = np.asarray(image)
+            if img.ndim != 2 or img.dtype != np.uint8:
+                raise ValueError(f"image: expected a 2-D uint8 array, got {img.dtype} {img.shape}")
+            self.rec.log("camera/image", rr.Image(img, color_model=rr.ColorModel.L))
+        self._n_camera += 1
+        pts = np.asarray(scan_points_px, float).reshape(-1, 2)
+        ok = np.asarray(found, bool).reshape(-1)
+        if ok.shape[0] != pts.shape[0]:
+            raise ValueError(f"found: expected shape ({pts.shape[0]},), got {ok.shape}")
+        keep = np.all(np.isfinite(pts), axis=1)
+        pts, ok = pts[keep], ok[keep]
+        colors = np.where(ok[:, None], np.array([_GREEN]), np.array([_RED])).astype(np.uint8)
+        self.rec.log("camera/image/edges", rr.Points2D(pts, colors=colors, radii=3.0))
+        if scan_segments_px is not None:
+            seg = np.asarray(scan_segments_px, float).reshape(-1, 2, 2)
+            seg = seg[np.all(np.isfinite(seg), axis=(1, 2))]
+            self.rec.log("camera/image/scans", rr.LineStrips2D(seg, colors=[_SCAN], radii=0.75))
+        self._maybe_flush()
+
+    def log_state(self, t: float, ref, meas, true, thrust_cmd, rpm, locked: bool) -> None:
+        """Log the body state, thruster commands and lock status.
+
+        Parameters
+        ----------
+        t : float
+            Sim time, s.
+        ref : np.ndarray
+            Reference body state [x, y, z, roll, pitch, yaw], shape (6,), m and rad.
+        meas : np.ndarray
+            Measured (estimated) body state, shape (6,), m and rad; NaN entries
+            (target lost) are not logged.
+        true : np.ndarray or None
+            True body state, shape (6,), m and rad; None when unknown (HIL).
+        thrust_cmd : np.ndarray
+            Commanded thrust per thruster 1..8, shape (8,), N.
+        rpm : np.ndarray
+            Propeller speed per thruster 1..8, shape (8,), rev/min.
+        locked : bool
+            Whether the vision system is locked on the target.
+        """
+        self._time(t)
+        series = [("ref", _vec(ref, (6,), "ref")), ("meas", _vec(meas, (6,), "meas"))]
+        if true is not None:
+            series.append(("true", _vec(true, (6,), "true")))
+        for kind, vals in series:
+            for dof, v in zip(DOFS, vals):
+                if np.isfinite(v):
+                    self._scalar(f"state/{dof}/{kind}", v)
+        cmd = _vec(thrust_cmd, (N_THRUSTERS,), "thrust_cmd")
+        spd = _vec(rpm, (N_THRUSTERS,), "rpm")
+        for i in range(N_THRUSTERS):
+            if np.isfinite(cmd[i]):
+                self._scalar(f"thrusters/cmd/{i + 1}", cmd[i])
+            if np.isfinite(spd[i]):
+                self._scalar(f"thrusters/rpm/{i + 1}", spd[i])
+        self._scalar("status/locked", 1.0 if locked else 0.0)
+        self._maybe_flush()
+
+    def log_pose(self, t: float, true_pos_world, true_quat_world_wxyz, est_pos_world=None,
+                 est_quat_world_wxyz=None, thrust_vectors_body=None) -> None:
+        """Log the true and estimated vehicle poses and the thrust arrows.
+
+        Parameters
+        ----------
+        t : float
+            Sim time, s.
+        true_pos_world : np.ndarray
+            True body origin in the world frame, shape (3,), m.
+        true_quat_world_wxyz : np.ndarray
+            True body orientation in the world frame, (w, x, y, z), shape (4,).
+        est_pos_world : np.ndarray, optional
+            Estimated body origin in the world frame, shape (3,), m; not logged
+            if None or non-finite (target lost).
+        est_quat_world_wxyz : np.ndarray, optional
+            Estimated orientation, (w, x, y, z), shape (4,); identity if None.
+        thrust_vectors_body : np.ndarray, optional
+            Thrust of each thruster in the body frame, shape (8, 3), N; drawn
+            as arrows of ``thrust_arrow_scale`` m/N from the thruster positions.
+        """
+        self._time(t)
+        self.rec.log("world/vehicle/true",
+                     rr.Transform3D(translation=_vec(true_pos_world, (3,), "true_pos_world"),
+                                    quaternion=_xyzw(_vec(true_quat_world_wxyz, (4,), "true_quat_world_wxyz"))))
+        if est_pos_world is not None:
+            p = _vec(est_pos_world, (3,), "est_pos_world")
+            q = (np.array([1.0, 0.0, 0.0, 0.0]) if est_quat_world_wxyz is None
+                 else _vec(est_quat_world_wxyz, (4,), "est_quat_world_wxyz"))
+            if np.all(np.isfinite(p)) and np.all(np.isfinite(q)):
+                self.rec.log("world/vehicle/estimated",
+                             rr.Transform3D(translation=p, quaternion=_xyzw(q)))
+        if thrust_vectors_body is not None:
+            f = _vec(thrust_vectors_body, (N_THRUSTERS, 3), "thrust_vectors_body")
+            origins = self._thruster_pos if self._thruster_pos is not None else np.zeros((N_THRUSTERS, 3))
+            self.rec.log("world/vehicle/true/thrust",
+                         rr.Arrows3D(origins=origins, vectors=np.nan_to_num(f) * self.thrust_arrow_scale,
+                                     colors=[(255, 80, 200, 255)]))
+        self._maybe_flush()
+
+    def log_event(self, t: float, text: str, level: str = "warn") -> None:
+        """Log a text event (target lost, saturation, fault...) at ``events``.
+
+        Parameters
+        ----------
+        t : float
+            Sim time, s.
+        text : str
+            One-line message.
+        level : str
+            trace, debug, info, warn, error or critical (case-insensitive).
+        """
+        self._time(t)
+        lvl = _LEVELS.get(str(level).lower())
+        if lvl is None:
+            raise ValueError(f"level: expected one of {sorted(_LEVELS)}, got {level!r}")
+        self.rec.log("events", rr.TextLog(str(text), level=lvl))
+        self._maybe_flush()
+
+    def flush(self) -> None:
+        """Write everything logged so far to the file (blocking)."""
+        if not self._closed:
+            self.rec.flush()
+            self._last_flush = time.monotonic()
+
+    def close(self) -> None:
+        """Flush, write the footer and close the file.  Idempotent."""
+        if self._closed:
+            return
+        self.rec.flush()
+        self.rec.disconnect()
+        self._closed = True
+
+    def __enter__(self) -> RunRecorder:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

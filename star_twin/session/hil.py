@@ -1,0 +1,371 @@
+"""``star-twin hil``: fly a scenario with the serial devices against the wall clock.
+
+The same flight code (:func:`star_twin.session.runner.make_flight_computer`) and the
+same session loop (:func:`star_twin.session.loop.fly`) as ``star-twin run``, with the
+serial adapters (:mod:`star_twin.hil.host_bridge`, :mod:`star_twin.hil.host_grabber`)
+behind the ports and the wall clock (:class:`~star_twin.session.loop.WallClock`): step
+k starts at ``t0 + k * period`` on ``time.monotonic``; a step that ends after the next
+deadline is a deadline miss, and a step that overran a whole period skips the slots it
+lost, so the reference stays on the wall clock.
+
+``t0`` is phase-locked to the frame grabber at start: the loop starts 15 ms after a
+STRIPS frame arrives (the latest of five), so each step finds a fresh frame waiting
+(the grabber's video clock is free-running; the host follows it, as a real vehicle
+would). A frame later than 0.6 period past the deadline counts as lost (a black frame:
+target lost, thrusters reset), so that no step overruns waiting for one.
+
+The run folder has the same ``log.csv`` and ``metrics.json`` as ``star-twin run``
+(written through :class:`star_twin.session.runbook.RunBook`), plus ``metrics["timing"]``,
+``timing.csv`` (per step: when it started on the monotonic clock, how late, how long
+``grab`` and the rate read waited, how long it took; s) and, unless ``rrd=False``, ``run.rrd``. True-state columns are empty unless a ``truth``
+callable (the bench emulator's ground truth, when it runs in this process) is given.
+
+Stopping: Ctrl-C, an exception or a lost link command every thruster to zero, close
+the ports and flush the log (``metrics.json`` is still written, with ``"stopped"``).
+A lost link raises :class:`LinkLostError` (exit code 1), Ctrl-C re-raises
+``KeyboardInterrupt`` (exit code 130).
+"""
+from __future__ import annotations
+
+import socket
+import struct
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from star_twin.core.config import FlightConfig
+from star_twin.control.gains import Gains
+from star_twin.control.loop import ControlLoop
+from star_twin.core.errors import UserError
+from star_twin.hil.link import BITS_PER_BYTE, lowest_standard_baud, max_wire_size, wire_time_s
+from star_twin.hil.grabber_protocol import strips_frame_bytes
+from star_twin.hil.lm629 import CLOCK_HZ
+from star_twin.hil.host_bridge import SerialBridge
+from star_twin.hil.host_grabber import SerialFrameGrabber
+from star_twin.hil.host_link import (DEFAULT_BRIDGE_BAUD, DEFAULT_GRABBER_BAUD, DEFAULT_STRIPS_PER_MESSAGE,
+                                     LINK_LOST, check_baud, realtime_priority, restore_priority)
+from star_twin.core.ports import N_THRUSTERS
+from star_twin.session.rundir import mark_finished, mark_started, prepare_run_dir
+from star_twin.session.loop import Progress, WallClock, fly
+from star_twin.session.runbook import RunBook, recorder_geometry
+from star_twin.session.runner import make_flight_computer
+from star_twin.session.scenario import run_duration
+from star_twin.session.scenario import Scenario
+
+#: Start each step this long after the (latest) arrival of the STRIPS frame it will use, s.
+PHASE_MARGIN_S = 0.015
+#: In each step, ``grab`` gives up this many periods after the step's deadline (a frame
+#: later than that is taken as lost), so that a late start cannot make a late step.
+GRAB_BUDGET = 0.6
+
+
+class HilAbort(Exception):
+    """A HIL run stopped before its end (thrusters zeroed, logs flushed).
+
+    Attributes
+    ----------
+    exit_code : int
+        What the CLI exits with.
+    metrics : dict or None
+        The metrics written for the partial run.
+    out_dir : Path
+    t_lost : float or None
+        Monotonic time the link was declared lost, s.
+    commanded_rpm : np.ndarray or None
+        Last command sent, shape (8,), rev/min.
+    """
+
+    exit_code = 1
+
+    def __init__(self, message: str, metrics: dict | None = None, out_dir: Path | None = None,
+                 t_lost: float | None = None, commanded_rpm: np.ndarray | None = None) -> None:
+        super().__init__(message)
+        self.metrics = metrics
+        self.out_dir = out_dir
+        #: Monotonic time the host adapter declared the link lost, s.
+        self.t_lost = t_lost
+        #: The last thruster command the host sent, shape (8,), rev/min (zeros after a stop).
+        self.commanded_rpm = commanded_rpm
+
+
+class LinkLostError(HilAbort):
+    """A serial link was lost during the run (exit code 1)."""
+
+
+@dataclass
+class HilResult:
+    """What :func:`run_hil` returns after a complete run."""
+
+    out_dir: Path
+    metrics: dict
+
+
+def link_budget_check(period_s: float, grabber_baud: int, bridge_baud: int, n: int, l: int,
+                      strips_per_message: int = DEFAULT_STRIPS_PER_MESSAGE) -> None:
+    """Refuse line rates that cannot carry one cycle's traffic (``hil/PROTOCOL.md`` sec. 9).
+
+    Raises
+    ------
+    UserError
+        One frame's STRIPS messages take more than 80 % of the period, or the bridge's
+        cycle exchange (SET_VELOCITIES + CYCLE_STATUS, READ_ADC + ADC) more than 50 %.
+    """
+    nbytes = strips_frame_bytes(n, l, strips_per_message)
+    strips = wire_time_s(nbytes, grabber_baud)
+    if strips > 0.8 * period_s:
+        need = lowest_standard_baud(nbytes * BITS_PER_BYTE / (0.8 * period_s))
+        raise UserError(f"frame-grabber baud {grabber_baud}: one frame's STRIPS messages ({nbytes} bytes) "
+                        f"take {strips * 1e3:.0f} ms of the {period_s * 1e3:.0f} ms period; use {need} or more")
+    exch = wire_time_s(max_wire_size(34) + max_wire_size(72) + max_wire_size(1) + max_wire_size(15), bridge_baud)
+    if exch > 0.5 * period_s:
+        raise UserError(f"bridge baud {bridge_baud}: one cycle's exchanges take {exch * 1e3:.0f} ms of the "
+                        f"{period_s * 1e3:.0f} ms period; use 38400 or more (115200 recommended)")
+
+
+def send_rpm_feed(sock: socket.socket, address: str, rpm) -> None:
+    """Host side of the speed feed (``only="camera"``): one datagram of 8 float64 RPM.
+
+    Parameters
+    ----------
+    sock : socket.socket
+        A UDP socket.
+    address : str
+        ``"HOST:PORT"`` from the bench's ports file (``rpm_feed``).
+    rpm : array_like
+        Shape (8,), rev/min.
+    """
+    host, port = address.rsplit(":", 1)
+    r = np.nan_to_num(np.asarray(rpm, float).reshape(N_THRUSTERS), nan=0.0)
+    try:
+        sock.sendto(struct.pack(">8d", *r), (host, int(port)))
+    except OSError:
+        pass
+
+
+def _percentile(a, q) -> float | None:
+    return float(np.percentile(a, q)) if len(a) else None
+
+
+def run_hil(scenario: Scenario, cfg: FlightConfig, gains: Gains, frame_grabber_port: str,
+            bridge_port: str, baud: int | None = None, out_dir: str | Path | None = None,
+            duration_s: float | None = None, truth: Callable[[], np.ndarray] | None = None, *,
+            rrd: bool = True, progress: bool = True, grabber_baud: int | None = None,
+            bridge_baud: int | None = None, rpm_feed: str | None = None, image_every: int = 1,
+            on_step: Callable[[int, float], None] | None = None, realtime: bool = True,
+            lm629_clock_hz: float = CLOCK_HZ, force: bool = False) -> HilResult:
+    """Fly a scenario on the serial devices in real time and write the run folder.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        What to fly (reference, duration; the plant side of the scenario belongs to
+        the bench emulator, if one is used).
+    cfg : FlightConfig
+    gains : Gains
+    frame_grabber_port, bridge_port : str
+        Serial devices (or pty slave paths from the bench emulator's ports file).
+    baud : int, optional
+        Line rate of both links, baud; by default 921,600 for the grabber and
+        115,200 for the bridge. ``grabber_baud`` / ``bridge_baud`` override one.
+    out_dir : path, optional
+        Run folder (default ``runs/<scenario>-<timestamp>``).
+    duration_s : float, optional
+        Overrides the scenario's length, s.
+    truth : callable, optional
+        ``truth() -> (6,)`` true body state, m and rad (ground truth of a bench
+        emulator in this process); logged in the ``true_*`` columns, else empty.
+    rrd : bool
+        Also write ``run.rrd``.
+    progress : bool
+        Progress line on stderr.
+    rpm_feed : str, optional
+        ``"HOST:PORT"``: send the thruster speeds read back each cycle there (a bench
+        emulator with ``--only camera`` simulates the plant from them).
+    image_every : int
+        Recorder image decimation (strips-only runs have no images).
+    on_step : callable, optional
+        ``on_step(k, t)`` after each step (tests inject faults with it).
+    realtime : bool
+        Run the loop and the link threads at real-time priority where permitted
+        (``SCHED_RR``, else nice -10; ``metrics["timing"]["priority"]`` says which).
+    lm629_clock_hz : float
+        The LM629s' clock, Hz (velocity scaling; ``lm629.CLOCK_HZ``: 8 MHz, assumed).
+
+    Returns
+    -------
+    HilResult
+        ``metrics`` as written to ``metrics.json`` (with ``"timing"``).
+
+    Raises
+    ------
+    LinkLostError
+        A link was lost (thrusters zeroed, partial logs and metrics written).
+    KeyboardInterrupt
+        Ctrl-C (thrusters zeroed, partial logs and metrics written).
+    UserError
+        Bad ports or line rates, or a device that does not answer at start-up.
+    """
+    P = float(cfg.period_s)
+    gb = check_baud(grabber_baud or baud or DEFAULT_GRABBER_BAUD, "frame-grabber baud")
+    bb = check_baud(bridge_baud or baud or DEFAULT_BRIDGE_BAUD, "bridge baud")
+    duration = run_duration(scenario, duration_s, P)
+    fc = make_flight_computer(cfg, gains, scenario.estimator, scenario.subpixel)
+    if fc.needs_image:
+        raise UserError(f"{scenario.path}: the {fc.estimator_name} estimator needs full images every frame; "
+                        "the HIL frame-grabber link carries scan strips (allowed: linear, direct)")
+    n_scan, l_scan = fc.scan_table.shape
+    link_budget_check(P, gb, bb, n_scan, l_scan)
+    out = prepare_run_dir(out_dir, scenario.name, force=force)
+    mark_started(out, kind="hil", scenario=scenario.name, scenario_file=str(scenario.path),
+                 duration_s=duration, config=cfg.source, gains=gains.source,
+                 frame_grabber=frame_grabber_port, bridge=bridge_port)
+
+    priority, token = realtime_priority() if realtime else ("normal", None)
+    try:
+        return _run(scenario, cfg, gains, fc, frame_grabber_port, bridge_port, gb, bb, out, duration,
+                    truth, rrd, progress, rpm_feed, image_every, on_step, realtime, priority,
+                    lm629_clock_hz)
+    finally:
+        restore_priority(token)
+
+
+def _run(scenario, cfg, gains, fc, frame_grabber_port, bridge_port, gb, bb, out, duration, truth,
+         rrd, progress, rpm_feed, image_every, on_step, realtime, priority, clock_hz) -> HilResult:
+    P = float(cfg.period_s)
+    bridge = SerialBridge(bridge_port, bb, cfg, realtime=realtime, clock_hz=clock_hz)
+    camera = None
+    try:
+        cols, rows = cfg.resolution_px
+        camera = SerialFrameGrabber(frame_grabber_port, gb, image_shape=(rows, cols), period_s=P,
+                                    realtime=realtime)
+        loop = ControlLoop(fc, camera, bridge.rates, bridge.thrusters, scenario.reference)
+    except BaseException:
+        bridge.close()
+        if camera is not None:
+            camera.close()
+        raise
+    out.mkdir(parents=True, exist_ok=True)
+    book = RunBook(out, fc, rrd, image_every, world=recorder_geometry(cfg, fc) if rrd else None)
+    feed = socket.socket(socket.AF_INET, socket.SOCK_DGRAM) if rpm_feed else None
+    tlog = (out / "timing.csv").open("w", buffering=1)
+    tlog.write("k,t,start_monotonic_s,start_late_s,grab_wait_s,rates_wait_s,step_s\n")
+    step_s: list[float] = []
+    grab_timeouts0 = [0]
+
+    def first_deadline() -> float:
+        t0 = _phase_lock(camera, P)
+        bridge.thrusters.stop()                          # zero, and a fresh status for step 0
+        bridge.thrusters.read()
+        grab_timeouts0[0] = camera.stats.grab_timeouts   # the phase lock's own waits
+        return t0
+
+    def give_up_at(deadline: float) -> None:
+        camera.give_up_at = deadline + GRAB_BUDGET * P
+
+    clock = WallClock(P, first_deadline, give_up_at)
+
+    def after_step(k: int, t: float, r) -> None:
+        if feed is not None:
+            send_rpm_feed(feed, rpm_feed, r.thrusters.rpm)
+        start, end = clock.starts[-1], time.monotonic()
+        step_s.append(end - start)
+        tlog.write(f"{k},{t:.3f},{start:.6f},{clock.late_s:.6f},{camera.last_wait_s:.6f},"
+                   f"{bridge.rates.last_wait_s:.6f},{end - start:.6f}\n")
+        if on_step is not None:
+            on_step(k, t)
+
+    def lost(r, t: float) -> str | None:
+        if LINK_LOST in r.thrusters.faults or bridge.tripped or camera.t_lost is not None:
+            why = bridge.lost_reason if bridge.tripped else camera.lost_reason
+            which = "bridge" if bridge.tripped else "frame grabber"
+            return f"{which} link lost at t = {t:.1f} s ({why})"
+        return None
+
+    def finish(stopped: str | None) -> dict:
+        return _finish(book, scenario, duration, clock.starts, step_s, clock.misses, bridge, camera, stopped,
+                       grab_timeouts0[0], priority)
+
+    try:
+        stopped = fly(loop, book, clock, int(round(duration / P)), P, truth=truth, after_step=after_step,
+                      stop_if=lost, progress=Progress(f"{scenario.name} (hil)", duration, progress))
+    except BaseException as err:
+        loop.stop()
+        tlog.close()
+        stopped = "interrupted (Ctrl-C)" if isinstance(err, KeyboardInterrupt) else f"error: {err!r}"
+        _close(bridge, camera, feed)
+        try:
+            finish(stopped)
+        except Exception:                              # noqa: BLE001 - keep the first error
+            book.abort()
+        raise
+    loop.stop()
+    tlog.close()
+    camera.give_up_at = None
+    metrics = finish(stopped)
+    _close(bridge, camera, feed)
+    if stopped:
+        t_lost = bridge.t_tripped if bridge.tripped else camera.t_lost
+        raise LinkLostError(stopped, metrics, out, t_lost, bridge.commanded_rpm.copy())
+    mark_finished(out)
+    return HilResult(out, metrics)
+
+
+def _phase_lock(camera: SerialFrameGrabber, period_s: float, frames: int = 5) -> float:
+    """Lock the loop's phase to the grabber's: return the first deadline, monotonic s.
+
+    Waits for ``frames`` STRIPS frames and takes the latest arrival phase among them
+    (arrival times modulo the period, relative to the last one): the first step starts
+    one period plus :data:`PHASE_MARGIN_S` after that, i.e. just after the next frame
+    arrives even when its read-out is as slow as the slowest seen.
+
+    Raises
+    ------
+    UserError
+        Fewer than ``frames`` frames within 2 s plus ``frames + 1`` periods.
+    """
+    t_end = time.monotonic() + 2.0 + (frames + 1) * period_s
+    arrivals: list[float] = []
+    while len(arrivals) < frames:
+        if time.monotonic() > t_end:
+            raise UserError(f"frame grabber on {camera.link.port_name} sends no scan strips "
+                            f"(stalled, or wrong port?)")
+        before = camera.stats.grab_timeouts
+        camera.grab()
+        if camera.stats.grab_timeouts == before:
+            arrivals.append(camera.last_arrival)
+    ref = arrivals[-1]
+    late = max((a - ref) - round((a - ref) / period_s) * period_s for a in arrivals)
+    return ref + late + period_s + PHASE_MARGIN_S
+
+
+def _finish(book: RunBook, scenario: Scenario, duration: float, starts, step_s, misses,
+            bridge: SerialBridge, camera: SerialFrameGrabber, stopped,
+            grab_timeouts0: int = 0, priority: str = "normal") -> dict:
+    periods = np.diff(starts) if len(starts) > 1 else np.zeros(0)
+    cg, cb = camera.counters(), bridge.counters()
+    timing = {"period_p50_s": _percentile(periods, 50), "period_p99_s": _percentile(periods, 99),
+              "deadline_misses": int(misses), "crc_errors": cg.crc_errors + cb.crc_errors,
+              "retries": cg.retries + cb.retries, "step_p99_s": _percentile(step_s, 99),
+              "step_max_s": float(max(step_s)) if step_s else None,
+              "grab_timeouts": cg.grab_timeouts - grab_timeouts0, "rate_timeouts": cb.rate_timeouts,
+              "priority": priority, "frame_grabber": cg.as_dict(), "bridge": cb.as_dict()}
+    span = starts[-1] - starts[0] if len(starts) > 1 else 0.0
+    extra = {"timing": timing, "duration_s": duration, "backend": "hil",
+             "real_time_factor": float((len(starts) - 1) * book.fc.period / span) if span > 0 else None,
+             "warnings": {}}
+    if stopped:
+        extra["stopped"] = stopped
+    return book.finish(scenario.name, scenario.reference, extra)
+
+
+def _close(bridge: SerialBridge, camera: SerialFrameGrabber, feed) -> None:
+    try:
+        bridge.thrusters.stop()
+    finally:
+        bridge.close()
+        camera.close()
+        if feed is not None:
+            feed.close()

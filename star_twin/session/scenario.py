@@ -1,0 +1,242 @@
+"""Scenario files (``scenarios/*.toml``): what to fly, for how long, and what must hold.
+
+See docs/scenarios.md for the reference. Every error is one line naming the file, the
+key and what is allowed.
+"""
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from star_twin.core.config import REPO_ROOT
+from star_twin.control.reference import DOF_INDEX, Reference
+from star_twin.core.errors import ConfigError, UserError
+from star_twin.core.schema import MAX_DURATION_S, Field, parse_table, read_bounded, read_toml
+from star_twin.twin.params import PlantParams, apply_overrides
+
+SCENARIOS_DIR = REPO_ROOT / "scenarios"
+DOF_METRICS = ("settling_time_s", "overshoot_frac", "steady_state_error", "noise_pp", "rms_error",
+               "max_abs_error", "late_pp")
+RUN_METRICS = ("lock_lost", "thrust_saturation_frac", "end_effector_std_m", "real_time_factor",
+               "rpm_slew_rms_max", "rpm_slew_p99_max", "reversals_per_min_max")
+_DOF = Field("str", choices=tuple(DOF_INDEX))
+
+_SCENARIO = {
+    "name": Field("str"),
+    "description": Field("str", ""),
+    "duration_s": Field("float", lo=0.1, hi=MAX_DURATION_S),
+    "seed": Field("int", 0, lo=0, hi=2**31 - 1),
+    "estimator": Field("str", "linear", choices=("linear", "direct", "tracking")),
+    "subpixel": Field("bool", None),            # None: the flight configuration's scans.subpixel
+    "initial_body_offset": Field("floats", [0.0] * 6, length=6, lo=-0.5, hi=0.5),
+}
+_STEP = {"dof": _DOF, "t": Field("float", lo=0.0, hi=MAX_DURATION_S), "value": Field("float", lo=-0.5, hi=0.5)}
+_RAMP = {"dof": _DOF, "t_start": Field("float", lo=0.0, hi=MAX_DURATION_S),
+         "t_end": Field("float", lo=0.0, hi=MAX_DURATION_S), "value": Field("float", lo=-0.5, hi=0.5)}
+_WAYPOINT = {"t": Field("float", lo=0.0, hi=MAX_DURATION_S), "state": Field("floats", length=6, lo=-0.5, hi=0.5)}
+_REFERENCE = {"offset": Field("floats", [0.0] * 6, length=6, lo=-0.5, hi=0.5),
+              "teleop_file": Field("str", "")}
+_DISTURBANCE = {"force_fixed_n": Field("floats", length=3, lo=-1e4, hi=1e4),
+                "point_body_m": Field("floats", [0.0] * 3, length=3, lo=-5.0, hi=5.0),
+                "t_start": Field("float", 0.0, lo=0.0, hi=MAX_DURATION_S),
+                "t_end": Field("float", 1e9, lo=0.0, hi=1e9),
+                "ramp_s": Field("float", 0.0, lo=0.0, hi=MAX_DURATION_S)}
+_PILOT = {"wrench_body": Field("floats", length=6, lo=-1e3, hi=1e3),
+          "t_start": Field("float", 0.0, lo=0.0, hi=MAX_DURATION_S),
+          "t_end": Field("float", lo=0.0, hi=MAX_DURATION_S)}
+_OCCLUDER = {"t": Field("float", lo=0.0, hi=MAX_DURATION_S), "y": Field("float", lo=-2.0, hi=2.0),
+             "z": Field("float", lo=-2.0, hi=2.0)}
+_END_EFFECTOR = {"point_body_m": Field("floats", length=3, lo=-5.0, hi=5.0)}
+_BOUND = {"min": Field("float", None, lo=-1e12, hi=1e12), "max": Field("float", None, lo=-1e12, hi=1e12)}
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A parsed scenario.
+
+    Attributes
+    ----------
+    path : Path
+    name, description : str
+    duration_s : float
+    seed : int
+    estimator : str
+    subpixel : bool or None
+        Sub-pixel edges; None flies the flight configuration's ``scans.subpixel``.
+    initial_body_offset : np.ndarray, shape (6,)
+    reference : Reference
+    params : PlantParams
+    disturbances : list of dict(force_fixed_n, point_body_m, t_start, t_end, ramp_s)
+    occluder : np.ndarray
+        The occluder's path (t, y, z), shape (K, 3), s and m (empty: no occluder);
+        :meth:`star_twin.twin.plant.Twin.set_occluder_path`.
+    pilot : list of dict(wrench_body, t_start, t_end)
+        Manual flight before vision engages (star_twin.control.loop.ControlLoop): the
+        body wrench [N, N m] the pilot holds over [t_start, t_end).
+    end_effector_body_m : np.ndarray or None, shape (3,)
+    acceptance : dict
+        Metric key (``"x.settling_time_s"``, ``"lock_lost"``...) -> {"min": .., "max": ..}.
+    """
+
+    path: Path
+    name: str
+    description: str
+    duration_s: float
+    seed: int
+    estimator: str
+    subpixel: bool | None
+    initial_body_offset: np.ndarray
+    reference: Reference
+    params: PlantParams
+    disturbances: list = field(default_factory=list)
+    end_effector_body_m: np.ndarray | None = None
+    acceptance: dict = field(default_factory=dict)
+    pilot: list = field(default_factory=list)
+    occluder: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+
+    def pilot_wrench(self, t: float):
+        """The pilot's body wrench at time t, shape (6,), or None when there is none."""
+        active = [np.asarray(p["wrench_body"], float) for p in self.pilot if p["t_start"] <= t < p["t_end"]]
+        return np.sum(active, axis=0) if active else None
+
+
+def _list_of_tables(data, fields, where):
+    if not isinstance(data, list):
+        raise ConfigError(f"{where}: expected a list of tables")
+    return [parse_table(fields, item, f"{where}[{i}]") for i, item in enumerate(data)]
+
+
+def _read_teleop(path: Path, where: str) -> np.ndarray:
+    """CSV with columns t,x,y,z,roll,pitch,yaw (m, rad): offsets held from each t."""
+    if not path.is_file():
+        raise ConfigError(f"{where}: teleop file {path} not found (or not a file)")
+    try:
+        text = read_bounded(path, 10_000_000, "a teleop CSV").decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"{path}: cannot read the teleop CSV ({e.__class__.__name__}); "
+                          f"allowed: UTF-8 text") from None
+    rows = []
+    reader = csv.reader(text.splitlines())
+    header = next(reader, None)
+    want = ["t", "x", "y", "z", "roll", "pitch", "yaw"]
+    if header is None or [h.strip() for h in header] != want:
+        raise ConfigError(f"{path}: header must be {','.join(want)}")
+    for n, row in enumerate(reader, start=2):
+        try:
+            vals = [float(v) for v in row]
+        except ValueError:
+            raise ConfigError(f"{path}:{n}: not numbers: {row}") from None
+        if len(vals) != 7 or not np.all(np.isfinite(vals)) or max(abs(v) for v in vals[1:]) > 0.5:
+            raise ConfigError(f"{path}:{n}: expected 7 finite numbers, offsets within +-0.5")
+        rows.append(vals)
+    arr = np.array(rows).reshape(-1, 7)
+    if len(arr) and np.any(np.diff(arr[:, 0]) < 0):
+        raise ConfigError(f"{path}: times must not decrease")
+    return arr
+
+
+def resolve(name_or_path: str | Path) -> Path:
+    """A scenario path, or a bare name looked up in ``scenarios/``."""
+    p = Path(name_or_path)
+    if p.suffix == "" and not p.exists():
+        p = SCENARIOS_DIR / f"{p.name}.toml"
+    if not p.exists():
+        raise ConfigError(f"{name_or_path}: scenario not found (a .toml path or one of: "
+                          f"{', '.join(sorted(q.stem for q in SCENARIOS_DIR.glob('*.toml')))})")
+    return p
+
+
+def load_scenario(name_or_path: str | Path, base_params: PlantParams | None = None) -> Scenario:
+    """Read and validate a scenario file."""
+    p = resolve(name_or_path)
+    raw = read_toml(p)
+    w = str(p)
+    allowed = {"scenario", "reference", "twin", "disturbance", "end_effector", "acceptance", "pilot",
+               "occluder"}
+    for key in raw:
+        if key not in allowed:
+            raise ConfigError(f"{w}: unknown section [{key}]; allowed: {', '.join(sorted(allowed))}")
+    if "scenario" not in raw:
+        raise ConfigError(f"{w}: missing section [scenario]")
+    sc = parse_table(_SCENARIO, raw["scenario"], f"{w}: scenario")
+    if not isinstance(raw.get("reference", {}), dict):
+        raise ConfigError(f"{w}: reference: expected a table")
+    ref_raw = dict(raw.get("reference", {}))
+    steps = _list_of_tables(ref_raw.pop("steps", []), _STEP, f"{w}: reference.steps")
+    ramps = _list_of_tables(ref_raw.pop("ramps", []), _RAMP, f"{w}: reference.ramps")
+    wps = _list_of_tables(ref_raw.pop("waypoints", []), _WAYPOINT, f"{w}: reference.waypoints")
+    ref = parse_table(_REFERENCE, ref_raw, f"{w}: reference")
+    for i, r in enumerate(ramps):
+        if r["t_end"] <= r["t_start"]:
+            raise ConfigError(f"{w}: reference.ramps[{i}].t_end: must be after t_start")
+    teleop = (_read_teleop((p.parent / ref["teleop_file"]).resolve(), f"{w}: reference.teleop_file")
+              if ref["teleop_file"] else np.zeros((0, 7)))
+    wp = np.array([[x["t"], *x["state"]] for x in sorted(wps, key=lambda x: x["t"])]).reshape(-1, 7)
+    reference = Reference(offset=np.array(ref["offset"]),
+                          steps=tuple((DOF_INDEX[s["dof"]], s["t"], s["value"]) for s in steps),
+                          ramps=tuple((DOF_INDEX[r["dof"]], r["t_start"], r["t_end"], r["value"]) for r in ramps),
+                          waypoints=wp, teleop=teleop)
+    params = apply_overrides(base_params or PlantParams(), raw.get("twin", {}), f"{w}: twin")
+    dist = _list_of_tables(raw.get("disturbance", []), _DISTURBANCE, f"{w}: disturbance")
+    for i, d in enumerate(dist):
+        if d["t_end"] <= d["t_start"]:
+            raise ConfigError(f"{w}: disturbance[{i}].t_end: must be after t_start ({d['t_start']:g} s)")
+    occ = sorted(_list_of_tables(raw.get("occluder", []), _OCCLUDER, f"{w}: occluder"), key=lambda o: o["t"])
+    occluder = np.array([[o["t"], o["y"], o["z"]] for o in occ]).reshape(-1, 3)
+    pilot = _list_of_tables(raw.get("pilot", []), _PILOT, f"{w}: pilot")
+    for i, d in enumerate(pilot):
+        if d["t_end"] <= d["t_start"]:
+            raise ConfigError(f"{w}: pilot[{i}].t_end: must be after t_start ({d['t_start']:g} s)")
+    ee = None
+    if "end_effector" in raw:
+        ee = np.array(parse_table(_END_EFFECTOR, raw["end_effector"], f"{w}: end_effector")["point_body_m"])
+    acc = {}
+    acc_raw = raw.get("acceptance", {})
+    if not isinstance(acc_raw, dict):
+        raise ConfigError(f"{w}: acceptance: expected a table")
+    valid = {f"{d}.{m}" for d in DOF_INDEX for m in DOF_METRICS} | set(RUN_METRICS)
+    for key, bound in acc_raw.items():
+        if key not in valid:
+            raise ConfigError(f"{w}: acceptance.{key}: unknown metric; allowed: <dof>.<metric> with "
+                              f"dof in {', '.join(DOF_INDEX)} and metric in {', '.join(DOF_METRICS)}, "
+                              f"or {', '.join(RUN_METRICS)}")
+        b = parse_table(_BOUND, bound, f"{w}: acceptance.{key}")
+        if b["min"] is None and b["max"] is None:
+            raise ConfigError(f"{w}: acceptance.{key}: give min, max or both")
+        if b["min"] is not None and b["max"] is not None and b["min"] > b["max"]:
+            raise ConfigError(f"{w}: acceptance.{key}: min {b['min']:g} is above max {b['max']:g}")
+        acc[key] = b
+    return Scenario(path=p, name=sc["name"], description=sc["description"],
+                    duration_s=sc["duration_s"], seed=sc["seed"], estimator=sc["estimator"],
+                    subpixel=sc["subpixel"], initial_body_offset=np.array(sc["initial_body_offset"]),
+                    reference=reference, params=params, disturbances=dist,
+                    end_effector_body_m=ee, acceptance=acc, pilot=pilot, occluder=occluder)
+
+
+def run_duration(scenario: Scenario, override_s: float | None, period_s: float,
+                 option: str = "--duration") -> float:
+    """The length to fly, s: ``override_s`` (the command line) or the scenario's own.
+
+    Raises
+    ------
+    UserError
+        An override that is not finite, shorter than one control period
+        (``period_s``), or longer than :data:`MAX_DURATION_S`.
+    """
+    if override_s is None:
+        return float(scenario.duration_s)
+    d = float(override_s)
+    if not (period_s <= d <= MAX_DURATION_S):
+        raise UserError(f"{option} {override_s:g}: allowed: {period_s:g} s (one control period) "
+                        f"to {MAX_DURATION_S:g} s")
+    return d
+
+
+def all_scenarios() -> list[Path]:
+    return sorted(SCENARIOS_DIR.glob("*.toml"))
+
+
+__all__ = ["Scenario", "load_scenario", "resolve", "run_duration", "all_scenarios"]

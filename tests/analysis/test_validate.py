@@ -1,0 +1,134 @@
+"""``star-twin validate``: the acceptance suite, its exit code and its report.
+
+Each suite flies copies of y_step for 3 s (--duration 3) in spawned worker processes.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import re
+from pathlib import Path
+
+import pytest
+
+from star_twin.core.errors import UserError
+from star_twin.session.scenario import SCENARIOS_DIR, load_scenario
+from star_twin.analysis.acceptance import check_acceptance, format_bound, metric_value
+from star_twin.analysis.suite import run_suite
+from star_twin.cli.validate import add_validate_parser, cmd_validate
+
+
+def _copy(tmp: Path, name: str, acceptance: str) -> Path:
+    """y_step.toml renamed, with its [acceptance] table replaced."""
+    text = (SCENARIOS_DIR / "y_step.toml").read_text()
+    text = re.sub(r'(?m)^name = .*$', f'name = "{name}"', text, count=1)
+    text = text.split("[acceptance]")[0] + "[acceptance]\n" + acceptance
+    p = tmp / f"{name}.toml"
+    p.write_text(text)
+    load_scenario(p)                                  # a valid scenario
+    return p
+
+
+def _args(*argv: str) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="star-twin")
+    add_validate_parser(p.add_subparsers(dest="command", required=True))
+    return p.parse_args(["validate", *argv])
+
+
+# --------------------------------------------------------------- checks, no runs
+METRICS = {"dof": {"x": {"settling_time_s": None, "max_abs_error": 0.004},
+                   "y": {"settling_time_s": 3.2, "max_abs_error": 0.02}},
+           "lock_lost": 0, "duration_s": 30.0}
+
+
+def test_metric_keys_and_bounds():
+    assert metric_value(METRICS, "x.max_abs_error") == 0.004
+    assert metric_value(METRICS, "lock_lost") == 0
+    assert metric_value(METRICS, "end_effector_std_m") is None
+    acc = {"y.settling_time_s": {"min": None, "max": 20.0},
+           "x.settling_time_s": {"min": None, "max": 20.0},
+           "lock_lost": {"min": None, "max": -1.0},
+           "y.max_abs_error": {"min": 0.001, "max": 0.01},
+           "end_effector_std_m": {"min": None, "max": 0.005}}
+    c = {x.key: x for x in check_acceptance(METRICS, acc)}
+    assert c["y.settling_time_s"].passed
+    assert not c["x.settling_time_s"].passed and "did not settle" in c["x.settling_time_s"].note
+    assert not c["lock_lost"].passed and "above max" in c["lock_lost"].note
+    assert not c["y.max_abs_error"].passed
+    assert not c["end_effector_std_m"].passed and c["end_effector_std_m"].measured is None
+    assert format_bound(None, 20.0) == "<= 20" and format_bound(0.002, None) == ">= 0.002"
+    assert format_bound(0.1, 2.0) == "0.1 .. 2"
+
+
+def test_step_after_the_end_is_not_measured():
+    """A --duration shorter than the step time cannot pass a settling-time bound."""
+    ref = load_scenario("y_step").reference                     # y step at 5 s
+    m = {"dof": {"y": {"settling_time_s": 0.0}}, "duration_s": 3.0}
+    (c,) = check_acceptance(m, {"y.settling_time_s": {"min": None, "max": 20.0}}, ref)
+    assert not c.passed and c.measured is None and "ends before the y step" in c.note
+
+
+def test_parser_defaults():
+    a = _args()
+    assert a.scenarios == [] and a.jobs is None and a.duration is None and a.func is cmd_validate
+
+
+# ------------------------------------------------------------------ bad input
+def test_unknown_scenario_before_any_run(tmp_path):
+    good = _copy(tmp_path, "y_step_ok", '"lock_lost" = { max = 0 }\n')
+    out = tmp_path / "out"
+    with pytest.raises(UserError, match="no_such_scenario: scenario not found"):
+        cmd_validate(_args(str(good), "no_such_scenario", "--out", str(out), "--duration", "3"))
+    assert not out.exists()                           # nothing was flown or written
+
+
+def test_bad_gain_file_before_any_run(tmp_path):
+    gains = tmp_path / "gains.toml"
+    gains.write_text("[translation]\n")
+    out = tmp_path / "out"
+    with pytest.raises(UserError, match="gains.toml"):
+        run_suite(["y_step"], gains=gains, out_dir=out, duration_s=3.0)
+    assert not out.exists()
+
+
+# ----------------------------------------------------------------------- suites
+def test_failing_envelope_and_worker_error(tmp_path, capsys):
+    bad = _copy(tmp_path, "y_step_impossible",
+                '"lock_lost" = { max = -1 }\n"x.max_abs_error" = { max = 0.05 }\n')
+    crash = _copy(tmp_path, "y_step_crash", '"lock_lost" = { max = 0 }\n')
+    out = tmp_path / "report"
+    out.mkdir()
+    (out / "y_step_crash").write_text("a file where the run folder must go")
+    rc = cmd_validate(_args(str(bad), str(crash), "--out", str(out), "--duration", "3",
+                            "--jobs", "2"))
+    assert rc == 1
+    err = capsys.readouterr().err
+    assert "FAIL  y_step_impossible" in err and "FAIL  y_step_crash" in err
+    md = (out / "report.md").read_text()
+    assert "| `lock_lost` | 0 | <= -1 | FAIL |" in md            # measured value and bound
+    assert "| `x.max_abs_error` |" in md and "| <= 0.05 | PASS |" in md
+    assert "FAILED: the run raised an error" in md and "exists and is not a folder" in md
+    assert "sha256" in md and "[translation.x]" in md             # the full gain file
+    assert "flight.toml" in md
+    assert "![y_step_impossible response](y_step_impossible/response.png)" in md
+    assert (out / "y_step_impossible" / "response.png").exists()
+    html = (out / "report.html").read_text()
+    assert "<td><code>lock_lost</code></td><td>0</td><td>&lt;= -1</td><td class='FAIL'>FAIL" in html
+    assert "<img src='y_step_impossible/response.png'" in html
+    s = json.loads((out / "summary.json").read_text())
+    assert s["exit_code"] == 1
+    assert [x["passed"] for x in s["scenarios"]] == [False, False]
+
+
+def test_possible_envelopes_pass(tmp_path):
+    good = _copy(tmp_path, "y_step_ok",
+                 '"lock_lost" = { max = 0 }\n"x.max_abs_error" = { max = 0.05 }\n'
+                 '"thrust_saturation_frac" = { min = 0.0, max = 1.0 }\n')
+    suite = run_suite([good], out_dir=tmp_path / "report", duration_s=3.0)
+    assert suite.exit_code == 0 and suite.passed
+    (r,) = suite.results
+    assert r.error is None and len(r.checks) == 3 and all(c.passed for c in r.checks)
+    assert r.metrics["duration_s"] == pytest.approx(3.0)
+    md = suite.report_md.read_text()
+    assert md.startswith("# star-twin validate: PASS")
+    assert "| `lock_lost` | 0 | <= 0 | PASS |" in md

@@ -1,0 +1,115 @@
+"""replay() validates the file and never starts a viewer or server in tests."""
+from __future__ import annotations
+
+import json
+import subprocess
+
+import pytest
+import rerun as rr
+
+import star_twin.recording.replay as replay_mod
+from star_twin.core.errors import InputError
+from star_twin.recording.recorder import RunRecorder
+from star_twin.recording.replay import replay
+
+
+@pytest.fixture
+def no_display(monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+
+
+@pytest.fixture
+def valid_rrd(tmp_path):
+    path = tmp_path / "my_run.rrd"
+    with RunRecorder(path) as rec:
+        rec.log_event(0.0, "hello", level="info")
+    return path
+
+
+def _no_subprocess(monkeypatch):
+    def forbidden(*a, **k):
+        raise AssertionError("no viewer must be started")
+    monkeypatch.setattr(replay_mod.subprocess, "run", forbidden)
+    monkeypatch.setattr(replay_mod.subprocess, "Popen", forbidden)
+
+
+def test_missing_file(tmp_path, no_display):
+    with pytest.raises(InputError, match="not found"):
+        replay(tmp_path / "nope.rrd")
+
+
+@pytest.mark.parametrize("name, data", [("garbage.rrd", b"\x00garbage\xff" * 50), ("empty.rrd", b"")])
+def test_garbage(tmp_path, no_display, name, data):
+    path = tmp_path / name
+    path.write_bytes(data)
+    with pytest.raises(InputError) as err:
+        replay(path)
+    assert name in str(err.value) and "\n" not in str(err.value)
+
+
+def test_wrong_extension(tmp_path, valid_rrd, no_display):
+    other = tmp_path / "run.txt"
+    other.write_bytes(valid_rrd.read_bytes())
+    with pytest.raises(InputError, match=r"\.rrd"):
+        replay(other)
+
+
+def test_no_display_prints_guidance(valid_rrd, no_display, monkeypatch, capsys):
+    _no_subprocess(monkeypatch)
+    assert replay(valid_rrd) == 0
+    out = capsys.readouterr().out
+    assert "my_run.rrd" in out
+    assert f"rerun {valid_rrd.resolve()}" in out
+    assert f"pip install rerun-sdk=={rr.__version__}" in out
+    assert "--web-viewer" in out
+
+
+def test_display_launches_viewer_from_venv(valid_rrd, monkeypatch):
+    monkeypatch.setenv("DISPLAY", ":99")
+    calls = []
+
+    def fake_run(argv, **kw):
+        calls.append(argv)
+        return subprocess.CompletedProcess(argv, 3)
+
+    monkeypatch.setattr(replay_mod.subprocess, "run", fake_run)
+    monkeypatch.setattr(replay_mod, "viewer_executable", lambda: "/venv/bin/rerun")
+    monkeypatch.setattr(replay_mod, "viewer_env", lambda exe=None: envs.append(exe) or {"X": "1"})
+    envs = []
+    assert replay(valid_rrd) == 3
+    assert calls == [["/venv/bin/rerun", str(valid_rrd.resolve())]]
+    assert envs == ["/venv/bin/rerun"]
+
+
+def test_viewer_env_turns_rerun_analytics_off(tmp_path, monkeypatch):
+    """The real rerun CLI, asked for its analytics config in the env star-twin gives it."""
+    monkeypatch.setenv("STAR_TWIN_RERUN_CONFIG", str(tmp_path / "cfg"))
+    exe = replay_mod.viewer_executable()
+    env = replay_mod.viewer_env(exe)
+    assert env["XDG_CONFIG_HOME"] == str(tmp_path / "cfg")
+    out = subprocess.run([exe, "analytics", "config"], env=env, capture_output=True, text=True,
+                         timeout=60, check=True).stdout
+    config = json.loads(out[out.index("{"):])
+    assert config["analytics_enabled"] is False
+    assert config["config_file_path"].startswith(str(tmp_path / "cfg"))
+    # A second call reuses the folder as it is.
+    assert replay_mod.viewer_env(exe) == env
+
+
+def test_folder_means_its_run_rrd(tmp_path, valid_rrd, no_display, monkeypatch, capsys):
+    _no_subprocess(monkeypatch)
+    run_dir = tmp_path / "run1"
+    run_dir.mkdir()
+    (run_dir / "run.rrd").write_bytes(valid_rrd.read_bytes())
+    assert replay(run_dir) == 0
+    assert str(run_dir / "run.rrd") in capsys.readouterr().out
+    empty = tmp_path / "empty_dir"
+    empty.mkdir()
+    with pytest.raises(InputError, match="folder with no run.rrd"):
+        replay(empty)
+
+
+def test_viewer_executable_is_next_to_python():
+    exe = replay_mod.viewer_executable()
+    assert exe is not None and exe.endswith("rerun")

@@ -1,0 +1,58 @@
+"""Scenario files: every shipped one loads; bad ones give one clear line (exit 2)."""
+import pytest
+
+from star_twin.cli import main
+from star_twin.core.errors import ConfigError
+from star_twin.session.scenario import SCENARIOS_DIR, all_scenarios, load_scenario
+
+REQUIRED = {"x_step", "y_step", "z_step", "roll_step", "pitch_step", "yaw_step", "station_keeping",
+            "disturbance_12lb", "open_loop_limit_cycle", "roll_offset_noise", "docking"}
+
+
+def test_every_shipped_scenario_loads_and_steps_carry_the_roll_offset():
+    names = {p.stem for p in all_scenarios()}
+    assert REQUIRED <= names
+    for p in all_scenarios():
+        sc = load_scenario(p)
+        assert sc.acceptance, p
+        if p.stem.endswith("_step"):
+            assert sc.reference.offset[3] == pytest.approx(0.015)
+
+
+@pytest.mark.parametrize("edit,match", [
+    (("duration_s = 30.0", "duration_s = -3.0"), "scenario.duration_s"),
+    (("seed = 1", "seed = 1\ncolour = 'red'"), "scenario.colour: unknown key"),
+    (("value = 0.01", "value = 'big'"), r"reference.steps\[0\].value"),
+    (("dof = \"y\"", "dof = \"w\""), r"reference.steps\[0\].dof"),
+    (("video_noise_std = 2.0", "video_noise_std = 2.0\nwarp = 9"), "twin.warp: unknown key"),
+    (('"y.settling_time_s"', '"y.speed"'), "acceptance.y.speed: unknown metric"),
+])
+def test_bad_scenarios_name_file_key_and_range(tmp_path, capsys, edit, match):
+    text = (SCENARIOS_DIR / "y_step.toml").read_text()
+    assert edit[0] in text
+    p = tmp_path / "bad.toml"
+    p.write_text(text.replace(edit[0], edit[1], 1))
+    with pytest.raises(ConfigError, match=match) as e:
+        load_scenario(p)
+    assert str(p) in str(e.value)
+    assert main(["run", str(p), "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "Traceback" not in err[0]
+
+
+@pytest.mark.parametrize("argv_of,content,match", [
+    (lambda p: ["run", str(p)], 'reference = 5\n[scenario]\nname = "a"\nduration_s = 2.0\n', "reference: expected a table"),
+    (lambda p: ["run", str(p)], '[scenario]\nname = "a"\nduration_s = 2.0\n[reference]\nteleop_file = "."\n', "not a file"),
+    (lambda p: ["run", str(p)], '[scenario]\nname = "a"\nduration_s = 2.0\n[[disturbance]]\nforce_fixed_n = [0, 0, 1]\nt_start = 5.0\nt_end = 4.0\n', "t_end: must be after"),
+    (lambda p: ["run", str(p)], '[scenario]\nname = "a"\nduration_s = 2.0\n[acceptance]\nlock_lost = { min = 3, max = 1 }\n', "min 3 is above max 1"),
+    (lambda p: ["run", "y_step", "--gains", str(p)], 'translation = 5\n[attitude]\n[mixer]\n', "expected a table"),
+    (lambda p: ["compare", str(p), "y_step"], b"\xff\xfe\x00bad", "UTF-8"),
+    (lambda p: ["run", "y_step", "--out", str(p)], "a file", "exists and is not a folder"),
+    (lambda p: ["render", "--seed=-1", "--out", str(p) + ".png"], "", "--seed"),
+])
+def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, argv_of, content, match):
+    p = tmp_path / "input.toml"
+    p.write_bytes(content if isinstance(content, bytes) else content.encode())
+    assert main(argv_of(p)) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and match in err[0], err
