@@ -129,3 +129,44 @@ def test_snell_refraction_is_an_option_with_the_documented_bias():
     assert abs(s_p.state_body[0]) < 2e-3
     assert s_s.state_body[0] == pytest.approx(0.044, abs=0.004)
     assert np.abs(s_s.state_body[1:]).max() < 1e-3         # symmetric: no lateral bias at nominal
+
+
+def test_snell_with_a_taught_nominal_still_misscales_y_and_couples_z_into_pitch():
+    """Teaching e0 from a frame at the nominal pose (the flight code's own edge search)
+    removes the 44 mm x bias, but the paraxial H stays the wrong slope for an exact
+    flat-port image: about the thesis's 0.015 rad roll offset a true y moves the estimate
+    by about a third, and a true z reads partly as pitch (docs/thesis.md, conflicts B, D).
+    Held to its estimate, a 10 mm Y step then lands about 50 % long, a 15 mm Z step about
+    25 % long, and a 10 mrad pitch step at about 6.5 mrad with z about -4.5 mm: outside
+    R2's and R3's 10 % settling bands, which is why the thesis profile renders paraxially."""
+    from star_twin.vision.estimator import LinearEstimator
+
+    cfg = load_config()
+    tw = Twin(cfg, PlantParams(refraction="snell"))
+    cam = SimCamera(tw)
+    est = LinearEstimator(cfg, subpixel=True)
+
+    def body(xb):
+        tw.set_body_state(np.asarray(xb, float))
+        e = est.from_image(cam.render_gray())
+        assert e.locked
+        return e.state_body
+
+    try:
+        tw.set_body_state(np.zeros(6))
+        est.e0 = est.finder.find_in_image(cam.render_gray()).position_px.copy()   # taught
+        assert np.abs(body(np.zeros(6))).max() < 1e-9
+        base = np.array([0.0, 0.0, 0.0, 0.015, 0.0, 0.0])
+        h = np.array([0.004, 0.003, 0.004, 0.003, 0.003, 0.002])
+        A = np.zeros((6, 6))
+        for j in range(6):
+            d = np.zeros(6)
+            d[j] = h[j]
+            A[:, j] = (body(base + d) - body(base - d)) / (2 * h[j])
+    finally:
+        cam.close()
+    assert 0.2 < A[1, 1] < 0.5                     # d est y / d true y
+    assert -0.3 < A[4, 2] < -0.1                   # d est pitch / d true z, rad/m
+    held = np.linalg.solve(A, np.eye(6))           # true pose that reads a unit command
+    assert held[1, 1] > 1.3 and held[2, 2] > 1.15  # Y, Z steps land outside the 10 % band
+    assert held[4, 4] < 0.8 and held[2, 4] < -0.2  # pitch short, paid for by a Z error
