@@ -78,9 +78,11 @@ def test_r3_angles_settle_within_5_s_faster_than_any_translation(tmp_path_factor
     assert fly(name, tmp_path_factory).metrics["lock_lost"] == 0
 
 
-@pytest.mark.xfail(strict=True, reason="not reproduced: the twin's estimator separates pitch from "
-                   "Z exactly (M = T H+ of the same geometry the twin renders), so pitch settles to "
-                   "the command; the thesis's offset needs a pitch/Z model error (docs/thesis.md)")
+@pytest.mark.xfail(strict=True, reason="excluded by R3's band (docs/thesis.md, conflict D): pitch "
+                   "settled within 5 s of the step at 5 s keeps |true - command| <= 1 mrad (10 %) "
+                   "after t = 10 s, so the mean offset there cannot reach 2 mrad; the paraxial render "
+                   "separates pitch from Z (measured 0.44 mrad, z -0.41 mm); exact refraction gives "
+                   "the offset (-2.0 mrad, z -3.5 mm) but then pitch, X, Y and Z never settle")
 def test_r3_pitch_step_keeps_a_z_compensation_offset(tmp_path_factory):
     res = fly("pitch_step", tmp_path_factory)
     log = _log(res)
@@ -97,9 +99,10 @@ def test_r4_angles_stay_small_during_the_x_step(tmp_path_factory):
         assert m[d]["max_abs_error"] < 0.005, d       # a few mrad
 
 
-@pytest.mark.xfail(strict=True, reason="conflict (docs/thesis.md): R2's 10 % bands allow at most "
-                   "1-1.5 mm of steady Y/Z error on the same plant and seed, so no time-invariant "
-                   "disturbance can make Y or Z drift 5 mm in the X step; measured about 1 mm")
+@pytest.mark.xfail(strict=True, reason="conflict (docs/thesis.md, B): the X, Y, Z step runs share "
+                   "plant and seed and R2's 10 % bands allow 1-1.5 mm of Y/Z error, so the 5 mm must "
+                   "come from the X step (gain >= 0.25 from X); thruster misalignment, drag coupling, "
+                   "a tether and refraction give <= 1.4 mm; measured 0.6 mm y, 1.2 mm z")
 def test_r4_y_or_z_drifts_5_to_50_mm_during_the_x_step(tmp_path_factory):
     m = fly("x_step", tmp_path_factory).metrics["dof"]
     drift = max(m["y"]["max_abs_error"], m["z"]["max_abs_error"])
