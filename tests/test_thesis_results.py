@@ -101,8 +101,8 @@ def test_r4_angles_stay_small_during_the_x_step(tmp_path_factory):
 
 @pytest.mark.xfail(strict=True, reason="conflict (docs/thesis.md, B): the X, Y, Z step runs share "
                    "plant and seed and R2's 10 % bands allow 1-1.5 mm of Y/Z error, so the 5 mm must "
-                   "come from the X step (gain >= 0.25 from X); thruster misalignment, drag coupling, "
-                   "a tether and refraction give <= 1.4 mm; measured 0.6 mm y, 1.2 mm z")
+                   "come from the X step (gain >= 0.25 from X); thruster tilt, drag cross-coupling, a "
+                   "tether, refraction give <= 2.2 mm at physical sizes; measured 0.6 mm y, 1.2 mm z")
 def test_r4_y_or_z_drifts_5_to_50_mm_during_the_x_step(tmp_path_factory):
     m = fly("x_step", tmp_path_factory).metrics["dof"]
     drift = max(m["y"]["max_abs_error"], m["z"]["max_abs_error"])
