@@ -78,18 +78,24 @@ def test_r3_angles_settle_within_5_s_faster_than_any_translation(tmp_path_factor
     assert fly(name, tmp_path_factory).metrics["lock_lost"] == 0
 
 
-@pytest.mark.xfail(strict=True, reason="excluded by R3's band (docs/thesis.md, conflict D): pitch "
-                   "settled within 5 s of the step at 5 s keeps |true - command| <= 1 mrad (10 %) "
-                   "after t = 10 s, so the mean offset there cannot reach 2 mrad; the paraxial render "
-                   "separates pitch from Z (measured 0.44 mrad, z -0.41 mm); exact refraction gives "
-                   "the offset (-2.0 mrad, z -3.5 mm) but then pitch, X, Y and Z never settle")
+@pytest.mark.xfail(strict=True, reason="not reproduced (docs/thesis.md, conflict D): the paraxial "
+                   "render separates pitch from Z (measured offset 0.44 mrad with z -0.41 mm); exact "
+                   "refraction with a taught nominal gives the offset (-2.0 mrad, z -3.5 mm) but then "
+                   "pitch, X, Y and Z never settle")
 def test_r3_pitch_step_keeps_a_z_compensation_offset(tmp_path_factory):
+    """Sec. 4.2: pitch "does not settle to the commanded input value as it also compensates
+    to point the vehicle at center of the target for the error in Z". Inside R3's own band
+    (pitch settled: |true - command| <= 1 mrad after t = 10 s), the offset must be the one
+    that points the camera at the target's centre: about z error / range, with a Z error
+    of at least 1 mm."""
     res = fly("pitch_step", tmp_path_factory)
     log = _log(res)
     late = log["t"] >= 10.0
     offset = np.mean(log["true_pitch"][late] - log["ref_pitch"][late])
     z_err = np.mean(log["true_z"][late] - log["ref_z"][late])
-    assert abs(offset) >= 0.2 * 0.01 and abs(z_err) >= 1e-3, (offset, z_err)
+    pointing = abs(z_err) / load_config().range_m        # rad: the angle to the centre, small
+    assert abs(z_err) >= 1e-3, (offset, z_err)
+    assert 0.5 * pointing <= abs(offset) <= 2.0 * pointing, (offset, z_err)
 
 
 # --------------------------------------------------------------------------- R4, R5

@@ -388,13 +388,12 @@ class Bench:
         return self._renderer.expose(self.twin.data, t_us)
 
     def _setup(self) -> None:
-        from star_twin.session.runner import twin_for
         from star_twin.twin.devices import SimRateSensor
         from star_twin.twin.plant import Twin
 
         sc = self.scenario
         if sc:
-            twin = twin_for(sc, self.cfg)           # the same twin the sim flies (ramps, occluder)
+            twin = Twin.for_scenario(sc, self.cfg)  # the same twin the sim flies (ramps, occluder)
         else:
             twin = Twin(self.cfg, None, seed=0)
             twin.reset(None)

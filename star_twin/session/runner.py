@@ -58,20 +58,6 @@ def prepare_out_dir(out_dir, name: str, force: bool = False) -> Path:
     return prepare_run_dir(out_dir, name, force=force)
 
 
-def twin_for(scenario: Scenario, cfg: FlightConfig):
-    """The twin a scenario flies: its plant, seed, start offset, disturbances, occluder.
-
-    The one place a scenario becomes a twin (the sim runs and the HIL bench both use it).
-    """
-    from star_twin.twin.plant import Twin
-
-    twin = Twin(cfg, scenario.params, seed=scenario.seed)
-    twin.reset(scenario.initial_body_offset)
-    twin.set_occluder_path(scenario.occluder)
-    twin.set_disturbances(scenario.disturbances)
-    return twin
-
-
 def pose_logger(twin, cfg: FlightConfig, book: RunBook):
     """``after_step`` for :func:`~star_twin.session.loop.fly`: true and estimated pose, thrust vectors, to run.rrd."""
     p_nom, R_nom = twin.nominal_world()
@@ -103,7 +89,9 @@ def run_sim(scenario: Scenario, cfg: FlightConfig, gains: Gains, out_dir: Path |
     out = prepare_out_dir(out_dir, scenario.name, force)
     mark_started(out, kind="sim", scenario=scenario.name, scenario_file=str(scenario.path),
                  duration_s=duration, config=cfg.source, gains=gains.source)
-    twin = twin_for(scenario, cfg)
+    from star_twin.twin.plant import Twin
+
+    twin = Twin.for_scenario(scenario, cfg)
     fc = make_flight_computer(cfg, gains, scenario.estimator, scenario.subpixel)
     # The camera renders a full image only when the recording keeps one (every
     # image_every-th frame); the flight code needs the scan strips alone.

@@ -122,6 +122,34 @@ class Twin:
         self._balance_error = bool(self.params.buoyancy_offset_n or any(self.params.cob_offset_body_m))
         self.reset()
 
+    @classmethod
+    def for_scenario(cls, scenario, cfg: FlightConfig) -> Twin:
+        """The twin a scenario flies: its plant, seed, start offset, disturbances, occluder.
+
+        ``scenario`` is a :class:`star_twin.session.scenario.Scenario` (read for its
+        ``params``, ``seed``, ``initial_body_offset``, ``disturbances``, ``occluder``).
+        The one place a scenario becomes a twin: the sim runs and the HIL bench both use it.
+        """
+        twin = cls(cfg, scenario.params, seed=scenario.seed)
+        twin.reset(scenario.initial_body_offset)
+        twin.set_occluder_path(scenario.occluder)
+        twin.set_disturbances(scenario.disturbances)
+        return twin
+
+    def drive_motors_from(self, motors) -> None:
+        """Take the thrust from ``motors`` instead of the twin's own motor model.
+
+        ``motors`` has ``advance(t) -> thrust (8,) N``, ``command(rpm)``, ``stop()`` and
+        ``rpm`` (8,) rev/min, like :class:`star_twin.twin.motor.MotorBank`: the bench's
+        emulated LM629 motors, whose speed the chips' own loops set.
+        """
+        self.motors = motors
+
+    @property
+    def thrust_coefficient(self) -> float:
+        """Thrust per (rev/min)^2 of the twin's propellers, N/(rev/min)^2."""
+        return self.motors.k
+
     # ------------------------------------------------------------------ state
     @property
     def time(self) -> float:
