@@ -105,6 +105,9 @@ class WallClock:
     on_deadline : callable, optional
         ``on_deadline(deadline)`` as each step starts, monotonic s (the HIL session
         tells the grabber when to give up on a frame).
+    now, sleep : callable, optional
+        The clock and the wait (default ``time.monotonic``, ``time.sleep``; tests give
+        a simulated pair).
 
     Attributes
     ----------
@@ -117,8 +120,10 @@ class WallClock:
     """
 
     def __init__(self, period_s: float, first_deadline: Callable[[], float],
-                 on_deadline: Callable[[float], None] | None = None) -> None:
+                 on_deadline: Callable[[float], None] | None = None,
+                 now: Callable[[], float] = time.monotonic, sleep: Callable[[float], None] = time.sleep) -> None:
         self.P = float(period_s)
+        self.now, self.sleep = now, sleep
         self._first = first_deadline
         self._on_deadline = on_deadline
         self.t0 = 0.0
@@ -131,17 +136,17 @@ class WallClock:
 
     def wait(self, k: int) -> None:
         deadline = self.t0 + k * self.P
-        now = time.monotonic()
+        now = self.now()
         if now < deadline:
-            time.sleep(deadline - now)
-        start = time.monotonic()
+            self.sleep(deadline - now)
+        start = self.now()
         self.starts.append(start)
         self.late_s = start - deadline
         if self._on_deadline is not None:
             self._on_deadline(deadline)
 
     def next(self, k: int) -> int:
-        end = time.monotonic()
+        end = self.now()
         if end > self.t0 + (k + 1) * self.P:
             late = int((end - self.t0) // self.P) - k      # slots this step overran
             self.misses += late

@@ -63,24 +63,45 @@ def test_stop_if_stops_the_thrusters_and_returns_the_reason():
     assert plant.advanced == 5                                  # no advance after the stop
 
 
+class _SimTime:
+    """A simulated monotonic clock: sleep() moves it; work() spends time."""
+
+    def __init__(self, t=100.0):
+        self.t = t
+
+    def now(self):
+        return self.t
+
+    def sleep(self, dt):
+        assert dt > 0
+        self.t += dt
+
+
 def test_wall_clock_keeps_the_schedule_and_skips_overrun_slots():
-    P = 0.02
-    t0 = time.monotonic() + 0.01
+    P, st = 0.1, _SimTime()
+    t0 = st.t + 0.05
     deadlines = []
-    clock = WallClock(P, lambda: t0, deadlines.append)
+    clock = WallClock(P, lambda: t0, deadlines.append, now=st.now, sleep=st.sleep)
     loop = _Loop()
-    slow = {3}                     # step 3 ends 2.5 periods late: slot 4 is lost, 5 starts late
 
     def after(k, t, r):
-        if k in slow:
-            time.sleep(2.5 * P)
+        st.t += 0.01 if k != 3 else 2.5 * P           # step 3 ends 2.5 periods late
 
     fly(loop, _Book(), clock, 10, P, after_step=after)
     ks = [round(t / P) for t in loop.ts]
-    assert ks == [0, 1, 2, 3, 5, 6, 7, 8, 9]
-    assert clock.misses >= 2
-    assert all(s >= d - 1e-4 for s, d in zip(clock.starts, deadlines))   # never early
-    assert deadlines[0] == pytest.approx(t0)
+    assert ks == [0, 1, 2, 3, 5, 6, 7, 8, 9]            # slot 4 lost; 5 starts late, then on time
+    assert clock.misses == 2                             # step 3 overran the slots of 4 and 5
+    assert deadlines == pytest.approx([t0 + k * P for k in ks])
+    assert clock.starts[:4] == pytest.approx([t0 + k * P for k in range(4)])   # on time, never early
+    assert clock.starts[4] == pytest.approx(t0 + 3 * P + 2.5 * P)              # 5 started late
+
+
+def test_wall_clock_on_the_real_monotonic_clock_never_starts_early():
+    P = 0.02
+    t0 = time.monotonic() + 0.01
+    clock = WallClock(P, lambda: t0)
+    fly(_Loop(), _Book(), clock, 5, P)
+    assert all(s >= t0 + k * P - 1e-4 for k, s in enumerate(clock.starts))
 
 
 def test_an_exception_propagates_to_the_caller():
