@@ -1,4 +1,4 @@
-"""Run recordings: log a twin / HIL run to a rerun ``.rrd`` file, and read one back.
+"""Run recordings: log a twin / HIL run to a rerun ``.rrd`` file (read back: :mod:`star_twin.recording.reader`).
 
 A :class:`RunRecorder` owns its own :class:`rerun.RecordingStream` (never the
 global one, so several recorders can coexist) whose only sink is a file: it
@@ -49,8 +49,7 @@ import rerun.blueprint as rrb
 
 from star_twin.core.frames import C_CB, quat_wxyz_from_R
 from star_twin.core.ports import N_THRUSTERS
-# reading recordings back lives in record_read (re-exported here)
-from star_twin.recording.reader import TIMELINE, complete_prefix_length, read_back  # noqa: F401
+from star_twin.recording.reader import TIMELINE
 from star_twin.recording.runlog import DOFS
 
 #: Half size of the STAR hull box in the body frame (x, y, z), m.

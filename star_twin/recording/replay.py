@@ -23,7 +23,7 @@ from pathlib import Path
 import rerun as rr
 
 from star_twin.core.errors import InputError
-from star_twin.recording.recorder import complete_prefix_length, read_back
+from star_twin.recording.reader import complete_prefix_length, read_back
 
 
 def _has_display() -> bool:

@@ -12,7 +12,9 @@ import pytest
 import rerun as rr
 
 from star_twin.core.errors import InputError
-from star_twin.recording.recorder import DOFS, RunRecorder, complete_prefix_length, read_back
+from star_twin.recording.reader import complete_prefix_length, read_back
+from star_twin.recording.recorder import RunRecorder
+from star_twin.recording.runlog import DOFS
 
 N_STEPS = 30
 NAN_STEPS = {4, 11, 25}          # target lost: meas is all NaN

@@ -4,7 +4,7 @@ import json
 import numpy as np
 
 from star_twin.cli import main
-from star_twin.recording.recorder import read_back
+from star_twin.recording.reader import read_back
 from star_twin.session.rundir import run_status, unfinished
 from star_twin.recording.runlog import COLUMNS, read_log
 
