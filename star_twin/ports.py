@@ -102,9 +102,6 @@ class Camera(Protocol):
     def grab(self) -> Frame:
         """Return the newest frame (blocking at most one frame period)."""
 
-    def grab_full(self) -> Frame:
-        """Return a full frame (``Frame.image`` set), for set-up and display."""
-
 
 @runtime_checkable
 class RateSensor(Protocol):

@@ -1,20 +1,20 @@
 """Emulator: the bench, STAR's serial devices behind pseudo-terminals, driven by the twin.
 
-One bench loop, run by ``star-twin bench`` (:meth:`Bench.serve`) or from Python in a
-process of its own (:class:`~star_twin.hil.emu_process.BenchProcess`, which tests and
-drills use), emulates, in real time (``time.monotonic``):
+One bench loop (:meth:`Bench.serve`: ``star-twin bench`` runs it, and
+:class:`~star_twin.hil.emu_process.BenchProcess` runs it in a process of its own for
+tests and drills) emulates, in real time (``time.monotonic``):
 
 - the **frame grabber** (:class:`~star_twin.hil.emu_grabber.GrabberNode`): renders the
   twin's camera every control period (:class:`~star_twin.hil.emu_render.RenderProcess`,
-  a helper process: MuJoCo's pixel read-back holds the interpreter lock), streams the
-  scan strips of the table the host sent, and full frames on request;
+  a helper process: MuJoCo's pixel read-back holds the interpreter lock) and streams
+  the scan strips of the table the host sent;
 - the **LM629 bridge** (:class:`~star_twin.hil.emu_bridge.BridgeNode` over
   ``BridgeCore`` with 8 :class:`~star_twin.hil.emu_lm629.LM629Chip`) and its gyro A/D,
   fed from the twin's rate gyros (``SimRateSensor``);
 - the **plant**: the twin, whose thrust comes from the emulated motors' real velocity
-  (each chip's encoder velocity, :class:`ChipMotors` stands in for ``twin.motors``), or,
-  with ``only="camera"`` (real bridge), from speeds the host feeds back
-  (:class:`FeedMotors`, UDP datagrams of 8 big-endian float64 RPM).
+  (:class:`ChipMotors` stands in for ``twin.motors``), or, with ``only="camera"`` (real
+  bridge), from the speeds the host feeds back (:class:`FeedMotors`: UDP datagrams of
+  8 big-endian float64 RPM, ``star-twin hil --rpm-feed``).
 
 Each device sits behind its own pty pair (:class:`~star_twin.hil.emu_pty.PtyLink`); the
 host opens the slave path as it would open ``/dev/ttyUSB0``. Bytes leave each device at
@@ -57,7 +57,7 @@ from star_twin.hil.emu_ports import TruthWriter, write_ports_file
 from star_twin.hil.emu_pty import Corruptor, PtyLink
 from star_twin.hil.emu_render import RenderProcess
 from star_twin.hil.host_link import realtime_priority, restore_priority
-from star_twin.hil.lm629 import CLOCK_HZ, LM629Host
+from star_twin.hil.lm629 import CLOCK_HZ, stop_sequence
 from star_twin.ports import N_THRUSTERS
 
 DEVICES = ("frame_grabber", "bridge")
@@ -242,8 +242,7 @@ class Bench:
         self._lock = threading.Lock()
         self._pending: list[Callable[[], None]] = []
         self._stop = threading.Event()
-        self._ready = threading.Event()
-        self._thread: threading.Thread | None = None
+        self.ready = threading.Event()
         self._snap: BenchSnapshot | None = None
         self._feed_sock: socket.socket | None = None
         self.feed_address: str | None = None
@@ -272,27 +271,6 @@ class Bench:
             d["rpm_feed"] = self.feed_address
         return d
 
-    def start(self, timeout_s: float = 30.0) -> "Bench":
-        """Run :meth:`serve`'s loop in a background thread; return once the ports are ready.
-
-        For :class:`~star_twin.hil.emu_process.BenchProcess`, whose child process also
-        answers its parent's commands: there are two ways to run a bench, ``star-twin
-        bench`` (:meth:`serve`) and ``BenchProcess`` (this, in a process of its own).
-
-        Raises
-        ------
-        Exception
-            Whatever stopped the set-up (no OpenGL, ...).
-        """
-        self._thread = threading.Thread(target=self._main, name="bench", daemon=True)
-        self._thread.start()
-        if not self._ready.wait(timeout_s) and self.error is None:
-            self.stop()
-            raise TimeoutError(f"bench not ready within {timeout_s:g} s")
-        if self.error is not None:
-            raise self.error
-        return self
-
     def serve(self, install_signals: bool = True) -> int:
         """Run the bench in this thread until :meth:`stop`, SIGINT or SIGTERM.
 
@@ -315,10 +293,8 @@ class Bench:
         return 0
 
     def stop(self) -> None:
-        """Stop the bench: motors off, ports closed, ports file removed."""
+        """Ask :meth:`serve` to stop (motors off, ports closed, ports file removed); any thread."""
         self._stop.set()
-        if self._thread is not None and self._thread is not threading.current_thread():
-            self._thread.join(timeout=5.0)
 
     # ---- thread-safe controls
     def _later(self, fn: Callable[[], None]) -> None:
@@ -348,7 +324,7 @@ class Bench:
         self._later(lambda: self.twin.set_body_state(x))
 
     def stall_camera(self, stalled: bool = True) -> None:
-        """Stop (or resume) the frame grabber's strips and full frames; the link stays up."""
+        """Stop (or resume) the frame grabber's strips; the link stays up."""
         def f():
             if self.grabber:
                 self.grabber.stalled = bool(stalled)
@@ -439,12 +415,12 @@ class Bench:
             self.priority, token = realtime_priority(LOOP_PRIORITY)
         try:
             self._setup()
-        except BaseException as err:          # noqa: BLE001 - reported to start()/serve()
+        except BaseException as err:          # noqa: BLE001 - reported by serve()
             self.error = err
-            self._ready.set()
+            self.ready.set()
             self._shutdown()
             return
-        self._ready.set()
+        self.ready.set()
         try:
             if self.on_ready is not None:
                 self.on_ready(self)
@@ -506,8 +482,6 @@ class Bench:
         now = time.monotonic()
         if g is not None:
             lg.queue(g.take_output())
-            if lg.idle and g.next_bulk(now):
-                lg.queue(g.take_output())
             lg.pump(now)
         if b is not None:
             lb.queue(b.take_output())
@@ -560,10 +534,9 @@ class Bench:
 
     def _shutdown(self) -> None:
         if self.bridge is not None:            # motors stop
-            host = LM629Host()
             for c in self.bridge.core.chips:
                 if c is not None:
-                    c.run(host.stop("off"))
+                    c.run(stop_sequence())
         for link in self.links.values():
             link.close()
         if self._feed_sock is not None:

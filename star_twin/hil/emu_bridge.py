@@ -11,15 +11,15 @@ from __future__ import annotations
 import math
 from typing import Callable, Sequence
 
-from star_twin.hil.bridge_protocol import (FLAG_CLAMPED, FLAG_FAILSAFE, N_ADC, N_AXES, ADC_MAX, RESULT_BUSY_TIMEOUT,
-                                           RESULT_CLAMPED, RESULT_NO_AXIS, RESULT_REFUSED, AdcReading,
-                                           AxisResult, AxisTransaction, BridgeReply, BridgeRequest, CycleStatus,
-                                           ReadAdc, ReadStatus, SetVelocities, Transact, TransactReply,
-                                           decode_request, encode_reply)
+from star_twin.hil.bridge_protocol import (FLAG_CLAMPED, FLAG_FAILSAFE, N_ADC, N_AXES, N_INIT, ADC_MAX,
+                                           RESULT_BUSY_TIMEOUT, RESULT_NO_AXIS, AdcReading, BridgeReply,
+                                           BridgeRequest, CycleStatus, InitAxis, InitStatus, ReadAdc, ReadStatus,
+                                           SetVelocities, decode_request, encode_reply)
 from star_twin.hil.emu_lm629 import LM629Chip
 from star_twin.hil.link import Endpoint, Event, PeerSync
-from star_twin.hil.lm629 import (CLOCK_HZ, COUNTS_PER_REV, Cmd, LM629Host, Traj, Transaction, TransactionResult,
-                                 join32, ltrj, split32, to_s16, velocity_word_limit)
+from star_twin.hil.lm629 import (CLOCK_HZ, COUNTS_PER_REV, Cmd, Transaction, TransactionResult, init_sequence,
+                                 join32, stop_sequence, to_s16, velocity_sequence, velocity_word_limit)
+
 
 class BridgeCore:
     """The bridge firmware as a pure state machine over 8 emulated LM629s.
@@ -33,9 +33,8 @@ class BridgeCore:
     ``last_heartbeat + heartbeat_timeout`` on the chips' time line. The motors stay off
     until the host commands them again; the next status reply carries FLAG_FAILSAFE.
 
-    Safety: every velocity the bridge relays is clamped to the 3200 RPM word
-    (``SetVelocities`` and the velocity word of any LTRJ in a ``Transact``), and LTRJ
-    with relative velocity is refused.
+    Safety: every velocity word of a ``SetVelocities`` is clamped to the 3200 RPM word
+    (FLAG_CLAMPED in the reply when one was).
 
     Parameters
     ----------
@@ -74,7 +73,6 @@ class BridgeCore:
         self.failsafe_active = False
         self.failsafe_trips = 0
         self._report_failsafe = False
-        self._host = LM629Host(clock_hz, counts_per_rev)
 
     # ---- time and liveness
     def heartbeat(self, now: float) -> None:
@@ -100,7 +98,7 @@ class BridgeCore:
             deadline = self.last_heartbeat + self.heartbeat_timeout
             if now > deadline:
                 self._advance(deadline)
-                self._stop_all("off")
+                self._stop_all()
                 self.failsafe_active = True
                 self.failsafe_trips += 1
                 self._report_failsafe = True
@@ -130,8 +128,8 @@ class BridgeCore:
             return self._cycle_status(self._set_velocities(req))
         if isinstance(req, ReadStatus):
             return self._cycle_status(0)
-        if isinstance(req, Transact):
-            return TransactReply(tuple(self._relay(it) for it in req.items))
+        if isinstance(req, InitAxis):
+            return self._init_axis(req)
         if isinstance(req, ReadAdc):
             return AdcReading(self.t_us, self._adc())
         raise TypeError(f"not a bridge request: {req!r}")
@@ -155,9 +153,7 @@ class BridgeCore:
             wc = max(-self.velocity_limit_word, min(self.velocity_limit_word, int(w)))
             if wc != w:
                 extra |= FLAG_CLAMPED
-            txns = [ltrj(forward=wc >= 0, velocity_mode=True, velocity=abs(wc),
-                         velocity_cap=self.velocity_limit_word), Transaction(Cmd.STT)]
-            for t in txns:
+            for t in velocity_sequence(wc):
                 self._run(self.chips[axis], t)
         return extra
 
@@ -176,38 +172,27 @@ class BridgeCore:
             st.append(c.read_status())
         return CycleStatus(self.t_us, self._flags(extra), tuple(st), tuple(rv), tuple(pos), self._adc())
 
-    def _relay(self, it: AxisTransaction) -> AxisResult:
-        chip = self.chips[it.axis]
-        t = it.txn
+    def _init_axis(self, req: InitAxis) -> InitStatus:
+        chip = self.chips[req.axis]
         if chip is None:
-            return AxisResult(it.axis, t.cmd, RESULT_NO_AXIS, 0)
-        result = 0
-        if t.cmd == Cmd.LTRJ:
-            ctrl = t.write[0]
-            if ctrl & Traj.LOAD_VELOCITY and ctrl & Traj.REL_VELOCITY:
-                return AxisResult(it.axis, t.cmd, RESULT_REFUSED, chip.read_status())
-            if ctrl & Traj.LOAD_VELOCITY:
-                k = 3 if ctrl & Traj.LOAD_ACCEL else 1
-                v = join32(t.write[k], t.write[k + 1], signed=False)
-                if v > self.velocity_limit_word:
-                    words = list(t.write)
-                    words[k:k + 2] = split32(self.velocity_limit_word)
-                    t = Transaction(t.cmd, tuple(words), t.read)
-                    result |= RESULT_CLAMPED
-        r = self._run(chip, t)
-        if r is None:
-            return AxisResult(it.axis, t.cmd, result | RESULT_BUSY_TIMEOUT, chip.read_status())
-        return AxisResult(it.axis, t.cmd, result, r.status, r.words)
+            return InitStatus(req.axis, RESULT_NO_AXIS, (0,) * N_INIT)
+        status = []
+        for t in init_sequence(req.kp, req.ki, req.kd, req.il, req.accel):
+            r = self._run(chip, t)
+            if r is None:
+                return InitStatus(req.axis, RESULT_BUSY_TIMEOUT, (0,) * N_INIT)
+            status.append(r.status)
+        return InitStatus(req.axis, 0, tuple(status))
 
     def _run(self, chip: LM629Chip, t: Transaction) -> TransactionResult | None:
         if chip.busy_remaining_s > self.busy_timeout_s:
             return None                        # give up rather than stall the link
         return chip.transact(t)                # busy-waits byte by byte, like the firmware
 
-    def _stop_all(self, mode: str) -> None:
+    def _stop_all(self) -> None:
         for c in self.chips:
             if c is not None:
-                for t in self._host.stop(mode):
+                for t in stop_sequence():
                     self._run(c, t)
 
 

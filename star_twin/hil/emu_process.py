@@ -11,53 +11,50 @@ from star_twin.hil.bench import Bench, BenchSnapshot
 from star_twin.hil.emu_ports import TruthReader
 
 def _bench_child(cfg, scenario, kwargs: dict, conn) -> None:
-    """Child process of :class:`BenchProcess`: a :class:`Bench` plus a command pipe."""
+    """Child process of :class:`BenchProcess`: :meth:`Bench.serve` in the main thread,
+    the parent's commands answered from a second thread (at normal priority)."""
     kwargs.setdefault("realtime", True)
     bench = Bench(cfg, scenario, **kwargs)
-    try:
-        bench.start()
-    except BaseException as err:              # noqa: BLE001 - reported to the parent
-        conn.send(("error", f"{type(err).__name__}: {err}"))
-        return
-    conn.send(("ready", bench.ports))
-    try:
-        while True:
-            if not conn.poll(0.05):
-                if bench.error is not None:
-                    conn.send(("error", f"{type(bench.error).__name__}: {bench.error}"))
-                    return
-                continue
-            cmd, *args = conn.recv()
-            if cmd == "stop":
-                break
-            if cmd == "snapshot":
-                conn.send(("snapshot", bench.snapshot()))
-            elif cmd == "cut":
-                bench.cut_link(*args[:1], **args[1])
-                conn.send(("ok", None))
-            elif cmd == "body":
-                bench.set_body_state(*args)
-                conn.send(("ok", None))
-            elif cmd == "stall":
-                bench.stall_camera(*args)
-                conn.send(("ok", None))
-            elif cmd == "corrupt":
-                bench.set_corruption(*args[0], **args[1])
-                conn.send(("ok", None))
-            elif cmd == "stats":
-                conn.send(("stats", {"corrupted": bench.corrupted_bytes(),
-                                     "render_s": list(bench.render_s),
-                                     "loop_gap_s": list(bench.loop_gap_s),
-                                     "frames_dropped": bench.frames_dropped,
-                                     "links": {k: {"bytes_in": v.bytes_in, "bytes_out": v.bytes_out,
-                                                   "bytes_dropped": v.bytes_dropped}
-                                               for k, v in bench.links.items()}}))
-    except (EOFError, OSError):
-        pass
-    finally:
-        bench.stop()
+    lock = threading.Lock()
+
+    def send(*msg) -> None:
+        with lock:
+            conn.send(msg)
+
+    def answer(cmd: str, args: list):
+        if cmd == "snapshot":
+            return bench.snapshot()
+        if cmd == "stats":
+            return {"corrupted": bench.corrupted_bytes(), "render_s": list(bench.render_s),
+                    "loop_gap_s": list(bench.loop_gap_s), "frames_dropped": bench.frames_dropped,
+                    "links": {k: {"bytes_in": v.bytes_in, "bytes_out": v.bytes_out,
+                                  "bytes_dropped": v.bytes_dropped} for k, v in bench.links.items()}}
+        {"cut": bench.cut_link, "body": bench.set_body_state, "stall": bench.stall_camera,
+         "corrupt": bench.set_corruption}[cmd](*args[0], **args[1])
+
+    def commands() -> None:
+        bench.ready.wait()
+        if bench.error is not None:
+            return                              # serve() raises it: reported below
+        send("ready", bench.ports)
         try:
-            conn.send(("stopped", None))
+            while not bench._stop.is_set():
+                if conn.poll(0.05):
+                    cmd, *args = conn.recv()
+                    if cmd == "stop":
+                        break
+                    send(cmd, answer(cmd, args))
+        except (EOFError, OSError):
+            pass
+        bench.stop()
+
+    threading.Thread(target=commands, name="bench-commands", daemon=True).start()
+    try:
+        bench.serve(install_signals=False)
+        send("stopped", None)
+    except BaseException as err:              # noqa: BLE001 - reported to the parent
+        try:
+            send("error", f"{type(err).__name__}: {err}")
         except (OSError, EOFError):
             pass
 
@@ -139,15 +136,15 @@ class BenchProcess:
 
     def cut_link(self, device: str, silent: bool = False) -> None:
         """See :meth:`Bench.cut_link`."""
-        self._call("cut", device, {"silent": silent})
+        self._call("cut", (device,), {"silent": silent})
 
     def set_body_state(self, x_b) -> None:
         """See :meth:`Bench.set_body_state`."""
-        self._call("body", np.asarray(x_b, float).tolist())
+        self._call("body", (np.asarray(x_b, float).tolist(),), {})
 
     def stall_camera(self, stalled: bool = True) -> None:
         """See :meth:`Bench.stall_camera`."""
-        self._call("stall", stalled)
+        self._call("stall", (stalled,), {})
 
     def set_corruption(self, rate: float, mode: str = "byte", **kw) -> None:
         """See :meth:`Bench.set_corruption`."""

@@ -1,25 +1,21 @@
-"""Host <-> frame grabber: scan table once, scan strips every frame, full frames on request.
+"""Host <-> frame grabber: the scan table once, then the scan strips of every frame.
 
 The control loop needs only the pixels along the N scan lines (``Frame.strips``,
 shape (N, L)), so the host sends the scan table once (reliable DATA) and the grabber
 then streams ``image.reshape(-1)[flat_index]`` with a frame counter and a time stamp
 as unacknowledged STREAM frames, cut into STRIPS messages of ``strips_per_message``
-strips each (the host's choice in STREAM_CONTROL; 0 = the whole frame in one). Small
-messages keep a noisy line usable: a corrupted message costs only its own strips,
-which the host marks missing (``Frame.strips_valid``) and the estimator leaves out.
-Full 640 x 480 frames (307,200 bytes) are sent only
-on request, cut into chunks that fit a link frame (6 rows = 3,840 bytes each by
-default, 80 chunks). Byte tables: ``hil/PROTOCOL.md``. All integers are big-endian.
+strips each (the host's choice in STREAM_CONTROL; 0 = the whole frame in one). A
+corrupted message costs only its own strips, which the host marks missing
+(``Frame.strips_valid``). Byte tables: ``hil/PROTOCOL.md``; integers are big-endian.
 
 Scan-table form ARITH (0), the only one: every strip is an arithmetic run of flat
-indices, sent as ``start u32, step i32`` per strip (8 bytes per strip). This fits every
-scan the estimators use: a row scan has step +-1, a column scan step +-cols. A table
-may be split over several SCAN_TABLE messages (``first``, ``count``).
+indices, sent as ``start u32, step i32`` (8 bytes per strip): a row scan has step
++-1, a column scan +-cols. A table may be split over several SCAN_TABLE messages.
 """
 from __future__ import annotations
 
 import struct
-from dataclasses import dataclass
+from dataclasses import astuple, dataclass
 from typing import Union
 
 import numpy as np
@@ -29,47 +25,25 @@ from star_twin.ports import Frame
 
 MSG_SCAN_TABLE = 0x10
 MSG_STREAM_CONTROL = 0x11
-MSG_FULL_REQUEST = 0x12
 MSG_TABLE_STATUS = 0x90
-MSG_FULL_STATUS = 0x92
 MSG_STRIPS = 0x20
-MSG_FULL_CHUNK = 0x21
-
 FORM_ARITH = 0
-#: Default full-frame chunk: 6 rows of 640 pixels.
-FULL_CHUNK_BYTES = 3840
-#: FullFrameRequest.counter meaning "capture a new frame".
-NEW_FRAME = 0xFFFFFFFF
-ALL_CHUNKS = 0xFFFF
 
 _TABLE_HDR = struct.Struct(">BHBHHHHHH")     # id, table_id, form, cols, rows, n, l, first, count
 _STRIPS_HDR = struct.Struct(">BHIQHHH")      # id, table_id, counter, t_us, n, l, first
 _STREAM_CONTROL = struct.Struct(">BBBH")     # id, enable, divisor, strips_per_message
-_CHUNK_HDR = struct.Struct(">BIQHHHHI")      # id, counter, t_us, cols, rows, chunk, n_chunks, offset
+_TABLE_STATUS = struct.Struct(">BHHB")       # id, table_id, received, complete
+_PAIR = struct.Struct(">Ii")                 # start, step of one ARITH strip
 #: Largest N * L a STRIPS message can carry.
 MAX_STRIP_PIXELS = MAX_PAYLOAD - _STRIPS_HDR.size
 
-
-# --------------------------------------------------------------------------- messages
 
 @dataclass(frozen=True)
 class ScanTableChunk:
     """Strips ``first .. first+count-1`` of scan table ``table_id`` (host -> grabber, DATA).
 
-    Attributes
-    ----------
-    table_id : int
-        Identifies the table (u16); STRIPS carry it back.
-    form : int
-        FORM_ARITH.
-    cols, rows : int
-        Image size the indices refer to, px.
-    n, l : int
-        Whole table shape (N strips of L samples).
-    first : int
-        Index of the first strip in this chunk.
-    data : tuple of int
-        (start0, step0, start1, step1, ...) for ``count`` strips.
+    ``cols, rows``: the image the indices refer to, px; ``n, l``: the whole table's
+    shape; ``data``: (start0, step0, start1, step1, ...) for ``count`` strips.
     """
 
     table_id: int
@@ -94,38 +68,12 @@ class ScanTableChunk:
 
 @dataclass(frozen=True)
 class StreamControl:
-    """Start/stop strip streaming (host -> grabber, DATA).
-
-    Attributes
-    ----------
-    enable : bool
-    divisor : int
-        Send every ``divisor``-th video frame, 1..255.
-    strips_per_message : int
-        Strips per STRIPS message, 0..65535; 0 = the whole frame in one message.
-    """
+    """Start/stop strip streaming (host -> grabber, DATA; ACK empty): every
+    ``divisor``-th video frame (1..255), ``strips_per_message`` per STRIPS (0: all)."""
 
     enable: bool = True
     divisor: int = 1
     strips_per_message: int = 0
-
-
-@dataclass(frozen=True)
-class FullFrameRequest:
-    """Ask for full-frame chunks (host -> grabber, DATA). Reply: :class:`FullFrameStatus`.
-
-    Attributes
-    ----------
-    counter : int
-        NEW_FRAME to capture the next frame, or the counter of a frame the grabber
-        still holds (to re-send lost chunks).
-    first, n_chunks : int
-        Chunk range; ``n_chunks = ALL_CHUNKS`` means to the end.
-    """
-
-    counter: int = NEW_FRAME
-    first: int = 0
-    n_chunks: int = ALL_CHUNKS
 
 
 @dataclass(frozen=True)
@@ -138,32 +86,12 @@ class TableStatus:
 
 
 @dataclass(frozen=True)
-class FullFrameStatus:
-    """ACK reply to a FullFrameRequest: the frame that will come, and how it is cut."""
-
-    counter: int
-    n_chunks: int
-    chunk_bytes: int
-
-
-@dataclass(frozen=True)
 class Strips:
     """Strips ``first .. first + count - 1`` of one frame (grabber -> host, STREAM).
 
-    Attributes
-    ----------
-    table_id : int
-        Scan table the strips follow.
-    counter : int
-        Frame counter (u32, wraps).
-    t_us : int
-        Exposure time stamp, grabber clock, us (u64).
-    n, l : int
-        The whole frame's strip array shape (N, L).
-    first : int
-        Index of the first strip carried.
-    pixels : bytes
-        ``count * l`` uint8 pixels, strip-major.
+    ``counter``: frame counter (u32, wraps); ``t_us``: exposure time, grabber clock,
+    µs (u64); ``n, l``: the whole frame's strip array shape; ``pixels``: ``count * l``
+    uint8, strip-major.
     """
 
     table_id: int
@@ -187,17 +115,8 @@ class Strips:
 
 @dataclass(frozen=True)
 class StripsFrame:
-    """One frame's strips as the host assembled them.
-
-    Attributes
-    ----------
-    counter, t_us : int
-        As in :class:`Strips`.
-    strips : np.ndarray
-        Shape (N, L), uint8; zeros where a strip did not arrive.
-    valid : np.ndarray
-        Shape (N,), bool: the strips that arrived.
-    """
+    """One frame's strips as the host assembled them: ``strips`` shape (N, L) uint8
+    (zeros where a strip did not arrive), ``valid`` shape (N,) bool."""
 
     counter: int
     t_us: int
@@ -215,51 +134,15 @@ class StripsFrame:
                      strips_valid=None if self.valid.all() else self.valid[u].copy())
 
 
-@dataclass(frozen=True)
-class FullFrameChunk:
-    """Bytes ``offset .. offset+len(pixels)-1`` of full frame ``counter`` (grabber -> host, STREAM)."""
-
-    counter: int
-    t_us: int
-    cols: int
-    rows: int
-    chunk: int
-    n_chunks: int
-    offset: int
-    pixels: bytes
-
-
-Message = Union[ScanTableChunk, StreamControl, FullFrameRequest, TableStatus, FullFrameStatus,
-                Strips, FullFrameChunk]
+Message = Union[ScanTableChunk, StreamControl, TableStatus, Strips]
 
 
 # --------------------------------------------------------------------------- builders
 
-def _arith(flat_index: np.ndarray) -> np.ndarray | None:
-    """(start, step) per strip, shape (N, 2), if every strip is arithmetic; else None."""
-    n, l = flat_index.shape
-    start = flat_index[:, 0]
-    step = flat_index[:, 1] - flat_index[:, 0] if l > 1 else np.zeros(n, dtype=np.int64)
-    rebuilt = start[:, None] + step[:, None] * np.arange(l)[None, :]
-    if not np.array_equal(rebuilt, flat_index) or np.any(np.abs(step) >= 2 ** 31):
-        return None
-    return np.stack([start, step], axis=1)
-
-
 def scan_table_messages(flat_index: np.ndarray, image_shape: tuple[int, int] = (480, 640),
                         table_id: int = 0, max_payload: int = MAX_PAYLOAD) -> list[ScanTableChunk]:
-    """Cut a scan table into SCAN_TABLE messages.
-
-    Parameters
-    ----------
-    flat_index : np.ndarray
-        Row-major flat pixel indices, shape (N, L), int, each in [0, rows * cols).
-    image_shape : (int, int)
-        (rows, cols) of the image, px.
-    table_id : int
-        u16 identifier.
-    max_payload : int
-        Largest payload per message, bytes.
+    """Cut a scan table, flat pixel indices shape (N, L) int in [0, rows * cols), into
+    SCAN_TABLE messages of at most ``max_payload`` bytes; ``image_shape`` = (rows, cols).
 
     Raises
     ------
@@ -279,56 +162,50 @@ def scan_table_messages(flat_index: np.ndarray, image_shape: tuple[int, int] = (
         raise ValueError(f"flat_index values must lie in [0, {rows * cols}) for a {cols}x{rows} image")
     if n * l > MAX_STRIP_PIXELS:
         raise ValueError(f"N * L = {n * l} exceeds {MAX_STRIP_PIXELS}, the most one STRIPS message carries")
-    if n > 0xFFFF or l > 0xFFFF or cols > 0xFFFF or rows > 0xFFFF:
+    if max(n, l, cols, rows) > 0xFFFF:
         raise ValueError("N, L, rows and cols must fit in 16 bits")
-    ar = _arith(idx)
-    if ar is None:
+    start = idx[:, 0]
+    step = idx[:, 1] - start if l > 1 else np.zeros(n, dtype=np.int64)
+    if not np.array_equal(start[:, None] + step[:, None] * np.arange(l), idx) or np.any(np.abs(step) >= 2 ** 31):
         raise ValueError("every strip must be an arithmetic run of flat indices (start, step)")
-    per_strip = 8
-    k = (max_payload - _TABLE_HDR.size) // per_strip
+    k = (max_payload - _TABLE_HDR.size) // _PAIR.size
     if k < 1:
-        raise ValueError(f"one strip ({per_strip} bytes) does not fit a {max_payload}-byte payload")
-    out = []
-    for first in range(0, n, k):
-        part = ar[first:first + k]
-        out.append(ScanTableChunk(table_id & 0xFFFF, FORM_ARITH, cols, rows, n, l, first,
-                                  tuple(int(v) for v in part.reshape(-1))))
-    return out
+        raise ValueError(f"one strip ({_PAIR.size} bytes) does not fit a {max_payload}-byte payload")
+    ar = np.stack([start, step], axis=1)
+    return [ScanTableChunk(table_id & 0xFFFF, FORM_ARITH, cols, rows, n, l, first,
+                           tuple(int(v) for v in ar[first:first + k].reshape(-1))) for first in range(0, n, k)]
 
 
 class ScanTableAssembler:
-    """Collect SCAN_TABLE chunks into the full table (grabber side).
-
-    A chunk of a different ``table_id`` or shape starts a new table.
-    """
+    """Collect SCAN_TABLE chunks into the full table (grabber side); a chunk of another
+    ``table_id`` or shape starts a new table. ``table``: shape (N, L) int64 once complete."""
 
     def __init__(self) -> None:
-        self.table_id: int | None = None
-        self.shape: tuple[int, int] | None = None
-        self.image_shape: tuple[int, int] | None = None
+        self.key: tuple | None = None              # table_id, (n, l), (rows, cols)
         self._idx: np.ndarray | None = None
         self._have: np.ndarray | None = None
 
     @property
+    def table_id(self) -> int | None:
+        return None if self.key is None else self.key[0]
+
+    @property
     def received(self) -> int:
-        """Strips held of the current table."""
         return 0 if self._have is None else int(self._have.sum())
 
     @property
     def complete(self) -> bool:
-        """True when every strip of the current table has arrived."""
         return self._have is not None and bool(self._have.all())
 
     @property
     def table(self) -> np.ndarray | None:
-        """The complete table, shape (N, L), int64; None until complete."""
         return self._idx.copy() if self.complete else None
 
     def add(self, chunk: ScanTableChunk) -> TableStatus:
         """Store a chunk; returns the TableStatus to send back as the ACK reply."""
         key = (chunk.table_id, (chunk.n, chunk.l), (chunk.rows, chunk.cols))
-        if (self.table_id, self.shape, self.image_shape) != key:
-            self.table_id, self.shape, self.image_shape = key
+        if self.key != key:
+            self.key = key
             self._idx = np.zeros((chunk.n, chunk.l), dtype=np.int64)
             self._have = np.zeros(chunk.n, dtype=bool)
         part = chunk.indices()
@@ -371,19 +248,13 @@ def strips_messages(image: np.ndarray, flat_index: np.ndarray, counter: int, t_u
 
 
 class StripsAssembler:
-    """Host side: STRIPS messages -> :class:`StripsFrame`, keeping what arrives.
+    """Host side: STRIPS messages of table ``table_id``, shape (n, l) -> :class:`StripsFrame`.
 
     The grabber sends a frame's messages in strip order, so a frame is done when all
     its strips are in, when its last strip arrives, or when a message of a newer frame
     does; the strips of messages lost on the way are marked missing. :meth:`flush`
     hands out the frame in progress as it is (the host's deadline). Messages of another
     table or shape, of a frame already done, or out of range are ignored.
-
-    Parameters
-    ----------
-    table_id : int
-    n, l : int
-        Strip array shape (N, L).
     """
 
     def __init__(self, table_id: int, n: int, l: int) -> None:
@@ -427,71 +298,6 @@ class StripsAssembler:
         return StripsFrame(c, t_us, strips, valid)
 
 
-def full_frame_messages(image: np.ndarray, counter: int, t_us: int,
-                        chunk_bytes: int = FULL_CHUNK_BYTES, first: int = 0,
-                        n_chunks: int = ALL_CHUNKS) -> list[FullFrameChunk]:
-    """Grabber side: cut an image, shape (rows, cols) uint8, into FULL_CHUNK messages.
-
-    Parameters
-    ----------
-    chunk_bytes : int
-        Pixels per chunk (the last may be shorter); at most MAX_PAYLOAD - 25.
-    first, n_chunks : int
-        Chunk range to produce (for re-sending lost chunks).
-    """
-    img = np.asarray(image)
-    if img.ndim != 2 or img.dtype != np.uint8:
-        raise ValueError(f"image must be 2-D uint8, got {img.shape} {img.dtype}")
-    if not 0 < chunk_bytes <= MAX_PAYLOAD - _CHUNK_HDR.size:
-        raise ValueError(f"chunk_bytes must be 1..{MAX_PAYLOAD - _CHUNK_HDR.size}")
-    rows, cols = img.shape
-    raw = img.tobytes()
-    total = -(-len(raw) // chunk_bytes)
-    last = total if n_chunks == ALL_CHUNKS else min(total, first + n_chunks)
-    return [FullFrameChunk(counter & 0xFFFFFFFF, int(t_us), cols, rows, k, total, k * chunk_bytes,
-                           raw[k * chunk_bytes:(k + 1) * chunk_bytes]) for k in range(first, last)]
-
-
-class FullFrameAssembler:
-    """Collect FULL_CHUNK messages into an image (host side).
-
-    A chunk with a new counter or size discards the partial frame it replaces.
-    """
-
-    def __init__(self) -> None:
-        self.counter: int | None = None
-        self.t_us = 0
-        self._shape: tuple[int, int] | None = None
-        self._buf: bytearray | None = None
-        self._have: set[int] = set()
-        self._n = 0
-
-    def missing(self) -> list[int]:
-        """Chunk indices of the current frame not yet received."""
-        return [k for k in range(self._n) if k not in self._have]
-
-    def add(self, chunk: FullFrameChunk) -> np.ndarray | None:
-        """Store a chunk; returns the image, shape (rows, cols) uint8, once complete."""
-        size = chunk.rows * chunk.cols
-        if (chunk.counter, (chunk.rows, chunk.cols), chunk.n_chunks) != (self.counter, self._shape, self._n):
-            self.counter, self._shape, self._n = chunk.counter, (chunk.rows, chunk.cols), chunk.n_chunks
-            self._buf = bytearray(size)
-            self._have = set()
-            self.t_us = chunk.t_us
-        if chunk.offset + len(chunk.pixels) > size or chunk.chunk >= chunk.n_chunks:
-            raise PayloadError(f"chunk {chunk.chunk} at offset {chunk.offset} lies outside "
-                               f"the {chunk.cols}x{chunk.rows} frame")
-        self._buf[chunk.offset:chunk.offset + len(chunk.pixels)] = chunk.pixels
-        self._have.add(chunk.chunk)
-        if len(self._have) == self._n:
-            return np.frombuffer(bytes(self._buf), dtype=np.uint8).reshape(self._shape).copy()
-        return None
-
-    def to_frame(self, image: np.ndarray, t: float) -> Frame:
-        """``ports.Frame`` with the full image; ``t`` on the caller's clock, s."""
-        return Frame(t=t, image=image, counter=self.counter or 0)
-
-
 # --------------------------------------------------------------------------- encode / decode
 
 def encode_message(msg: Message) -> bytes:
@@ -503,34 +309,21 @@ def encode_message(msg: Message) -> bytes:
         A field out of range or a payload longer than MAX_PAYLOAD.
     """
     if isinstance(msg, ScanTableChunk):
-        hdr = _TABLE_HDR.pack(MSG_SCAN_TABLE, msg.table_id, msg.form, msg.cols, msg.rows,
-                              msg.n, msg.l, msg.first, msg.count)
         if msg.form != FORM_ARITH:
             raise ValueError(f"scan-table form {msg.form}: only ARITH (0) exists")
-        out = hdr + b"".join(struct.pack(">Ii", msg.data[i], msg.data[i + 1])
-                             for i in range(0, len(msg.data), 2))
+        out = _TABLE_HDR.pack(MSG_SCAN_TABLE, *astuple(msg)[:-1], msg.count) + \
+            b"".join(_PAIR.pack(*msg.data[i:i + 2]) for i in range(0, len(msg.data), 2))
     elif isinstance(msg, StreamControl):
-        if not 1 <= msg.divisor <= 255:
-            raise ValueError(f"divisor must be 1..255, got {msg.divisor}")
-        if not 0 <= msg.strips_per_message <= 0xFFFF:
-            raise ValueError(f"strips_per_message must be 0..65535, got {msg.strips_per_message}")
-        out = _STREAM_CONTROL.pack(MSG_STREAM_CONTROL, int(bool(msg.enable)), msg.divisor,
-                                   msg.strips_per_message)
-    elif isinstance(msg, FullFrameRequest):
-        out = struct.pack(">BIHH", MSG_FULL_REQUEST, msg.counter, msg.first, msg.n_chunks)
+        if not 1 <= msg.divisor <= 255 or not 0 <= msg.strips_per_message <= 0xFFFF:
+            raise ValueError(f"divisor must be 1..255 and strips_per_message 0..65535, got {msg}")
+        out = _STREAM_CONTROL.pack(MSG_STREAM_CONTROL, int(bool(msg.enable)), msg.divisor, msg.strips_per_message)
     elif isinstance(msg, TableStatus):
-        out = struct.pack(">BHHB", MSG_TABLE_STATUS, msg.table_id, msg.received, int(msg.complete))
-    elif isinstance(msg, FullFrameStatus):
-        out = struct.pack(">BIHH", MSG_FULL_STATUS, msg.counter, msg.n_chunks, msg.chunk_bytes)
+        out = _TABLE_STATUS.pack(MSG_TABLE_STATUS, msg.table_id, msg.received, int(msg.complete))
     elif isinstance(msg, Strips):
         if msg.l == 0 or len(msg.pixels) % msg.l or not msg.pixels or msg.first + msg.count > msg.n:
             raise ValueError(f"{len(msg.pixels)} pixels from strip {msg.first} do not fit a "
                              f"{msg.n}x{msg.l} strip array")
-        out = _STRIPS_HDR.pack(MSG_STRIPS, msg.table_id, msg.counter, msg.t_us, msg.n, msg.l,
-                               msg.first) + msg.pixels
-    elif isinstance(msg, FullFrameChunk):
-        out = _CHUNK_HDR.pack(MSG_FULL_CHUNK, msg.counter, msg.t_us, msg.cols, msg.rows, msg.chunk,
-                              msg.n_chunks, msg.offset) + msg.pixels
+        out = _STRIPS_HDR.pack(MSG_STRIPS, msg.table_id, msg.counter, msg.t_us, msg.n, msg.l, msg.first) + msg.pixels
     else:
         raise TypeError(f"not a grabber message: {msg!r}")
     if len(out) > MAX_PAYLOAD:
@@ -552,23 +345,27 @@ def decode_message(payload: bytes) -> Message:
     mid = p[0]
     try:
         if mid == MSG_SCAN_TABLE:
-            return _decode_table(p)
+            _, tid, form, cols, rows, n, l, first, count = _TABLE_HDR.unpack_from(p)
+            if form != FORM_ARITH or n == 0 or l == 0 or count == 0 or first + count > n:
+                raise PayloadError("SCAN_TABLE needs form 0 (ARITH), nonzero n, l, count and "
+                                   f"first + count <= n (got {first} + {count} > {n})")
+            _length(p, _TABLE_HDR.size + _PAIR.size * count)
+            data = tuple(v for i in range(count) for v in _PAIR.unpack_from(p, _TABLE_HDR.size + _PAIR.size * i))
+            chunk = ScanTableChunk(tid, form, cols, rows, n, l, first, data)
+            idx = chunk.indices()
+            if idx.min() < 0 or idx.max() >= rows * cols:
+                raise PayloadError(f"SCAN_TABLE indices outside the {cols}x{rows} image")
+            return chunk
         if mid == MSG_STREAM_CONTROL:
             _length(p, _STREAM_CONTROL.size)
             _, enable, divisor, per = _STREAM_CONTROL.unpack(p)
             if not 1 <= divisor <= 255 or enable > 1:
                 raise PayloadError("STREAM_CONTROL needs enable 0/1 and divisor 1..255")
             return StreamControl(bool(enable), divisor, per)
-        if mid == MSG_FULL_REQUEST:
-            _length(p, 9)
-            return FullFrameRequest(*struct.unpack(">BIHH", p)[1:])
         if mid == MSG_TABLE_STATUS:
-            _length(p, 6)
-            tid, rec, comp = struct.unpack(">BHHB", p)[1:]
+            _length(p, _TABLE_STATUS.size)
+            _, tid, rec, comp = _TABLE_STATUS.unpack(p)
             return TableStatus(tid, rec, bool(comp))
-        if mid == MSG_FULL_STATUS:
-            _length(p, 9)
-            return FullFrameStatus(*struct.unpack(">BIHH", p)[1:])
         if mid == MSG_STRIPS:
             _, tid, counter, t_us, n, l, first = _STRIPS_HDR.unpack_from(p)
             pix = p[_STRIPS_HDR.size:]
@@ -576,12 +373,6 @@ def decode_message(payload: bytes) -> Message:
                 raise PayloadError(f"STRIPS of {len(pix)} pixels from strip {first} do not fit "
                                    f"a {n}x{l} strip array")
             return Strips(tid, counter, t_us, n, l, first, pix)
-        if mid == MSG_FULL_CHUNK:
-            _, counter, t_us, cols, rows, k, nk, off = _CHUNK_HDR.unpack_from(p)
-            pix = p[_CHUNK_HDR.size:]
-            if k >= nk or off + len(pix) > rows * cols:
-                raise PayloadError(f"FULL_CHUNK {k}/{nk} at offset {off} lies outside the frame")
-            return FullFrameChunk(counter, t_us, cols, rows, k, nk, off, pix)
     except struct.error as err:
         raise PayloadError(f"grabber message 0x{mid:02X} truncated: {err}") from None
     raise PayloadError(f"unknown grabber message id 0x{mid:02X}")
@@ -590,20 +381,3 @@ def decode_message(payload: bytes) -> Message:
 def _length(p: bytes, n: int) -> None:
     if len(p) != n:
         raise PayloadError(f"message 0x{p[0]:02X} must be {n} bytes, got {len(p)}")
-
-
-def _decode_table(p: bytes) -> ScanTableChunk:
-    _, tid, form, cols, rows, n, l, first, count = _TABLE_HDR.unpack_from(p)
-    if form != FORM_ARITH or n == 0 or l == 0 or count == 0:
-        raise PayloadError("SCAN_TABLE needs form 0 (ARITH) and nonzero n, l, count")
-    if first + count > n:
-        raise PayloadError(f"SCAN_TABLE strips {first}..{first + count - 1} exceed n = {n}")
-    body = p[_TABLE_HDR.size:]
-    _length(p, _TABLE_HDR.size + 8 * count)
-    data = tuple(v for i in range(count) for v in struct.unpack_from(">Ii", body, 8 * i))
-    chunk = ScanTableChunk(tid, form, cols, rows, n, l, first, tuple(data))
-    idx = chunk.indices()
-    if idx.min() < 0 or idx.max() >= rows * cols:
-        raise PayloadError(f"SCAN_TABLE indices outside the {cols}x{rows} image")
-    return chunk
-

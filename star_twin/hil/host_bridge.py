@@ -12,21 +12,23 @@ from collections import deque
 import numpy as np
 
 from star_twin.config import THRUSTER_RPM_LIMIT, FlightConfig
-from star_twin.hil.bridge_protocol import (FLAG_FAILSAFE, AdcReading, CycleStatus, RateScale, ReadAdc, ReadStatus,
-                                           SetVelocities, Transact, TransactReply, counts_to_rad_s, decode_reply,
+from star_twin.hil.bridge_protocol import (FLAG_FAILSAFE, AdcReading, CycleStatus, InitAxis, InitStatus, RateScale,
+                                           ReadAdc, ReadStatus, SetVelocities, counts_to_rad_s, decode_reply,
                                            encode_request, rpm_between)
-from star_twin.hil.host_link import (DEFAULT_BRIDGE_BAUD, _setup_left, LINK_LOST, REFRESH_WAIT_S, STALE_PERIODS, DeviceError,
-                                     DeviceTimeout, LinkCounters, SerialLink, _Clock, check_baud)
+from star_twin.hil.host_link import (DEFAULT_BRIDGE_BAUD, LINK_LOST, REFRESH_WAIT_S, STALE_PERIODS, DeviceClock,
+                                     DeviceError, LinkCounters, SerialLink, check_baud)
 from star_twin.hil.link import Failed, LinkError, LinkLost, LinkUp, PayloadError, Reply, max_wire_size, wire_time_s
-from star_twin.hil.lm629 import CLOCK_HZ, COUNTS_PER_REV, LM629Host, velocity_word_to_rpm
+from star_twin.hil.lm629 import (CLOCK_HZ, COUNTS_PER_REV, accel_word, check_init, rpm_to_velocity_word,
+                                 velocity_word_to_rpm)
 from star_twin.ports import N_THRUSTERS, Rates, ThrusterState
+
 
 class SerialBridge:
     """The LM629 bridge behind a serial port: ``.thrusters`` and ``.rates``.
 
-    On construction it initialises the 8 axes, one TRANSACT each (``LM629Host.initialise``:
+    On construction it initialises the 8 axes, one INIT_AXIS each (``lm629.init_sequence``:
     RESET, RSTI, filter kp 30 / kd 100, acceleration; motors stay off; the status bytes
-    checked), and reads a first status.
+    checked with ``lm629.check_init``), and reads a first status.
 
     Parameters
     ----------
@@ -77,20 +79,17 @@ class SerialBridge:
         self.clock_hz = float(clock_hz)
         self.counts_per_rev = int(counts_per_rev)
         self.rpm_limit = min(float(cfg.rpm_limit), THRUSTER_RPM_LIMIT)
-        self.host = LM629Host(self.clock_hz, self.counts_per_rev, self.rpm_limit)
         self.period_s = float(cfg.period_s)
         exch = wire_time_s(max_wire_size(1) + max_wire_size(72), self.baud)
         self.reply_wait_s = 2 * exch + 0.004 if reply_wait_s is None else float(reply_wait_s)
         self.setup_timeout_s = float(setup_timeout_s)
         self.stats = LinkCounters()
-        self.clock = _Clock()
+        self.clock = DeviceClock()
         self.tripped = False
         self.lost_reason: str | None = None
         self.t_tripped: float | None = None
         self.link_up = False
         self.commanded_rpm = np.zeros(N_THRUSTERS)
-        self._replies: dict[int, Reply | Failed] = {}
-        self._waiting: set[int] = set()        # tokens a caller waits on (others are not kept)
         self._vel_token: int | None = None
         self._vel_next: SetVelocities | None = None
         self._vel_last: SetVelocities | None = None
@@ -105,34 +104,29 @@ class SerialBridge:
         try:
             if initialise:
                 self._start_up(accel_rpm_s)
-            self._request(ReadStatus(), self.setup_timeout_s, "READ_STATUS")
+            self._request(ReadStatus(), "READ_STATUS")
         except BaseException:
             self.link.close()
             raise
 
     def _start_up(self, accel_rpm_s: float) -> None:
-        """Initialise the 8 LM629s, one TRANSACT per axis (about 80 bytes each way, so
-        that it gets through a noisy line; each is retried on its own), and check each
-        chip's status bytes (``LM629Host.check_initialise``).
+        """Initialise the 8 LM629s, one INIT_AXIS each (retried on its own, so that it
+        gets through a noisy line), and check each chip's status bytes.
 
         Raises
         ------
         DeviceTimeout
-            An axis's TRANSACT not answered within ``setup_timeout_s``.
+            An axis's INIT_AXIS not answered within ``setup_timeout_s``.
         DeviceError
             A chip failed its reset checks, or latched a command error.
         """
-        seq = self.host.initialise(accel_rpm_s=accel_rpm_s)
+        accel = accel_word(accel_rpm_s, self.clock_hz, self.counts_per_rev)
         for axis in range(N_THRUSTERS):
-            rep = self._request(Transact.for_axis(axis, seq), self.setup_timeout_s,
-                                f"the LM629 start-up TRANSACT of T{axis + 1}")
-            if not isinstance(rep, TransactReply) or len(rep.results) != len(seq):
+            rep = self._request(InitAxis(axis, accel=accel), f"the LM629 start-up INIT_AXIS of T{axis + 1}")
+            if not isinstance(rep, InitStatus) or rep.axis != axis:
                 raise DeviceError(f"bridge on {self.link.port_name}: unexpected reply to the start-up "
-                                  f"TRANSACT of T{axis + 1}: {rep}")
-            if any(r.result for r in rep.results):
-                raise DeviceError(f"bridge on {self.link.port_name}: T{axis + 1}: start-up transaction "
-                                  f"not run (result bits {[r.result for r in rep.results]})")
-            problems = self.host.check_initialise([r.as_result() for r in rep.results])
+                                  f"INIT_AXIS of T{axis + 1}: {rep}")
+            problems = [f"not run (result bits 0x{rep.result:02X})"] if rep.result else check_init(rep.status)
             if problems:
                 raise DeviceError(f"bridge on {self.link.port_name}: T{axis + 1} LM629 start-up: "
                                   f"{'; '.join(problems)}")
@@ -142,8 +136,6 @@ class SerialBridge:
         resend = False
         for ev in events:
             if isinstance(ev, Reply):
-                if ev.token in self._waiting:
-                    self._replies[ev.token] = ev
                 try:
                     rep = decode_reply(ev.payload)
                 except PayloadError:
@@ -158,8 +150,6 @@ class SerialBridge:
                     self._vel_token = None
                     self._send_next_velocity()
             elif isinstance(ev, Failed):
-                if ev.token in self._waiting:
-                    self._replies[ev.token] = ev
                 if ev.token == self._vel_token:
                     self._vel_token = None
                     if ev.reason.startswith("rejected"):
@@ -217,7 +207,7 @@ class SerialBridge:
     def _send_velocity(self, req: SetVelocities) -> None:
         try:
             self._vel_token = self.link.ep.send(encode_request(req), time.monotonic())
-            self.link._flush()
+            self.link.flush()
         except LinkError:
             self._vel_next = req               # queue full: keep only the newest
 
@@ -235,7 +225,8 @@ class SerialBridge:
             self._on_events(gap, now)          # trips: zero from here on
         if self.tripped:
             rpm = np.zeros(N_THRUSTERS)        # on a lost link the adapter itself stops
-        req = SetVelocities.from_rpm(rpm, self.clock_hz, self.counts_per_rev, self.rpm_limit)
+        req = SetVelocities(tuple(rpm_to_velocity_word(r, self.clock_hz, self.counts_per_rev, self.rpm_limit)
+                                  for r in rpm))
         self._vel_last = req
         self._t_command = time.monotonic()
         self.commanded_rpm = np.array([velocity_word_to_rpm(w, self.clock_hz, self.counts_per_rev)
@@ -246,52 +237,9 @@ class SerialBridge:
             self._vel_next = req               # one in flight: send the newest when it is answered
 
     # ---- helpers
-    def _ask(self, req) -> int | None:
-        """Send a request whose reply a caller will wait for; None if it cannot be sent."""
-        with self.link.cond:
-            try:
-                tok = self.link.ep.send(encode_request(req), time.monotonic())
-            except LinkError:
-                return None
-            self._waiting.add(tok)
-            self.link._flush()
-            return tok
-
-    def _await(self, tok: int, timeout: float) -> Reply | Failed | None:
-        """Wait for the answer to ``tok``; None on timeout (a late answer is then dropped)."""
-        self.link.wait(lambda: tok in self._replies, timeout)
-        with self.link.cond:
-            self._waiting.discard(tok)
-            return self._replies.pop(tok, None)
-
-    def _request(self, req, timeout: float, what: str):
-        """Send a set-up request until it is answered (a request that fails all its
-        tries on a noisy line is sent again: set-up requests are idempotent), at most
-        ``timeout`` s in all; the decoded reply."""
-        t0 = time.monotonic()
-        why, tries = "no answer", 0
-        while True:
-            left = _setup_left(self.link, t0, timeout)
-            if left <= 0:
-                raise DeviceTimeout(f"bridge on {self.link.port_name} did not answer {what} within "
-                                    f"{time.monotonic() - t0:.1f} s, {tries} requests ({why}; wrong port or "
-                                    f"baud, or not powered?)")
-            tries += 1
-            tok = self._ask(req)
-            if tok is None:
-                raise DeviceError(f"bridge on {self.link.port_name}: {what}: send queue full")
-            ev = self._await(tok, left)
-            if isinstance(ev, Failed):
-                if ev.reason.startswith("rejected"):
-                    raise DeviceError(f"bridge on {self.link.port_name} refused {what} ({ev.reason})")
-                why = ev.reason
-                continue
-            if ev is not None:
-                break
-        try:
-            return decode_reply(ev.payload)
-        except PayloadError as err:
-            raise DeviceError(f"bridge on {self.link.port_name}: bad reply to {what}: {err}") from None
+    def _request(self, req, what: str):
+        """A set-up request (``SerialLink.request``); the decoded reply."""
+        return self.link.request(encode_request(req), self.setup_timeout_s, what, decode_reply)
 
     def _window(self) -> float | None:
         """Span of the speed window available now (newest status and one >= 10 ms older), s."""
@@ -331,8 +279,8 @@ class SerialBridge:
         with late replies up to 2 x REFRESH_WAIT_S: no loop is waiting, and a status
         given up on too soon would report speeds from before the last command)."""
         for k in range(2):
-            tok = self._ask(ReadStatus())
-            if tok is None or self._await(tok, REFRESH_WAIT_S) is None:
+            tok = self.link.ask(encode_request(ReadStatus()))
+            if tok is None or self.link.await_answer(tok, REFRESH_WAIT_S) is None:
                 return
             with self.link.cond:
                 w = self._window()
@@ -455,8 +403,8 @@ class SerialRateSensor:
         """
         b = self.bridge
         t_call = time.monotonic()
-        tok = b._ask(ReadAdc()) if b.link.port_ok else None
-        if tok is None or b._await(tok, b.reply_wait_s) is None:
+        tok = b.link.ask(encode_request(ReadAdc())) if b.link.port_ok else None
+        if tok is None or b.link.await_answer(tok, b.reply_wait_s) is None:
             b.stats.rate_timeouts += 1
         self.last_wait_s = time.monotonic() - t_call
         with b.link.cond:

@@ -1,25 +1,23 @@
 """Host: the frame grabber behind a serial port (a :class:`~star_twin.ports.Camera`).
 
-Sends the scan table once, turns the STRIPS stream into ``Frame.strips`` and fetches
-full frames on request (``hil/PROTOCOL.md`` sec. 8). Threads, blocking and safety:
-:mod:`star_twin.hil.host_link`.
+Sends the scan table once and turns the STRIPS stream into ``Frame.strips``
+(``hil/PROTOCOL.md`` sec. 8). Threads, blocking and safety: :mod:`star_twin.hil.host_link`.
 """
 from __future__ import annotations
 
 import time
-from typing import Sequence
 
 import numpy as np
 
-from star_twin.hil.grabber_protocol import (FullFrameAssembler, FullFrameChunk, FullFrameRequest, FullFrameStatus,
-                                            StreamControl, Strips, StripsAssembler, StripsFrame, TableStatus,
+from star_twin.hil.grabber_protocol import (StreamControl, Strips, StripsAssembler, StripsFrame, TableStatus,
                                             decode_message, encode_message, interleaved_order,
                                             scan_table_messages, strips_frame_bytes)
-from star_twin.hil.host_link import (DEFAULT_GRABBER_BAUD, _setup_left, DEFAULT_STRIPS_PER_MESSAGE, TABLE_MESSAGE_BYTES,
-                                     TAIL_LATE_S, TAIL_QUIET_S, DeviceError, DeviceTimeout, LinkCounters,
-                                     SerialLink, _Clock, check_baud)
-from star_twin.hil.link import Failed, LinkError, LinkLost, LinkUp, PayloadError, Reply, Streamed, max_wire_size, wire_time_s
+from star_twin.hil.host_link import (DEFAULT_GRABBER_BAUD, DEFAULT_STRIPS_PER_MESSAGE, TABLE_MESSAGE_BYTES,
+                                     TAIL_LATE_S, TAIL_QUIET_S, DeviceClock, DeviceError, LinkCounters, SerialLink,
+                                     check_baud)
+from star_twin.hil.link import LinkError, LinkLost, LinkUp, PayloadError, Streamed, max_wire_size, wire_time_s
 from star_twin.ports import Frame
+
 
 class SerialFrameGrabber:
     """The frame grabber behind a serial port (a :class:`~star_twin.ports.Camera`).
@@ -40,22 +38,16 @@ class SerialFrameGrabber:
     setup_timeout_s : float
         Longest wait for each set-up reply (scan table, stream control), s.
     divisor : int
-        Send strips every ``divisor``-th video frame (1: the grabber's video rate is
-        the control rate).
+        Send strips every ``divisor``-th video frame.
     strips_per_message : int
         Strips per STRIPS message (0: a whole frame in one). The default 1 costs 64 %
         more bytes than one message per frame, but a corrupted message then loses one
-        strip, not the frame: at 1 % of bytes corrupted about half the strips of every
-        frame arrive, against none (``hil/PROTOCOL.md`` sec. 9).
+        strip, not the frame (``hil/PROTOCOL.md`` sec. 9).
     realtime : bool
         Run the I/O thread at real-time priority.
 
-    Attributes
-    ----------
-    stats : LinkCounters
-        Live counters.
-    last_arrival : float or None
-        Host monotonic time the newest STRIPS frame was decoded, s.
+    ``stats`` (:class:`LinkCounters`) are live counters; ``last_arrival`` is the host
+    monotonic time the newest STRIPS frame was decoded, s.
     """
 
     def __init__(self, port: str, baud: int = DEFAULT_GRABBER_BAUD, *,
@@ -77,7 +69,7 @@ class SerialFrameGrabber:
         self.setup_timeout_s = float(setup_timeout_s)
         self.divisor = int(divisor)
         self.stats = LinkCounters()
-        self.clock = _Clock()
+        self.clock = DeviceClock()
         self.link_lost = False
         self.lost_reason: str | None = None
         self.t_lost: float | None = None
@@ -93,12 +85,7 @@ class SerialFrameGrabber:
         self._returned: int | None = None        # counter of the last frame handed out
         self._last_counter = 0
         self._last_t: float | None = None
-        self._replies: dict[int, Reply | Failed] = {}
-        self._full: FullFrameAssembler | None = None
-        self._full_counter: int | None = None
-        self._full_image: np.ndarray | None = None
-        self._full_last_rx = 0.0
-        self.link = SerialLink(port, self.baud, "frame-grabber", self._on_events, realtime=realtime)
+        self.link = SerialLink(port, self.baud, "frame grabber", self._on_events, realtime=realtime)
 
     # ---- I/O thread
     def _on_events(self, events: list, now: float) -> None:
@@ -118,19 +105,6 @@ class SerialFrameGrabber:
                         self._last_part_rx = now
                         for f in self._asm.add(msg):
                             self._take(f, now)
-                elif isinstance(msg, FullFrameChunk) and self._full is not None \
-                        and self._full_counter is not None and self._is_full_frame(msg.counter):
-                    self._full_last_rx = now
-                    try:
-                        img = self._full.add(msg)
-                    except PayloadError:
-                        self.stats.bad_replies += 1
-                        continue
-                    if img is not None:
-                        self.clock.update(self._full.t_us, now)
-                        self._full_image = img
-            elif isinstance(ev, (Reply, Failed)):
-                self._replies[ev.token] = ev
             elif isinstance(ev, LinkLost):
                 if self.t_lost is None:
                     self.t_lost = now          # the first loss (a run stops on it)
@@ -156,57 +130,14 @@ class SerialFrameGrabber:
         self._take(self._asm.flush(), self._last_part_rx)
         return True
 
-    def _is_full_frame(self, counter: int) -> bool:
-        """Whether a FULL_CHUNK with this counter belongs to the frame asked for (cond
-        held). The grabber promises the next frame's counter; if that video frame is
-        dropped (its renderer busy), a later one carries the image: the first chunk
-        within 16 frames of the promise fixes the counter."""
-        if self._full.counter is None and 0 <= (counter - self._full_counter) % 2**32 < 16:
-            self._full_counter = counter
-        return counter == self._full_counter
-
     def _take(self, f: StripsFrame, now: float) -> None:
         """A finished frame becomes the newest (cond held)."""
         self._newest = (f, now)
         self.last_arrival = now
 
-    # ---- helpers
-    def _request(self, msg, timeout: float, what: str):
-        """Send a set-up request and wait for its reply message (decoded).
-
-        A request that fails all its tries (a noisy line) is sent again until
-        ``timeout`` s have passed: set-up requests are idempotent.
-        """
-        t0 = time.monotonic()
-        why, tries = "no answer", 0
-        while True:
-            left = _setup_left(self.link, t0, timeout)
-            if left <= 0:
-                raise DeviceTimeout(f"frame grabber on {self.link.port_name} did not answer {what} within "
-                                    f"{time.monotonic() - t0:.1f} s, {tries} requests ({why}; wrong port or "
-                                    f"baud, or not powered?)")
-            tries += 1
-            try:
-                tok = self.link.send(encode_message(msg))
-            except LinkError as err:
-                raise DeviceError(f"frame grabber on {self.link.port_name}: {what}: {err}") from None
-            got = self.link.wait(lambda: tok in self._replies, left)
-            with self.link.cond:
-                ev = self._replies.pop(tok, None)
-            if not got or ev is None:
-                continue
-            if isinstance(ev, Failed):
-                if ev.reason.startswith("rejected"):
-                    raise DeviceError(f"frame grabber on {self.link.port_name} refused {what} ({ev.reason})")
-                why = ev.reason
-                continue
-            break
-        if not ev.payload:
-            return None
-        try:
-            return decode_message(ev.payload)
-        except PayloadError as err:
-            raise DeviceError(f"frame grabber on {self.link.port_name}: bad reply to {what}: {err}") from None
+    def _request(self, msg, what: str):
+        """A set-up request (``SerialLink.request``); the decoded reply."""
+        return self.link.request(encode_message(msg), self.setup_timeout_s, what, decode_message)
 
     # ---- Camera port
     def set_scan_table(self, flat_index: np.ndarray) -> None:
@@ -241,13 +172,12 @@ class SerialFrameGrabber:
                                    table_id=self._table_id, max_payload=TABLE_MESSAGE_BYTES)
         status = None
         for m in msgs:
-            status = self._request(m, self.setup_timeout_s, "SCAN_TABLE")
+            status = self._request(m, "SCAN_TABLE")
         if not isinstance(status, TableStatus) or not status.complete or status.table_id != self._table_id:
             raise DeviceError(f"frame grabber on {self.link.port_name}: scan table not accepted ({status})")
         if self._grab_timeout_given is None:
             self.grab_timeout_s = 0.6 * self.period_s + self.frame_wire_s()
-        self._request(StreamControl(True, self.divisor, self.strips_per_message), self.setup_timeout_s,
-                      "STREAM_CONTROL")
+        self._request(StreamControl(True, self.divisor, self.strips_per_message), "STREAM_CONTROL")
 
     def grab(self) -> Frame:
         """The newest strips frame not yet returned.
@@ -299,71 +229,9 @@ class SerialFrameGrabber:
             return Frame(t=self._last_t if self._last_t is not None else time.monotonic(),
                          strips=np.zeros(self._shape, np.uint8), counter=self._last_counter)
 
-    def grab_full(self, timeout_s: float | None = None) -> Frame:
-        """Capture and fetch a full frame (set-up and display), re-asking for lost chunks.
-
-        Parameters
-        ----------
-        timeout_s : float, optional
-            Give up after this long, s (default: twice the frame's wire time on the
-            share of the line the strips leave free, + 2 s).
-
-        Returns
-        -------
-        Frame
-            ``image`` set, shape (rows, cols) uint8; ``t`` = exposure time (host clock), s.
-
-        Raises
-        ------
-        DeviceTimeout
-            The frame did not arrive complete in time.
-        """
-        with self.link.cond:
-            self._full = FullFrameAssembler()
-            self._full_image = None
-            self._full_counter = None
-        st = self._request(FullFrameRequest(), self.setup_timeout_s, "FULL_REQUEST")
-        if not isinstance(st, FullFrameStatus):
-            raise DeviceError(f"frame grabber on {self.link.port_name}: bad FULL_STATUS {st}")
-        with self.link.cond:
-            self._full_counter = st.counter
-            self._full_last_rx = time.monotonic()
-        wire = wire_time_s(st.n_chunks * max_wire_size(st.chunk_bytes + 25), self.baud) / (1.0 - self._strips_share())
-        t_end = time.monotonic() + (2 * wire + 2.0 if timeout_s is None else timeout_s)
-        quiet = 0.3 + 4 * wire_time_s(max_wire_size(st.chunk_bytes + 25), self.baud)
-        try:
-            while True:
-                left = t_end - time.monotonic()
-                if left <= 0:
-                    missing = len(self._full.missing()) if self._full else st.n_chunks
-                    raise DeviceTimeout(f"frame grabber on {self.link.port_name}: full frame {st.counter} "
-                                        f"incomplete after the timeout ({missing} of {st.n_chunks} chunks missing)")
-                if self.link.wait(lambda: self._full_image is not None, min(left, 0.05)):
-                    with self.link.cond:
-                        img, asm = self._full_image, self._full
-                    return asm.to_frame(img, self.clock.host(asm.t_us, time.monotonic()))
-                with self.link.cond:
-                    idle = time.monotonic() - self._full_last_rx
-                    counter = self._full_counter
-                    missing = self._full.missing() if self._full.counter == counter else list(range(st.n_chunks))
-                if idle > quiet:                 # chunks lost: ask again for the missing runs
-                    for first, n in _runs(missing):
-                        self._request(FullFrameRequest(counter, first, n), self.setup_timeout_s,
-                                      "FULL_REQUEST (resend)")
-                    with self.link.cond:
-                        self._full_last_rx = time.monotonic()
-        finally:
-            with self.link.cond:
-                self._full = None
-                self._full_counter = None
-
     def frame_wire_s(self) -> float:
         """Line time of one strips frame (all its STRIPS messages), s; 0 before a scan table."""
         return self._frame_wire_s
-
-    def _strips_share(self) -> float:
-        """Fraction of the line the strips stream takes, at most 0.9."""
-        return min(0.9, self.frame_wire_s() / (self.period_s * self.divisor))
 
     def close(self) -> None:
         """Stop streaming (best effort) and close the port."""
@@ -379,16 +247,4 @@ class SerialFrameGrabber:
         """A snapshot of :attr:`stats` with the link counters filled in."""
         with self.link.cond:
             return LinkCounters(**self.link.counters(self.stats).as_dict())
-
-
-def _runs(idx: Sequence[int]) -> list[tuple[int, int]]:
-    """Sorted indices -> (first, count) of each contiguous run."""
-    out: list[tuple[int, int]] = []
-    for i in idx:
-        if out and out[-1][0] + out[-1][1] == i:
-            out[-1] = (out[-1][0], out[-1][1] + 1)
-        else:
-            out.append((i, 1))
-    return out
-
 

@@ -59,42 +59,24 @@ class PayloadError(LinkError):
 class FrameType(IntEnum):
     """Frame types (first body byte)."""
 
-    #: Reliable request; the peer answers ACK (its payload is the reply) or NACK.
-    DATA = 0x01
-    #: Positive acknowledgement of DATA/SYNC ``seq``; payload = reply (may be empty).
-    ACK = 0x02
-    #: Negative acknowledgement; payload = [reason u8] + optional text (see NackReason).
-    NACK = 0x03
-    #: Liveness only; sent when a side has sent nothing for ``heartbeat_interval``.
-    HEARTBEAT = 0x04
-    #: Unreliable data (no ack, no retry): scan strips, full-frame chunks.
-    STREAM = 0x05
-    #: Reliable; "my DATA sequence restarts": the peer forgets its duplicate filter.
-    SYNC = 0x06
+    DATA = 0x01         # reliable request; the peer answers ACK (payload = reply) or NACK
+    ACK = 0x02          # acknowledges DATA/SYNC ``seq``; payload = reply (may be empty)
+    NACK = 0x03         # payload = [reason u8] + optional text (NackReason)
+    HEARTBEAT = 0x04    # liveness only: sent after ``heartbeat_interval`` without sending
+    STREAM = 0x05       # unreliable data (no ack, no retry): scan strips
+    SYNC = 0x06         # reliable; "my DATA sequence restarts": the peer forgets its duplicate filter
 
 
 class NackReason(IntEnum):
     """First payload byte of a NACK frame."""
 
-    #: The peer saw a corrupt frame; NACK seq = last DATA seq it accepted (see PROTOCOL.md).
-    CORRUPT = 0x01
-    #: The peer decoded the DATA but refused its payload; resending will not help.
-    REJECTED = 0x02
+    CORRUPT = 0x01      # the peer saw a corrupt frame; NACK seq = last DATA seq it accepted
+    REJECTED = 0x02     # the peer decoded the DATA but refused its payload: resending will not help
 
 
 @dataclass(frozen=True)
 class LinkFrame:
-    """One decoded frame (not to be confused with the camera's ``ports.Frame``).
-
-    Attributes
-    ----------
-    type : FrameType
-        Frame type.
-    seq : int
-        Sequence number, 0..255.
-    payload : bytes
-        0..MAX_PAYLOAD bytes.
-    """
+    """One decoded frame (not the camera's ``ports.Frame``): type, seq 0..255, payload."""
 
     type: FrameType
     seq: int
@@ -107,51 +89,18 @@ Bytes = Union[bytes, bytearray, memoryview]
 # --------------------------------------------------------------------------- CRC, COBS
 
 def crc16_ccitt_false(data: Bytes, crc: int = 0xFFFF) -> int:
-    """CRC-16/CCITT-FALSE: poly 0x1021, init 0xFFFF, no reflection, xorout 0.
-
-    ``crc16_ccitt_false(b"123456789") == 0x29B1``. Pass a previous result as ``crc``
-    to continue over more data.
-
-    Parameters
-    ----------
-    data : bytes-like
-        Data to checksum.
-    crc : int
-        Initial register value (0xFFFF to start).
-
-    Returns
-    -------
-    int
-        CRC, 0..0xFFFF.
-    """
-    # binascii.crc_hqx is exactly this CRC (non-reflected 0x1021, caller's init).
-    return binascii.crc_hqx(bytes(data), crc)
+    """CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection, xorout 0), 0..0xFFFF:
+    ``crc16_ccitt_false(b"123456789") == 0x29B1``; pass a result as ``crc`` to continue."""
+    return binascii.crc_hqx(bytes(data), crc)     # exactly this CRC (non-reflected 0x1021)
 
 
 def cobs_encode(data: Bytes) -> bytes:
-    """Consistent Overhead Byte Stuffing (the ``cobs`` package): the result has no 0x00.
-
-    Parameters
-    ----------
-    data : bytes-like
-        Any bytes, length n.
-
-    Returns
-    -------
-    bytes
-        Encoded bytes, length at most ``n + n // 254 + 1``; no delimiter appended.
-    """
+    """COBS (the ``cobs`` package): n bytes -> at most ``n + n // 254 + 1``, no 0x00, no delimiter."""
     return _cobs.encode(bytes(data))
 
 
 def cobs_decode(data: Bytes) -> bytes:
-    """Invert :func:`cobs_encode`.
-
-    Raises
-    ------
-    FramingError
-        Empty input, a 0x00 byte, or a code byte pointing past the end.
-    """
+    """Invert :func:`cobs_encode`; FramingError on empty input, a 0x00, or a code byte past the end."""
     if not data:
         raise FramingError("empty COBS block")
     try:
@@ -166,10 +115,8 @@ def max_cobs_size(n: int) -> int:
 
 
 def max_wire_size(payload_len: int) -> int:
-    """Largest number of bytes a frame with ``payload_len`` payload bytes takes on the wire.
-
-    Includes header, CRC, COBS overhead and the 0x00 delimiter.
-    """
+    """Most bytes a frame of ``payload_len`` payload bytes takes on the wire (header, CRC,
+    COBS overhead and the 0x00 delimiter included)."""
     return max_cobs_size(payload_len + FRAME_OVERHEAD) + 1
 
 
@@ -179,27 +126,8 @@ _TYPES = frozenset(int(t) for t in FrameType)
 
 
 def encode_frame(ftype: int, seq: int, payload: Bytes = b"") -> bytes:
-    """Build the wire bytes of one frame, delimiter included.
-
-    Parameters
-    ----------
-    ftype : FrameType or int
-        Frame type.
-    seq : int
-        Sequence number; taken mod 256.
-    payload : bytes-like
-        At most :data:`MAX_PAYLOAD` bytes.
-
-    Returns
-    -------
-    bytes
-        ``COBS([type][seq][payload][crc hi][crc lo]) + b"\\x00"``.
-
-    Raises
-    ------
-    ValueError
-        Unknown type or payload longer than :data:`MAX_PAYLOAD`.
-    """
+    """``COBS([type][seq mod 256][payload][crc hi][crc lo]) + b"\\x00"``; ValueError for an
+    unknown type or a payload longer than :data:`MAX_PAYLOAD`."""
     if int(ftype) not in _TYPES:
         raise ValueError(f"unknown frame type {ftype!r}")
     payload = bytes(payload)
@@ -211,15 +139,8 @@ def encode_frame(ftype: int, seq: int, payload: Bytes = b"") -> bytes:
 
 
 def decode_frame(encoded: Bytes, max_payload: int = MAX_PAYLOAD) -> LinkFrame:
-    """Decode one frame given its COBS bytes without the delimiter.
-
-    Raises
-    ------
-    FramingError
-        Bad COBS, shorter than 4 bytes, payload too long, or unknown type.
-    CrcError
-        CRC mismatch.
-    """
+    """Decode one frame from its COBS bytes (no delimiter). FramingError: bad COBS, shorter
+    than 4 bytes, payload too long, or unknown type; CrcError: CRC mismatch."""
     body = cobs_decode(encoded)
     if len(body) < FRAME_OVERHEAD:
         raise FramingError(f"frame of {len(body)} bytes is shorter than {FRAME_OVERHEAD}")
@@ -242,19 +163,9 @@ class Decoder:
     and dropped, so the decoder resynchronises at the next delimiter. A run of more
     than ``max_cobs_size(max_payload + 4)`` bytes without a delimiter is an overrun: it
     is dropped up to the next delimiter (counted in ``framing_errors`` and ``overruns``).
-    Empty candidates (``00 00``) are idle fill and are ignored.
-
-    Parameters
-    ----------
-    max_payload : int
-        Longest payload accepted, bytes.
-
-    Attributes
-    ----------
-    frames, crc_errors, framing_errors, overruns : int
-        Counters since construction.
-    last_error : LinkError or None
-        The most recent error, for diagnostics.
+    Empty candidates (``00 00``) are idle fill and are ignored. Counters since
+    construction: ``frames, crc_errors, framing_errors, overruns``; ``last_error`` is
+    the most recent error, for diagnostics.
     """
 
     def __init__(self, max_payload: int = MAX_PAYLOAD) -> None:
@@ -277,11 +188,6 @@ class Decoder:
     def buffered(self) -> int:
         """Bytes held waiting for a delimiter."""
         return len(self._buf)
-
-    def reset(self) -> None:
-        """Drop any partial frame (counters are kept)."""
-        self._buf.clear()
-        self._discarding = False
 
     def feed(self, data: Bytes) -> list[LinkFrame]:
         """Consume bytes; return the frames they complete, oldest first.
@@ -342,21 +248,9 @@ class Decoder:
 
 @dataclass(frozen=True)
 class Reply:
-    """The peer acknowledged our request ``token``; ``payload`` is its reply.
-
-    Attributes
-    ----------
-    token : int
-        Value :meth:`Endpoint.send` returned.
-    seq : int
-        Sequence number the request went out with.
-    request, payload : bytes
-        Our request and the peer's reply (ACK payload).
-    rtt_s : float
-        From the first transmission to the ACK, s.
-    tries : int
-        Transmissions it took (1 = no retry).
-    """
+    """The peer acknowledged our request ``token`` (what :meth:`Endpoint.send` returned,
+    sent with ``seq``); ``payload`` is its reply; ``rtt_s`` from the first transmission
+    to the ACK, s; ``tries`` transmissions (1 = no retry)."""
 
     token: int
     seq: int

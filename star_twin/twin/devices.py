@@ -156,13 +156,6 @@ class SimCamera:
         return Frame(t=self.twin.time, strips=np.take(band.reshape(-1), self._flat_in_region),
                      counter=self.counter)
 
-    def grab_full(self) -> Frame:
-        """A full image now (and its strips, when there is a scan table)."""
-        self.counter += 1
-        img = self.render_gray()
-        strips = np.take(img.reshape(-1), self._flat) if self._flat is not None else None
-        return Frame(t=self.twin.time, image=img, strips=strips, counter=self.counter)
-
     def close(self) -> None:
         self._renderer.close()
 

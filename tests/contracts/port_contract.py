@@ -9,17 +9,14 @@ from star_twin.config import THRUSTER_RPM_LIMIT
 from star_twin.ports import Camera, Frame, Rates, RateSensor, ThrusterState, Thrusters
 
 
-def check_camera(cam, flat_index: np.ndarray, resolution=(640, 480)) -> None:
+def check_camera(cam, flat_index: np.ndarray) -> None:
     assert isinstance(cam, Camera)
     cam.set_scan_table(flat_index)
     f = cam.grab()
     assert isinstance(f, Frame)
     assert f.strips is not None and f.strips.shape == flat_index.shape and f.strips.dtype == np.uint8
-    full = cam.grab_full()
-    assert full.image is not None and full.image.shape == (resolution[1], resolution[0])
-    assert full.image.dtype == np.uint8
-    assert full.counter > f.counter or full.t >= f.t
-    np.testing.assert_array_equal(np.take(full.image.reshape(-1), flat_index).shape, flat_index.shape)
+    g = cam.grab()                                  # a newer frame, never the same one twice
+    assert g.strips.shape == flat_index.shape and g.counter > f.counter and g.t >= f.t
 
 
 def check_rate_sensor(rs) -> None:

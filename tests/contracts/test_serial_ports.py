@@ -33,7 +33,7 @@ def rig():
 
 def test_serial_frame_grabber(rig):
     cfg, _, cam, _ = rig
-    check_camera(cam, build_scan_table(cfg).flat_index, tuple(cfg.resolution_px))
+    check_camera(cam, build_scan_table(cfg).flat_index)
 
 
 def test_serial_rate_sensor(rig):

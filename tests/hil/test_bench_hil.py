@@ -406,6 +406,8 @@ def test_cli_bench_then_hil_then_sigterm(tmp_path):
      "--truth /nonexistent-truth"),
     (["hil", "y_step", "--frame-grabber", "/dev/null", "--bridge", "/dev/null", "--lm629-clock", "nan"],
      "allowed 1e+06..1e+07"),
+    (["hil", "large_maneuver", "--frame-grabber", "/dev/null", "--bridge", "/dev/null"],
+     "needs full images every frame"),                 # the link carries strips, no full frames
     (["bench", "--only", "thrusters"], "invalid choice"),
     (["bench", "--ports-file", "/nonexistent-dir/ports.json"], "not writable"),
 ])

@@ -11,25 +11,25 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from star_twin.config import THRUSTER_RPM_LIMIT
-from star_twin.hil.bridge_protocol import (CYCLE_STATUS_SIZE, FLAG_CLAMPED,
-                                           FLAG_FAILSAFE, RESULT_CLAMPED,
-                                           RESULT_NO_AXIS, RESULT_REFUSED, AdcReading, AxisResult,
-                                           AxisTransaction, CycleStatus,
-                                           RateScale, ReadAdc,
-                                           ReadStatus, SetVelocities, Transact,
-                                           TransactReply, counts_to_rad_s, decode_reply,
-                                           decode_request, encode_reply, encode_request,
-                                           rad_s_to_counts, rpm_between)
+from star_twin.hil.bridge_protocol import (CYCLE_STATUS_SIZE, FLAG_CLAMPED, FLAG_FAILSAFE, N_INIT, RESULT_NO_AXIS,
+                                           AdcReading, CycleStatus, InitAxis, InitStatus, RateScale, ReadAdc,
+                                           ReadStatus, SetVelocities, counts_to_rad_s, decode_reply, decode_request,
+                                           encode_reply, encode_request, rad_s_to_counts, rpm_between)
 from star_twin.hil.emu_bridge import BridgeCore, BridgeNode
 from star_twin.hil.emu_lm629 import LM629Chip
 from star_twin.hil.link import (Endpoint, Failed, LinkError, LinkLost, PayloadError, Reply,
                                  STANDARD_BAUDS, decode_frame, lowest_standard_baud, max_wire_size)
-from star_twin.hil.lm629 import (Cmd, LM629Host, Status, Transaction, join32, rdrv_to_rpm, to_s16,
+from star_twin.hil.lm629 import (Status, accel_word, check_init, rdrv_to_rpm, rpm_to_velocity_word,
                                  velocity_word_limit, velocity_word_to_rpm)
 
 PROPS = settings(max_examples=200, deadline=None, database=None)
 W3200 = velocity_word_limit()
-HOST = LM629Host()
+ACCEL = accel_word(50_000)
+
+
+def sv(rpm) -> SetVelocities:
+    """SET_VELOCITIES from shaft speeds, shape (8,), rev/min (as the host builds it)."""
+    return SetVelocities(tuple(rpm_to_velocity_word(r) for r in rpm))
 
 
 # --------------------------------------------------------------------------- layouts
@@ -42,12 +42,18 @@ def test_set_velocities_layout():
     assert decode_request(p) == req
 
 
-def test_transact_layout():
-    req = Transact((AxisTransaction(3, Transaction(Cmd.LFIL, (0x0008, 30))),
-                    AxisTransaction(7, Transaction(Cmd.RDRP, read=2))))
+def test_init_axis_layout():
+    req = InitAxis(3, kp=30, ki=1, kd=100, il=2, accel=0x01020304)
     p = encode_request(req)
-    assert p == bytes([0x01, 2, 3, 0x1E, 2, 0, 0, 8, 0, 30, 7, 0x0A, 0, 2])
+    assert p == bytes([0x05, 3, 0, 30, 0, 1, 0, 100, 0, 2, 1, 2, 3, 4])
     assert decode_request(p) == req
+    rep = InitStatus(3, 0, (0x84, 0x80, 0x80, 0x80, 0x80))
+    assert encode_reply(rep) == bytes([0x85, 3, 0, 0x84, 0x80, 0x80, 0x80, 0x80])
+    assert decode_reply(encode_reply(rep)) == rep
+    with pytest.raises(ValueError):
+        encode_request(InitAxis(8))
+    with pytest.raises(ValueError):
+        encode_request(InitAxis(0, kp=0x10000))
 
 
 def test_cycle_status_layout():
@@ -61,16 +67,12 @@ def test_cycle_status_layout():
     assert decode_reply(p) == cs
 
 
-@pytest.mark.parametrize("req", [ReadStatus(), ReadAdc(),
-                                 Transact.for_axis(0, HOST.initialise()),
-                                 Transact.for_all(HOST.set_velocity(-700))])
+@pytest.mark.parametrize("req", [ReadStatus(), ReadAdc(), InitAxis(0, accel=ACCEL), sv([-700] * 8)])
 def test_request_round_trip(req):
     assert decode_request(encode_request(req)) == req
 
 
-@pytest.mark.parametrize("rep", [AdcReading(5, (1, 2, 4095)),
-                                 TransactReply((AxisResult(1, 0x0B, 0, 0x84, (0xFFF7,)),
-                                                AxisResult(2, 0x00, RESULT_NO_AXIS, 0)))])
+@pytest.mark.parametrize("rep", [AdcReading(5, (1, 2, 4095)), InitStatus(7, RESULT_NO_AXIS, (0,) * N_INIT)])
 def test_reply_round_trip(rep):
     assert decode_reply(encode_reply(rep)) == rep
 
@@ -98,17 +100,16 @@ def test_cycle_status_round_trip(t_us, flags, status, rdrv, pos, adc):
                           st.sampled_from([math.nan, math.inf, -math.inf, 1e300])),
                 min_size=8, max_size=8))
 def test_set_velocities_from_rpm_is_clamped(rpm):
-    req = SetVelocities.from_rpm(rpm)
+    req = sv(rpm)
     assert all(abs(w) <= W3200 for w in req.words)
     assert all(abs(velocity_word_to_rpm(w)) <= THRUSTER_RPM_LIMIT for w in req.words)
 
 
 @pytest.mark.parametrize("bad", [
     b"", b"\x09", b"\x02\xff", b"\x02" + bytes(32), b"\x02" + bytes(34), b"\x03\x00", b"\x06\x05",
-    b"\x01\x00", b"\x01\x01\x08\x0b\x00\x01",          # axis 8 does not exist
-    b"\x01\x01\x00\x0b\x00\x02",                        # RDRV reads one word, not two
-    b"\x01\x01\x00\x1e\x01\x00\x00\x08",                # LFIL announces kp but it is missing
-    b"\x01\x01\x00\x0b\x00\x01\x00",                    # trailing byte
+    b"\x01\x01\x00\x0b\x00\x01",                        # the retired TRANSACT relay
+    b"\x05" + bytes(12), b"\x05" + bytes(14),              # INIT_AXIS one byte short, one long
+    b"\x05\x08" + bytes(12),                              # axis 8 does not exist
 ])
 def test_bad_requests_raise_payload_error(bad):
     with pytest.raises(PayloadError):
@@ -149,8 +150,9 @@ def test_rate_scale():
 
 def ready_core(t: float = 0.0, **kw) -> BridgeCore:
     core = BridgeCore(**kw)
-    rep = core.handle(Transact.for_all(HOST.initialise()), t)
-    assert all(r.result == 0 for r in rep.results)
+    for axis in range(8):
+        rep = core.handle(InitAxis(axis, accel=ACCEL), t)
+        assert rep.axis == axis and rep.result == 0 and check_init(rep.status) == []
     return core
 
 
@@ -160,7 +162,7 @@ def test_cycle_drives_all_axes_and_reports_speed():
     t, prev = 0.0, None
     for k in range(8):                                       # 10 Hz control cycles
         t = 0.01 + 0.1 * k
-        cs = core.handle(SetVelocities.from_rpm(rpm), t)
+        cs = core.handle(sv(rpm), t)
         if k == 6:
             prev = cs
     got = rpm_between(prev, cs)
@@ -170,23 +172,18 @@ def test_cycle_drives_all_axes_and_reports_speed():
     assert all(not s & Status.MOTOR_OFF for s in cs.status)
 
 
-def test_bridge_clamps_velocity_words_and_refuses_relative_velocity():
+def test_bridge_clamps_velocity_words():
     core = ready_core()
     cs = core.handle(SetVelocities((2 ** 31 - 1, -2 ** 31) + (0,) * 6, mask=0x03), 0.01)
     assert cs.flags & FLAG_CLAMPED
     assert [c.v_target for c in core.chips[:2]] == [W3200, -W3200]
-    raw = Transaction(Cmd.LTRJ, (0x1828, 0, 500, 0x3FFF, 0xFFFF))   # accel + huge velocity, raw
-    rep = core.handle(Transact((AxisTransaction(2, raw), AxisTransaction(2, Transaction(Cmd.STT)))), 0.02)
-    assert rep.results[0].result & RESULT_CLAMPED
-    assert core.chips[2].v_target == W3200
-    rel = Transaction(Cmd.LTRJ, (0x180C, 0, 1))
-    rep = core.handle(Transact((AxisTransaction(3, rel),)), 0.03)
-    assert rep.results[0].result & RESULT_REFUSED
+    assert all(c.motor_off for c in core.chips[2:])         # masked out: untouched
+    assert not core.handle(sv([3200] * 8), 0.02).flags & FLAG_CLAMPED
 
 
 def test_failsafe_stops_every_motor_at_the_heartbeat_deadline():
     core = ready_core()
-    core.handle(SetVelocities.from_rpm([1500] * 8), 0.0)
+    core.handle(sv([1500] * 8), 0.0)
     for k in range(1, 20):                                   # heartbeats every 0.1 s
         core.heartbeat(0.1 * k)
         core.tick(0.1 * k + 0.05)
@@ -205,7 +202,7 @@ def test_failsafe_stops_every_motor_at_the_heartbeat_deadline():
     assert cs.flags & FLAG_FAILSAFE and "bridge: failsafe stop (no heartbeat)" in cs.faults()
     assert all(s & Status.MOTOR_OFF for s in cs.status)
     assert not core.handle(ReadStatus(), last + 1.01).flags & FLAG_FAILSAFE
-    core.handle(SetVelocities.from_rpm([800] * 8), last + 1.02)
+    core.handle(sv([800] * 8), last + 1.02)
     core.tick(last + 1.2)
     assert all(abs(c.shaft_rpm - 800) < 40 for c in core.chips)
 
@@ -219,8 +216,8 @@ def test_no_failsafe_before_the_first_heartbeat():
 def test_unfitted_axis_and_adc_source():
     chips = [LM629Chip() for _ in range(7)] + [None]
     core = BridgeCore(chips, adc=lambda now: (100, 2048, 4000))
-    rep = core.handle(Transact.for_all([Transaction(Cmd.RDSTAT)]), 0.0)
-    assert rep.results[7].result == RESULT_NO_AXIS and rep.results[0].result == 0
+    assert core.handle(InitAxis(7), 0.0) == InitStatus(7, RESULT_NO_AXIS, (0,) * N_INIT)
+    assert core.handle(InitAxis(0), 0.0).result == 0
     assert core.handle(ReadAdc(), 0.2) == AdcReading(200_000, (100, 2048, 4000))
     assert core.handle(ReadStatus(), 0.4).adc == (100, 2048, 4000)
     core.tick(1.0)                                            # 0.6 s of silence
@@ -232,7 +229,7 @@ def test_a_request_that_waited_in_the_buffer_is_no_watchdog_trip():
     a firmware never stalls, so the request came in time; the host's next SYNC also
     clears a failsafe of an earlier session."""
     core = ready_core()
-    core.handle(SetVelocities.from_rpm([500] * 8), 0.0)
+    core.handle(sv([500] * 8), 0.0)
     core.handle(ReadStatus(), 0.4)
     assert core.failsafe_trips == 0
     core.tick(0.7)
@@ -249,18 +246,6 @@ def test_a_request_that_waited_in_the_buffer_is_no_watchdog_trip():
                 assert not decode_reply(ev.payload).flags & FLAG_FAILSAFE
                 return
     pytest.fail("no reply")
-
-
-def test_transact_relays_reads():
-    core = ready_core()
-    core.handle(SetVelocities.from_rpm([1000] * 8), 0.0)
-    core.heartbeat(0.2)
-    rep = core.handle(Transact.for_axis(4, [Transaction(Cmd.RDRV, read=1), Transaction(Cmd.RDRP, read=2)]), 0.3)
-    v, p = (r.as_result() for r in rep.results)
-    assert rdrv_to_rpm(to_s16(v.words[0])) in (pytest.approx(rdrv_to_rpm(8)), pytest.approx(rdrv_to_rpm(9)))
-    # the firmware's busy-waits let a sample or two pass between the read and now
-    pos = join32(*p.words)
-    assert 0 < pos <= core.chips[4].position < pos + 40
 
 
 def test_handle_payload_rejects_bad_requests():
@@ -311,14 +296,15 @@ def run_cycles(b: Bench, t0: float, n: int, rpm) -> float:
     for k in range(n):
         t = t0 + k * 0.01
         if k % 10 == 5:
-            b.host.send(encode_request(SetVelocities.from_rpm(rpm)), t)
+            b.host.send(encode_request(sv(rpm)), t)
         b.step(t)
     return t
 
 
 def test_host_and_bridge_over_bytes_with_losses_then_cable_pulled():
     b = Bench(drop_every=7)
-    b.host.send(encode_request(Transact.for_all(HOST.initialise())), 0.0)
+    for axis in range(8):
+        b.host.send(encode_request(InitAxis(axis, accel=ACCEL)), 0.0)
     rpm = [1200] * 4 + [-600] * 4
     t = run_cycles(b, 0.0, 200, rpm)                         # 2 s
     cycles = [r for r in replies(b.host_events) if isinstance(r, CycleStatus)]
@@ -341,7 +327,8 @@ def test_host_and_bridge_over_bytes_with_losses_then_cable_pulled():
 
 def test_one_way_failure_fails_the_host_commands_and_trips_the_bridge():
     b = Bench()
-    b.host.send(encode_request(Transact.for_all(HOST.initialise())), 0.0)
+    for axis in range(8):
+        b.host.send(encode_request(InitAxis(axis, accel=ACCEL)), 0.0)
     t = run_cycles(b, 0.0, 50, [1000] * 8)
     b.cut = "to_bridge"                                      # host frames lost, bridge's still arrive
     run_cycles(b, t + 0.01, 60, [1000] * 8)
@@ -392,7 +379,7 @@ def test_real_cycle_frames_fit_the_budget():
     ep = Endpoint(core.handle_payload, sync_on_start=False)
     host = Endpoint(sync_on_start=False)
     host.take_output(), ep.take_output()                  # the one-off 0x00 after opening
-    host.send(encode_request(SetVelocities.from_rpm([3200] * 8)), 0.0)
+    host.send(encode_request(sv([3200] * 8)), 0.0)
     cmd = host.take_output()
     ep.receive(cmd, 0.0)
     rep = ep.take_output()

@@ -1,4 +1,4 @@
-"""Frame-grabber protocol: scan table, strips, full frames, and the link budget."""
+"""Frame-grabber protocol: scan table, strips, and the link budget."""
 from __future__ import annotations
 
 import random
@@ -172,53 +172,8 @@ def test_strips_over_the_codec_stream(image, flat_index):
     assert all(np.array_equal(f.strips, image.reshape(-1)[flat_index]) for f in got)
 
 
-# --------------------------------------------------------------------------- full frames
-
-def test_full_frame_chunks_reassemble_with_a_re_request(image):
-    chunks = g.full_frame_messages(image, counter=9, t_us=5)
-    assert len(chunks) == 80 and all(len(c.pixels) == 3840 for c in chunks)
-    assert all(len(g.encode_message(c)) == 25 + 3840 <= MAX_PAYLOAD for c in chunks)
-    order = list(range(80))
-    random.Random(4).shuffle(order)
-    lost = order.pop()                                           # one chunk never arrives
-    asm = g.FullFrameAssembler()
-    for k in order:
-        assert asm.add(g.decode_message(g.encode_message(chunks[k]))) is None
-    assert asm.missing() == [lost]
-    req = g.decode_message(g.encode_message(g.FullFrameRequest(counter=9, first=lost, n_chunks=1)))
-    resent = g.full_frame_messages(image, 9, 5, first=req.first, n_chunks=req.n_chunks)
-    assert [c.chunk for c in resent] == [lost]
-    full = asm.add(resent[0])
-    assert np.array_equal(full, image)
-    frame = asm.to_frame(full, t=3.0)
-    assert frame.image.shape == (ROWS, COLS) and frame.counter == 9 and frame.strips is None
-
-
-def test_a_new_frame_counter_restarts_assembly(image):
-    asm = g.FullFrameAssembler()
-    asm.add(g.full_frame_messages(image, 1, 0)[0])
-    for c in g.full_frame_messages(image[::-1].copy(), 2, 0):
-        out = asm.add(c)
-    assert np.array_equal(out, image[::-1]) and asm.counter == 2
-
-
-def test_odd_sizes_and_bad_chunks():
-    img = np.arange(37 * 29, dtype=np.uint8).reshape(37, 29)
-    chunks = g.full_frame_messages(img, 0, 0, chunk_bytes=100)
-    assert len(chunks) == 11 and len(chunks[-1].pixels) == 37 * 29 - 1000
-    asm = g.FullFrameAssembler()
-    for c in chunks:
-        out = asm.add(c)
-    assert np.array_equal(out, img)
-    with pytest.raises(ValueError):
-        g.full_frame_messages(img.astype(np.uint16), 0, 0)
-    with pytest.raises(PayloadError):
-        g.decode_message(g.encode_message(g.FullFrameChunk(0, 0, 4, 4, 0, 1, 10, bytes(10))))
-
-
 @pytest.mark.parametrize("msg", [g.StreamControl(True, 3), g.StreamControl(False, 1), g.StreamControl(True, 1, 1),
                                  g.StreamControl(True, 2, 65535),
-                                 g.FullFrameRequest(), g.FullFrameStatus(9, 80, 3840),
                                  g.TableStatus(3, 12, False)])
 def test_small_messages_round_trip(msg):
     assert g.decode_message(g.encode_message(msg)) == msg
@@ -226,7 +181,7 @@ def test_small_messages_round_trip(msg):
 
 def test_decoder_raises_only_link_errors_on_garbage():
     rng = random.Random(5)
-    ids = [0x10, 0x11, 0x12, 0x20, 0x21, 0x90, 0x92, 0x55]
+    ids = [0x10, 0x11, 0x12, 0x20, 0x21, 0x90, 0x92, 0x55]   # 0x12, 0x21, 0x92: retired full-frame ids
     for _ in range(20_000):
         p = bytes([rng.choice(ids)]) + rng.randbytes(rng.randint(0, 60))
         try:
@@ -255,10 +210,6 @@ def test_grabber_link_budget_matches_protocol_md(flat_index, image):
     # at 1 % of bytes corrupted: a whole-frame message is intact with probability 4e-18,
     # a one-strip message with 0.48
     assert 0.99 ** whole == pytest.approx(3.84e-18, rel=0.01) and 0.99 ** one == pytest.approx(0.475, abs=1e-3)
-    # full frame, for set-up only
-    total = sum(max_wire_size(len(g.encode_message(c))) for c in g.full_frame_messages(image, 0, 0))
-    assert total == 310_880
-    assert wire_time_s(total, 921_600) == pytest.approx(3.37, abs=0.01)
     # the scan table, once
     (tbl,) = g.scan_table_messages(flat_index)
     assert max_wire_size(len(g.encode_message(tbl))) == 696

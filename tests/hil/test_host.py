@@ -15,8 +15,7 @@ from star_twin.hil.emu_process import BenchProcess
 from star_twin.hil.emu_grabber import GrabberNode
 from star_twin.hil.emu_pty import Corruptor
 from star_twin.hil.link import Decoder, encode_frame
-from star_twin.hil.grabber_protocol import (FullFrameRequest, StreamControl, decode_message,
-                                            encode_message, scan_table_messages)
+from star_twin.hil.grabber_protocol import StreamControl, decode_message, encode_message, scan_table_messages
 from star_twin.hil.lm629 import velocity_word_limit
 from star_twin.hil.host_bridge import SerialBridge
 from star_twin.hil.host_grabber import SerialFrameGrabber
@@ -61,30 +60,25 @@ def fresh_bench():
 
 # ----------------------------------------------------------------------------- vision
 
-def test_strips_and_full_frame_give_identical_edges(bench):
-    """The same edge code on the streamed strips and on grab_full's image, same twin state."""
+def test_streamed_strips_find_every_edge_and_the_pose(bench):
+    """The edge code on the streamed strips finds all 84 edges of a twin held at rest,
+    and the pose the flight code measures from them is the twin's (first order)."""
     x_b = np.array([0.01, 0.02, -0.01, 0.015, 0.01, -0.008])
     bench.set_body_state(x_b)
-    est = LinearEstimator(CFG, subpixel=True)      # first-order pose check below
+    est = LinearEstimator(CFG, subpixel=True)
     cam = _grabber(bench)
     try:
         cam.set_scan_table(est.scans.flat_index)
         before = bench.true_body_state()
         f = _fresh(cam)
-        full = cam.grab_full()
+        g = _fresh(cam)
         after = bench.true_body_state()
     finally:
         cam.close()
     np.testing.assert_allclose(before, x_b, atol=1e-9)
     np.testing.assert_array_equal(after, before)           # at rest: one and the same twin state
-    assert full.image.shape == (CFG.resolution_px[1], CFG.resolution_px[0])
-    assert full.counter > f.counter
-    e_strips = est.finder.find(f.strips)
-    e_full = est.finder.find_in_image(full.image)
-    assert e_strips.found.all() and e_full.found.all()    # a meaningful comparison: all 84 edges
-    np.testing.assert_array_equal(f.strips, est.finder.strips(full.image))
-    np.testing.assert_array_equal(e_strips.position_px, e_full.position_px)
-    # and the pose the flight code measures from them is the twin's (first order)
+    assert g.counter > f.counter and f.strips.shape == est.scans.flat_index.shape
+    assert est.finder.find(f.strips).found.all()
     np.testing.assert_allclose(est.from_strips(f.strips).state_body, x_b, atol=2e-3)
     bench.set_body_state(np.zeros(6))
 
@@ -249,7 +243,7 @@ def test_a_silent_device_is_a_timeout_at_set_up():
 # ------------------------------------------------------------------------- pure pieces
 
 def test_grabber_node_protocol():
-    """The grabber firmware at byte level: table, stream, full frame, refusals."""
+    """The grabber firmware at byte level: table, stream, stall."""
     node = GrabberNode((480, 640))
     host = __import__("star_twin.hil.link", fromlist=["Endpoint"]).Endpoint()
     idx = LinearEstimator(CFG).scans.flat_index
@@ -266,17 +260,14 @@ def test_grabber_node_protocol():
     got = [decode_message(e.payload) for e in host.receive(node.take_output(), now) if hasattr(e, "lost")]
     assert len(got) == 1 and got[0].counter == 1
     np.testing.assert_array_equal(got[0].array, img.reshape(-1)[idx])
-    host.send(encode_message(FullFrameRequest()), now)
-    node.receive(host.take_output(), now)
     node.stalled = True
+    assert not node.wants_image
     node.capture(img, 2000, now)                               # stalled: nothing goes out
-    assert not node.next_bulk(now)
+    assert [e for e in host.receive(node.take_output(), now) if hasattr(e, "lost")] == []
     node.stalled = False
     node.capture(img, 3000, now)
-    n = 0
-    while node.next_bulk(now):
-        n += 1
-    assert n == node.n_chunks == 80
+    got = [decode_message(e.payload) for e in host.receive(node.take_output(), now) if hasattr(e, "lost")]
+    assert [m.counter for m in got] == [3]
 
 
 def test_corruptor_rates():

@@ -1,4 +1,4 @@
-"""LM629: scaling, the RPM clamp, command encoding, status decoding, host driver, emulator."""
+"""LM629: scaling, the RPM clamp, command encoding, status decoding, sequences, emulator."""
 from __future__ import annotations
 
 import math
@@ -10,14 +10,10 @@ from hypothesis import strategies as st
 
 from star_twin.config import THRUSTER_RPM_LIMIT, load_config
 from star_twin.config import clamp_rpm
-from star_twin.hil.emu_lm629 import NOT_EMULATED, LM629Chip, MotorModel
-from star_twin.hil.lm629 import (Cmd, LM629Host, Status, Traj,
-                                 Transaction, accel_word, join32, lfil,
-                                 lfil_control_word, ltrj, rdrv_to_rpm,
-                                 rpm_to_velocity_word,
-                                 sample_period_s, split32, status_events,
-                                 TransactionResult, to_s16,
-                                 velocity_word_limit, velocity_word_to_rpm)
+from star_twin.hil.emu_lm629 import LM629Chip, MotorModel
+from star_twin.hil.lm629 import (Cmd, Status, Traj, Transaction, accel_word, check_init, init_sequence, join32, lfil,
+                                 ltrj, rdrv_to_rpm, rpm_to_velocity_word, sample_period_s, split32, status_events,
+                                 stop_sequence, to_s16, velocity_sequence, velocity_word_limit, velocity_word_to_rpm)
 
 PROPS = settings(max_examples=300, deadline=None, database=None)
 any_number = st.one_of(st.floats(allow_nan=True, allow_infinity=True),
@@ -78,7 +74,7 @@ def test_clamp_holds_at_every_clock_and_resolution(rpm, clock, cpr):
 
 
 def _ltrj_velocity(txns: list[Transaction]) -> tuple[int, int]:
-    """(control word, velocity word) of the LTRJ in a host sequence."""
+    """(control word, velocity word) of the LTRJ in a sequence."""
     (t,) = [t for t in txns if t.cmd == Cmd.LTRJ]
     ctrl = t.write[0]
     k = 3 if ctrl & Traj.LOAD_ACCEL else 1
@@ -87,9 +83,9 @@ def _ltrj_velocity(txns: list[Transaction]) -> tuple[int, int]:
 
 @PROPS
 @given(any_number, st.one_of(st.none(), st.floats(1.0, 1e12)))
-def test_host_driver_never_commands_above_3200_rpm(rpm, limit):
-    host = LM629Host() if limit is None else LM629Host(rpm_limit=limit)
-    txns = host.set_velocity(rpm)
+def test_no_velocity_sequence_commands_above_3200_rpm(rpm, limit):
+    w = rpm_to_velocity_word(rpm) if limit is None else rpm_to_velocity_word(rpm, rpm_limit=limit)
+    txns = velocity_sequence(w)
     ctrl, v = _ltrj_velocity(txns)
     assert v <= W3200
     assert v <= velocity_word_limit(rpm_limit=min(limit or THRUSTER_RPM_LIMIT, THRUSTER_RPM_LIMIT))
@@ -97,57 +93,36 @@ def test_host_driver_never_commands_above_3200_rpm(rpm, limit):
     assert [t.cmd for t in txns] == [Cmd.LTRJ, Cmd.STT]
 
 
-def test_host_from_config_uses_the_configured_limit():
+def test_the_configured_limit_is_used():
     cfg = load_config().with_changes(rpm_limit=2000.0)
-    host = LM629Host(rpm_limit=cfg.rpm_limit)
-    _, v = _ltrj_velocity(host.set_velocity(1e6))
+    _, v = _ltrj_velocity(velocity_sequence(rpm_to_velocity_word(1e6, rpm_limit=cfg.rpm_limit)))
     assert velocity_word_to_rpm(v) == pytest.approx(2000, abs=0.01)
-
-
-def test_ltrj_caps_raw_velocity_words():
-    t = ltrj(forward=True, velocity=0x3FFFFFFF)
-    assert join32(t.write[1], t.write[2], signed=False) == W3200
-    with pytest.raises(ValueError):
-        ltrj(velocity=-5)
 
 
 # --------------------------------------------------------------------------- encoding
 
 def test_lfil_control_word_and_data_order():
-    assert lfil_control_word(ds=3, kp=True, ki=True, kd=True, il=True) == 0x030F
     t = lfil(kp=30, ki=0, kd=100, il=0, ds=3)
     assert (t.cmd, t.write) == (Cmd.LFIL, (0x030F, 30, 0, 100, 0))
-    t = lfil(kp=30, kd=100)
-    assert t.write == (0x000A, 30, 100)                       # bits 3 (kp) and 1 (kd)
-    assert lfil(il=7).write == (0x0001, 7)
     with pytest.raises(ValueError):
-        lfil(kp=0x8000)
+        lfil(0x8000, 0, 0, 0)
+    with pytest.raises(ValueError):
+        lfil(1, 0, 0, 0, ds=256)
 
 
 def test_ltrj_control_word_bits_and_word_order():
-    host = LM629Host()
     w = rpm_to_velocity_word(1000)
-    fwd, rev = host.set_velocity(1000)[0], host.set_velocity(-1000)[0]
+    fwd, rev = velocity_sequence(w)[0], velocity_sequence(-w)[0]
     assert fwd.write == (0x1808, *split32(w))                 # forward | velocity mode | load v
     assert rev.write == (0x0808, *split32(w))
-    assert host.stop("off")[0].write == (0x0900,)
-    assert host.stop("abrupt")[0].write == (0x0A00,)
-    assert host.stop("smooth")[0].write == (0x0C00,)
-    t = ltrj(velocity_mode=False, accel=0x00010002, velocity=3, position=-3,
-             rel_accel=True, rel_velocity=True, rel_position=True)
-    assert t.write == (0x003F, 0x0001, 0x0002, 0x0000, 0x0003, 0xFFFF, 0xFFFD)
-
-
-def test_transaction_validates_word_counts():
+    assert stop_sequence()[0].write == (0x0900,)              # motor off
+    assert ltrj(accel=0x00010002, velocity=3).write == (0x0828, 0x0001, 0x0002, 0x0000, 0x0003)
     with pytest.raises(ValueError):
-        Transaction(Cmd.LTRJ, (int(Traj.LOAD_VELOCITY), 0))           # velocity needs 2 words
+        ltrj(velocity=-5)
     with pytest.raises(ValueError):
-        Transaction(Cmd.RDRP, read=1)
+        ltrj(accel=0x40000000)
     with pytest.raises(ValueError):
-        Transaction(0x42)
-    with pytest.raises(ValueError):
-        Transaction(Cmd.LPEI, (0x10000,))
-    assert Transaction(Cmd.LFIL, (0x0008, 30)).write == (8, 30)
+        Transaction(Cmd.RSTI, (0x10000,))
 
 
 def test_status_decoding_names_every_bit():
@@ -167,57 +142,48 @@ def test_words_helpers():
         accel_word(math.nan)
 
 
-def test_initialise_sequence():
-    seq = LM629Host().initialise(error_limit=2000)
+def test_init_sequence():
+    seq = init_sequence(accel=7)
     # datasheet p. 12: RESET, then RSTI; no RSTI after the configuration (it would clear,
     # unseen, a command error the configuration latched)
-    assert [t.cmd for t in seq] == [Cmd.RESET, Cmd.RSTI, Cmd.LFIL, Cmd.UDF, Cmd.LPEI, Cmd.LTRJ]
+    assert [t.cmd for t in seq] == [Cmd.RESET, Cmd.RSTI, Cmd.LFIL, Cmd.UDF, Cmd.LTRJ]
     assert seq[2].write == (0x000F, 30, 0, 100, 0)            # thesis app. B: kp 30, kd 100
+    assert seq[4].write == (0x0820, 0, 7)                     # velocity mode, load acceleration
 
 
-def test_initialise_status_checks_on_the_emulated_chip():
-    host, chip = LM629Host(), LM629Chip()
-    res = chip.run(host.initialise())
+def test_init_status_checks_on_the_emulated_chip():
+    res = LM629Chip().run(init_sequence(accel=accel_word(50_000)))
     assert res[0].status in (0x84, 0xC4) and res[1].status in (0x80, 0xC0)
-    assert host.check_initialise(res) == []
+    assert check_init([r.status for r in res]) == []
 
 
-def test_initialise_checks_catch_a_bad_reset_and_a_latched_command_error():
-    host = LM629Host()
-    chip = LM629Chip()
-    res = chip.run(host.initialise())
-    bad_reset = [TransactionResult(Cmd.RESET, (), 0x85)] + res[1:]          # still busy
-    assert "after RESET" in host.check_initialise(bad_reset)[0]
-    bad_rsti = res[:1] + [TransactionResult(Cmd.RSTI, (), 0x84)] + res[2:]  # flags not cleared
-    assert "after RSTI" in host.check_initialise(bad_rsti)[0]
+def test_init_checks_catch_a_bad_reset_and_a_latched_command_error():
+    st_ = [r.status for r in LM629Chip().run(init_sequence())]
+    assert "after RESET" in check_init([0x85] + st_[1:])[0]                # still busy
+    assert "after RSTI" in check_init(st_[:1] + [0x84] + st_[2:])[0]      # flags not cleared
+    assert "status bytes" in check_init(st_[:2])[0]
     # a command error during the configuration stays latched and is reported
-    seq = host.initialise()
+    seq = init_sequence()
     seq[2] = Transaction(Cmd.LFIL, (0x0008, 0x8000))          # kp out of range: command error
-    problems = host.check_initialise(LM629Chip().run(seq))
-    assert problems == ["command error after LFIL (status 0x82)"]
+    assert check_init([r.status for r in LM629Chip().run(seq)]) == ["command error after LFIL (status 0x82)"]
 
 
 def test_filter_output_wraps_to_16_bits_like_the_chip():
     """kp e keeps its bottom 16 bits: with kp = 30 an error past 1,092 counts reverses
-    the drive (datasheet); the saturating variant (wrap16=False) does not."""
-    for wrap, sign in ((True, -1), (False, 1)):
-        chip = LM629Chip(wrap16=wrap)
-        chip.run(LM629Host().initialise(kd=0))
+    the drive (datasheet); below that it drives forward."""
+    for ahead, sign in ((1100, -1), (1000, 1)):
+        chip = LM629Chip()
+        chip.run(init_sequence(kd=0))
         chip.motor_off = False
-        chip.p_des_fx = 1100 << 16                             # 1,100 counts ahead
+        chip.p_des_fx = ahead << 16
         chip.step(chip.T)
-        assert np.sign(chip.drive) == sign, (wrap, chip.drive)
-    chip = LM629Chip()
-    chip.run(LM629Host().initialise(kd=0))
-    chip.motor_off = False
-    chip.p_des_fx = 1000 << 16                                 # below the wrap: full forward drive
-    chip.step(chip.T)
-    assert chip.drive > 0.9
+        assert np.sign(chip.drive) == sign, (ahead, chip.drive)
+    assert chip.drive > 0.9                                   # below the wrap: full forward drive
 
 
 def test_integral_term_is_the_24_bit_sum_shifted_8_times_ki_limited_to_il():
     chip = LM629Chip()
-    chip.run(LM629Host().initialise(kp=0, ki=2, kd=0, il=100))
+    chip.run(init_sequence(kp=0, ki=2, kd=0, il=100))
     chip.motor_off = False
     chip.p_des_fx = 10 << 16
     chip.angle = 0.0
@@ -234,10 +200,14 @@ def test_integral_term_is_the_24_bit_sum_shifted_8_times_ki_limited_to_il():
 
 # --------------------------------------------------------------------------- emulator
 
-def ready_chip(**kw) -> tuple[LM629Chip, LM629Host]:
-    chip, host = LM629Chip(**kw), LM629Host()
-    chip.run(host.initialise())
-    return chip, host
+def ready_chip(**kw) -> LM629Chip:
+    chip = LM629Chip(**kw)
+    chip.run(init_sequence(accel=accel_word(50_000)))
+    return chip
+
+
+def run_rpm(chip: LM629Chip, rpm: float) -> None:
+    chip.run(velocity_sequence(rpm_to_velocity_word(rpm)))
 
 
 def test_reset_state_and_busy():
@@ -255,15 +225,15 @@ def test_reset_state_and_busy():
 def test_filter_takes_effect_on_udf():
     chip = LM629Chip()
     chip.step(2e-3)
-    chip.transact(lfil(kp=30, ki=0, kd=100, il=0, ds=2))
+    chip.transact(lfil(30, 0, 100, 0, ds=2))
     assert (chip.kp, chip.kd) == (0, 0)
     chip.transact(Transaction(Cmd.UDF))
     assert (chip.kp, chip.ki, chip.kd, chip.il, chip.ds) == (30, 0, 100, 0, 2)
 
 
 def test_reaches_1000_rpm_within_0p1_s_with_thesis_gains():
-    chip, host = ready_chip()
-    chip.run(host.set_velocity(1000))
+    chip = ready_chip()
+    run_rpm(chip, 1000)
     t0 = chip.time_s
     chip.step(0.1)
     speeds = []
@@ -275,22 +245,22 @@ def test_reaches_1000_rpm_within_0p1_s_with_thesis_gains():
     assert chip.velocity_rpm() == pytest.approx(1000, abs=25)
     (rdrv,) = chip.run([Transaction(Cmd.RDRV, read=1)])
     assert rdrv_to_rpm(to_s16(rdrv.words[0])) in (pytest.approx(rdrv_to_rpm(8)), pytest.approx(rdrv_to_rpm(9)))
-    assert chip.velocity_mode and chip.forward and not chip.read_status() & Status.MOTOR_OFF
+    assert chip.v_target > 0 and not chip.read_status() & Status.MOTOR_OFF
 
 
 def test_reverse_and_readback():
-    chip, host = ready_chip()
-    chip.run(host.set_velocity(-2000))
+    chip = ready_chip()
+    run_rpm(chip, -2000)
     chip.step(0.3)
     assert chip.shaft_rpm == pytest.approx(-2000, rel=0.03)
     (pos,) = chip.run([Transaction(Cmd.RDRP, read=2)])
     assert join32(*pos.words) == chip.position < -10_000
-    assert not chip.forward
+    assert chip.v_target < 0
 
 
 def test_quantised_encoder_position_is_integer_counts():
-    chip, host = ready_chip()
-    chip.run(host.set_velocity(600))
+    chip = ready_chip()
+    run_rpm(chip, 600)
     chip.step(0.5)
     (pos,) = chip.run([Transaction(Cmd.RDRP, read=2)])
     revs = join32(*pos.words) / 2000
@@ -300,64 +270,50 @@ def test_quantised_encoder_position_is_integer_counts():
     assert 4.5 < revs < 5.0
 
 
-def test_stops():
-    chip, host = ready_chip()
-    chip.run(host.set_velocity(1500))
+def test_motor_off_stop_coasts():
+    chip = ready_chip()
+    run_rpm(chip, 1500)
     chip.step(0.2)
-    chip.run(host.clear_interrupts())
-    chip.run(host.stop("abrupt"))
-    chip.step(0.3)
-    assert abs(chip.shaft_rpm) < 20
+    chip.run([Transaction(Cmd.RSTI, (0,))])
+    chip.run(stop_sequence())
     st_ = chip.read_status()
-    assert st_ & Status.TRAJECTORY_COMPLETE and not st_ & Status.MOTOR_OFF   # servo holds
-    chip.run(host.set_velocity(1500))
-    chip.step(0.2)
-    chip.run(host.stop("off"))
-    assert chip.read_status() & Status.MOTOR_OFF and chip.drive == 0.0
+    assert st_ & Status.MOTOR_OFF and st_ & Status.TRAJECTORY_COMPLETE and chip.drive == 0.0
     chip.step(0.1)
     assert abs(chip.shaft_rpm) < 1                            # coasts down with tau = 10 ms
-
-
-def test_smooth_stop_decelerates_at_the_loaded_rate():
-    chip, host = ready_chip()
-    chip.run(host.set_velocity(3000))
-    chip.step(0.3)
-    chip.run(host.stop("smooth"))
-    chip.step(0.03)                                           # 50,000 rpm/s: 60 ms to zero
-    assert 800 < chip.shaft_rpm < 2400
-    chip.step(0.3)
-    assert abs(chip.shaft_rpm) < 20 and chip.read_status() & Status.TRAJECTORY_COMPLETE
 
 
 def test_no_acceleration_loaded_means_no_motion():
     chip = LM629Chip()
     chip.step(2e-3)
-    host = LM629Host()
-    chip.run(host.set_filter() + host.set_velocity(1000))
+    chip.run([lfil(30, 0, 100, 0), Transaction(Cmd.UDF)] + velocity_sequence(rpm_to_velocity_word(1000)))
     chip.step(0.2)
     assert abs(chip.shaft_rpm) < 1 and chip.v_des == 0
 
 
 def test_acceleration_change_during_motion_is_a_command_error():
-    chip, host = ready_chip()
-    chip.run(host.set_velocity(1000))
+    chip = ready_chip()
+    run_rpm(chip, 1000)
     chip.step(0.1)
-    chip.run(host.set_acceleration(10_000) + host.set_velocity(2000))
+    chip.run([ltrj(accel=accel_word(10_000))] + velocity_sequence(rpm_to_velocity_word(2000)))
     assert chip.read_status() & Status.COMMAND_ERROR
     chip.step(0.2)
     assert chip.shaft_rpm == pytest.approx(1000, rel=0.05)    # STT ignored
 
 
-@pytest.mark.parametrize("action", ["unknown", "write", "read", "unfinished", "range"])
+@pytest.mark.parametrize("action", ["unknown", "write", "read", "unfinished", "range", "ltrj", "position"])
 def test_command_errors(action):
-    chip, host = ready_chip()
+    """Command bytes STAR does not use (index capture, breakpoints, DFH, port size,
+    masks, the other read-backs) and LTRJ modes it does not use (position mode,
+    relative loads, smooth or abrupt stops) are command errors: the emulator says so,
+    it does not fake them."""
+    chip = ready_chip()
 
     def port(op, *args):                                      # poll busy first, like a firmware
         chip.wait_ready()
         return op(*args)
 
     if action == "unknown":
-        port(chip.write_command, 0x42)
+        port(chip.write_command, 0x02)                        # DFH: not emulated
     elif action == "write":
         port(chip.write_data, 1)
     elif action == "read":
@@ -366,60 +322,48 @@ def test_command_errors(action):
         port(chip.write_command, Cmd.LFIL)
         port(chip.write_data, 0x0008)                         # announces kp, then ...
         port(chip.write_command, Cmd.UDF)
+    elif action == "range":
+        chip.run([Transaction(Cmd.LFIL, (0x0008, 0x9000))])
+    elif action == "ltrj":
+        chip.run([Transaction(Cmd.LTRJ, (int(Traj.VELOCITY_MODE) | 1 << 10,))])   # smooth stop
     else:
-        port(chip.write_command, Cmd.LPEI)
-        port(chip.write_data, 0x9000)
+        chip.run([Transaction(Cmd.LTRJ, (0,)), Transaction(Cmd.STT)])             # position mode
     assert chip.read_status() & Status.COMMAND_ERROR
-    chip.run(host.clear_interrupts())
+    chip.run([Transaction(Cmd.RSTI, (0,))])
     assert not chip.read_status() & Status.COMMAND_ERROR
 
 
 def test_busy_after_every_command_byte_and_word_and_writes_while_busy_are_lost():
-    chip, host = ready_chip()
+    chip = ready_chip()
     chip.wait_ready()
-    chip.write_command(Cmd.LPEI)
+    chip.write_command(Cmd.RSTI)
     assert chip.read_status() & Status.BUSY
-    chip.write_data(100)                                      # too early: ignored, no error
+    chip.write_data(0)                                        # too early: ignored, no error
     assert chip.ignored_writes == 1 and not chip.read_status() & Status.COMMAND_ERROR
     chip.step(chip.command_busy_s)
     assert not chip.read_status() & Status.BUSY
-    chip.write_data(100)
-    assert chip.error_limit == 100
+    chip.write_data(0)
     t0 = chip.time_s
-    chip.transact(lfil(kp=1, ki=2, kd=3, il=4))               # transact polls busy itself:
-    # before the command byte (LPEI's word is still busy), before each of 5 words (one
+    chip.transact(lfil(1, 2, 3, 4))                           # transact polls busy itself:
+    # before the command byte (RSTI's word is still busy), before each of 5 words (one
     # busy per byte pair: it rises after the word's second byte), and before the status
     assert chip.time_s - t0 == pytest.approx(7 * chip.command_busy_s)
     chip.transact(Transaction(Cmd.UDF))
     assert (chip.kp, chip.ki, chip.kd, chip.il) == (1, 2, 3, 4) and chip.ignored_writes == 1
 
 
-def test_excessive_position_error_flag_and_stop_on_error():
+def test_excessive_position_error_flag():
     weak = MotorModel(no_load_rpm=1000.0, tau_s=0.01)
-    chip, host = ready_chip(motor=weak, position_error_limit=2000)
-    chip.run(host.set_velocity(3000))                         # more than the motor can do
+    chip = ready_chip(motor=weak, position_error_limit=2000)
+    run_rpm(chip, 3000)                                       # more than the motor can do
     chip.step(0.5)
     st_ = chip.read_status()
     assert st_ & Status.POSITION_ERROR and not st_ & Status.MOTOR_OFF
-    chip, host = ready_chip(motor=weak)
-    chip.run(host.set_position_error_limit(2000, stop_on_error=True) + host.set_velocity(3000))
-    chip.step(0.5)
-    assert chip.read_status() & Status.POSITION_ERROR and chip.read_status() & Status.MOTOR_OFF
-    assert status_events(chip.read_status())[:1] == ("motor off",)
-
-
-@pytest.mark.parametrize("cmd", sorted(NOT_EMULATED))
-def test_commands_not_emulated_are_command_errors(cmd):
-    """Index capture, breakpoints, DFH, port size, masks and the other read-backs are not
-    modelled (velocity-mode PD never uses them): the emulator says so, it does not fake them."""
-    chip, host = ready_chip()
-    chip.wait_ready()
-    chip.write_command(cmd)
-    assert chip.read_status() & Status.COMMAND_ERROR
+    assert "excessive position error" in status_events(st_)
 
 
 def test_wraparound_flag():
-    chip, host = ready_chip()
+    chip = ready_chip()
     chip.angle += 2 ** 30 - 40                                # shaft sits just below +2**30
     chip.omega = 1e5                                          # and spins, motor off (coasting)
     chip.step(0.01)
@@ -427,10 +371,18 @@ def test_wraparound_flag():
     assert chip.position < -2 ** 30 + 1000
 
 
-def test_desired_velocity_readback_is_clamped_end_to_end():
-    chip, host = ready_chip()
-    chip.run(host.set_velocity(1e9))
+def test_configurable_clock_scales_the_speed():
+    """The same velocity word on a 6 MHz chip runs at 0.75x (the clock is a setting)."""
+    chip = LM629Chip(clock_hz=6e6)
+    chip.run(init_sequence(accel=accel_word(50_000, 6e6)))
+    chip.run(velocity_sequence(rpm_to_velocity_word(1000)))    # the 8 MHz word of 1000 RPM
     chip.step(0.3)
-    (dv,) = chip.run([Transaction(Cmd.RDDV, read=2)])
-    assert join32(*dv.words) == W3200
+    assert chip.shaft_rpm == pytest.approx(750, rel=0.05)
+
+
+def test_desired_velocity_is_clamped_end_to_end():
+    chip = ready_chip()
+    run_rpm(chip, 1e9)
+    chip.step(0.3)
+    assert chip.v_des == W3200
     assert chip.shaft_rpm == pytest.approx(3200, rel=0.03)

@@ -80,7 +80,6 @@ def test_full_images_come_on_schedule(cfg):
         assert [int(f.image is not None) for f in frames] == expect
         assert all(f.strips.shape == flat.shape for f in frames)
         assert [f.counter for f in frames] == [1, 2, 3, 4, 5, 6]
-        assert cam.grab_full().image.shape == (480, 640)      # on request, whatever the schedule
     no_table = SimCamera(tw, full_every=0).grab()
     assert no_table.image is not None and no_table.strips is None
 
