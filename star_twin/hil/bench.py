@@ -28,7 +28,7 @@ cable: the bridge firmware keeps running, so its watchdog stops the motors) or, 
 the strips (the link stays up), :meth:`Bench.set_corruption` flips bytes in the pump
 (:class:`~star_twin.hil.emu_pty.Corruptor`).
 
-Ground truth (:meth:`Bench.true_body_state`, and the truth file named in the ports file:
+Ground truth (the snapshot, and the truth file named in the ports file:
 :mod:`star_twin.hil.emu_ports`) is for logging only.
 """
 from __future__ import annotations
@@ -71,18 +71,10 @@ ONLY = {"camera": "frame_grabber", "bridge": "bridge"}
 # --------------------------------------------------------------------------- motors
 
 class ChipMotors:
-    """Stands in for ``twin.motors``: thrust from the emulated LM629 motors' real velocity.
-
-    Each ``advance`` reads every chip's encoder velocity (``LM629Chip.velocity_rpm``,
-    the last 16 samples = 4 ms) into :attr:`rpm` and returns thrust = k rpm |rpm|.
-
-    Parameters
-    ----------
-    chips : list of LM629Chip
-        One per thruster, shape (8,).
-    thrust_coeff : float
-        k, N/rpm^2 (the twin's ``MotorBank.k``).
-    """
+    """Stands in for ``twin.motors``: thrust = k rpm |rpm| (k: the twin's ``MotorBank.k``,
+    N/rpm^2) from each emulated chip's encoder velocity (``LM629Chip.velocity_rpm``, the
+    last 16 samples = 4 ms), read into :attr:`rpm` at each ``advance``. The chips are
+    commanded over the bridge link, so ``command`` and ``stop`` do nothing."""
 
     def __init__(self, chips: list[LM629Chip], thrust_coeff: float) -> None:
         self.chips = chips
@@ -90,11 +82,11 @@ class ChipMotors:
         self.rpm = np.zeros(len(chips))
         self.cmd = np.zeros(len(chips))
 
-    def command(self, rpm_cmd) -> None:        # the chips are commanded over the link
-        """Unused: the host commands the chips over the bridge link."""
+    def command(self, rpm_cmd) -> None:
+        pass
 
     def stop(self) -> None:
-        """Unused (see :meth:`command`)."""
+        pass
 
     def advance(self, dt: float) -> np.ndarray:
         """Mean thrust over the next ``dt`` s, shape (8,), N."""
@@ -102,22 +94,13 @@ class ChipMotors:
         return self.k * self.rpm * np.abs(self.rpm)
 
 
-class FeedMotors:
-    """Stands in for ``twin.motors`` when the bridge is real: speeds fed back by the host.
-
-    Parameters
-    ----------
-    thrust_coeff : float
-        k, N/rpm^2.
-    stale_s : float
-        Speeds older than this are taken as zero, s (the host stopped feeding).
-    """
+class FeedMotors(ChipMotors):
+    """Stands in for ``twin.motors`` when the bridge is real: thrust from the speeds the
+    host feeds back (:meth:`feed`); speeds older than ``stale_s`` (s) count as zero."""
 
     def __init__(self, thrust_coeff: float, stale_s: float = 0.5) -> None:
-        self.k = float(thrust_coeff)
+        super().__init__([None] * N_THRUSTERS, thrust_coeff)
         self.stale_s = float(stale_s)
-        self.rpm = np.zeros(N_THRUSTERS)
-        self.cmd = np.zeros(N_THRUSTERS)
         self._fed = np.zeros(N_THRUSTERS)
         self._t_fed = -math.inf
 
@@ -125,12 +108,6 @@ class FeedMotors:
         """Speeds the real thrusters reached, shape (8,), rev/min, at ``now`` (monotonic, s)."""
         self._fed = clamp_rpm(np.asarray(rpm, float).reshape(N_THRUSTERS))   # NaN -> 0, +-3200
         self._t_fed = now
-
-    def command(self, rpm_cmd) -> None:
-        """Unused."""
-
-    def stop(self) -> None:
-        """Unused."""
 
     def advance(self, dt: float) -> np.ndarray:
         """Thrust from the newest fed speeds, shape (8,), N."""
@@ -143,28 +120,11 @@ class FeedMotors:
 
 @dataclass(frozen=True)
 class BenchSnapshot:
-    """The bench's state at one instant (for tests and drills).
-
-    Attributes
-    ----------
-    t : float
-        Monotonic time, s.
-    twin_time : float
-        Twin (bench) clock, s since the bench started.
-    true_body_state : np.ndarray
-        Shape (6,), m and rad.
-    shaft_rpm : np.ndarray
-        Each emulated motor's true shaft speed, shape (8,), rev/min (zeros without a bridge).
-    target_words : np.ndarray
-        Each chip's commanded velocity word, shape (8,), counts/sample x 65536.
-    motor_off : np.ndarray
-        Shape (8,), bool.
-    failsafe_trips : int
-        Times the bridge watchdog stopped the motors.
-    strips_sent, frame_counter : int
-    cut : dict of str to float or None
-        Monotonic time each link was cut.
-    """
+    """The bench's state at one instant (for tests and drills): monotonic time ``t`` and
+    twin clock ``twin_time`` (s since the bench started); the true body state, shape
+    (6,), m and rad; per chip, shape (8,): true shaft speed (rev/min; zeros without a
+    bridge), commanded velocity word, motor off; watchdog trips; strips frames sent and
+    the video frame counter; ``cut``: monotonic time each link was cut, or None."""
 
     t: float
     twin_time: float
@@ -191,27 +151,22 @@ class Bench:
     only : str, optional
         ``"camera"`` (emulate the frame grabber only; the bridge is real and the host
         feeds back its speeds) or ``"bridge"`` (emulate the bridge only).
-    grabber_baud, bridge_baud : int
-        Line rates the output is paced at, baud.
-    throttle : bool
-        Pace output at the line rates.
+    grabber_baud, bridge_baud, throttle
+        Line rates, baud, the output is paced at (when ``throttle``).
     ports_file : path, optional
-        Where to write ``{"frame_grabber": PATH, "bridge": PATH}`` once ready (a
-        device that is not emulated, a real one, is null; with ``only="camera"``
-        also ``"rpm_feed": "127.0.0.1:PORT"``).
-    rate_scale : RateScale
-        Gyro A/D scale of the emulated bridge.
+        Where to write ``{"frame_grabber": PATH, "bridge": PATH}`` once ready (null for
+        a device that is not emulated; with ``only="camera"`` also ``"rpm_feed":
+        "127.0.0.1:PORT"``; ``"truth"``: the truth file).
+    rate_scale, clock_hz
+        Gyro A/D scale and LM629 clock (Hz; ``lm629.CLOCK_HZ``) of the emulated bridge.
     tick_s : float
         Longest idle wait of the bench loop, s (it wakes on incoming bytes too).
     realtime : bool
-        Run the bench loop at real-time priority (``host_link.realtime_priority``),
-        so that a loaded machine does not delay frames and replies.
-    clock_hz : float
-        Clock of the emulated LM629s, Hz (``lm629.CLOCK_HZ``: 8 MHz, assumed).
+        Run the bench loop at real-time priority, so that a loaded machine does not
+        delay frames and replies.
     truth_file : path, optional
-        Where to publish the twin's true state (:class:`TruthWriter`, a side channel
-        for logging only; default: next to the ports file, ``<ports file>.truth``,
-        named in it as ``"truth"``).
+        Where to publish the twin's true state (:class:`TruthWriter`, for logging only;
+        default: ``<ports file>.truth``).
     """
 
     def __init__(self, cfg: FlightConfig, scenario=None, *, only: str | None = None,
@@ -272,13 +227,8 @@ class Bench:
         return d
 
     def serve(self, install_signals: bool = True) -> int:
-        """Run the bench in this thread until :meth:`stop`, SIGINT or SIGTERM.
-
-        Returns
-        -------
-        int
-            0 after a clean stop (motors stopped, ports closed).
-        """
+        """Run the bench in this thread until :meth:`stop`, SIGINT or SIGTERM; 0 after a
+        clean stop (motors stopped, ports closed); re-raises what stopped the loop."""
         old = {}
         if install_signals:
             for sig in (signal.SIGINT, signal.SIGTERM):
@@ -302,17 +252,10 @@ class Bench:
             self._pending.append(fn)
 
     def cut_link(self, device: str, silent: bool = False) -> None:
-        """Cut a device's cable; the device itself keeps running (the bridge's watchdog too).
-
-        Parameters
-        ----------
-        device : str
-            ``"frame_grabber"`` or ``"bridge"``.
-        silent : bool
-            False: close the pty master (the host's port reports a hang-up at once,
-            like a USB adapter pulled out). True: keep the pty open but move no more
-            bytes either way (a broken wire: only the 250 ms link timeout tells).
-        """
+        """Cut the cable of ``"frame_grabber"`` or ``"bridge"``; the device keeps running
+        (the bridge's watchdog too). ``silent`` False: close the pty master (the host's
+        port reports a hang-up at once, like a USB adapter pulled out); True: keep the pty
+        open but move no more bytes (a broken wire: only the 250 ms link timeout tells)."""
         if device not in self.links:
             raise ValueError(f"no emulated link {device!r}; have {sorted(self.links)}")
         link = self.links[device]
@@ -354,15 +297,7 @@ class Bench:
             raise RuntimeError("bench not running")
         return self._snap
 
-    def true_body_state(self) -> np.ndarray:
-        """The twin's true body state now, shape (6,), m and rad (ground truth: logging only)."""
-        return self.snapshot().true_body_state.copy()
-
     # ---- the loop
-    def _expose(self, t_us: int) -> bool:
-        """Start rendering the twin's state now; False if the renderer is still busy."""
-        return self._renderer.expose(self.twin.data, t_us)
-
     def _setup(self) -> None:
         from star_twin.runner import twin_for
         from star_twin.twin.devices import SimRateSensor
@@ -465,7 +400,7 @@ class Bench:
             t_us = int(round(twin.time * 1e6))
             if not g.wants_image:
                 g.capture(None, t_us, now)
-            elif not self._expose(t_us):
+            elif not self._renderer.expose(self.twin.data, t_us):   # renderer still busy
                 self.frames_dropped += 1
                 g.capture(None, t_us, now)     # the frame happened; nothing to send
             P = self.cfg.period_s

@@ -9,8 +9,8 @@ At start-up the host sends one :class:`InitAxis` per axis (the bridge runs
 ``lm629.init_sequence`` on that chip), answered by :class:`InitStatus`.
 
 All integers are big-endian; every message has a fixed size. Requests have ids
-0x02..0x05, replies 0x82, 0x84, 0x85 (0x01/0x81, the retired generic TRANSACT relay,
-are unknown ids). The firmware that answers them is emulated in
+0x02..0x04 and 0x08, replies 0x82, 0x84 and 0x88 (retired, now unknown: 0x01/0x81, the
+generic TRANSACT relay, and 0x05..0x07/0x85). The firmware that answers them is emulated in
 :mod:`star_twin.hil.emu_bridge`.
 """
 from __future__ import annotations
@@ -34,10 +34,10 @@ N_INIT = len(init_sequence())
 MSG_SET_VELOCITIES = 0x02
 MSG_READ_STATUS = 0x03
 MSG_READ_ADC = 0x04
-MSG_INIT_AXIS = 0x05
+MSG_INIT_AXIS = 0x08
 MSG_CYCLE_STATUS = 0x82
 MSG_ADC = 0x84
-MSG_INIT_STATUS = 0x85
+MSG_INIT_STATUS = 0x88
 
 # CycleStatus.flags (other bits reserved: 0)
 FLAG_FAILSAFE = 0x01     # the watchdog stopped the motors since the last status reply

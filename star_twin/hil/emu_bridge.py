@@ -36,20 +36,12 @@ class BridgeCore:
     Safety: every velocity word of a ``SetVelocities`` is clamped to the 3200 RPM word
     (FLAG_CLAMPED in the reply when one was).
 
-    Parameters
-    ----------
-    chips : sequence of LM629Chip, optional
-        One per axis (8 fresh chips by default). ``None`` entries are unfitted axes.
-    heartbeat_timeout : float
-        Watchdog time, s.
-    adc : callable, optional
-        ``adc(now) -> (p, q, r)`` counts 0..4095 (default: zero rate, mid-scale).
-    clock_hz, counts_per_rev : float, int
-        LM629 clock and encoder resolution (for the velocity clamp).
-    busy_timeout_s : float
-        Longest busy-wait on a chip before a transaction is given up, s.
-    t0 : float
-        Caller's time at which the chips' clocks read 0, s.
+    Parameters: ``chips`` (one per axis, 8 fresh ones by default; ``None`` = an
+    unfitted axis), ``heartbeat_timeout`` (watchdog time, s), ``adc(now) -> (p, q, r)``
+    counts 0..4095 (default: zero rate, mid-scale), ``clock_hz``, ``counts_per_rev``
+    (LM629 clock, Hz, and encoder resolution: the velocity clamp), ``busy_timeout_s``
+    (longest busy-wait on a chip before a transaction is given up, s), ``t0`` (the
+    caller's time at which the chips' clocks read 0, s).
     """
 
     def __init__(self, chips: Sequence[LM629Chip | None] | None = None, *,
@@ -158,18 +150,14 @@ class BridgeCore:
         return extra
 
     def _cycle_status(self, extra: int) -> CycleStatus:
-        st, rv, pos = [], [], []
-        for c in self.chips:
-            if c is None:
-                st.append(0)
-                rv.append(0)
-                pos.append(0)
-                continue
-            rdrv = self._run(c, Transaction(Cmd.RDRV, read=1))
-            rdrp = self._run(c, Transaction(Cmd.RDRP, read=2))
-            rv.append(to_s16(rdrv.words[0]) if rdrv is not None else 0)
-            pos.append(join32(*rdrp.words) if rdrp is not None else 0)
-            st.append(c.read_status())
+        st, rv, pos = [0] * N_AXES, [0] * N_AXES, [0] * N_AXES
+        for i, c in enumerate(self.chips):
+            if c is not None:
+                rdrv = self._run(c, Transaction(Cmd.RDRV, read=1))
+                rdrp = self._run(c, Transaction(Cmd.RDRP, read=2))
+                rv[i] = to_s16(rdrv.words[0]) if rdrv is not None else 0
+                pos[i] = join32(*rdrp.words) if rdrp is not None else 0
+                st[i] = c.read_status()
         return CycleStatus(self.t_us, self._flags(extra), tuple(st), tuple(rv), tuple(pos), self._adc())
 
     def _init_axis(self, req: InitAxis) -> InitStatus:
@@ -202,12 +190,8 @@ class BridgeNode:
     For the bench emulator: write what the host sent into :meth:`receive`, call
     :meth:`poll` regularly (1 kHz is plenty), send :meth:`take_output` to the host.
 
-    Parameters
-    ----------
-    core : BridgeCore, optional
-        The firmware state (a default one with 8 chips).
-    **endpoint_kwargs
-        Passed to :class:`Endpoint` (``sync_on_start`` is False: the bridge only answers).
+    ``core``: the firmware (default: 8 fresh chips); ``endpoint_kwargs`` go to the
+    :class:`Endpoint` (``sync_on_start`` False: the bridge only answers).
     """
 
     def __init__(self, core: BridgeCore | None = None, **endpoint_kwargs) -> None:

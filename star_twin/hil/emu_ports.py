@@ -18,12 +18,8 @@ class TruthWriter:
 
     Layout: 8 float64 = ``[seq, twin_time_s, x, y, z, roll, pitch, yaw]`` (m, rad, body
     state). ``seq`` is odd while a write is in progress (a seqlock): the reader retries.
-    It is for logging (``true_*`` columns) only; no flight code reads it.
-
-    Parameters
-    ----------
-    path : path
-        File to create (replaced if it exists).
+    It is for logging (``true_*`` columns) only; no flight code reads it. ``path`` is
+    created (replaced if it exists).
     """
 
     def __init__(self, path: str | Path) -> None:
@@ -58,12 +54,7 @@ class TruthWriter:
 
 class TruthReader:
     """Read a :class:`TruthWriter` file (another process's bench): never waits for it.
-
-    Raises
-    ------
-    UserError
-        The file is missing or not a bench truth file.
-    """
+    UserError when the file is missing or not a bench truth file."""
 
     def __init__(self, path: str | Path) -> None:
         import mmap
@@ -96,13 +87,8 @@ def check_ports_file(path: str | Path) -> Path:
     """Check that a bench may write its ports file at ``path``.
 
     A file left by a bench that was killed (SIGKILL: no clean-up) is stale and is
-    overwritten; a file whose ``pid`` is a bench still running is not.
-
-    Raises
-    ------
-    UserError
-        ``path`` is a folder, its folder is missing or not writable, or a running bench
-        owns it.
+    overwritten; a file whose ``pid`` is a bench still running is not. UserError when
+    ``path`` is a folder, its folder is missing or not writable, or a running bench owns it.
     """
     p = Path(path)
     if p.is_dir():
@@ -148,13 +134,8 @@ def write_ports_file(path: str | Path, ports: dict) -> None:
 
     The JSON goes to a temporary file in the same folder, which then replaces ``path``
     in one step (a reader never sees half a file; a stale file is overwritten); the
-    temporary file is removed whatever fails.
-
-    Raises
-    ------
-    UserError
-        See :func:`check_ports_file`, or the write itself failed (one line naming the
-        file and the reason).
+    temporary file is removed whatever fails. UserError: see :func:`check_ports_file`,
+    or the write itself failed (one line naming the file and the reason).
     """
     import tempfile
 

@@ -65,12 +65,7 @@ class BenchProcess:
     This is the bench as a user runs it (``star-twin bench`` in one terminal, ``star-twin
     hil`` in another), with the ground truth read back from its truth file
     (:class:`TruthReader`) so that a test can log ``true_*`` columns. Same controls as
-    :class:`Bench`.
-
-    Parameters
-    ----------
-    cfg, scenario, **kwargs
-        As for :class:`Bench`.
+    :class:`Bench`, whose arguments it takes.
     """
 
     def __init__(self, cfg: FlightConfig, scenario=None, **kwargs) -> None:
@@ -92,13 +87,8 @@ class BenchProcess:
         self.ports: dict = {}
 
     def start(self, timeout_s: float = 60.0) -> "BenchProcess":
-        """Start the process; return once its ports are ready.
-
-        Raises
-        ------
-        RuntimeError
-            The bench failed to start (the child's error text).
-        """
+        """Start the process; return once its ports are ready (RuntimeError with the
+        child's error text when the bench failed to start)."""
         self._proc.start()
         if not self._conn.poll(timeout_s):
             self.stop()
@@ -151,7 +141,7 @@ class BenchProcess:
         self._call("corrupt", (rate, mode), kw)
 
     def stats(self) -> dict:
-        """Corrupted bytes, render times (s) and byte counters of the links."""
+        """Corrupted bytes, render times (s), loop gaps (s), frames dropped and the links' byte counters."""
         return self._call("stats")
 
     def stop(self) -> None:

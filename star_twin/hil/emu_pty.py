@@ -18,22 +18,11 @@ MAX_BACKLOG_S = 1.0
 class Corruptor:
     """Flip bits in a byte stream (fault injection in the bench's pump).
 
-    Parameters
-    ----------
-    rate : float
-        0..1. ``mode="byte"``: each byte is corrupted with this probability
-        (independently). ``mode="frame"``: one byte (at a random place) of every
-        ``round(1 / rate)``-th frame is corrupted, frames being the runs of bytes
-        between 0x00 delimiters: exactly ``rate`` of the frames, reproducibly.
-    mode : str
-        ``"byte"`` or ``"frame"``.
-    seed : int
-        Seeds the random source (which bytes, which bits).
-
-    Attributes
-    ----------
-    corrupted : int
-        Bytes changed so far.
+    ``rate`` 0..1: with ``mode="byte"`` each byte is corrupted with this probability
+    (independently); with ``mode="frame"`` one byte (at a random place) of every
+    ``round(1 / rate)``-th frame, frames being the runs of bytes between 0x00
+    delimiters: exactly ``rate`` of the frames, reproducibly. ``seed`` seeds which bytes
+    and bits; :attr:`corrupted` counts the bytes changed so far.
     """
 
     def __init__(self, rate: float, mode: str = "byte", seed: int = 0) -> None:
@@ -83,16 +72,8 @@ class PtyLink:
     The host opens :attr:`path` (the slave). The bench reads and writes the master,
     non-blocking. Output goes out at ``baud / 10`` bytes per second when ``throttle``
     is set; bytes the pty cannot take (the host is slow to read) wait, up to
-    :data:`MAX_BACKLOG_S` of line time, so a clean link never loses a byte.
-
-    Parameters
-    ----------
-    name : str
-        ``"frame_grabber"`` or ``"bridge"``.
-    baud : int
-        Line rate, baud.
-    throttle : bool
-        Pace the output at the line rate.
+    :data:`MAX_BACKLOG_S` of line time, so a clean link never loses a byte. ``name``:
+    ``"frame_grabber"`` or ``"bridge"``; ``baud``: line rate.
     """
 
     def __init__(self, name: str, baud: int, throttle: bool = True) -> None:

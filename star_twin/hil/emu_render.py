@@ -81,20 +81,10 @@ class RenderProcess:
     alone, far more on a loaded machine), so rendering in the bench's process would stall
     the emulated bridge. The bench sends the twin's state at each exposure to a child
     process (``python -m star_twin.hil.emu_render``, at normal priority) and
-    reads the image back through a pipe.
-
-    Parameters
-    ----------
-    cfg : FlightConfig
-    params : PlantParams or None
-        The twin's parameters (video gain, offset, noise...).
-    seed : int
-        Seed of the render twin (video noise).
-    timeout_s : float
-        Longest wait for the renderer to start, s.
-    realtime : bool
-        Render at real-time priority ``RENDER_PRIORITY`` (below the bench loop's), so
-        that other work on the machine does not delay frames.
+    reads the image back through a pipe. ``params``, ``seed``: the twin's parameters
+    (video gain, offset, noise...) and the render twin's seed (video noise);
+    ``timeout_s``: longest wait for the renderer to start, s; ``realtime``: render at
+    ``RENDER_PRIORITY`` (below the bench loop's), so that other work does not delay frames.
     """
 
     def __init__(self, cfg: FlightConfig, params=None, seed: int = 0, timeout_s: float = 60.0,

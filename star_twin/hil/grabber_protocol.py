@@ -143,12 +143,8 @@ def scan_table_messages(flat_index: np.ndarray, image_shape: tuple[int, int] = (
                         table_id: int = 0, max_payload: int = MAX_PAYLOAD) -> list[ScanTableChunk]:
     """Cut a scan table, flat pixel indices shape (N, L) int in [0, rows * cols), into
     SCAN_TABLE messages of at most ``max_payload`` bytes; ``image_shape`` = (rows, cols).
-
-    Raises
-    ------
-    ValueError
-        Wrong shape, index out of the image, N * L too large for one STRIPS message,
-        or a strip that is not an arithmetic run of indices.
+    ValueError: wrong shape, index out of the image, N * L too large for one STRIPS
+    message, or a strip that is not an arithmetic run of indices.
     """
     idx = np.asarray(flat_index)
     if idx.ndim != 2 or idx.shape[0] < 1 or idx.shape[1] < 1:
@@ -301,13 +297,7 @@ class StripsAssembler:
 # --------------------------------------------------------------------------- encode / decode
 
 def encode_message(msg: Message) -> bytes:
-    """Message dataclass -> payload bytes.
-
-    Raises
-    ------
-    ValueError
-        A field out of range or a payload longer than MAX_PAYLOAD.
-    """
+    """Message dataclass -> payload bytes (ValueError: a field out of range, or too long)."""
     if isinstance(msg, ScanTableChunk):
         if msg.form != FORM_ARITH:
             raise ValueError(f"scan-table form {msg.form}: only ARITH (0) exists")
@@ -332,13 +322,8 @@ def encode_message(msg: Message) -> bytes:
 
 
 def decode_message(payload: bytes) -> Message:
-    """Payload bytes -> message dataclass.
-
-    Raises
-    ------
-    PayloadError
-        Unknown id, wrong length or inconsistent fields.
-    """
+    """Payload bytes -> message dataclass (PayloadError: unknown id, wrong length or
+    inconsistent fields)."""
     p = bytes(payload)
     if not p:
         raise PayloadError("empty grabber message")

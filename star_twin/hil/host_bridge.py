@@ -11,7 +11,7 @@ from collections import deque
 
 import numpy as np
 
-from star_twin.config import THRUSTER_RPM_LIMIT, FlightConfig
+from star_twin.config import THRUSTER_RPM_LIMIT, FlightConfig, clamp_rpm
 from star_twin.hil.bridge_protocol import (FLAG_FAILSAFE, AdcReading, CycleStatus, InitAxis, InitStatus, RateScale,
                                            ReadAdc, ReadStatus, SetVelocities, counts_to_rad_s, decode_reply,
                                            encode_request, rpm_between)
@@ -30,39 +30,19 @@ class SerialBridge:
     RESET, RSTI, filter kp 30 / kd 100, acceleration; motors stay off; the status bytes
     checked with ``lm629.check_init``), and reads a first status.
 
-    Parameters
-    ----------
-    port : str
-        Serial device (or pty slave path).
-    baud : int
-        Line rate, baud (115,200 recommended at 10 Hz).
-    cfg : FlightConfig
-        For ``rpm_limit`` (<= 3200 RPM) and ``period_s``.
-    rate_scale : RateScale
-        Gyro A/D calibration.
-    initialise : bool
-        Send the LM629 start-up sequence.
-    accel_rpm_s : float
-        Velocity-mode acceleration loaded at start-up, rpm/s.
-    setup_timeout_s : float
-        Longest wait for the start-up replies, s.
-    reply_wait_s : float, optional
-        Longest wait for a READ_ADC / READ_STATUS reply in a port call, s (default:
-        twice the exchange's wire time + 4 ms).
-    clock_hz, counts_per_rev : float, int
-        LM629 clock and encoder resolution.
-    realtime : bool
-        Run the I/O thread at real-time priority.
+    Parameters: ``port`` (serial device or pty slave path); ``baud`` (115,200
+    recommended at 10 Hz); ``cfg`` (``rpm_limit`` <= 3200 RPM, ``period_s``);
+    ``rate_scale`` (gyro A/D calibration); ``initialise`` (send the start-up sequence);
+    ``accel_rpm_s`` (velocity-mode acceleration loaded at start-up, rpm/s);
+    ``setup_timeout_s`` (longest wait for each start-up reply, s); ``reply_wait_s``
+    (longest wait for a READ_ADC / READ_STATUS reply in a port call, s; default twice
+    the exchange's wire time + 4 ms); ``clock_hz``, ``counts_per_rev`` (LM629 clock, Hz,
+    and encoder resolution); ``realtime`` (I/O thread at real-time priority).
 
-    Attributes
-    ----------
-    thrusters : SerialThrusters
-    rates : SerialRateSensor
-    stats : LinkCounters
-    tripped : bool
-        A lost link stopped the thrusters; commands stay zero until :meth:`rearm`.
-    commanded_rpm : np.ndarray
-        Speeds of the last velocity command sent, shape (8,), rev/min (after clamping).
+    Attributes: ``thrusters`` (:class:`SerialThrusters`), ``rates``
+    (:class:`SerialRateSensor`), ``stats`` (:class:`LinkCounters`), ``tripped`` (a lost
+    link stopped the thrusters; commands stay zero until :meth:`rearm`),
+    ``commanded_rpm`` (the last command sent, shape (8,), rev/min, after clamping).
     """
 
     def __init__(self, port: str, baud: int = DEFAULT_BRIDGE_BAUD, cfg: FlightConfig | None = None, *,
@@ -113,12 +93,8 @@ class SerialBridge:
         """Initialise the 8 LM629s, one INIT_AXIS each (retried on its own, so that it
         gets through a noisy line), and check each chip's status bytes.
 
-        Raises
-        ------
-        DeviceTimeout
-            An axis's INIT_AXIS not answered within ``setup_timeout_s``.
-        DeviceError
-            A chip failed its reset checks, or latched a command error.
+        DeviceTimeout: an INIT_AXIS not answered within ``setup_timeout_s``; DeviceError:
+        a chip failed its reset checks, or latched a command error.
         """
         accel = accel_word(accel_rpm_s, self.clock_hz, self.counts_per_rev)
         for axis in range(N_THRUSTERS):
@@ -241,37 +217,28 @@ class SerialBridge:
         """A set-up request (``SerialLink.request``); the decoded reply."""
         return self.link.request(encode_request(req), self.setup_timeout_s, what, decode_reply)
 
-    def _window(self) -> float | None:
-        """Span of the speed window available now (newest status and one >= 10 ms older), s."""
+    def _older(self) -> CycleStatus | None:
+        """The newest status at least 10 ms older than the newest (the speed window's start)."""
         cur = self._status[-1][0]
-        for old, _ in reversed(self._status):
-            if cur.t_us - old.t_us >= 10_000:
-                return (cur.t_us - old.t_us) * 1e-6
-        return None
+        return next((old for old, _ in reversed(self._status) if cur.t_us - old.t_us >= 10_000), None)
 
     def _rpm_now(self) -> tuple[np.ndarray, float]:
-        """Speeds from the newest status and one >= 10 ms older, shape (8,) rpm; host time, s.
+        """Speeds from the newest status and :meth:`_older`, shape (8,) rpm; host time, s.
 
         The position difference over the window is timed by the bridge clock, which is
         not aligned with the chips' 256 µs samples: +-1 sample of jitter, +-0.26 % over
         0.1 s. A reading past the hard limit by less than 5 % is that jitter and is
-        clipped to the limit (the chips cannot be commanded faster); a larger one is
+        clamped to the limit (the chips cannot be commanded faster); a larger one is
         reported as an overspeed fault and passed through.
         """
         cur, rx = self._status[-1]
-        t = self.clock.host(cur.t_us, rx)
-        rpm = None
-        for old, _ in reversed(self._status):
-            if cur.t_us - old.t_us >= 10_000:
-                rpm = rpm_between(old, cur, self.counts_per_rev)
-                break
-        if rpm is None:
-            rpm = cur.rpm_rdrv(self.clock_hz, self.counts_per_rev)
-        lim = THRUSTER_RPM_LIMIT
-        over = np.abs(rpm) > 1.05 * lim
+        old = self._older()
+        rpm = cur.rpm_rdrv(self.clock_hz, self.counts_per_rev) if old is None else \
+            rpm_between(old, cur, self.counts_per_rev)
+        over = np.abs(rpm) > 1.05 * THRUSTER_RPM_LIMIT
         for i in np.flatnonzero(over):
             self._faults.append(f"T{i + 1}: overspeed ({rpm[i]:.0f} rpm)")
-        return np.where(over, rpm, np.clip(rpm, -lim, lim)), t
+        return np.where(over, rpm, clamp_rpm(rpm)), self.clock.host(cur.t_us, rx)
 
     def _refresh(self) -> None:
         """Fresh speeds outside the loop: READ_STATUS, and a second one 20 ms later when
@@ -283,20 +250,16 @@ class SerialBridge:
             if tok is None or self.link.await_answer(tok, REFRESH_WAIT_S) is None:
                 return
             with self.link.cond:
-                w = self._window()
-            if w is not None and w <= STALE_PERIODS * self.period_s:
+                old = self._older()
+                span = None if old is None else (self._status[-1][0].t_us - old.t_us) * 1e-6
+            if span is not None and span <= STALE_PERIODS * self.period_s:
                 return
             if k == 0:
                 time.sleep(0.02)
 
     def rearm(self) -> None:
-        """The operator's re-enable after a lost link: commands are honoured again.
-
-        Raises
-        ------
-        DeviceError
-            The link is still down.
-        """
+        """The operator's re-enable after a lost link: commands are honoured again
+        (DeviceError while the link is still down)."""
         with self.link.cond:
             if not self.link_up or not self.link.port_ok:
                 raise DeviceError(f"bridge on {self.link.port_name}: link still down ({self.lost_reason})")

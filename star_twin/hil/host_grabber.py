@@ -22,29 +22,15 @@ from star_twin.ports import Frame
 class SerialFrameGrabber:
     """The frame grabber behind a serial port (a :class:`~star_twin.ports.Camera`).
 
-    Parameters
-    ----------
-    port : str
-        Serial device (or pty slave path).
-    baud : int
-        Line rate, baud (921,600 recommended at 10 Hz; sec. 9 of ``hil/PROTOCOL.md``).
-    image_shape : (int, int)
-        (rows, cols) of the grabber's image, px.
-    period_s : float
-        Control period, s; sets the default ``grab_timeout_s``.
-    grab_timeout_s : float, optional
-        Longest wait in :meth:`grab` for a new frame, s (default ``0.6 * period_s`` plus
-        the line time of one strips frame, so that a grab at any phase gets a whole one).
-    setup_timeout_s : float
-        Longest wait for each set-up reply (scan table, stream control), s.
-    divisor : int
-        Send strips every ``divisor``-th video frame.
-    strips_per_message : int
-        Strips per STRIPS message (0: a whole frame in one). The default 1 costs 64 %
-        more bytes than one message per frame, but a corrupted message then loses one
-        strip, not the frame (``hil/PROTOCOL.md`` sec. 9).
-    realtime : bool
-        Run the I/O thread at real-time priority.
+    Parameters: ``port`` (serial device or pty slave path); ``baud`` (921,600
+    recommended at 10 Hz, ``hil/PROTOCOL.md`` sec. 9); ``image_shape`` ((rows, cols),
+    px); ``period_s`` (control period, s); ``grab_timeout_s`` (longest wait in
+    :meth:`grab` for a new frame, s; default ``0.6 * period_s`` plus the line time of one
+    strips frame, so that a grab at any phase gets a whole one); ``setup_timeout_s``
+    (longest wait for each set-up reply, s); ``divisor`` (strips every ``divisor``-th
+    video frame); ``strips_per_message`` (0: a whole frame in one; the default 1 costs
+    64 % more bytes, but a corrupted message then loses one strip, not the frame);
+    ``realtime`` (I/O thread at real-time priority).
 
     ``stats`` (:class:`LinkCounters`) are live counters; ``last_arrival`` is the host
     monotonic time the newest STRIPS frame was decoded, s.
@@ -141,19 +127,9 @@ class SerialFrameGrabber:
 
     # ---- Camera port
     def set_scan_table(self, flat_index: np.ndarray) -> None:
-        """Send the scan table (once; ARITH form when possible) and start the strips stream.
-
-        Parameters
-        ----------
-        flat_index : np.ndarray
-            Row-major flat pixel indices, shape (N, L), int.
-
-        Raises
-        ------
-        DeviceTimeout
-            No answer within ``setup_timeout_s`` per message.
-        DeviceError
-            The grabber refused the table or did not report it complete.
+        """Send the scan table (row-major flat pixel indices, shape (N, L), int) and start
+        the strips stream. DeviceTimeout: no answer within ``setup_timeout_s`` per
+        message; DeviceError: the grabber refused the table or did not report it complete.
         """
         idx = np.asarray(flat_index)
         with self.link.cond:
@@ -189,14 +165,9 @@ class SerialFrameGrabber:
         ``Frame.strips_valid`` (counted in ``stats.partial_frames``,
         ``stats.strips_missing``). Without any frame (grabber stalled or link down) it
         returns a frame that repeats the last counter and time stamp, with black strips,
-        shape (N, L) zeros: the flight code sees a stale frame (and no edge), declares the target
-        lost and resets the thrusters (counted in ``stats.grab_timeouts``).
-
-        Returns
-        -------
-        Frame
-            ``strips`` set, shape (N, L) uint8; ``t`` = exposure time on the host's
-            monotonic clock, s.
+        shape (N, L) zeros: the flight code sees a stale frame (and no edge), declares the
+        target lost and resets the thrusters (counted in ``stats.grab_timeouts``).
+        ``Frame.strips``: shape (N, L) uint8; ``t``: exposure time, host monotonic clock, s.
         """
         if self._shape is None:
             raise RuntimeError("set_scan_table() first")

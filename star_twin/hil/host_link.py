@@ -27,25 +27,14 @@ call                            blocks for
                                 trips, ~25 ms, at most 0.5 s when replies are late
 ==============================  =========================================================
 
-Safety (``hil/PROTOCOL.md`` sec. 5):
-
-- Every RPM becomes a velocity word through ``lm629.rpm_to_velocity_word`` alone
-  (``config.clamp_rpm``: +-min(cfg.rpm_limit, 3200) RPM, NaN -> 0, +-inf -> +-limit).
-- On ``LinkLost`` (no valid frame for 250 ms, whatever is buffered, checked also
-  before every thruster command, so a host that was itself stalled trips on waking; no
-  request answered for 1 s; or the port itself failing, e.g. a USB adapter pulled out
-  or a pty closed), and on a bridge status with its failsafe flag, the thruster
-  adapter *trips*: it commands zero at once (sent even though the link may be down:
-  the bridge's own 250 ms watchdog covers the case where it does not arrive), reports
-  ``"link lost"`` in every ``ThrusterState.faults`` while tripped, and turns every
-  later ``command_rpm`` into zero until :meth:`SerialBridge.rearm` (the operator's
-  explicit re-arm) after the link is back. A velocity command that fails all its
-  tries (a noisy line) is counted (``stats.failed_commands``) and sent again unless a
-  newer one is waiting: speeds are absolute, so a repeat is harmless.
-- A grabber that sends no frame within ``grab_timeout_s`` makes ``grab`` return a
-  frame with the last counter and time stamp and black strips (all 0): the flight code
-  sees a stale frame with no edge, declares the target lost and resets the thrusters
-  (sec. 3.4). A frame is never handed out twice.
+Safety (``docs/hil.md`` sec. 5, ``hil/PROTOCOL.md`` sec. 5): every RPM becomes a
+velocity word through ``lm629.rpm_to_velocity_word`` alone (``config.clamp_rpm``);
+a lost link (no valid frame for 250 ms, checked also before every thruster command;
+no request answered for 1 s; a failed port) or a bridge failsafe trips the thruster
+adapter: zero at once, ``"link lost"`` in every ``ThrusterState.faults``, zero for
+every later command until ``SerialBridge.rearm``. A grabber that sends no frame in
+time gives a stale, black frame (the flight code loses the target and resets the
+thrusters); a frame is never handed out twice.
 
 Ports are opened with ``serial.Serial(port, baud, timeout=0, exclusive=True)``; a
 device that cannot take the exclusive lock because the call is unsupported (some
@@ -153,12 +142,8 @@ def check_baud(baud: int, what: str = "baud") -> int:
 def open_port(port: str, baud: int) -> serial.Serial:
     """Open a serial port (a device path, a pty slave, or a pyserial URL such as
     ``loop://``) raw at ``baud``, 8N1, non-blocking reads (``timeout=0``), writes
-    bounded by a 0.2 s write timeout, exclusively where supported.
-
-    Raises
-    ------
-    PortOpenError
-        The port does not exist, is locked by another process, or is not a tty.
+    bounded by a 0.2 s write timeout, exclusively where supported. PortOpenError: the
+    port does not exist, is locked by another process, or is not a tty.
     """
     kw = dict(baudrate=int(baud), timeout=0, write_timeout=0.2)
     opener = serial.serial_for_url if "://" in port else serial.Serial
@@ -276,13 +261,8 @@ class SerialLink:
         line is sent again: set-up requests are idempotent), for ``timeout`` s from a
         silent device, up to ``SETUP_NOISY_FACTOR`` times that while frames still
         arrive. Returns ``decode(reply payload)`` (None for an empty reply).
-
-        Raises
-        ------
-        DeviceTimeout
-            No answer in time.
-        DeviceError
-            Refused (NACK REJECTED), queue full, or a reply that does not decode.
+        DeviceTimeout: no answer in time; DeviceError: refused (NACK REJECTED), queue
+        full, or a reply that does not decode.
         """
         who = f"{self.name} on {self.port_name}"
         t0 = time.monotonic()

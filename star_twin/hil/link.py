@@ -196,36 +196,23 @@ class Decoder:
         """
         if not isinstance(data, (bytes, bytearray)):
             data = bytes(memoryview(data))
+        *ended, tail = bytes(data).split(DELIMITER)
         out: list[LinkFrame] = []
-        start = 0
-        n = len(data)
-        while start < n:
-            i = data.find(0, start)
-            if i < 0:
-                self._absorb(data[start:])
-                break
-            if self._discarding:
+        for part in ended:
+            if self._discarding:               # the end of an overrun: dropped, counted already
                 self._discarding = False
-                self._buf.clear()
-            else:
-                self._buf += data[start:i]
-                if len(self._buf) > self._limit:
-                    self._overrun()
-                    self._discarding = False
-                elif self._buf:
-                    self._candidate(bytes(self._buf), out)
-                self._buf.clear()
-            start = i + 1
-        return out
-
-    def _absorb(self, tail: Bytes) -> None:
-        if self._discarding:
-            return
-        self._buf += tail
-        if len(self._buf) > self._limit:
-            self._overrun()
+            elif len(self._buf) + len(part) > self._limit:
+                self._overrun()
+            elif self._buf or part:
+                self._candidate(bytes(self._buf + part), out)
             self._buf.clear()
-            self._discarding = True
+        if not self._discarding:
+            self._buf += tail
+            if len(self._buf) > self._limit:
+                self._overrun()
+                self._buf.clear()
+                self._discarding = True
+        return out
 
     def _overrun(self) -> None:
         self.overruns += 1
@@ -262,7 +249,7 @@ class Reply:
 
 @dataclass(frozen=True)
 class Failed:
-    """Request ``token`` was not delivered (retries exhausted, rejected, or flushed)."""
+    """Request ``token`` was not delivered (retries exhausted, rejected, or flushed: seq None)."""
 
     token: int
     seq: int | None
@@ -377,32 +364,19 @@ class Endpoint:
     :class:`LinkLost` and the next valid frame :class:`LinkUp`; a host treats every
     LinkLost as "stop the thrusters".
 
-    Parameters
-    ----------
-    handler : callable, optional
-        ``handler(payload, now) -> bytes`` for incoming DATA; its return value is sent
-        as the ACK payload. Raising :class:`PayloadError` sends NACK(REJECTED). Without
-        a handler, DATA is ACKed empty and surfaces as :class:`Received` events.
-    max_retries : int
-        Retransmissions per request after the first try (default 3: 4 tries in all).
-    ack_timeout : float
-        Wait for an ACK before resending, s.
-    link_timeout : float
-        No valid frame for this long = link lost, s (default 0.25).
-    request_timeout : float
-        Requests outstanding this long with no answer at all = link lost, s (default
-        1.0: at 1 % of bytes corrupted a 120-byte exchange fails 4 tries in a row
-        about a quarter of the time, 20 in a row about once in 1,400).
-    heartbeat_interval : float
-        Send a HEARTBEAT after this long without sending anything, s.
-    baud : float, optional
-        Line rate; when given, each request's ACK deadline also allows for its own
-        wire time at ``BITS_PER_BYTE`` bits per byte.
-    max_queue : int
-        Requests that may wait behind the outstanding one; more raises ``LinkError``.
-    sync_on_start : bool
-        Queue a SYNC before the first request (recommended for the side that may
-        restart: the host). The SYNC also counts as a request for retries.
+    Parameters (times in s): ``handler(payload, now) -> bytes`` answers incoming DATA
+    (the ACK payload; raising :class:`PayloadError` sends NACK(REJECTED); without a
+    handler DATA is ACKed empty and surfaces as :class:`Received`); ``max_retries``
+    retransmissions after the first try (3: 4 tries); ``ack_timeout`` before a resend;
+    ``link_timeout`` (0.25) without a valid frame = link lost; ``request_timeout``
+    (1.0) with requests outstanding and no answer at all = link lost (at 1 % of bytes
+    corrupted a 120-byte exchange fails 4 tries in a row about a quarter of the time,
+    20 in a row about once in 1,400); ``heartbeat_interval`` without sending = send a
+    HEARTBEAT; ``baud``: when given, each ACK deadline also allows for the request's
+    wire time at ``BITS_PER_BYTE`` bits per byte; ``max_queue`` requests may wait
+    behind the outstanding one (more raises LinkError); ``sync_on_start`` queues a SYNC
+    (retried like a request) before the first request: for the side that may restart,
+    the host.
     """
 
     def __init__(self, handler: Handler | None = None, *, max_retries: int = 3,
@@ -445,14 +419,7 @@ class Endpoint:
     # ---- sending
     def send(self, payload: Bytes, now: float) -> int:
         """Queue a reliable request; returns a token that its Reply/Failed will carry.
-
-        Raises
-        ------
-        ValueError
-            Payload longer than :data:`MAX_PAYLOAD`.
-        LinkError
-            The queue is full (``max_queue`` requests already waiting).
-        """
+        ValueError: payload longer than :data:`MAX_PAYLOAD`; LinkError: queue full."""
         payload = bytes(payload)
         if len(payload) > MAX_PAYLOAD:
             raise ValueError(f"payload of {len(payload)} bytes exceeds MAX_PAYLOAD = {MAX_PAYLOAD}")
@@ -671,13 +638,7 @@ def wire_time_s(n_bytes: int, baud: float, bits_per_byte: int = BITS_PER_BYTE) -
 
 
 def lowest_standard_baud(bits_per_second: float) -> int:
-    """Smallest entry of :data:`STANDARD_BAUDS` that is at least ``bits_per_second``.
-
-    Raises
-    ------
-    ValueError
-        When even the fastest standard rate is too slow.
-    """
+    """Smallest entry of :data:`STANDARD_BAUDS` >= ``bits_per_second`` (ValueError if none)."""
     for b in STANDARD_BAUDS:
         if b >= bits_per_second:
             return b

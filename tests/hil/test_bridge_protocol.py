@@ -45,10 +45,10 @@ def test_set_velocities_layout():
 def test_init_axis_layout():
     req = InitAxis(3, kp=30, ki=1, kd=100, il=2, accel=0x01020304)
     p = encode_request(req)
-    assert p == bytes([0x05, 3, 0, 30, 0, 1, 0, 100, 0, 2, 1, 2, 3, 4])
+    assert p == bytes([0x08, 3, 0, 30, 0, 1, 0, 100, 0, 2, 1, 2, 3, 4])
     assert decode_request(p) == req
     rep = InitStatus(3, 0, (0x84, 0x80, 0x80, 0x80, 0x80))
-    assert encode_reply(rep) == bytes([0x85, 3, 0, 0x84, 0x80, 0x80, 0x80, 0x80])
+    assert encode_reply(rep) == bytes([0x88, 3, 0, 0x84, 0x80, 0x80, 0x80, 0x80])
     assert decode_reply(encode_reply(rep)) == rep
     with pytest.raises(ValueError):
         encode_request(InitAxis(8))
@@ -108,8 +108,9 @@ def test_set_velocities_from_rpm_is_clamped(rpm):
 @pytest.mark.parametrize("bad", [
     b"", b"\x09", b"\x02\xff", b"\x02" + bytes(32), b"\x02" + bytes(34), b"\x03\x00", b"\x06\x05",
     b"\x01\x01\x00\x0b\x00\x01",                        # the retired TRANSACT relay
-    b"\x05" + bytes(12), b"\x05" + bytes(14),              # INIT_AXIS one byte short, one long
-    b"\x05\x08" + bytes(12),                              # axis 8 does not exist
+    b"\x05",                                            # the retired PING
+    b"\x08" + bytes(12), b"\x08" + bytes(14),              # INIT_AXIS one byte short, one long
+    b"\x08\x08" + bytes(12),                              # axis 8 does not exist
 ])
 def test_bad_requests_raise_payload_error(bad):
     with pytest.raises(PayloadError):
@@ -126,7 +127,7 @@ def test_bad_replies_raise_payload_error(bad):
 def test_decoders_raise_only_link_errors_on_garbage():
     rng = random.Random(3)
     for _ in range(20_000):
-        mid = rng.choice([1, 2, 3, 4, 5, 6, 7, 0x81, 0x82, 0x84, 0x85])
+        mid = rng.choice([1, 2, 3, 4, 5, 6, 7, 8, 0x81, 0x82, 0x84, 0x85, 0x88])
         p = bytes([mid]) + rng.randbytes(rng.randint(0, 80))
         for dec in (decode_request, decode_reply):
             try:
