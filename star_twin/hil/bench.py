@@ -377,18 +377,14 @@ class Bench:
         for fn in pending:
             fn()
         now = time.monotonic()
-        g, b = self.grabber, self.bridge
-        lg, lb = self.links.get("frame_grabber"), self.links.get("bridge")
-        if g is not None:
-            data = lg.read()
+        g = self.grabber
+        nodes = [(node, self.links[k]) for k, node in (("frame_grabber", g), ("bridge", self.bridge))
+                 if node is not None]
+        for node, link in nodes:
+            data = link.read()
             if data:
-                g.receive(data, now)
-            g.poll(now)
-        if b is not None:
-            data = lb.read()
-            if data:
-                b.receive(data, now)
-            b.poll(now)                         # chips to now; watchdog even with the cable cut
+                node.receive(data, now)
+            node.poll(now)                      # the bridge: chips to now, watchdog even with the cable cut
         self._read_feed(now)
         twin = self.twin
         dt = twin.params.physics_dt
@@ -415,12 +411,9 @@ class Bench:
                 self.frames_rendered += 1
                 g.capture(image, t_us, time.monotonic())
         now = time.monotonic()
-        if g is not None:
-            lg.queue(g.take_output())
-            lg.pump(now)
-        if b is not None:
-            lb.queue(b.take_output())
-            lb.pump(now)
+        for node, link in nodes:
+            link.queue(node.take_output())
+            link.pump(now)
         self._update_snapshot(now)
         fds = [link.master for link in self.links.values() if not link.cut]
         if self._feed_sock is not None:
@@ -450,13 +443,10 @@ class Bench:
 
     def _update_snapshot(self, now: float) -> None:
         chips = self.bridge.core.chips if self.bridge else []
-        if self._snap is None or self._snap.twin_time != self.twin.time:
-            x = self.twin.true_body_state()
-        else:
-            x = self._snap.true_body_state
-        if self._truth is not None and (self._snap is None or self._snap.twin_time != self.twin.time):
+        moved = self._snap is None or self._snap.twin_time != self.twin.time
+        x = self.twin.true_body_state() if moved else self._snap.true_body_state
+        if self._truth is not None and moved:
             self._truth.write(self.twin.time, x)
-
         self._snap = BenchSnapshot(
             t=now, twin_time=self.twin.time, true_body_state=x,
             shaft_rpm=np.array([c.shaft_rpm for c in chips]) if chips else np.zeros(N_THRUSTERS),

@@ -358,6 +358,8 @@ def test_bridge_link_budget_matches_protocol_md():
     rep = max_wire_size(CYCLE_STATUS_SIZE)
     hb = max_wire_size(0)
     assert (cmd, rep, hb) == (40, 78, 6)
+    init = (max_wire_size(len(encode_request(InitAxis(0)))), max_wire_size(len(encode_reply(InitStatus(0, 0, (0,) * 5)))))
+    assert init == (20, 14)                                   # the start-up, once per axis
     exchange_bits = (cmd + rep) * 10
     assert exchange_bits == 1180
     # 10 Hz: one heartbeat each way per cycle (heartbeat_interval 50 ms < 100 ms)
