@@ -303,7 +303,7 @@ Handler = Callable[[bytes, float], bytes]
 
 @dataclass
 class LinkStats:
-    """Counters of one endpoint (decoder counters included)."""
+    """Counters of one endpoint (the decoder's are in ``Endpoint.decoder``)."""
 
     tx_frames: int = 0
     rx_frames: int = 0
@@ -315,8 +315,6 @@ class LinkStats:
     nacks_received: int = 0
     stream_lost: int = 0
     links_lost: int = 0
-    crc_errors: int = 0
-    framing_errors: int = 0
 
 
 @dataclass
@@ -463,8 +461,6 @@ class Endpoint:
         self._check_gap(now, events)
         before = self.decoder.errors
         frames = self.decoder.feed(data)
-        self.stats.crc_errors = self.decoder.crc_errors
-        self.stats.framing_errors = self.decoder.framing_errors
         for fr in frames:
             self.stats.rx_frames += 1
             if not self.link_up:
