@@ -15,13 +15,12 @@ generic TRANSACT relay, and 0x05..0x07/0x85). The firmware that answers them is 
 """
 from __future__ import annotations
 
-import struct
 from dataclasses import dataclass
 from typing import Sequence, Union
 
 import numpy as np
 
-from star_twin.hil.link import PayloadError
+from star_twin.hil.link import Codec, PayloadError
 from star_twin.hil.lm629 import CLOCK_HZ, COUNTS_PER_REV, FAULT_BITS, POSITION_SPAN, init_sequence, rdrv_to_rpm, status_events
 from star_twin.ports import N_THRUSTERS
 
@@ -179,80 +178,50 @@ def rpm_between(prev: CycleStatus, cur: CycleStatus, counts_per_rev: int = COUNT
 
 # --------------------------------------------------------------------------- encode / decode
 
-def _cycle_from(v: tuple) -> CycleStatus:
-    axes = v[2:2 + 3 * N_AXES]
-    return CycleStatus(v[0], v[1], axes[0::3], axes[1::3], axes[2::3], v[-N_ADC:])
+def _adc_ok(counts: tuple) -> tuple:
+    if any(c > ADC_MAX for c in counts):
+        raise PayloadError(f"A/D counts {counts} exceed the 12-bit range")
+    return counts
 
 
-def _cycle_to(m: CycleStatus) -> tuple:
+def _axis_ok(axis: int, error=PayloadError) -> int:
+    if not 0 <= axis < N_AXES:
+        raise error(f"axis {axis} outside 0..{N_AXES - 1}")
+    return axis
+
+
+def _cycle_values(m: CycleStatus) -> tuple:
     if not (len(m.status) == len(m.rdrv) == len(m.position) == N_AXES and len(m.adc) == N_ADC):
         raise ValueError("CycleStatus needs 8 status, rdrv, position and 3 adc values")
     axes = [x for s, v, p in zip(m.status, m.rdrv, m.position) for x in (s, max(-0x8000, min(0x7FFF, v)), p)]
     return (m.t_us, m.flags, *axes, *m.adc)
 
 
-#: id -> (class, layout after the id byte, message -> values, values -> message).
-_CODEC = {
-    MSG_SET_VELOCITIES: (SetVelocities, f"B{N_AXES}i", lambda m: (m.mask, *m.words),
-                         lambda v: SetVelocities(v[1:], v[0])),
-    MSG_READ_STATUS: (ReadStatus, "", lambda m: (), lambda v: ReadStatus()),
-    MSG_READ_ADC: (ReadAdc, "", lambda m: (), lambda v: ReadAdc()),
-    MSG_INIT_AXIS: (InitAxis, "B4HI", lambda m: (m.axis, m.kp, m.ki, m.kd, m.il, m.accel), lambda v: InitAxis(*v)),
-    MSG_CYCLE_STATUS: (CycleStatus, "QB" + "Bhi" * N_AXES + f"{N_ADC}H", _cycle_to, _cycle_from),
-    MSG_ADC: (AdcReading, f"Q{N_ADC}H", lambda m: (m.t_us, *m.counts), lambda v: AdcReading(v[0], v[1:])),
-    MSG_INIT_STATUS: (InitStatus, f"BB{N_INIT}B", lambda m: (m.axis, m.result, *m.status),
-                      lambda v: InitStatus(v[0], v[1], v[2:])),
-}
-_STRUCT = {mid: struct.Struct(">B" + c[1]) for mid, c in _CODEC.items()}
-_ID = {c[0]: mid for mid, c in _CODEC.items()}
-REQUEST_IDS = frozenset((MSG_SET_VELOCITIES, MSG_READ_STATUS, MSG_READ_ADC, MSG_INIT_AXIS))
-REPLY_IDS = frozenset((MSG_CYCLE_STATUS, MSG_ADC, MSG_INIT_STATUS))
-CYCLE_STATUS_SIZE = _STRUCT[MSG_CYCLE_STATUS].size
+def _cycle(v: tuple, _: bytes) -> CycleStatus:
+    axes = v[2:2 + 3 * N_AXES]
+    return CycleStatus(v[0], v[1], axes[0::3], axes[1::3], axes[2::3], _adc_ok(v[-N_ADC:]))
 
 
-def _encode(msg, ids: frozenset, kind: str) -> bytes:
-    mid = _ID.get(type(msg))
-    if mid not in ids:
-        raise TypeError(f"not a bridge {kind}: {msg!r}")
-    if isinstance(msg, InitAxis) and not 0 <= msg.axis < N_AXES:
-        raise ValueError(f"axis {msg.axis} outside 0..{N_AXES - 1}")
-    try:
-        return _STRUCT[mid].pack(mid, *_CODEC[mid][2](msg))
-    except struct.error as err:
-        raise ValueError(f"{type(msg).__name__} fields out of range: {err}") from None
+_REQUESTS, _REPLIES = Codec("bridge request"), Codec("bridge reply")
+_REQUESTS.add(MSG_SET_VELOCITIES, SetVelocities, f"B{N_AXES}i", lambda m: ((m.mask, *m.words), b""),
+              lambda v, _: SetVelocities(v[1:], v[0]))
+_REQUESTS.add(MSG_READ_STATUS, ReadStatus, "", lambda m: ((), b""), lambda v, _: ReadStatus())
+_REQUESTS.add(MSG_READ_ADC, ReadAdc, "", lambda m: ((), b""), lambda v, _: ReadAdc())
+_REQUESTS.add(MSG_INIT_AXIS, InitAxis, "B4HI",
+              lambda m: ((_axis_ok(m.axis, ValueError), m.kp, m.ki, m.kd, m.il, m.accel), b""),
+              lambda v, _: InitAxis(_axis_ok(v[0]), *v[1:]))
+CYCLE_STATUS_SIZE = _REPLIES.add(MSG_CYCLE_STATUS, CycleStatus, "QB" + "Bhi" * N_AXES + f"{N_ADC}H",
+                                 lambda m: (_cycle_values(m), b""), _cycle)
+_REPLIES.add(MSG_ADC, AdcReading, f"Q{N_ADC}H", lambda m: ((m.t_us, *m.counts), b""),
+             lambda v, _: AdcReading(v[0], _adc_ok(v[1:])))
+_REPLIES.add(MSG_INIT_STATUS, InitStatus, f"BB{N_INIT}B", lambda m: ((m.axis, m.result, *m.status), b""),
+             lambda v, _: InitStatus(v[0], v[1], v[2:]))
 
-
-def _decode(payload: bytes, ids: frozenset, kind: str):
-    p = bytes(payload)
-    if not p or p[0] not in ids:
-        raise PayloadError(f"unknown bridge {kind} id 0x{p[0]:02X}" if p else f"empty bridge {kind}")
-    s = _STRUCT[p[0]]
-    if len(p) != s.size:
-        raise PayloadError(f"bridge {kind} 0x{p[0]:02X} must be {s.size} bytes, got {len(p)}")
-    msg = _CODEC[p[0]][3](s.unpack(p)[1:])
-    counts = msg.adc if isinstance(msg, CycleStatus) else msg.counts if isinstance(msg, AdcReading) else ()
-    if any(c > ADC_MAX for c in counts):
-        raise PayloadError(f"A/D counts {tuple(counts)} exceed the 12-bit range")
-    if isinstance(msg, InitAxis) and msg.axis >= N_AXES:
-        raise PayloadError(f"axis {msg.axis} outside 0..{N_AXES - 1}")
-    return msg
-
-
-def encode_request(req: BridgeRequest) -> bytes:
-    """Request dataclass -> DATA payload bytes (ValueError: fields out of range)."""
-    return _encode(req, REQUEST_IDS, "request")
-
-
-def decode_request(payload: bytes) -> BridgeRequest:
-    """DATA payload bytes -> request dataclass (PayloadError: unknown id, wrong length, bad axis)."""
-    return _decode(payload, REQUEST_IDS, "request")
-
-
-def encode_reply(rep: BridgeReply) -> bytes:
-    """Reply dataclass -> ACK payload bytes (ValueError: fields out of range)."""
-    return _encode(rep, REPLY_IDS, "reply")
-
-
-def decode_reply(payload: bytes) -> BridgeReply:
-    """ACK payload bytes -> reply dataclass (PayloadError: unknown id, wrong length, A/D above 4095)."""
-    return _decode(payload, REPLY_IDS, "reply")
+#: Request dataclass -> DATA payload bytes (ValueError: fields out of range).
+encode_request = _REQUESTS.encode
+#: DATA payload bytes -> request dataclass (PayloadError: unknown id, wrong length, bad axis).
+decode_request = _REQUESTS.decode
+#: Reply dataclass -> ACK payload bytes (ValueError: fields out of range).
+encode_reply = _REPLIES.encode
+#: ACK payload bytes -> reply dataclass (PayloadError: unknown id, wrong length, A/D above 4095).
+decode_reply = _REPLIES.decode

@@ -23,14 +23,8 @@ class TruthWriter:
     """
 
     def __init__(self, path: str | Path) -> None:
-        import mmap
-
         self.path = Path(path)
-        with open(self.path, "wb") as f:
-            f.write(bytes(8 * 8))
-        self._f = open(self.path, "r+b")
-        self._mm = mmap.mmap(self._f.fileno(), 64)
-        self._a = np.frombuffer(self._mm, dtype=np.float64)
+        self._a = np.memmap(self.path, dtype=np.float64, mode="w+", shape=(8,))   # zeros
         self._seq = 0
 
     def write(self, t: float, x_b: np.ndarray) -> None:
@@ -43,9 +37,7 @@ class TruthWriter:
 
     def close(self) -> None:
         """Unmap and remove the file."""
-        del self._a
-        self._mm.close()
-        self._f.close()
+        del self._a                            # the only reference: unmapped here
         try:
             self.path.unlink()
         except OSError:
@@ -57,18 +49,14 @@ class TruthReader:
     UserError when the file is missing or not a bench truth file."""
 
     def __init__(self, path: str | Path) -> None:
-        import mmap
-
         p = Path(path)
         try:
             if not p.is_file() or p.stat().st_size != 64:
                 raise OSError("not a 64-byte bench truth file")
-            with open(p, "rb") as f:
-                self._mm = mmap.mmap(f.fileno(), 64, access=mmap.ACCESS_READ)
+            self._a = np.memmap(p, dtype=np.float64, mode="r", shape=(8,))
         except OSError as err:
             raise UserError(f"--truth {p}: {getattr(err, 'strerror', None) or err} (the bench's ports file "
                             f"names it as \"truth\")") from None
-        self._a = np.frombuffer(self._mm, dtype=np.float64)
         self._last = (float("nan"), np.full(6, np.nan))
 
     def read(self) -> tuple[float, np.ndarray]:

@@ -15,12 +15,12 @@ indices, sent as ``start u32, step i32`` (8 bytes per strip): a row scan has ste
 from __future__ import annotations
 
 import struct
-from dataclasses import astuple, dataclass
+from dataclasses import dataclass
 from typing import Union
 
 import numpy as np
 
-from star_twin.hil.link import MAX_PAYLOAD, PayloadError, max_wire_size
+from star_twin.hil.link import MAX_PAYLOAD, Codec, PayloadError, max_wire_size
 from star_twin.ports import Frame
 
 MSG_SCAN_TABLE = 0x10
@@ -29,13 +29,13 @@ MSG_TABLE_STATUS = 0x90
 MSG_STRIPS = 0x20
 FORM_ARITH = 0
 
-_TABLE_HDR = struct.Struct(">BHBHHHHHH")     # id, table_id, form, cols, rows, n, l, first, count
-_STRIPS_HDR = struct.Struct(">BHIQHHH")      # id, table_id, counter, t_us, n, l, first
-_STREAM_CONTROL = struct.Struct(">BBBH")     # id, enable, divisor, strips_per_message
-_TABLE_STATUS = struct.Struct(">BHHB")       # id, table_id, received, complete
+_TABLE_LAYOUT = "HBHHHHHH"                   # after the id: table_id, form, cols, rows, n, l, first, count
+_STRIPS_LAYOUT = "HIQHHH"                    # after the id: table_id, counter, t_us, n, l, first
+_TABLE_HDR_SIZE = struct.calcsize(">B" + _TABLE_LAYOUT)
+_STRIPS_HDR_SIZE = struct.calcsize(">B" + _STRIPS_LAYOUT)
 _PAIR = struct.Struct(">Ii")                 # start, step of one ARITH strip
 #: Largest N * L a STRIPS message can carry.
-MAX_STRIP_PIXELS = MAX_PAYLOAD - _STRIPS_HDR.size
+MAX_STRIP_PIXELS = MAX_PAYLOAD - _STRIPS_HDR_SIZE
 
 
 @dataclass(frozen=True)
@@ -164,7 +164,7 @@ def scan_table_messages(flat_index: np.ndarray, image_shape: tuple[int, int] = (
     step = idx[:, 1] - start if l > 1 else np.zeros(n, dtype=np.int64)
     if not np.array_equal(start[:, None] + step[:, None] * np.arange(l), idx) or np.any(np.abs(step) >= 2 ** 31):
         raise ValueError("every strip must be an arithmetic run of flat indices (start, step)")
-    k = (max_payload - _TABLE_HDR.size) // _PAIR.size
+    k = (max_payload - _TABLE_HDR_SIZE) // _PAIR.size
     if k < 1:
         raise ValueError(f"one strip ({_PAIR.size} bytes) does not fit a {max_payload}-byte payload")
     ar = np.stack([start, step], axis=1)
@@ -229,7 +229,7 @@ def strips_frame_bytes(n: int, l: int, per_message: int = 1) -> int:
     messages: N strips of L pixels, ``per_message`` strips each (0: all in one)."""
     per = n if per_message <= 0 else min(int(per_message), n)
     full, rest = divmod(n, per)
-    return full * max_wire_size(_STRIPS_HDR.size + per * l) + (max_wire_size(_STRIPS_HDR.size + rest * l) if rest else 0)
+    return full * max_wire_size(_STRIPS_HDR_SIZE + per * l) + (max_wire_size(_STRIPS_HDR_SIZE + rest * l) if rest else 0)
 
 
 def strips_messages(image: np.ndarray, flat_index: np.ndarray, counter: int, t_us: int,
@@ -296,73 +296,62 @@ class StripsAssembler:
 
 # --------------------------------------------------------------------------- encode / decode
 
-def encode_message(msg: Message) -> bytes:
-    """Message dataclass -> payload bytes (ValueError: a field out of range, or too long)."""
-    if isinstance(msg, ScanTableChunk):
-        if msg.form != FORM_ARITH:
-            raise ValueError(f"scan-table form {msg.form}: only ARITH (0) exists")
-        out = _TABLE_HDR.pack(MSG_SCAN_TABLE, *astuple(msg)[:-1], msg.count) + \
-            b"".join(_PAIR.pack(*msg.data[i:i + 2]) for i in range(0, len(msg.data), 2))
-    elif isinstance(msg, StreamControl):
-        if not 1 <= msg.divisor <= 255 or not 0 <= msg.strips_per_message <= 0xFFFF:
-            raise ValueError(f"divisor must be 1..255 and strips_per_message 0..65535, got {msg}")
-        out = _STREAM_CONTROL.pack(MSG_STREAM_CONTROL, int(bool(msg.enable)), msg.divisor, msg.strips_per_message)
-    elif isinstance(msg, TableStatus):
-        out = _TABLE_STATUS.pack(MSG_TABLE_STATUS, msg.table_id, msg.received, int(msg.complete))
-    elif isinstance(msg, Strips):
-        if msg.l == 0 or len(msg.pixels) % msg.l or not msg.pixels or msg.first + msg.count > msg.n:
-            raise ValueError(f"{len(msg.pixels)} pixels from strip {msg.first} do not fit a "
-                             f"{msg.n}x{msg.l} strip array")
-        out = _STRIPS_HDR.pack(MSG_STRIPS, msg.table_id, msg.counter, msg.t_us, msg.n, msg.l, msg.first) + msg.pixels
-    else:
-        raise TypeError(f"not a grabber message: {msg!r}")
-    if len(out) > MAX_PAYLOAD:
-        raise ValueError(f"message of {len(out)} bytes exceeds MAX_PAYLOAD = {MAX_PAYLOAD}")
-    return out
+def _table_values(m: ScanTableChunk):
+    if m.form != FORM_ARITH:
+        raise ValueError(f"scan-table form {m.form}: only ARITH (0) exists")
+    pairs = b"".join(_PAIR.pack(*m.data[i:i + 2]) for i in range(0, len(m.data), 2))
+    return (m.table_id, m.form, m.cols, m.rows, m.n, m.l, m.first, m.count), pairs
 
 
-def decode_message(payload: bytes) -> Message:
-    """Payload bytes -> message dataclass (PayloadError: unknown id, wrong length or
-    inconsistent fields)."""
-    p = bytes(payload)
-    if not p:
-        raise PayloadError("empty grabber message")
-    mid = p[0]
-    try:
-        if mid == MSG_SCAN_TABLE:
-            _, tid, form, cols, rows, n, l, first, count = _TABLE_HDR.unpack_from(p)
-            if form != FORM_ARITH or n == 0 or l == 0 or count == 0 or first + count > n:
-                raise PayloadError("SCAN_TABLE needs form 0 (ARITH), nonzero n, l, count and "
-                                   f"first + count <= n (got {first} + {count} > {n})")
-            _length(p, _TABLE_HDR.size + _PAIR.size * count)
-            data = tuple(v for i in range(count) for v in _PAIR.unpack_from(p, _TABLE_HDR.size + _PAIR.size * i))
-            chunk = ScanTableChunk(tid, form, cols, rows, n, l, first, data)
-            idx = chunk.indices()
-            if idx.min() < 0 or idx.max() >= rows * cols:
-                raise PayloadError(f"SCAN_TABLE indices outside the {cols}x{rows} image")
-            return chunk
-        if mid == MSG_STREAM_CONTROL:
-            _length(p, _STREAM_CONTROL.size)
-            _, enable, divisor, per = _STREAM_CONTROL.unpack(p)
-            if not 1 <= divisor <= 255 or enable > 1:
-                raise PayloadError("STREAM_CONTROL needs enable 0/1 and divisor 1..255")
-            return StreamControl(bool(enable), divisor, per)
-        if mid == MSG_TABLE_STATUS:
-            _length(p, _TABLE_STATUS.size)
-            _, tid, rec, comp = _TABLE_STATUS.unpack(p)
-            return TableStatus(tid, rec, bool(comp))
-        if mid == MSG_STRIPS:
-            _, tid, counter, t_us, n, l, first = _STRIPS_HDR.unpack_from(p)
-            pix = p[_STRIPS_HDR.size:]
-            if l == 0 or not pix or len(pix) % l or first + len(pix) // l > n:
-                raise PayloadError(f"STRIPS of {len(pix)} pixels from strip {first} do not fit "
-                                   f"a {n}x{l} strip array")
-            return Strips(tid, counter, t_us, n, l, first, pix)
-    except struct.error as err:
-        raise PayloadError(f"grabber message 0x{mid:02X} truncated: {err}") from None
-    raise PayloadError(f"unknown grabber message id 0x{mid:02X}")
+def _table(v: tuple, tail: bytes) -> ScanTableChunk:
+    tid, form, cols, rows, n, l, first, count = v
+    if form != FORM_ARITH or n == 0 or l == 0 or count == 0 or first + count > n:
+        raise PayloadError("SCAN_TABLE needs form 0 (ARITH), nonzero n, l, count and "
+                           f"first + count <= n (got {first} + {count} > {n})")
+    if len(tail) != _PAIR.size * count:
+        raise PayloadError(f"SCAN_TABLE of {count} strips needs {_PAIR.size * count} bytes of pairs, got {len(tail)}")
+    chunk = ScanTableChunk(tid, form, cols, rows, n, l, first, tuple(x for pair in _PAIR.iter_unpack(tail) for x in pair))
+    idx = chunk.indices()
+    if idx.min() < 0 or idx.max() >= rows * cols:
+        raise PayloadError(f"SCAN_TABLE indices outside the {cols}x{rows} image")
+    return chunk
 
 
-def _length(p: bytes, n: int) -> None:
-    if len(p) != n:
-        raise PayloadError(f"message 0x{p[0]:02X} must be {n} bytes, got {len(p)}")
+def _stream_values(m: StreamControl):
+    if not 1 <= m.divisor <= 255 or not 0 <= m.strips_per_message <= 0xFFFF:
+        raise ValueError(f"divisor must be 1..255 and strips_per_message 0..65535, got {m}")
+    return (int(bool(m.enable)), m.divisor, m.strips_per_message), b""
+
+
+def _stream(v: tuple, _: bytes) -> StreamControl:
+    if not 1 <= v[1] <= 255 or v[0] > 1:
+        raise PayloadError("STREAM_CONTROL needs enable 0/1 and divisor 1..255")
+    return StreamControl(bool(v[0]), v[1], v[2])
+
+
+def _strips_fit(n: int, l: int, first: int, pix: bytes, error=PayloadError) -> None:
+    if l == 0 or not pix or len(pix) % l or first + len(pix) // l > n:
+        raise error(f"STRIPS of {len(pix)} pixels from strip {first} do not fit a {n}x{l} strip array")
+
+
+def _strips_values(m: Strips):
+    _strips_fit(m.n, m.l, m.first, m.pixels, ValueError)
+    return (m.table_id, m.counter, m.t_us, m.n, m.l, m.first), m.pixels
+
+
+def _strips(v: tuple, pix: bytes) -> Strips:
+    _strips_fit(*v[3:6], pix)
+    return Strips(*v, pix)
+
+
+_CODEC = Codec("grabber message")
+_CODEC.add(MSG_SCAN_TABLE, ScanTableChunk, _TABLE_LAYOUT, _table_values, _table, tail=True)
+_CODEC.add(MSG_STREAM_CONTROL, StreamControl, "BBH", _stream_values, _stream)
+_CODEC.add(MSG_TABLE_STATUS, TableStatus, "HHB", lambda m: ((m.table_id, m.received, int(m.complete)), b""),
+           lambda v, _: TableStatus(v[0], v[1], bool(v[2])))
+_CODEC.add(MSG_STRIPS, Strips, _STRIPS_LAYOUT, _strips_values, _strips, tail=True)
+
+#: Message dataclass -> payload bytes (ValueError: a field out of range, or too long).
+encode_message = _CODEC.encode
+#: Payload bytes -> message dataclass (PayloadError: unknown id, wrong length or inconsistent fields).
+decode_message = _CODEC.decode

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import binascii
 import math
+import struct
 from collections import deque
 from dataclasses import dataclass
 from enum import IntEnum
@@ -229,6 +230,48 @@ class Decoder:
         except LinkError as err:
             self.framing_errors += 1
             self.last_error = err
+
+
+class Codec:
+    """Table-driven message payloads (the protocols' messages): an id byte, a fixed
+    big-endian ``struct`` layout, and for some messages a variable tail (the rest of the
+    payload). :meth:`add` registers a dataclass with ``to(msg) -> (values, tail bytes)``
+    and ``make(values, tail) -> msg``, which raises PayloadError on inconsistent fields."""
+
+    def __init__(self, what: str) -> None:
+        self.what = what
+        self._ids: dict[int, tuple] = {}
+        self._types: dict[type, tuple] = {}
+
+    def add(self, mid: int, cls: type, layout: str, to: Callable, make: Callable, tail: bool = False) -> int:
+        """Register message ``cls`` under id ``mid``; returns its fixed size, bytes."""
+        st = struct.Struct(">B" + layout)
+        self._ids[mid], self._types[cls] = (st, make, tail), (mid, st, to)
+        return st.size
+
+    def encode(self, msg) -> bytes:
+        """Message -> payload (ValueError: a field out of range, or longer than MAX_PAYLOAD)."""
+        if type(msg) not in self._types:
+            raise TypeError(f"not a {self.what}: {msg!r}")
+        mid, st, to = self._types[type(msg)]
+        values, tail = to(msg)
+        try:
+            out = st.pack(mid, *values) + tail
+        except struct.error as err:
+            raise ValueError(f"{type(msg).__name__} fields out of range: {err}") from None
+        if len(out) > MAX_PAYLOAD:
+            raise ValueError(f"message of {len(out)} bytes exceeds MAX_PAYLOAD = {MAX_PAYLOAD}")
+        return out
+
+    def decode(self, payload: Bytes):
+        """Payload -> message (PayloadError: empty, unknown id, wrong length, bad fields)."""
+        p = bytes(payload)
+        if not p or p[0] not in self._ids:
+            raise PayloadError(f"unknown {self.what} id 0x{p[0]:02X}" if p else f"empty {self.what}")
+        st, make, tail = self._ids[p[0]]
+        if len(p) < st.size or (len(p) > st.size and not tail):
+            raise PayloadError(f"{self.what} 0x{p[0]:02X} must be {st.size} bytes{' or more' * tail}, got {len(p)}")
+        return make(st.unpack_from(p)[1:], p[st.size:])
 
 
 # --------------------------------------------------------------------------- endpoint events
