@@ -99,7 +99,7 @@ def test_cycle_status_round_trip(t_us, flags, status, rdrv, pos, adc):
 @given(st.lists(st.one_of(st.floats(allow_nan=True, allow_infinity=True),
                           st.sampled_from([math.nan, math.inf, -math.inf, 1e300])),
                 min_size=8, max_size=8))
-def test_set_velocities_from_rpm_is_clamped(rpm):
+def test_velocity_words_of_any_rpm_are_clamped(rpm):
     req = sv(rpm)
     assert all(abs(w) <= W3200 for w in req.words)
     assert all(abs(velocity_word_to_rpm(w)) <= THRUSTER_RPM_LIMIT for w in req.words)

@@ -182,7 +182,7 @@ def test_killed_bench_host_stops_within_250_ms_and_a_new_bench_takes_the_stale_p
 
 def test_one_percent_of_bytes_corrupted_from_the_command_line(tmp_path):
     """The documented drill as written: ``bench --corrupt 0.01`` from its start, then
-    ``hil``: start-up (per-axis TRANSACTs, 8-strip scan-table messages, each retried)
+    ``hil``: start-up (per-axis INIT_AXIS messages, 8-strip scan-table messages, each retried)
     gets through, and the run flies to the end."""
     path, _ = _scenario(tmp_path, 3.0)
     ports = tmp_path / "ports.json"
