@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from star_twin.config import load_config
 from star_twin.hil import grabber_protocol as g
-from star_twin.hil.link import (MAX_PAYLOAD, STANDARD_BAUDS, Decoder, Endpoint, FrameType,
+from star_twin.hil.link import (STANDARD_BAUDS, Decoder, Endpoint, FrameType,
                                  LinkError, PayloadError, Streamed, lowest_standard_baud,
                                  max_wire_size, wire_time_s)
 from star_twin.ports import Frame
