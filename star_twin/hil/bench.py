@@ -1,20 +1,20 @@
 """Emulator: the bench, STAR's serial devices behind pseudo-terminals, driven by the twin.
 
-One bench loop, run by ``star-twin bench`` (:meth:`Bench.serve`) or from Python in a
-process of its own (:class:`~star_twin.hil.emu_process.BenchProcess`, which tests and
-drills use), emulates, in real time (``time.monotonic``):
+One bench loop (:meth:`Bench.serve`: ``star-twin bench`` runs it, and
+:class:`~star_twin.hil.emu_process.BenchProcess` runs it in a process of its own for
+tests and drills) emulates, in real time (``time.monotonic``):
 
 - the **frame grabber** (:class:`~star_twin.hil.emu_grabber.GrabberNode`): renders the
   twin's camera every control period (:class:`~star_twin.hil.emu_render.RenderProcess`,
-  a helper process: MuJoCo's pixel read-back holds the interpreter lock), streams the
-  scan strips of the table the host sent, and full frames on request;
+  a helper process: MuJoCo's pixel read-back holds the interpreter lock) and streams
+  the scan strips of the table the host sent;
 - the **LM629 bridge** (:class:`~star_twin.hil.emu_bridge.BridgeNode` over
   ``BridgeCore`` with 8 :class:`~star_twin.hil.emu_lm629.LM629Chip`) and its gyro A/D,
   fed from the twin's rate gyros (``SimRateSensor``);
 - the **plant**: the twin, whose thrust comes from the emulated motors' real velocity
-  (each chip's encoder velocity, :class:`ChipMotors` stands in for ``twin.motors``), or,
-  with ``only="camera"`` (real bridge), from speeds the host feeds back
-  (:class:`FeedMotors`, UDP datagrams of 8 big-endian float64 RPM).
+  (:class:`ChipMotors` stands in for ``twin.motors``), or, with ``only="camera"`` (real
+  bridge), from the speeds the host feeds back (:class:`FeedMotors`: UDP datagrams of
+  8 big-endian float64 RPM, ``star-twin hil --rpm-feed``).
 
 Each device sits behind its own pty pair (:class:`~star_twin.hil.emu_pty.PtyLink`); the
 host opens the slave path as it would open ``/dev/ttyUSB0``. Bytes leave each device at
@@ -28,7 +28,7 @@ cable: the bridge firmware keeps running, so its watchdog stops the motors) or, 
 the strips (the link stays up), :meth:`Bench.set_corruption` flips bytes in the pump
 (:class:`~star_twin.hil.emu_pty.Corruptor`).
 
-Ground truth (:meth:`Bench.true_body_state`, and the truth file named in the ports file:
+Ground truth (the snapshot, and the truth file named in the ports file:
 :mod:`star_twin.hil.emu_ports`) is for logging only.
 """
 from __future__ import annotations
@@ -57,7 +57,7 @@ from star_twin.hil.emu_ports import TruthWriter, write_ports_file
 from star_twin.hil.emu_pty import Corruptor, PtyLink
 from star_twin.hil.emu_render import RenderProcess
 from star_twin.hil.host_link import realtime_priority, restore_priority
-from star_twin.hil.lm629 import CLOCK_HZ, LM629Host
+from star_twin.hil.lm629 import CLOCK_HZ, stop_sequence
 from star_twin.core.ports import N_THRUSTERS
 
 DEVICES = ("frame_grabber", "bridge")
@@ -71,18 +71,10 @@ ONLY = {"camera": "frame_grabber", "bridge": "bridge"}
 # --------------------------------------------------------------------------- motors
 
 class ChipMotors:
-    """Stands in for ``twin.motors``: thrust from the emulated LM629 motors' real velocity.
-
-    Each ``advance`` reads every chip's encoder velocity (``LM629Chip.velocity_rpm``,
-    the last 16 samples = 4 ms) into :attr:`rpm` and returns thrust = k rpm |rpm|.
-
-    Parameters
-    ----------
-    chips : list of LM629Chip
-        One per thruster, shape (8,).
-    thrust_coeff : float
-        k, N/rpm^2 (the twin's ``MotorBank.k``).
-    """
+    """Stands in for ``twin.motors``: thrust = k rpm |rpm| (k: the twin's ``MotorBank.k``,
+    N/rpm^2) from each emulated chip's encoder velocity (``LM629Chip.velocity_rpm``, the
+    last 16 samples = 4 ms), read into :attr:`rpm` at each ``advance``. The chips are
+    commanded over the bridge link, so ``command`` and ``stop`` do nothing."""
 
     def __init__(self, chips: list[LM629Chip], thrust_coeff: float) -> None:
         self.chips = chips
@@ -90,11 +82,11 @@ class ChipMotors:
         self.rpm = np.zeros(len(chips))
         self.cmd = np.zeros(len(chips))
 
-    def command(self, rpm_cmd) -> None:        # the chips are commanded over the link
-        """Unused: the host commands the chips over the bridge link."""
+    def command(self, rpm_cmd) -> None:
+        pass
 
     def stop(self) -> None:
-        """Unused (see :meth:`command`)."""
+        pass
 
     def advance(self, dt: float) -> np.ndarray:
         """Mean thrust over the next ``dt`` s, shape (8,), N."""
@@ -102,22 +94,13 @@ class ChipMotors:
         return self.k * self.rpm * np.abs(self.rpm)
 
 
-class FeedMotors:
-    """Stands in for ``twin.motors`` when the bridge is real: speeds fed back by the host.
-
-    Parameters
-    ----------
-    thrust_coeff : float
-        k, N/rpm^2.
-    stale_s : float
-        Speeds older than this are taken as zero, s (the host stopped feeding).
-    """
+class FeedMotors(ChipMotors):
+    """Stands in for ``twin.motors`` when the bridge is real: thrust from the speeds the
+    host feeds back (:meth:`feed`); speeds older than ``stale_s`` (s) count as zero."""
 
     def __init__(self, thrust_coeff: float, stale_s: float = 0.5) -> None:
-        self.k = float(thrust_coeff)
+        super().__init__([None] * N_THRUSTERS, thrust_coeff)
         self.stale_s = float(stale_s)
-        self.rpm = np.zeros(N_THRUSTERS)
-        self.cmd = np.zeros(N_THRUSTERS)
         self._fed = np.zeros(N_THRUSTERS)
         self._t_fed = -math.inf
 
@@ -125,12 +108,6 @@ class FeedMotors:
         """Speeds the real thrusters reached, shape (8,), rev/min, at ``now`` (monotonic, s)."""
         self._fed = clamp_rpm(np.asarray(rpm, float).reshape(N_THRUSTERS))   # NaN -> 0, +-3200
         self._t_fed = now
-
-    def command(self, rpm_cmd) -> None:
-        """Unused."""
-
-    def stop(self) -> None:
-        """Unused."""
 
     def advance(self, dt: float) -> np.ndarray:
         """Thrust from the newest fed speeds, shape (8,), N."""
@@ -143,28 +120,11 @@ class FeedMotors:
 
 @dataclass(frozen=True)
 class BenchSnapshot:
-    """The bench's state at one instant (for tests and drills).
-
-    Attributes
-    ----------
-    t : float
-        Monotonic time, s.
-    twin_time : float
-        Twin (bench) clock, s since the bench started.
-    true_body_state : np.ndarray
-        Shape (6,), m and rad.
-    shaft_rpm : np.ndarray
-        Each emulated motor's true shaft speed, shape (8,), rev/min (zeros without a bridge).
-    target_words : np.ndarray
-        Each chip's commanded velocity word, shape (8,), counts/sample x 65536.
-    motor_off : np.ndarray
-        Shape (8,), bool.
-    failsafe_trips : int
-        Times the bridge watchdog stopped the motors.
-    strips_sent, frame_counter : int
-    cut : dict of str to float or None
-        Monotonic time each link was cut.
-    """
+    """The bench's state at one instant (for tests and drills): monotonic time ``t`` and
+    twin clock ``twin_time`` (s since the bench started); the true body state, shape
+    (6,), m and rad; per chip, shape (8,): true shaft speed (rev/min; zeros without a
+    bridge), commanded velocity word, motor off; watchdog trips; strips frames sent and
+    the video frame counter; ``cut``: monotonic time each link was cut, or None."""
 
     t: float
     twin_time: float
@@ -191,27 +151,22 @@ class Bench:
     only : str, optional
         ``"camera"`` (emulate the frame grabber only; the bridge is real and the host
         feeds back its speeds) or ``"bridge"`` (emulate the bridge only).
-    grabber_baud, bridge_baud : int
-        Line rates the output is paced at, baud.
-    throttle : bool
-        Pace output at the line rates.
+    grabber_baud, bridge_baud, throttle
+        Line rates, baud, the output is paced at (when ``throttle``).
     ports_file : path, optional
-        Where to write ``{"frame_grabber": PATH, "bridge": PATH}`` once ready (a
-        device that is not emulated, a real one, is null; with ``only="camera"``
-        also ``"rpm_feed": "127.0.0.1:PORT"``).
-    rate_scale : RateScale
-        Gyro A/D scale of the emulated bridge.
+        Where to write ``{"frame_grabber": PATH, "bridge": PATH}`` once ready (null for
+        a device that is not emulated; with ``only="camera"`` also ``"rpm_feed":
+        "127.0.0.1:PORT"``; ``"truth"``: the truth file).
+    rate_scale, clock_hz
+        Gyro A/D scale and LM629 clock (Hz; ``lm629.CLOCK_HZ``) of the emulated bridge.
     tick_s : float
         Longest idle wait of the bench loop, s (it wakes on incoming bytes too).
     realtime : bool
-        Run the bench loop at real-time priority (``host_link.realtime_priority``),
-        so that a loaded machine does not delay frames and replies.
-    clock_hz : float
-        Clock of the emulated LM629s, Hz (``lm629.CLOCK_HZ``: 8 MHz, assumed).
+        Run the bench loop at real-time priority, so that a loaded machine does not
+        delay frames and replies.
     truth_file : path, optional
-        Where to publish the twin's true state (:class:`TruthWriter`, a side channel
-        for logging only; default: next to the ports file, ``<ports file>.truth``,
-        named in it as ``"truth"``).
+        Where to publish the twin's true state (:class:`TruthWriter`, for logging only;
+        default: ``<ports file>.truth``).
     """
 
     def __init__(self, cfg: FlightConfig, scenario=None, *, only: str | None = None,
@@ -242,8 +197,7 @@ class Bench:
         self._lock = threading.Lock()
         self._pending: list[Callable[[], None]] = []
         self._stop = threading.Event()
-        self._ready = threading.Event()
-        self._thread: threading.Thread | None = None
+        self.ready = threading.Event()
         self._snap: BenchSnapshot | None = None
         self._feed_sock: socket.socket | None = None
         self.feed_address: str | None = None
@@ -272,35 +226,9 @@ class Bench:
             d["rpm_feed"] = self.feed_address
         return d
 
-    def start(self, timeout_s: float = 30.0) -> "Bench":
-        """Run :meth:`serve`'s loop in a background thread; return once the ports are ready.
-
-        For :class:`~star_twin.hil.emu_process.BenchProcess`, whose child process also
-        answers its parent's commands: there are two ways to run a bench, ``star-twin
-        bench`` (:meth:`serve`) and ``BenchProcess`` (this, in a process of its own).
-
-        Raises
-        ------
-        Exception
-            Whatever stopped the set-up (no OpenGL, ...).
-        """
-        self._thread = threading.Thread(target=self._main, name="bench", daemon=True)
-        self._thread.start()
-        if not self._ready.wait(timeout_s) and self.error is None:
-            self.stop()
-            raise TimeoutError(f"bench not ready within {timeout_s:g} s")
-        if self.error is not None:
-            raise self.error
-        return self
-
     def serve(self, install_signals: bool = True) -> int:
-        """Run the bench in this thread until :meth:`stop`, SIGINT or SIGTERM.
-
-        Returns
-        -------
-        int
-            0 after a clean stop (motors stopped, ports closed).
-        """
+        """Run the bench in this thread until :meth:`stop`, SIGINT or SIGTERM; 0 after a
+        clean stop (motors stopped, ports closed); re-raises what stopped the loop."""
         old = {}
         if install_signals:
             for sig in (signal.SIGINT, signal.SIGTERM):
@@ -315,10 +243,8 @@ class Bench:
         return 0
 
     def stop(self) -> None:
-        """Stop the bench: motors off, ports closed, ports file removed."""
+        """Ask :meth:`serve` to stop (motors off, ports closed, ports file removed); any thread."""
         self._stop.set()
-        if self._thread is not None and self._thread is not threading.current_thread():
-            self._thread.join(timeout=5.0)
 
     # ---- thread-safe controls
     def _later(self, fn: Callable[[], None]) -> None:
@@ -326,17 +252,10 @@ class Bench:
             self._pending.append(fn)
 
     def cut_link(self, device: str, silent: bool = False) -> None:
-        """Cut a device's cable; the device itself keeps running (the bridge's watchdog too).
-
-        Parameters
-        ----------
-        device : str
-            ``"frame_grabber"`` or ``"bridge"``.
-        silent : bool
-            False: close the pty master (the host's port reports a hang-up at once,
-            like a USB adapter pulled out). True: keep the pty open but move no more
-            bytes either way (a broken wire: only the 250 ms link timeout tells).
-        """
+        """Cut the cable of ``"frame_grabber"`` or ``"bridge"``; the device keeps running
+        (the bridge's watchdog too). ``silent`` False: close the pty master (the host's
+        port reports a hang-up at once, like a USB adapter pulled out); True: keep the pty
+        open but move no more bytes (a broken wire: only the 250 ms link timeout tells)."""
         if device not in self.links:
             raise ValueError(f"no emulated link {device!r}; have {sorted(self.links)}")
         link = self.links[device]
@@ -348,7 +267,7 @@ class Bench:
         self._later(lambda: self.twin.set_body_state(x))
 
     def stall_camera(self, stalled: bool = True) -> None:
-        """Stop (or resume) the frame grabber's strips and full frames; the link stays up."""
+        """Stop (or resume) the frame grabber's strips; the link stays up."""
         def f():
             if self.grabber:
                 self.grabber.stalled = bool(stalled)
@@ -378,15 +297,7 @@ class Bench:
             raise RuntimeError("bench not running")
         return self._snap
 
-    def true_body_state(self) -> np.ndarray:
-        """The twin's true body state now, shape (6,), m and rad (ground truth: logging only)."""
-        return self.snapshot().true_body_state.copy()
-
     # ---- the loop
-    def _expose(self, t_us: int) -> bool:
-        """Start rendering the twin's state now; False if the renderer is still busy."""
-        return self._renderer.expose(self.twin.data, t_us)
-
     def _setup(self) -> None:
         from star_twin.twin.devices import SimRateSensor
         from star_twin.twin.plant import Twin
@@ -438,12 +349,12 @@ class Bench:
             self.priority, token = realtime_priority(LOOP_PRIORITY)
         try:
             self._setup()
-        except BaseException as err:          # noqa: BLE001 - reported to start()/serve()
+        except BaseException as err:          # noqa: BLE001 - reported by serve()
             self.error = err
-            self._ready.set()
+            self.ready.set()
             self._shutdown()
             return
-        self._ready.set()
+        self.ready.set()
         try:
             if self.on_ready is not None:
                 self.on_ready(self)
@@ -465,18 +376,14 @@ class Bench:
         for fn in pending:
             fn()
         now = time.monotonic()
-        g, b = self.grabber, self.bridge
-        lg, lb = self.links.get("frame_grabber"), self.links.get("bridge")
-        if g is not None:
-            data = lg.read()
+        g = self.grabber
+        nodes = [(node, self.links[k]) for k, node in (("frame_grabber", g), ("bridge", self.bridge))
+                 if node is not None]
+        for node, link in nodes:
+            data = link.read()
             if data:
-                g.receive(data, now)
-            g.poll(now)
-        if b is not None:
-            data = lb.read()
-            if data:
-                b.receive(data, now)
-            b.poll(now)                         # chips to now; watchdog even with the cable cut
+                node.receive(data, now)
+            node.poll(now)                      # the bridge: chips to now, watchdog even with the cable cut
         self._read_feed(now)
         twin = self.twin
         dt = twin.params.physics_dt
@@ -488,7 +395,7 @@ class Bench:
             t_us = int(round(twin.time * 1e6))
             if not g.wants_image:
                 g.capture(None, t_us, now)
-            elif not self._expose(t_us):
+            elif not self._renderer.expose(self.twin.data, t_us):   # renderer still busy
                 self.frames_dropped += 1
                 g.capture(None, t_us, now)     # the frame happened; nothing to send
             P = self.cfg.period_s
@@ -503,14 +410,9 @@ class Bench:
                 self.frames_rendered += 1
                 g.capture(image, t_us, time.monotonic())
         now = time.monotonic()
-        if g is not None:
-            lg.queue(g.take_output())
-            if lg.idle and g.next_bulk(now):
-                lg.queue(g.take_output())
-            lg.pump(now)
-        if b is not None:
-            lb.queue(b.take_output())
-            lb.pump(now)
+        for node, link in nodes:
+            link.queue(node.take_output())
+            link.pump(now)
         self._update_snapshot(now)
         fds = [link.master for link in self.links.values() if not link.cut]
         if self._feed_sock is not None:
@@ -540,13 +442,10 @@ class Bench:
 
     def _update_snapshot(self, now: float) -> None:
         chips = self.bridge.core.chips if self.bridge else []
-        if self._snap is None or self._snap.twin_time != self.twin.time:
-            x = self.twin.true_body_state()
-        else:
-            x = self._snap.true_body_state
-        if self._truth is not None and (self._snap is None or self._snap.twin_time != self.twin.time):
+        moved = self._snap is None or self._snap.twin_time != self.twin.time
+        x = self.twin.true_body_state() if moved else self._snap.true_body_state
+        if self._truth is not None and moved:
             self._truth.write(self.twin.time, x)
-
         self._snap = BenchSnapshot(
             t=now, twin_time=self.twin.time, true_body_state=x,
             shaft_rpm=np.array([c.shaft_rpm for c in chips]) if chips else np.zeros(N_THRUSTERS),
@@ -559,10 +458,9 @@ class Bench:
 
     def _shutdown(self) -> None:
         if self.bridge is not None:            # motors stop
-            host = LM629Host()
             for c in self.bridge.core.chips:
                 if c is not None:
-                    c.run(host.stop("off"))
+                    c.run(stop_sequence())
         for link in self.links.values():
             link.close()
         if self._feed_sock is not None:

@@ -18,23 +18,13 @@ class TruthWriter:
 
     Layout: 8 float64 = ``[seq, twin_time_s, x, y, z, roll, pitch, yaw]`` (m, rad, body
     state). ``seq`` is odd while a write is in progress (a seqlock): the reader retries.
-    It is for logging (``true_*`` columns) only; no flight code reads it.
-
-    Parameters
-    ----------
-    path : path
-        File to create (replaced if it exists).
+    It is for logging (``true_*`` columns) only; no flight code reads it. ``path`` is
+    created (replaced if it exists).
     """
 
     def __init__(self, path: str | Path) -> None:
-        import mmap
-
         self.path = Path(path)
-        with open(self.path, "wb") as f:
-            f.write(bytes(8 * 8))
-        self._f = open(self.path, "r+b")
-        self._mm = mmap.mmap(self._f.fileno(), 64)
-        self._a = np.frombuffer(self._mm, dtype=np.float64)
+        self._a = np.memmap(self.path, dtype=np.float64, mode="w+", shape=(8,))   # zeros
         self._seq = 0
 
     def write(self, t: float, x_b: np.ndarray) -> None:
@@ -47,9 +37,7 @@ class TruthWriter:
 
     def close(self) -> None:
         """Unmap and remove the file."""
-        del self._a
-        self._mm.close()
-        self._f.close()
+        del self._a                            # the only reference: unmapped here
         try:
             self.path.unlink()
         except OSError:
@@ -58,26 +46,17 @@ class TruthWriter:
 
 class TruthReader:
     """Read a :class:`TruthWriter` file (another process's bench): never waits for it.
-
-    Raises
-    ------
-    UserError
-        The file is missing or not a bench truth file.
-    """
+    UserError when the file is missing or not a bench truth file."""
 
     def __init__(self, path: str | Path) -> None:
-        import mmap
-
         p = Path(path)
         try:
             if not p.is_file() or p.stat().st_size != 64:
                 raise OSError("not a 64-byte bench truth file")
-            with open(p, "rb") as f:
-                self._mm = mmap.mmap(f.fileno(), 64, access=mmap.ACCESS_READ)
+            self._a = np.memmap(p, dtype=np.float64, mode="r", shape=(8,))
         except OSError as err:
             raise UserError(f"--truth {p}: {getattr(err, 'strerror', None) or err} (the bench's ports file "
                             f"names it as \"truth\")") from None
-        self._a = np.frombuffer(self._mm, dtype=np.float64)
         self._last = (float("nan"), np.full(6, np.nan))
 
     def read(self) -> tuple[float, np.ndarray]:
@@ -96,13 +75,8 @@ def check_ports_file(path: str | Path) -> Path:
     """Check that a bench may write its ports file at ``path``.
 
     A file left by a bench that was killed (SIGKILL: no clean-up) is stale and is
-    overwritten; a file whose ``pid`` is a bench still running is not.
-
-    Raises
-    ------
-    UserError
-        ``path`` is a folder, its folder is missing or not writable, or a running bench
-        owns it.
+    overwritten; a file whose ``pid`` is a bench still running is not. UserError when
+    ``path`` is a folder, its folder is missing or not writable, or a running bench owns it.
     """
     p = Path(path)
     if p.is_dir():
@@ -148,13 +122,8 @@ def write_ports_file(path: str | Path, ports: dict) -> None:
 
     The JSON goes to a temporary file in the same folder, which then replaces ``path``
     in one step (a reader never sees half a file; a stale file is overwritten); the
-    temporary file is removed whatever fails.
-
-    Raises
-    ------
-    UserError
-        See :func:`check_ports_file`, or the write itself failed (one line naming the
-        file and the reason).
+    temporary file is removed whatever fails. UserError: see :func:`check_ports_file`,
+    or the write itself failed (one line naming the file and the reason).
     """
     import tempfile
 

@@ -11,56 +11,38 @@ from collections import deque
 
 import numpy as np
 
-from star_twin.core.config import THRUSTER_RPM_LIMIT, FlightConfig
-from star_twin.hil.bridge_protocol import (FLAG_FAILSAFE, AdcReading, CycleStatus, RateScale, ReadAdc, ReadStatus,
-                                           SetVelocities, Transact, TransactReply, counts_to_rad_s, decode_reply,
+from star_twin.core.config import THRUSTER_RPM_LIMIT, FlightConfig, clamp_rpm
+from star_twin.hil.bridge_protocol import (FLAG_FAILSAFE, AdcReading, CycleStatus, InitAxis, InitStatus, RateScale,
+                                           ReadAdc, ReadStatus, SetVelocities, counts_to_rad_s, decode_reply,
                                            encode_request, rpm_between)
-from star_twin.hil.host_link import (DEFAULT_BRIDGE_BAUD, _setup_left, LINK_LOST, REFRESH_WAIT_S, STALE_PERIODS, DeviceError,
-                                     DeviceTimeout, LinkCounters, SerialLink, _Clock, check_baud)
+from star_twin.hil.host_link import (DEFAULT_BRIDGE_BAUD, LINK_LOST, REFRESH_WAIT_S, STALE_PERIODS, DeviceClock,
+                                     DeviceError, LinkCounters, SerialLink, check_baud)
 from star_twin.hil.link import Failed, LinkError, LinkLost, LinkUp, PayloadError, Reply, max_wire_size, wire_time_s
-from star_twin.hil.lm629 import CLOCK_HZ, COUNTS_PER_REV, LM629Host, velocity_word_to_rpm
+from star_twin.hil.lm629 import (CLOCK_HZ, COUNTS_PER_REV, accel_word, check_init, rpm_to_velocity_word,
+                                 velocity_word_to_rpm)
 from star_twin.core.ports import N_THRUSTERS, Rates, ThrusterState
+
 
 class SerialBridge:
     """The LM629 bridge behind a serial port: ``.thrusters`` and ``.rates``.
 
-    On construction it initialises the 8 axes, one TRANSACT each (``LM629Host.initialise``:
+    On construction it initialises the 8 axes, one INIT_AXIS each (``lm629.init_sequence``:
     RESET, RSTI, filter kp 30 / kd 100, acceleration; motors stay off; the status bytes
-    checked), and reads a first status.
+    checked with ``lm629.check_init``), and reads a first status.
 
-    Parameters
-    ----------
-    port : str
-        Serial device (or pty slave path).
-    baud : int
-        Line rate, baud (115,200 recommended at 10 Hz).
-    cfg : FlightConfig
-        For ``rpm_limit`` (<= 3200 RPM) and ``period_s``.
-    rate_scale : RateScale
-        Gyro A/D calibration.
-    initialise : bool
-        Send the LM629 start-up sequence.
-    accel_rpm_s : float
-        Velocity-mode acceleration loaded at start-up, rpm/s.
-    setup_timeout_s : float
-        Longest wait for the start-up replies, s.
-    reply_wait_s : float, optional
-        Longest wait for a READ_ADC / READ_STATUS reply in a port call, s (default:
-        twice the exchange's wire time + 4 ms).
-    clock_hz, counts_per_rev : float, int
-        LM629 clock and encoder resolution.
-    realtime : bool
-        Run the I/O thread at real-time priority.
+    Parameters: ``port`` (serial device or pty slave path); ``baud`` (115,200
+    recommended at 10 Hz); ``cfg`` (``rpm_limit`` <= 3200 RPM, ``period_s``);
+    ``rate_scale`` (gyro A/D calibration); ``initialise`` (send the start-up sequence);
+    ``accel_rpm_s`` (velocity-mode acceleration loaded at start-up, rpm/s);
+    ``setup_timeout_s`` (longest wait for each start-up reply, s); ``reply_wait_s``
+    (longest wait for a READ_ADC / READ_STATUS reply in a port call, s; default twice
+    the exchange's wire time + 4 ms); ``clock_hz``, ``counts_per_rev`` (LM629 clock, Hz,
+    and encoder resolution); ``realtime`` (I/O thread at real-time priority).
 
-    Attributes
-    ----------
-    thrusters : SerialThrusters
-    rates : SerialRateSensor
-    stats : LinkCounters
-    tripped : bool
-        A lost link stopped the thrusters; commands stay zero until :meth:`rearm`.
-    commanded_rpm : np.ndarray
-        Speeds of the last velocity command sent, shape (8,), rev/min (after clamping).
+    Attributes: ``thrusters`` (:class:`SerialThrusters`), ``rates``
+    (:class:`SerialRateSensor`), ``stats`` (:class:`LinkCounters`), ``tripped`` (a lost
+    link stopped the thrusters; commands stay zero until :meth:`rearm`),
+    ``commanded_rpm`` (the last command sent, shape (8,), rev/min, after clamping).
     """
 
     def __init__(self, port: str, baud: int = DEFAULT_BRIDGE_BAUD, cfg: FlightConfig | None = None, *,
@@ -77,20 +59,17 @@ class SerialBridge:
         self.clock_hz = float(clock_hz)
         self.counts_per_rev = int(counts_per_rev)
         self.rpm_limit = min(float(cfg.rpm_limit), THRUSTER_RPM_LIMIT)
-        self.host = LM629Host(self.clock_hz, self.counts_per_rev, self.rpm_limit)
         self.period_s = float(cfg.period_s)
         exch = wire_time_s(max_wire_size(1) + max_wire_size(72), self.baud)
         self.reply_wait_s = 2 * exch + 0.004 if reply_wait_s is None else float(reply_wait_s)
         self.setup_timeout_s = float(setup_timeout_s)
         self.stats = LinkCounters()
-        self.clock = _Clock()
+        self.clock = DeviceClock()
         self.tripped = False
         self.lost_reason: str | None = None
         self.t_tripped: float | None = None
         self.link_up = False
         self.commanded_rpm = np.zeros(N_THRUSTERS)
-        self._replies: dict[int, Reply | Failed] = {}
-        self._waiting: set[int] = set()        # tokens a caller waits on (others are not kept)
         self._vel_token: int | None = None
         self._vel_next: SetVelocities | None = None
         self._vel_last: SetVelocities | None = None
@@ -105,34 +84,25 @@ class SerialBridge:
         try:
             if initialise:
                 self._start_up(accel_rpm_s)
-            self._request(ReadStatus(), self.setup_timeout_s, "READ_STATUS")
+            self._request(ReadStatus(), "READ_STATUS")
         except BaseException:
             self.link.close()
             raise
 
     def _start_up(self, accel_rpm_s: float) -> None:
-        """Initialise the 8 LM629s, one TRANSACT per axis (about 80 bytes each way, so
-        that it gets through a noisy line; each is retried on its own), and check each
-        chip's status bytes (``LM629Host.check_initialise``).
+        """Initialise the 8 LM629s, one INIT_AXIS each (retried on its own, so that it
+        gets through a noisy line), and check each chip's status bytes.
 
-        Raises
-        ------
-        DeviceTimeout
-            An axis's TRANSACT not answered within ``setup_timeout_s``.
-        DeviceError
-            A chip failed its reset checks, or latched a command error.
+        DeviceTimeout: an INIT_AXIS not answered within ``setup_timeout_s``; DeviceError:
+        a chip failed its reset checks, or latched a command error.
         """
-        seq = self.host.initialise(accel_rpm_s=accel_rpm_s)
+        accel = accel_word(accel_rpm_s, self.clock_hz, self.counts_per_rev)
         for axis in range(N_THRUSTERS):
-            rep = self._request(Transact.for_axis(axis, seq), self.setup_timeout_s,
-                                f"the LM629 start-up TRANSACT of T{axis + 1}")
-            if not isinstance(rep, TransactReply) or len(rep.results) != len(seq):
+            rep = self._request(InitAxis(axis, accel=accel), f"the LM629 start-up INIT_AXIS of T{axis + 1}")
+            if not isinstance(rep, InitStatus) or rep.axis != axis:
                 raise DeviceError(f"bridge on {self.link.port_name}: unexpected reply to the start-up "
-                                  f"TRANSACT of T{axis + 1}: {rep}")
-            if any(r.result for r in rep.results):
-                raise DeviceError(f"bridge on {self.link.port_name}: T{axis + 1}: start-up transaction "
-                                  f"not run (result bits {[r.result for r in rep.results]})")
-            problems = self.host.check_initialise([r.as_result() for r in rep.results])
+                                  f"INIT_AXIS of T{axis + 1}: {rep}")
+            problems = [f"not run (result bits 0x{rep.result:02X})"] if rep.result else check_init(rep.status)
             if problems:
                 raise DeviceError(f"bridge on {self.link.port_name}: T{axis + 1} LM629 start-up: "
                                   f"{'; '.join(problems)}")
@@ -142,8 +112,6 @@ class SerialBridge:
         resend = False
         for ev in events:
             if isinstance(ev, Reply):
-                if ev.token in self._waiting:
-                    self._replies[ev.token] = ev
                 try:
                     rep = decode_reply(ev.payload)
                 except PayloadError:
@@ -158,8 +126,6 @@ class SerialBridge:
                     self._vel_token = None
                     self._send_next_velocity()
             elif isinstance(ev, Failed):
-                if ev.token in self._waiting:
-                    self._replies[ev.token] = ev
                 if ev.token == self._vel_token:
                     self._vel_token = None
                     if ev.reason.startswith("rejected"):
@@ -217,7 +183,7 @@ class SerialBridge:
     def _send_velocity(self, req: SetVelocities) -> None:
         try:
             self._vel_token = self.link.ep.send(encode_request(req), time.monotonic())
-            self.link._flush()
+            self.link.flush()
         except LinkError:
             self._vel_next = req               # queue full: keep only the newest
 
@@ -235,7 +201,8 @@ class SerialBridge:
             self._on_events(gap, now)          # trips: zero from here on
         if self.tripped:
             rpm = np.zeros(N_THRUSTERS)        # on a lost link the adapter itself stops
-        req = SetVelocities.from_rpm(rpm, self.clock_hz, self.counts_per_rev, self.rpm_limit)
+        req = SetVelocities(tuple(rpm_to_velocity_word(r, self.clock_hz, self.counts_per_rev, self.rpm_limit)
+                                  for r in rpm))
         self._vel_last = req
         self._t_command = time.monotonic()
         self.commanded_rpm = np.array([velocity_word_to_rpm(w, self.clock_hz, self.counts_per_rev)
@@ -246,84 +213,32 @@ class SerialBridge:
             self._vel_next = req               # one in flight: send the newest when it is answered
 
     # ---- helpers
-    def _ask(self, req) -> int | None:
-        """Send a request whose reply a caller will wait for; None if it cannot be sent."""
-        with self.link.cond:
-            try:
-                tok = self.link.ep.send(encode_request(req), time.monotonic())
-            except LinkError:
-                return None
-            self._waiting.add(tok)
-            self.link._flush()
-            return tok
+    def _request(self, req, what: str):
+        """A set-up request (``SerialLink.request``); the decoded reply."""
+        return self.link.request(encode_request(req), self.setup_timeout_s, what, decode_reply)
 
-    def _await(self, tok: int, timeout: float) -> Reply | Failed | None:
-        """Wait for the answer to ``tok``; None on timeout (a late answer is then dropped)."""
-        self.link.wait(lambda: tok in self._replies, timeout)
-        with self.link.cond:
-            self._waiting.discard(tok)
-            return self._replies.pop(tok, None)
-
-    def _request(self, req, timeout: float, what: str):
-        """Send a set-up request until it is answered (a request that fails all its
-        tries on a noisy line is sent again: set-up requests are idempotent), at most
-        ``timeout`` s in all; the decoded reply."""
-        t0 = time.monotonic()
-        why, tries = "no answer", 0
-        while True:
-            left = _setup_left(self.link, t0, timeout)
-            if left <= 0:
-                raise DeviceTimeout(f"bridge on {self.link.port_name} did not answer {what} within "
-                                    f"{time.monotonic() - t0:.1f} s, {tries} requests ({why}; wrong port or "
-                                    f"baud, or not powered?)")
-            tries += 1
-            tok = self._ask(req)
-            if tok is None:
-                raise DeviceError(f"bridge on {self.link.port_name}: {what}: send queue full")
-            ev = self._await(tok, left)
-            if isinstance(ev, Failed):
-                if ev.reason.startswith("rejected"):
-                    raise DeviceError(f"bridge on {self.link.port_name} refused {what} ({ev.reason})")
-                why = ev.reason
-                continue
-            if ev is not None:
-                break
-        try:
-            return decode_reply(ev.payload)
-        except PayloadError as err:
-            raise DeviceError(f"bridge on {self.link.port_name}: bad reply to {what}: {err}") from None
-
-    def _window(self) -> float | None:
-        """Span of the speed window available now (newest status and one >= 10 ms older), s."""
+    def _older(self) -> CycleStatus | None:
+        """The newest status at least 10 ms older than the newest (the speed window's start)."""
         cur = self._status[-1][0]
-        for old, _ in reversed(self._status):
-            if cur.t_us - old.t_us >= 10_000:
-                return (cur.t_us - old.t_us) * 1e-6
-        return None
+        return next((old for old, _ in reversed(self._status) if cur.t_us - old.t_us >= 10_000), None)
 
     def _rpm_now(self) -> tuple[np.ndarray, float]:
-        """Speeds from the newest status and one >= 10 ms older, shape (8,) rpm; host time, s.
+        """Speeds from the newest status and :meth:`_older`, shape (8,) rpm; host time, s.
 
         The position difference over the window is timed by the bridge clock, which is
         not aligned with the chips' 256 µs samples: +-1 sample of jitter, +-0.26 % over
         0.1 s. A reading past the hard limit by less than 5 % is that jitter and is
-        clipped to the limit (the chips cannot be commanded faster); a larger one is
+        clamped to the limit (the chips cannot be commanded faster); a larger one is
         reported as an overspeed fault and passed through.
         """
         cur, rx = self._status[-1]
-        t = self.clock.host(cur.t_us, rx)
-        rpm = None
-        for old, _ in reversed(self._status):
-            if cur.t_us - old.t_us >= 10_000:
-                rpm = rpm_between(old, cur, self.counts_per_rev)
-                break
-        if rpm is None:
-            rpm = cur.rpm_rdrv(self.clock_hz, self.counts_per_rev)
-        lim = THRUSTER_RPM_LIMIT
-        over = np.abs(rpm) > 1.05 * lim
+        old = self._older()
+        rpm = cur.rpm_rdrv(self.clock_hz, self.counts_per_rev) if old is None else \
+            rpm_between(old, cur, self.counts_per_rev)
+        over = np.abs(rpm) > 1.05 * THRUSTER_RPM_LIMIT
         for i in np.flatnonzero(over):
             self._faults.append(f"T{i + 1}: overspeed ({rpm[i]:.0f} rpm)")
-        return np.where(over, rpm, np.clip(rpm, -lim, lim)), t
+        return np.where(over, rpm, clamp_rpm(rpm)), self.clock.host(cur.t_us, rx)
 
     def _refresh(self) -> None:
         """Fresh speeds outside the loop: READ_STATUS, and a second one 20 ms later when
@@ -331,24 +246,20 @@ class SerialBridge:
         with late replies up to 2 x REFRESH_WAIT_S: no loop is waiting, and a status
         given up on too soon would report speeds from before the last command)."""
         for k in range(2):
-            tok = self._ask(ReadStatus())
-            if tok is None or self._await(tok, REFRESH_WAIT_S) is None:
+            tok = self.link.ask(encode_request(ReadStatus()))
+            if tok is None or self.link.await_answer(tok, REFRESH_WAIT_S) is None:
                 return
             with self.link.cond:
-                w = self._window()
-            if w is not None and w <= STALE_PERIODS * self.period_s:
+                old = self._older()
+                span = None if old is None else (self._status[-1][0].t_us - old.t_us) * 1e-6
+            if span is not None and span <= STALE_PERIODS * self.period_s:
                 return
             if k == 0:
                 time.sleep(0.02)
 
     def rearm(self) -> None:
-        """The operator's re-enable after a lost link: commands are honoured again.
-
-        Raises
-        ------
-        DeviceError
-            The link is still down.
-        """
+        """The operator's re-enable after a lost link: commands are honoured again
+        (DeviceError while the link is still down)."""
         with self.link.cond:
             if not self.link_up or not self.link.port_ok:
                 raise DeviceError(f"bridge on {self.link.port_name}: link still down ({self.lost_reason})")
@@ -455,8 +366,8 @@ class SerialRateSensor:
         """
         b = self.bridge
         t_call = time.monotonic()
-        tok = b._ask(ReadAdc()) if b.link.port_ok else None
-        if tok is None or b._await(tok, b.reply_wait_s) is None:
+        tok = b.link.ask(encode_request(ReadAdc())) if b.link.port_ok else None
+        if tok is None or b.link.await_answer(tok, b.reply_wait_s) is None:
             b.stats.rate_timeouts += 1
         self.last_wait_s = time.monotonic() - t_call
         with b.link.cond:

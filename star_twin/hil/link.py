@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import binascii
 import math
+import struct
 from collections import deque
 from dataclasses import dataclass
 from enum import IntEnum
@@ -59,42 +60,24 @@ class PayloadError(LinkError):
 class FrameType(IntEnum):
     """Frame types (first body byte)."""
 
-    #: Reliable request; the peer answers ACK (its payload is the reply) or NACK.
-    DATA = 0x01
-    #: Positive acknowledgement of DATA/SYNC ``seq``; payload = reply (may be empty).
-    ACK = 0x02
-    #: Negative acknowledgement; payload = [reason u8] + optional text (see NackReason).
-    NACK = 0x03
-    #: Liveness only; sent when a side has sent nothing for ``heartbeat_interval``.
-    HEARTBEAT = 0x04
-    #: Unreliable data (no ack, no retry): scan strips, full-frame chunks.
-    STREAM = 0x05
-    #: Reliable; "my DATA sequence restarts": the peer forgets its duplicate filter.
-    SYNC = 0x06
+    DATA = 0x01         # reliable request; the peer answers ACK (payload = reply) or NACK
+    ACK = 0x02          # acknowledges DATA/SYNC ``seq``; payload = reply (may be empty)
+    NACK = 0x03         # payload = [reason u8] + optional text (NackReason)
+    HEARTBEAT = 0x04    # liveness only: sent after ``heartbeat_interval`` without sending
+    STREAM = 0x05       # unreliable data (no ack, no retry): scan strips
+    SYNC = 0x06         # reliable; "my DATA sequence restarts": the peer forgets its duplicate filter
 
 
 class NackReason(IntEnum):
     """First payload byte of a NACK frame."""
 
-    #: The peer saw a corrupt frame; NACK seq = last DATA seq it accepted (see PROTOCOL.md).
-    CORRUPT = 0x01
-    #: The peer decoded the DATA but refused its payload; resending will not help.
-    REJECTED = 0x02
+    CORRUPT = 0x01      # the peer saw a corrupt frame; NACK seq = last DATA seq it accepted
+    REJECTED = 0x02     # the peer decoded the DATA but refused its payload: resending will not help
 
 
 @dataclass(frozen=True)
 class LinkFrame:
-    """One decoded frame (not to be confused with the camera's ``ports.Frame``).
-
-    Attributes
-    ----------
-    type : FrameType
-        Frame type.
-    seq : int
-        Sequence number, 0..255.
-    payload : bytes
-        0..MAX_PAYLOAD bytes.
-    """
+    """One decoded frame (not the camera's ``ports.Frame``): type, seq 0..255, payload."""
 
     type: FrameType
     seq: int
@@ -107,51 +90,18 @@ Bytes = Union[bytes, bytearray, memoryview]
 # --------------------------------------------------------------------------- CRC, COBS
 
 def crc16_ccitt_false(data: Bytes, crc: int = 0xFFFF) -> int:
-    """CRC-16/CCITT-FALSE: poly 0x1021, init 0xFFFF, no reflection, xorout 0.
-
-    ``crc16_ccitt_false(b"123456789") == 0x29B1``. Pass a previous result as ``crc``
-    to continue over more data.
-
-    Parameters
-    ----------
-    data : bytes-like
-        Data to checksum.
-    crc : int
-        Initial register value (0xFFFF to start).
-
-    Returns
-    -------
-    int
-        CRC, 0..0xFFFF.
-    """
-    # binascii.crc_hqx is exactly this CRC (non-reflected 0x1021, caller's init).
-    return binascii.crc_hqx(bytes(data), crc)
+    """CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection, xorout 0), 0..0xFFFF:
+    ``crc16_ccitt_false(b"123456789") == 0x29B1``; pass a result as ``crc`` to continue."""
+    return binascii.crc_hqx(bytes(data), crc)     # exactly this CRC (non-reflected 0x1021)
 
 
 def cobs_encode(data: Bytes) -> bytes:
-    """Consistent Overhead Byte Stuffing (the ``cobs`` package): the result has no 0x00.
-
-    Parameters
-    ----------
-    data : bytes-like
-        Any bytes, length n.
-
-    Returns
-    -------
-    bytes
-        Encoded bytes, length at most ``n + n // 254 + 1``; no delimiter appended.
-    """
+    """COBS (the ``cobs`` package): n bytes -> at most ``n + n // 254 + 1``, no 0x00, no delimiter."""
     return _cobs.encode(bytes(data))
 
 
 def cobs_decode(data: Bytes) -> bytes:
-    """Invert :func:`cobs_encode`.
-
-    Raises
-    ------
-    FramingError
-        Empty input, a 0x00 byte, or a code byte pointing past the end.
-    """
+    """Invert :func:`cobs_encode`; FramingError on empty input, a 0x00, or a code byte past the end."""
     if not data:
         raise FramingError("empty COBS block")
     try:
@@ -166,10 +116,8 @@ def max_cobs_size(n: int) -> int:
 
 
 def max_wire_size(payload_len: int) -> int:
-    """Largest number of bytes a frame with ``payload_len`` payload bytes takes on the wire.
-
-    Includes header, CRC, COBS overhead and the 0x00 delimiter.
-    """
+    """Most bytes a frame of ``payload_len`` payload bytes takes on the wire (header, CRC,
+    COBS overhead and the 0x00 delimiter included)."""
     return max_cobs_size(payload_len + FRAME_OVERHEAD) + 1
 
 
@@ -179,27 +127,8 @@ _TYPES = frozenset(int(t) for t in FrameType)
 
 
 def encode_frame(ftype: int, seq: int, payload: Bytes = b"") -> bytes:
-    """Build the wire bytes of one frame, delimiter included.
-
-    Parameters
-    ----------
-    ftype : FrameType or int
-        Frame type.
-    seq : int
-        Sequence number; taken mod 256.
-    payload : bytes-like
-        At most :data:`MAX_PAYLOAD` bytes.
-
-    Returns
-    -------
-    bytes
-        ``COBS([type][seq][payload][crc hi][crc lo]) + b"\\x00"``.
-
-    Raises
-    ------
-    ValueError
-        Unknown type or payload longer than :data:`MAX_PAYLOAD`.
-    """
+    """``COBS([type][seq mod 256][payload][crc hi][crc lo]) + b"\\x00"``; ValueError for an
+    unknown type or a payload longer than :data:`MAX_PAYLOAD`."""
     if int(ftype) not in _TYPES:
         raise ValueError(f"unknown frame type {ftype!r}")
     payload = bytes(payload)
@@ -211,15 +140,8 @@ def encode_frame(ftype: int, seq: int, payload: Bytes = b"") -> bytes:
 
 
 def decode_frame(encoded: Bytes, max_payload: int = MAX_PAYLOAD) -> LinkFrame:
-    """Decode one frame given its COBS bytes without the delimiter.
-
-    Raises
-    ------
-    FramingError
-        Bad COBS, shorter than 4 bytes, payload too long, or unknown type.
-    CrcError
-        CRC mismatch.
-    """
+    """Decode one frame from its COBS bytes (no delimiter). FramingError: bad COBS, shorter
+    than 4 bytes, payload too long, or unknown type; CrcError: CRC mismatch."""
     body = cobs_decode(encoded)
     if len(body) < FRAME_OVERHEAD:
         raise FramingError(f"frame of {len(body)} bytes is shorter than {FRAME_OVERHEAD}")
@@ -242,19 +164,9 @@ class Decoder:
     and dropped, so the decoder resynchronises at the next delimiter. A run of more
     than ``max_cobs_size(max_payload + 4)`` bytes without a delimiter is an overrun: it
     is dropped up to the next delimiter (counted in ``framing_errors`` and ``overruns``).
-    Empty candidates (``00 00``) are idle fill and are ignored.
-
-    Parameters
-    ----------
-    max_payload : int
-        Longest payload accepted, bytes.
-
-    Attributes
-    ----------
-    frames, crc_errors, framing_errors, overruns : int
-        Counters since construction.
-    last_error : LinkError or None
-        The most recent error, for diagnostics.
+    Empty candidates (``00 00``) are idle fill and are ignored. Counters since
+    construction: ``frames, crc_errors, framing_errors, overruns``; ``last_error`` is
+    the most recent error, for diagnostics.
     """
 
     def __init__(self, max_payload: int = MAX_PAYLOAD) -> None:
@@ -278,11 +190,6 @@ class Decoder:
         """Bytes held waiting for a delimiter."""
         return len(self._buf)
 
-    def reset(self) -> None:
-        """Drop any partial frame (counters are kept)."""
-        self._buf.clear()
-        self._discarding = False
-
     def feed(self, data: Bytes) -> list[LinkFrame]:
         """Consume bytes; return the frames they complete, oldest first.
 
@@ -290,36 +197,23 @@ class Decoder:
         """
         if not isinstance(data, (bytes, bytearray)):
             data = bytes(memoryview(data))
+        *ended, tail = bytes(data).split(DELIMITER)
         out: list[LinkFrame] = []
-        start = 0
-        n = len(data)
-        while start < n:
-            i = data.find(0, start)
-            if i < 0:
-                self._absorb(data[start:])
-                break
-            if self._discarding:
+        for part in ended:
+            if self._discarding:               # the end of an overrun: dropped, counted already
                 self._discarding = False
-                self._buf.clear()
-            else:
-                self._buf += data[start:i]
-                if len(self._buf) > self._limit:
-                    self._overrun()
-                    self._discarding = False
-                elif self._buf:
-                    self._candidate(bytes(self._buf), out)
-                self._buf.clear()
-            start = i + 1
-        return out
-
-    def _absorb(self, tail: Bytes) -> None:
-        if self._discarding:
-            return
-        self._buf += tail
-        if len(self._buf) > self._limit:
-            self._overrun()
+            elif len(self._buf) + len(part) > self._limit:
+                self._overrun()
+            elif self._buf or part:
+                self._candidate(bytes(self._buf + part), out)
             self._buf.clear()
-            self._discarding = True
+        if not self._discarding:
+            self._buf += tail
+            if len(self._buf) > self._limit:
+                self._overrun()
+                self._buf.clear()
+                self._discarding = True
+        return out
 
     def _overrun(self) -> None:
         self.overruns += 1
@@ -338,25 +232,55 @@ class Decoder:
             self.last_error = err
 
 
+class Codec:
+    """Table-driven message payloads (the protocols' messages): an id byte, a fixed
+    big-endian ``struct`` layout, and for some messages a variable tail (the rest of the
+    payload). :meth:`add` registers a dataclass with ``to(msg) -> (values, tail bytes)``
+    and ``make(values, tail) -> msg``, which raises PayloadError on inconsistent fields."""
+
+    def __init__(self, what: str) -> None:
+        self.what = what
+        self._ids: dict[int, tuple] = {}
+        self._types: dict[type, tuple] = {}
+
+    def add(self, mid: int, cls: type, layout: str, to: Callable, make: Callable, tail: bool = False) -> int:
+        """Register message ``cls`` under id ``mid``; returns its fixed size, bytes."""
+        st = struct.Struct(">B" + layout)
+        self._ids[mid], self._types[cls] = (st, make, tail), (mid, st, to)
+        return st.size
+
+    def encode(self, msg) -> bytes:
+        """Message -> payload (ValueError: a field out of range, or longer than MAX_PAYLOAD)."""
+        if type(msg) not in self._types:
+            raise TypeError(f"not a {self.what}: {msg!r}")
+        mid, st, to = self._types[type(msg)]
+        values, tail = to(msg)
+        try:
+            out = st.pack(mid, *values) + tail
+        except struct.error as err:
+            raise ValueError(f"{type(msg).__name__} fields out of range: {err}") from None
+        if len(out) > MAX_PAYLOAD:
+            raise ValueError(f"message of {len(out)} bytes exceeds MAX_PAYLOAD = {MAX_PAYLOAD}")
+        return out
+
+    def decode(self, payload: Bytes):
+        """Payload -> message (PayloadError: empty, unknown id, wrong length, bad fields)."""
+        p = bytes(payload)
+        if not p or p[0] not in self._ids:
+            raise PayloadError(f"unknown {self.what} id 0x{p[0]:02X}" if p else f"empty {self.what}")
+        st, make, tail = self._ids[p[0]]
+        if len(p) < st.size or (len(p) > st.size and not tail):
+            raise PayloadError(f"{self.what} 0x{p[0]:02X} must be {st.size} bytes{' or more' * tail}, got {len(p)}")
+        return make(st.unpack_from(p)[1:], p[st.size:])
+
+
 # --------------------------------------------------------------------------- endpoint events
 
 @dataclass(frozen=True)
 class Reply:
-    """The peer acknowledged our request ``token``; ``payload`` is its reply.
-
-    Attributes
-    ----------
-    token : int
-        Value :meth:`Endpoint.send` returned.
-    seq : int
-        Sequence number the request went out with.
-    request, payload : bytes
-        Our request and the peer's reply (ACK payload).
-    rtt_s : float
-        From the first transmission to the ACK, s.
-    tries : int
-        Transmissions it took (1 = no retry).
-    """
+    """The peer acknowledged our request ``token`` (what :meth:`Endpoint.send` returned,
+    sent with ``seq``); ``payload`` is its reply; ``rtt_s`` from the first transmission
+    to the ACK, s; ``tries`` transmissions (1 = no retry)."""
 
     token: int
     seq: int
@@ -368,7 +292,7 @@ class Reply:
 
 @dataclass(frozen=True)
 class Failed:
-    """Request ``token`` was not delivered (retries exhausted, rejected, or flushed)."""
+    """Request ``token`` was not delivered (retries exhausted, rejected, or flushed: seq None)."""
 
     token: int
     seq: int | None
@@ -422,7 +346,7 @@ Handler = Callable[[bytes, float], bytes]
 
 @dataclass
 class LinkStats:
-    """Counters of one endpoint (decoder counters included)."""
+    """Counters of one endpoint (the decoder's are in ``Endpoint.decoder``)."""
 
     tx_frames: int = 0
     rx_frames: int = 0
@@ -434,8 +358,6 @@ class LinkStats:
     nacks_received: int = 0
     stream_lost: int = 0
     links_lost: int = 0
-    crc_errors: int = 0
-    framing_errors: int = 0
 
 
 @dataclass
@@ -483,32 +405,19 @@ class Endpoint:
     :class:`LinkLost` and the next valid frame :class:`LinkUp`; a host treats every
     LinkLost as "stop the thrusters".
 
-    Parameters
-    ----------
-    handler : callable, optional
-        ``handler(payload, now) -> bytes`` for incoming DATA; its return value is sent
-        as the ACK payload. Raising :class:`PayloadError` sends NACK(REJECTED). Without
-        a handler, DATA is ACKed empty and surfaces as :class:`Received` events.
-    max_retries : int
-        Retransmissions per request after the first try (default 3: 4 tries in all).
-    ack_timeout : float
-        Wait for an ACK before resending, s.
-    link_timeout : float
-        No valid frame for this long = link lost, s (default 0.25).
-    request_timeout : float
-        Requests outstanding this long with no answer at all = link lost, s (default
-        1.0: at 1 % of bytes corrupted a 120-byte exchange fails 4 tries in a row
-        about a quarter of the time, 20 in a row about once in 1,400).
-    heartbeat_interval : float
-        Send a HEARTBEAT after this long without sending anything, s.
-    baud : float, optional
-        Line rate; when given, each request's ACK deadline also allows for its own
-        wire time at ``BITS_PER_BYTE`` bits per byte.
-    max_queue : int
-        Requests that may wait behind the outstanding one; more raises ``LinkError``.
-    sync_on_start : bool
-        Queue a SYNC before the first request (recommended for the side that may
-        restart: the host). The SYNC also counts as a request for retries.
+    Parameters (times in s): ``handler(payload, now) -> bytes`` answers incoming DATA
+    (the ACK payload; raising :class:`PayloadError` sends NACK(REJECTED); without a
+    handler DATA is ACKed empty and surfaces as :class:`Received`); ``max_retries``
+    retransmissions after the first try (3: 4 tries); ``ack_timeout`` before a resend;
+    ``link_timeout`` (0.25) without a valid frame = link lost; ``request_timeout``
+    (1.0) with requests outstanding and no answer at all = link lost (at 1 % of bytes
+    corrupted a 120-byte exchange fails 4 tries in a row about a quarter of the time,
+    20 in a row about once in 1,400); ``heartbeat_interval`` without sending = send a
+    HEARTBEAT; ``baud``: when given, each ACK deadline also allows for the request's
+    wire time at ``BITS_PER_BYTE`` bits per byte; ``max_queue`` requests may wait
+    behind the outstanding one (more raises LinkError); ``sync_on_start`` queues a SYNC
+    (retried like a request) before the first request: for the side that may restart,
+    the host.
     """
 
     def __init__(self, handler: Handler | None = None, *, max_retries: int = 3,
@@ -551,14 +460,7 @@ class Endpoint:
     # ---- sending
     def send(self, payload: Bytes, now: float) -> int:
         """Queue a reliable request; returns a token that its Reply/Failed will carry.
-
-        Raises
-        ------
-        ValueError
-            Payload longer than :data:`MAX_PAYLOAD`.
-        LinkError
-            The queue is full (``max_queue`` requests already waiting).
-        """
+        ValueError: payload longer than :data:`MAX_PAYLOAD`; LinkError: queue full."""
         payload = bytes(payload)
         if len(payload) > MAX_PAYLOAD:
             raise ValueError(f"payload of {len(payload)} bytes exceeds MAX_PAYLOAD = {MAX_PAYLOAD}")
@@ -602,8 +504,6 @@ class Endpoint:
         self._check_gap(now, events)
         before = self.decoder.errors
         frames = self.decoder.feed(data)
-        self.stats.crc_errors = self.decoder.crc_errors
-        self.stats.framing_errors = self.decoder.framing_errors
         for fr in frames:
             self.stats.rx_frames += 1
             if not self.link_up:
@@ -777,13 +677,7 @@ def wire_time_s(n_bytes: int, baud: float, bits_per_byte: int = BITS_PER_BYTE) -
 
 
 def lowest_standard_baud(bits_per_second: float) -> int:
-    """Smallest entry of :data:`STANDARD_BAUDS` that is at least ``bits_per_second``.
-
-    Raises
-    ------
-    ValueError
-        When even the fastest standard rate is too slow.
-    """
+    """Smallest entry of :data:`STANDARD_BAUDS` >= ``bits_per_second`` (ValueError if none)."""
     for b in STANDARD_BAUDS:
         if b >= bits_per_second:
             return b
