@@ -75,9 +75,10 @@ class ThrusterState:
     rpm : np.ndarray
         Shaft velocity reached, shape (8,), rev/min, signed (positive = thrust along
         the thruster's axis).
-    faults : tuple of str
-        Fault events raised since the last read (e.g. ``"T3: excessive position
-        error"``, ``"link lost"``); empty when healthy.
+    faults : tuple of ThrusterFault
+        Fault events raised since the last read, each a text (e.g. ``"T3: excessive
+        position error"``, ``"link lost"``) with its kind
+        (:class:`star_twin.core.events.ThrusterFault`); empty when healthy.
     """
 
     t: float

@@ -12,7 +12,7 @@ tests and drills) emulates, in real time (``time.monotonic``):
   ``BridgeCore`` with 8 :class:`~star_twin.hil.emu_lm629.LM629Chip`) and its gyro A/D,
   fed from the twin's rate gyros (``SimRateSensor``);
 - the **plant**: the twin, whose thrust comes from the emulated motors' real velocity
-  (:class:`ChipMotors` stands in for ``twin.motors``), or, with ``only="camera"`` (real
+  (:class:`ChipMotors` drives the twin's thrust, ``Twin.drive_motors_from``), or, with ``only="camera"`` (real
   bridge), from the speeds the host feeds back (:class:`FeedMotors`: UDP datagrams of
   8 big-endian float64 RPM, ``star-twin hil --rpm-feed``).
 
@@ -71,7 +71,7 @@ ONLY = {"camera": "frame_grabber", "bridge": "bridge"}
 # --------------------------------------------------------------------------- motors
 
 class ChipMotors:
-    """Stands in for ``twin.motors``: thrust = k rpm |rpm| (k: the twin's ``MotorBank.k``,
+    """The twin's motors on the bench (``Twin.drive_motors_from``): thrust = k rpm |rpm| (k: the twin's ``MotorBank.k``,
     N/rpm^2) from each emulated chip's encoder velocity (``LM629Chip.velocity_rpm``, the
     last 16 samples = 4 ms), read into :attr:`rpm` at each ``advance``. The chips are
     commanded over the bridge link, so ``command`` and ``stop`` do nothing."""
@@ -95,7 +95,7 @@ class ChipMotors:
 
 
 class FeedMotors(ChipMotors):
-    """Stands in for ``twin.motors`` when the bridge is real: thrust from the speeds the
+    """The twin's motors (``Twin.drive_motors_from``) when the bridge is real: thrust from the speeds the
     host feeds back (:meth:`feed`); speeds older than ``stale_s`` (s) count as zero."""
 
     def __init__(self, thrust_coeff: float, stale_s: float = 0.5) -> None:
@@ -309,7 +309,7 @@ class Bench:
             twin = Twin(self.cfg, None, seed=0)
             twin.reset(None)
         self.twin = twin
-        k = twin.motors.k
+        k = twin.thrust_coefficient
         cols, rows = self.cfg.resolution_px
         if "frame_grabber" in self.emulate:
             # The camera renders a copy of the twin in a process of its own, so that the
@@ -328,9 +328,10 @@ class Bench:
                               clock_hz=self.clock_hz)
             self.bridge = BridgeNode(core)
             self.links["bridge"] = PtyLink("bridge", self.bridge_baud, self.throttle)
-            twin.motors = ChipMotors(core.chips, k)
+            twin.drive_motors_from(ChipMotors(core.chips, k))
         else:
-            twin.motors = FeedMotors(k)
+            self._feed = FeedMotors(k)
+            twin.drive_motors_from(self._feed)
             self._feed_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             self._feed_sock.bind(("127.0.0.1", 0))
             self._feed_sock.setblocking(False)
@@ -395,7 +396,7 @@ class Bench:
             t_us = int(round(twin.time * 1e6))
             if not g.wants_image:
                 g.capture(None, t_us, now)
-            elif not self._renderer.expose(self.twin.data, t_us):   # renderer still busy
+            elif not self._renderer.expose(self.twin.physics_state(), t_us):   # renderer still busy
                 self.frames_dropped += 1
                 g.capture(None, t_us, now)     # the frame happened; nothing to send
             P = self.cfg.period_s
@@ -438,7 +439,7 @@ class Bench:
             except (BlockingIOError, InterruptedError):
                 return
             if len(data) == 8 * N_THRUSTERS:
-                self.twin.motors.feed(struct.unpack(">8d", data), now)
+                self._feed.feed(struct.unpack(">8d", data), now)
 
     def _update_snapshot(self, now: float) -> None:
         chips = self.bridge.core.chips if self.bridge else []

@@ -22,6 +22,7 @@ import numpy as np
 
 from star_twin.hil.link import Codec, PayloadError
 from star_twin.hil.lm629 import CLOCK_HZ, COUNTS_PER_REV, FAULT_BITS, POSITION_SPAN, init_sequence, rdrv_to_rpm, status_events
+from star_twin.core.events import FaultKind, ThrusterFault
 from star_twin.core.ports import N_THRUSTERS
 
 N_AXES = N_THRUSTERS
@@ -142,11 +143,12 @@ class CycleStatus:
         """Body rates (p, q, r), shape (3,), rad/s."""
         return counts_to_rad_s(self.adc, scale)
 
-    def faults(self) -> tuple[str, ...]:
-        """Fault strings for ``ThrusterState.faults`` (e.g. ``"T3: excessive position error"``)."""
-        out = [f"T{i + 1}: {name}" for i, s in enumerate(self.status) for name in status_events(s & FAULT_BITS)]
+    def faults(self) -> tuple[ThrusterFault, ...]:
+        """Typed faults for ``ThrusterState.faults`` (e.g. ``"T3: excessive position error"``, AXIS, axis 2)."""
+        out = [ThrusterFault(FaultKind.AXIS, f"T{i + 1}: {name}", i)
+               for i, s in enumerate(self.status) for name in status_events(s & FAULT_BITS)]
         if self.flags & FLAG_FAILSAFE:
-            out.append("bridge: failsafe stop (no heartbeat)")
+            out.append(ThrusterFault(FaultKind.FAILSAFE, "bridge: failsafe stop (no heartbeat)"))
         return tuple(out)
 
 

@@ -21,10 +21,8 @@ RENDER_PRIORITY = 5
 
 
 def _render_child(cfg, params, seed: int, realtime: bool, conn) -> None:
-    """Render process: takes ``("render", qpos, qvel, time, t_us)`` or ``("quit",)``;
+    """Render process: takes ``("render", physics state, t_us)`` or ``("quit",)``;
     answers ``("ready",)``, then ``("done", t_us, render_s, pixels)``, or ``("error", text)``."""
-    import mujoco
-
     from star_twin.twin.devices import SimCamera
     from star_twin.twin.plant import Twin
 
@@ -46,11 +44,8 @@ def _render_child(cfg, params, seed: int, realtime: bool, conn) -> None:
     conn.send(("ready",))
     try:
         while (msg := conn.recv())[0] != "quit":
-            _, qpos, qvel, t_sim, t_us = msg
-            view.data.qpos[:] = qpos
-            view.data.qvel[:] = qvel
-            view.data.time = t_sim
-            mujoco.mj_forward(view.model, view.data)
+            _, state, t_us = msg
+            view.set_physics_state(state)
             t0 = time.perf_counter()
             img = cam.render_gray()
             conn.send(("done", t_us, time.perf_counter() - t0, img.tobytes()))
@@ -85,11 +80,11 @@ class RenderProcess:
             self.close()
             raise RuntimeError(f"bench renderer failed: {msg[1]}")
 
-    def expose(self, data, t_us: int) -> bool:
-        """Render the state in ``data`` (an ``MjData``), stamped ``t_us``; False if busy."""
+    def expose(self, state: dict, t_us: int) -> bool:
+        """Render a twin's :meth:`~star_twin.twin.plant.Twin.physics_state`, stamped ``t_us``; False if busy."""
         if self.busy:
             return False
-        self._conn.send(("render", data.qpos.copy(), data.qvel.copy(), float(data.time), int(t_us)))
+        self._conn.send(("render", state, int(t_us)))
         self.busy = True
         return True
 

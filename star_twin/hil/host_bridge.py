@@ -12,6 +12,7 @@ from collections import deque
 import numpy as np
 
 from star_twin.core.config import THRUSTER_RPM_LIMIT, FlightConfig, clamp_rpm
+from star_twin.core.events import FaultKind, ThrusterFault
 from star_twin.hil.bridge_protocol import (FLAG_FAILSAFE, AdcReading, CycleStatus, InitAxis, InitStatus, RateScale,
                                            ReadAdc, ReadStatus, SetVelocities, counts_to_rad_s, decode_reply,
                                            encode_request, rpm_between)
@@ -128,9 +129,10 @@ class SerialBridge:
             elif isinstance(ev, Failed):
                 if ev.token == self._vel_token:
                     self._vel_token = None
-                    if ev.reason.startswith("rejected"):
+                    if ev.rejected:
                         # the bridge refuses it: sending it again would not help
-                        self._faults.append(f"bridge: velocity command rejected ({ev.reason})")
+                        self._faults.append(ThrusterFault(FaultKind.REJECTED,
+                                                          f"bridge: velocity command rejected ({ev.reason})"))
                     elif ev.seq is not None:                 # all tries failed (not flushed)
                         self.stats.failed_commands += 1
                         resend = True
@@ -156,8 +158,8 @@ class SerialBridge:
         # Axis faults are latched status bits: report each when it appears, not on every
         # status; bridge flags (failsafe, e-stop) are reported whenever they are set.
         now_faults = st.faults()
-        self._faults += [f for f in now_faults if not f.startswith("T") or f not in self._prev_fault_set]
-        self._prev_fault_set = frozenset(f for f in now_faults if f.startswith("T"))
+        self._faults += [f for f in now_faults if f.kind is not FaultKind.AXIS or f not in self._prev_fault_set]
+        self._prev_fault_set = frozenset(f for f in now_faults if f.kind is FaultKind.AXIS)
         if st.flags & FLAG_FAILSAFE:
             # the bridge's watchdog stopped the motors: the host did not keep the link
             # alive, so it trips too; motors run again only after rearm()
@@ -237,7 +239,7 @@ class SerialBridge:
             rpm_between(old, cur, self.counts_per_rev)
         over = np.abs(rpm) > 1.05 * THRUSTER_RPM_LIMIT
         for i in np.flatnonzero(over):
-            self._faults.append(f"T{i + 1}: overspeed ({rpm[i]:.0f} rpm)")
+            self._faults.append(ThrusterFault(FaultKind.OVERSPEED, f"T{i + 1}: overspeed ({rpm[i]:.0f} rpm)", i))
         return np.where(over, rpm, clamp_rpm(rpm)), self.clock.host(cur.t_us, rx)
 
     def _refresh(self) -> None:
@@ -341,7 +343,7 @@ class SerialThrusters:
                 rpm, t = np.zeros(N_THRUSTERS), now
             faults = list(b._faults)
             b._faults.clear()
-            if b.tripped and LINK_LOST not in faults:
+            if b.tripped and not any(f.kind is FaultKind.LINK_LOST for f in faults):
                 faults.append(LINK_LOST)
             return ThrusterState(t=t, rpm=rpm, faults=tuple(faults))
 

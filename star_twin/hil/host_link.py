@@ -53,13 +53,15 @@ from typing import Callable
 import serial
 
 from star_twin.core.errors import UserError
+from star_twin.core.events import FaultKind, ThrusterFault
 from star_twin.hil.link import STANDARD_BAUDS, Endpoint, Event, Failed, LinkError, LinkLost, PayloadError, Reply
 
 #: Default line rates, baud (``hil/PROTOCOL.md`` sec. 9: the recommended rates at 10 Hz).
 DEFAULT_GRABBER_BAUD = 921_600
 DEFAULT_BRIDGE_BAUD = 115_200
 #: Fault string the thruster adapter reports while tripped by a lost link.
-LINK_LOST = "link lost"
+#: The fault a tripped bridge reports in every ``ThrusterState.faults`` (matched on its kind).
+LINK_LOST = ThrusterFault(FaultKind.LINK_LOST, "link lost")
 #: ``SerialThrusters.read`` asks for a fresh status when the newest is this many periods old.
 STALE_PERIODS = 3.0
 #: Longest wait for each READ_STATUS reply when ``thrusters.read`` refreshes outside a
@@ -282,7 +284,7 @@ class SerialLink:
             if isinstance(ev, Reply):
                 break
             if isinstance(ev, Failed):
-                if ev.reason.startswith("rejected"):
+                if ev.rejected:
                     raise DeviceError(f"{who} refused {what} ({ev.reason})")
                 why = ev.reason
         try:

@@ -292,12 +292,16 @@ class Reply:
 
 @dataclass(frozen=True)
 class Failed:
-    """Request ``token`` was not delivered (retries exhausted, rejected, or flushed: seq None)."""
+    """Request ``token`` was not delivered (retries exhausted, rejected, or flushed: seq None).
+
+    ``rejected``: the peer refused it (sending it again would not help).
+    """
 
     token: int
     seq: int | None
     request: bytes
     reason: str
+    rejected: bool = False
 
 
 @dataclass(frozen=True)
@@ -655,7 +659,7 @@ class Endpoint:
                 self._pending = None
                 self._unanswered_since = None  # refused, but answered
                 text = fr.payload[1:].decode("utf-8", "replace")
-                events.append(Failed(p.token, p.seq, p.payload, f"rejected by peer: {text}"))
+                events.append(Failed(p.token, p.seq, p.payload, f"rejected by peer: {text}", rejected=True))
                 self._pump(now)
             elif reason == NackReason.CORRUPT:
                 peer_has_it = len(fr.payload) > 1 and fr.payload[1] == 1 and fr.seq == p.seq

@@ -46,7 +46,7 @@ from star_twin.hil.lm629 import CLOCK_HZ
 from star_twin.hil.host_bridge import SerialBridge
 from star_twin.hil.host_grabber import SerialFrameGrabber
 from star_twin.hil.host_link import (DEFAULT_BRIDGE_BAUD, DEFAULT_GRABBER_BAUD, DEFAULT_STRIPS_PER_MESSAGE,
-                                     LINK_LOST, check_baud, realtime_priority, restore_priority)
+                                     check_baud, realtime_priority, restore_priority)
 from star_twin.core.ports import N_THRUSTERS
 from star_twin.session.rundir import mark_finished, mark_started, prepare_run_dir
 from star_twin.session.loop import Progress, WallClock, fly
@@ -278,7 +278,7 @@ def _run(scenario, cfg, gains, fc, frame_grabber_port, bridge_port, gb, bb, out,
             on_step(k, t)
 
     def lost(r, t: float) -> str | None:
-        if LINK_LOST in r.thrusters.faults or bridge.tripped or camera.t_lost is not None:
+        if any(f.kind.trips for f in r.thrusters.faults) or bridge.tripped or camera.t_lost is not None:
             why = bridge.lost_reason if bridge.tripped else camera.lost_reason
             which = "bridge" if bridge.tripped else "frame grabber"
             return f"{which} link lost at t = {t:.1f} s ({why})"

@@ -177,6 +177,21 @@ class Twin:
         self.data.qvel[v:v + 6] = 0.0
         mujoco.mj_forward(self.model, self.data)
 
+    def physics_state(self) -> dict:
+        """A copy of the MuJoCo state a renderer needs: ``qpos``, ``qvel``, ``mocap_pos``,
+        ``mocap_quat`` (the occluder) and ``time`` (s); for :meth:`set_physics_state`."""
+        d = self.data
+        return {"qpos": d.qpos.copy(), "qvel": d.qvel.copy(), "mocap_pos": d.mocap_pos.copy(),
+                "mocap_quat": d.mocap_quat.copy(), "time": float(d.time)}
+
+    def set_physics_state(self, state: dict) -> None:
+        """Take another twin's :meth:`physics_state` (same model), and update the kinematics."""
+        d = self.data
+        d.qpos[:], d.qvel[:] = state["qpos"], state["qvel"]
+        d.mocap_pos[:], d.mocap_quat[:] = state["mocap_pos"], state["mocap_quat"]
+        d.time = state["time"]
+        mujoco.mj_forward(self.model, d)
+
     def pose_world(self) -> tuple[np.ndarray, np.ndarray]:
         """Body origin (3,) m and orientation (3, 3) in the MuJoCo world."""
         b = self._ids["body"]

@@ -11,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from star_twin.core.config import THRUSTER_RPM_LIMIT
+from star_twin.core.events import FaultKind
 from star_twin.hil.bridge_protocol import (CYCLE_STATUS_SIZE, FLAG_CLAMPED, FLAG_FAILSAFE, N_INIT, RESULT_NO_AXIS,
                                            AdcReading, CycleStatus, InitAxis, InitStatus, RateScale, ReadAdc,
                                            ReadStatus, SetVelocities, counts_to_rad_s, decode_reply, decode_request,
@@ -201,6 +202,7 @@ def test_failsafe_stops_every_motor_at_the_heartbeat_deadline():
     assert core.failsafe_trips == 1                          # one trip per silence
     cs = core.handle(ReadStatus(), last + 1.0)               # host back: told once, motors off
     assert cs.flags & FLAG_FAILSAFE and "bridge: failsafe stop (no heartbeat)" in cs.faults()
+    assert [f.kind for f in cs.faults()] == [FaultKind.FAILSAFE]             # typed: matched on kind
     assert all(s & Status.MOTOR_OFF for s in cs.status)
     assert not core.handle(ReadStatus(), last + 1.01).flags & FLAG_FAILSAFE
     core.handle(sv([800] * 8), last + 1.02)
@@ -388,3 +390,10 @@ def test_real_cycle_frames_fit_the_budget():
     rep = ep.take_output()
     assert len(cmd) <= 40 and len(rep) <= 78
     assert isinstance(decode_reply(decode_frame(rep[:-1]).payload), CycleStatus)
+
+
+def test_axis_faults_are_typed_with_their_axis():
+    cs = CycleStatus(t_us=1, flags=0, status=(0, 0, int(Status.POSITION_ERROR), 0, 0, 0, 0, 0),
+                     rdrv=(0,) * 8, position=(0,) * 8, adc=(2048,) * 3)
+    (f,) = cs.faults()
+    assert f.kind is FaultKind.AXIS and f.axis == 2 and f.startswith("T3: ")

@@ -165,3 +165,33 @@ def test_thruster_mode_per_motor(cfg):
     assert np.all(rpm[:6] > 200.0)          # PWM: raised to the breakaway level (0.4 s lag)
     everything = Twin(cfg, PlantParams(thruster_mode="open_loop"))
     assert everything.motors.open.all()
+
+
+def test_physics_state_copies_pose_and_occluder_to_another_twin(cfg):
+    a, b = Twin(cfg), Twin(cfg)
+    a.set_body_state(np.array([0.01, -0.02, 0.005, 0.01, 0.0, -0.01]))
+    a.set_occluder_path(np.array([[0.0, 0.3, 0.0], [10.0, 0.3, 0.0]]))
+    a.advance()
+    b.set_physics_state(a.physics_state())
+    assert np.allclose(b.true_body_state(), a.true_body_state())
+    assert np.allclose(b.data.mocap_pos, a.data.mocap_pos) and b.time == a.time
+    assert not np.allclose(b.data.mocap_pos, Twin(cfg).data.mocap_pos)   # the occluder moved too
+
+
+def test_drive_motors_from_takes_the_thrust_from_another_motor_model(cfg):
+    class Fixed:
+        rpm = np.zeros(8)
+
+        def advance(self, t):
+            return np.array([20.0, 20.0, 20.0, 20.0, 0.0, 0.0, 0.0, 0.0])
+
+        def command(self, rpm):
+            pass
+
+        def stop(self):
+            pass
+
+    tw = Twin(cfg)
+    tw.drive_motors_from(Fixed())
+    tw.advance(1.0)
+    assert np.allclose(tw.last_thrust[:4], 20.0) and tw.true_body_state()[0] != 0.0
