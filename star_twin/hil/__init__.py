@@ -1,8 +1,8 @@
 """Hardware-in-the-loop: wire protocols, host adapters and the bench emulator.
 
-- link: COBS framing, CRC-16 and the reliable endpoint (:mod:`~star_twin.hil.link`; pure);
-  the two devices' messages (``bridge_protocol``, ``grabber_protocol``) and the LM629
-  (``lm629``), all pure; the wire format is ``hil/PROTOCOL.md``.
+- link: COBS framing and CRC-16 (:mod:`~star_twin.hil.link`), the reliable endpoint
+  (:mod:`~star_twin.hil.endpoint`), the two devices' messages (``bridge_protocol``,
+  ``grabber_protocol``) and the LM629 (``lm629``), all pure; the wire format is ``hil/PROTOCOL.md``.
 - host: ``host_link`` (ports, I/O threads, real-time scheduling), ``host_grabber``,
   ``host_bridge`` (the Serial* adapters of the flight ports). The HIL run itself is
   :mod:`star_twin.session.hil`; the subcommands are :mod:`star_twin.cli.hil`.

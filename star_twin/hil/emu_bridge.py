@@ -3,7 +3,7 @@
 :class:`BridgeCore` is the firmware as a pure state machine (no I/O, clock passed in)
 over 8 :class:`~star_twin.hil.emu_lm629.LM629Chip`; it stops every motor by itself when
 no valid frame has come from the host for ``heartbeat_timeout``. :class:`BridgeNode`
-wraps it with a link :class:`~star_twin.hil.link.Endpoint`: bytes in, bytes out, for the
+wraps it with a link :class:`~star_twin.hil.endpoint.Endpoint`: bytes in, bytes out, for the
 bench. The messages are ``bridge_protocol``'s.
 """
 from __future__ import annotations
@@ -16,7 +16,7 @@ from star_twin.hil.bridge_protocol import (FLAG_CLAMPED, FLAG_FAILSAFE, N_ADC, N
                                            BridgeRequest, CycleStatus, InitAxis, InitStatus, ReadAdc, ReadStatus,
                                            SetVelocities, decode_request, encode_reply)
 from star_twin.hil.emu_lm629 import LM629Chip
-from star_twin.hil.link import Endpoint, Event, PeerSync
+from star_twin.hil.endpoint import Endpoint, Event, PeerSync
 from star_twin.hil.lm629 import (CLOCK_HZ, COUNTS_PER_REV, Cmd, Transaction, TransactionResult, init_sequence,
                                  join32, stop_sequence, to_s16, velocity_sequence, velocity_word_limit)
 

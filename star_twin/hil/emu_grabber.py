@@ -5,7 +5,8 @@ import numpy as np
 
 from star_twin.hil.grabber_protocol import (ScanTableAssembler, ScanTableChunk, StreamControl, decode_message,
                                             encode_message, strips_messages)
-from star_twin.hil.link import Endpoint, PayloadError
+from star_twin.hil.endpoint import Endpoint
+from star_twin.hil.link import PayloadError
 
 
 class GrabberNode:

@@ -18,7 +18,8 @@ from star_twin.hil.bridge_protocol import (FLAG_FAILSAFE, AdcReading, CycleStatu
                                            encode_request, rpm_between)
 from star_twin.hil.host_link import (DEFAULT_BRIDGE_BAUD, LINK_LOST, REFRESH_WAIT_S, STALE_PERIODS, DeviceClock,
                                      DeviceError, LinkCounters, SerialLink, check_baud)
-from star_twin.hil.link import Failed, LinkError, LinkLost, LinkUp, PayloadError, Reply, max_wire_size, wire_time_s
+from star_twin.hil.endpoint import Failed, LinkLost, LinkUp, Reply
+from star_twin.hil.link import LinkError, PayloadError, max_wire_size, wire_time_s
 from star_twin.hil.lm629 import (CLOCK_HZ, COUNTS_PER_REV, accel_word, check_init, rpm_to_velocity_word,
                                  velocity_word_to_rpm)
 from star_twin.core.ports import N_THRUSTERS, Rates, ThrusterState

@@ -15,7 +15,8 @@ from star_twin.hil.grabber_protocol import (StreamControl, Strips, StripsAssembl
 from star_twin.hil.host_link import (DEFAULT_GRABBER_BAUD, DEFAULT_STRIPS_PER_MESSAGE, TABLE_MESSAGE_BYTES,
                                      TAIL_LATE_S, TAIL_QUIET_S, DeviceClock, DeviceError, LinkCounters, SerialLink,
                                      check_baud)
-from star_twin.hil.link import LinkError, LinkLost, LinkUp, PayloadError, Streamed, max_wire_size, wire_time_s
+from star_twin.hil.endpoint import LinkLost, LinkUp, Streamed
+from star_twin.hil.link import LinkError, PayloadError, max_wire_size, wire_time_s
 from star_twin.core.ports import Frame
 
 

@@ -7,7 +7,7 @@ once, then the STRIPS stream as ``Frame.strips``) and
 per cycle; ``.rates``: the gyro A/D channels).
 
 Threads and blocking. Each port has one background I/O thread (:class:`SerialLink`)
-that reads the port, drives the link :class:`~star_twin.hil.link.Endpoint` (retries,
+that reads the port, drives the link :class:`~star_twin.hil.endpoint.Endpoint` (retries,
 heartbeats every 50 ms, the 250 ms link timeout) and writes its output, so the link
 stays alive while the control loop sleeps. The port calls only exchange data with
 that thread:
@@ -54,7 +54,8 @@ import serial
 
 from star_twin.core.errors import UserError
 from star_twin.core.events import FaultKind, ThrusterFault
-from star_twin.hil.link import STANDARD_BAUDS, Endpoint, Event, Failed, LinkError, LinkLost, PayloadError, Reply
+from star_twin.hil.endpoint import Endpoint, Event, Failed, LinkLost, Reply
+from star_twin.hil.link import STANDARD_BAUDS, LinkError, PayloadError
 
 #: Default line rates, baud (``hil/PROTOCOL.md`` sec. 9: the recommended rates at 10 Hz).
 DEFAULT_GRABBER_BAUD = 921_600

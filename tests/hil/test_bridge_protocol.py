@@ -18,8 +18,9 @@ from star_twin.hil.bridge_protocol import (CYCLE_STATUS_SIZE, FLAG_CLAMPED, FLAG
                                            encode_reply, encode_request, rad_s_to_counts, rpm_between)
 from star_twin.hil.emu_bridge import BridgeCore, BridgeNode
 from star_twin.hil.emu_lm629 import LM629Chip
-from star_twin.hil.link import (Endpoint, Failed, LinkError, LinkLost, PayloadError, Reply,
-                                 STANDARD_BAUDS, decode_frame, lowest_standard_baud, max_wire_size)
+from star_twin.hil.endpoint import Endpoint, Failed, LinkLost, Reply
+from star_twin.hil.link import (LinkError, PayloadError, STANDARD_BAUDS, decode_frame, lowest_standard_baud,
+                                max_wire_size)
 from star_twin.hil.lm629 import (Status, accel_word, check_init, rdrv_to_rpm, rpm_to_velocity_word,
                                  velocity_word_limit, velocity_word_to_rpm)
 

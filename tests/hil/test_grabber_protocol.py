@@ -10,9 +10,9 @@ from hypothesis import strategies as st
 
 from star_twin.core.config import load_config
 from star_twin.hil import grabber_protocol as g
-from star_twin.hil.link import (STANDARD_BAUDS, Decoder, Endpoint, FrameType,
-                                 LinkError, PayloadError, Streamed, lowest_standard_baud,
-                                 max_wire_size, wire_time_s)
+from star_twin.hil.endpoint import Endpoint, Streamed
+from star_twin.hil.link import (STANDARD_BAUDS, Decoder, FrameType, LinkError, PayloadError,
+                                lowest_standard_baud, max_wire_size, wire_time_s)
 from star_twin.core.ports import Frame
 from star_twin.vision.scans import build_scan_table
 

@@ -245,7 +245,7 @@ def test_a_silent_device_is_a_timeout_at_set_up():
 def test_grabber_node_protocol():
     """The grabber firmware at byte level: table, stream, stall."""
     node = GrabberNode((480, 640))
-    host = __import__("star_twin.hil.link", fromlist=["Endpoint"]).Endpoint()
+    host = __import__("star_twin.hil.endpoint", fromlist=["Endpoint"]).Endpoint()
     idx = LinearEstimator(CFG).scans.flat_index
     img = (np.arange(480 * 640) % 251).astype(np.uint8).reshape(480, 640)
     now = 0.0

@@ -7,11 +7,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from star_twin.hil.link import (MAX_PAYLOAD, CrcError, Decoder, Endpoint, Failed, FrameType,
-                                 FramingError, LinkError, LinkFrame, LinkLost, LinkUp, PayloadError,
-                                 PeerSync, Received, Reply, Streamed, cobs_decode, cobs_encode,
-                                 crc16_ccitt_false, decode_frame, encode_frame, lowest_standard_baud,
-                                 max_cobs_size, max_wire_size, wire_time_s)
+from star_twin.hil.endpoint import Endpoint, Failed, LinkLost, LinkUp, PeerSync, Received, Reply, Streamed
+from star_twin.hil.link import (MAX_PAYLOAD, CrcError, Decoder, FrameType, FramingError, LinkError, LinkFrame,
+                                PayloadError, cobs_decode, cobs_encode, crc16_ccitt_false, decode_frame,
+                                encode_frame, lowest_standard_baud, max_cobs_size, max_wire_size, wire_time_s)
 
 FAST = settings(max_examples=150, deadline=None, database=None)
 
