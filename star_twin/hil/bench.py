@@ -2,34 +2,18 @@
 
 One bench loop (:meth:`Bench.serve`: ``star-twin bench`` runs it, and
 :class:`~star_twin.hil.emu_process.BenchProcess` runs it in a process of its own for
-tests and drills) emulates, in real time (``time.monotonic``):
-
-- the **frame grabber** (:class:`~star_twin.hil.emu_grabber.GrabberNode`): renders the
-  twin's camera every control period (:class:`~star_twin.hil.emu_render.RenderProcess`,
-  a helper process: MuJoCo's pixel read-back holds the interpreter lock) and streams
-  the scan strips of the table the host sent;
-- the **LM629 bridge** (:class:`~star_twin.hil.emu_bridge.BridgeNode` over
-  ``BridgeCore`` with 8 :class:`~star_twin.hil.emu_lm629.LM629Chip`) and its gyro A/D,
-  fed from the twin's rate gyros (``SimRateSensor``);
-- the **plant**: the twin, whose thrust comes from the emulated motors' real velocity
-  (:class:`ChipMotors` drives the twin's thrust, ``Twin.drive_motors_from``), or, with ``only="camera"`` (real
-  bridge), from the speeds the host feeds back (:class:`FeedMotors`: UDP datagrams of
-  8 big-endian float64 RPM, ``star-twin hil --rpm-feed``).
-
-Each device sits behind its own pty pair (:class:`~star_twin.hil.emu_pty.PtyLink`); the
-host opens the slave path as it would open ``/dev/ttyUSB0``. Bytes leave each device at
-its line rate and wait while the host is late reading; every device keeps its own
-clock (µs since the bench started). With ``realtime`` the bench loop runs at
-``SCHED_RR`` priority :data:`LOOP_PRIORITY` and the renderer below it.
-
-Faults for tests and drills: :meth:`Bench.cut_link` closes a pty master (a pulled
-cable: the bridge firmware keeps running, so its watchdog stops the motors) or, with
-``silent=True``, stops moving bytes (a broken wire), :meth:`Bench.stall_camera` stops
-the strips (the link stays up), :meth:`Bench.set_corruption` flips bytes in the pump
-(:class:`~star_twin.hil.emu_pty.Corruptor`).
-
-Ground truth (the snapshot, and the truth file named in the ports file:
-:mod:`star_twin.hil.emu_ports`) is for logging only.
+tests and drills) emulates in real time (``time.monotonic``) the frame grabber
+(:class:`~star_twin.hil.emu_grabber.GrabberNode`, its camera rendered by
+:class:`~star_twin.hil.emu_render.RenderProcess`), the LM629 bridge
+(:class:`~star_twin.hil.emu_bridge.BridgeNode`) and its gyro A/D, and the plant: the
+twin, its thrust from the emulated motors (:class:`ChipMotors`) or, with
+``only="camera"`` (real bridge), from the speeds the host feeds back
+(:class:`FeedMotors`: UDP datagrams of 8 big-endian float64 RPM, ``star-twin hil
+--rpm-feed``). Each device sits behind its own pty pair
+(:class:`~star_twin.hil.emu_pty.PtyLink`) and keeps its own clock (µs since the bench
+started). What each part does, and the faults for tests and drills: ``docs/hil.md``
+sec. 4. Ground truth (the snapshot, the truth file: :mod:`star_twin.hil.emu_ports`) is
+for logging only.
 """
 from __future__ import annotations
 
@@ -71,16 +55,15 @@ ONLY = {"camera": "frame_grabber", "bridge": "bridge"}
 # --------------------------------------------------------------------------- motors
 
 class ChipMotors:
-    """The twin's motors on the bench (``Twin.drive_motors_from``): thrust = k rpm |rpm| (k: the twin's ``MotorBank.k``,
-    N/rpm^2) from each emulated chip's encoder velocity (``LM629Chip.velocity_rpm``, the
-    last 16 samples = 4 ms), read into :attr:`rpm` at each ``advance``. The chips are
-    commanded over the bridge link, so ``command`` and ``stop`` do nothing."""
+    """The twin's motors on the bench (``Twin.drive_motors_from``): thrust = k rpm |rpm|
+    (k: the twin's thrust coefficient, N/rpm^2) from each emulated chip's encoder
+    velocity (``LM629Chip.velocity_rpm``), read into :attr:`rpm` at each ``advance``. The
+    chips are commanded over the bridge link, so ``command`` and ``stop`` do nothing."""
 
     def __init__(self, chips: list[LM629Chip], thrust_coeff: float) -> None:
         self.chips = chips
         self.k = float(thrust_coeff)
         self.rpm = np.zeros(len(chips))
-        self.cmd = np.zeros(len(chips))
 
     def command(self, rpm_cmd) -> None:
         pass
@@ -95,8 +78,8 @@ class ChipMotors:
 
 
 class FeedMotors(ChipMotors):
-    """The twin's motors (``Twin.drive_motors_from``) when the bridge is real: thrust from the speeds the
-    host feeds back (:meth:`feed`); speeds older than ``stale_s`` (s) count as zero."""
+    """The twin's motors when the bridge is real: thrust from the speeds the host feeds
+    back (:meth:`feed`); speeds older than ``stale_s`` (s) count as zero."""
 
     def __init__(self, thrust_coeff: float, stale_s: float = 0.5) -> None:
         super().__init__([None] * N_THRUSTERS, thrust_coeff)
@@ -123,8 +106,8 @@ class BenchSnapshot:
     """The bench's state at one instant (for tests and drills): monotonic time ``t`` and
     twin clock ``twin_time`` (s since the bench started); the true body state, shape
     (6,), m and rad; per chip, shape (8,): true shaft speed (rev/min; zeros without a
-    bridge), commanded velocity word, motor off; watchdog trips; strips frames sent and
-    the video frame counter; ``cut``: monotonic time each link was cut, or None."""
+    bridge), commanded velocity word, motor off; watchdog trips; strips frames sent;
+    ``cut``: monotonic time each link was cut, or None."""
 
     t: float
     twin_time: float
@@ -134,39 +117,22 @@ class BenchSnapshot:
     motor_off: np.ndarray
     failsafe_trips: int
     strips_sent: int
-    frame_counter: int
     cut: dict
 
 
 class Bench:
     """The bench emulator (see the module docstring).
 
-    Parameters
-    ----------
-    cfg : FlightConfig
-        Flight configuration (camera, thrusters, control period).
-    scenario : Scenario, optional
-        Twin parameters, seed, initial offset and disturbances (timed on the bench
-        clock, which starts with the bench).
-    only : str, optional
-        ``"camera"`` (emulate the frame grabber only; the bridge is real and the host
-        feeds back its speeds) or ``"bridge"`` (emulate the bridge only).
-    grabber_baud, bridge_baud, throttle
-        Line rates, baud, the output is paced at (when ``throttle``).
-    ports_file : path, optional
-        Where to write ``{"frame_grabber": PATH, "bridge": PATH}`` once ready (null for
-        a device that is not emulated; with ``only="camera"`` also ``"rpm_feed":
-        "127.0.0.1:PORT"``; ``"truth"``: the truth file).
-    rate_scale, clock_hz
-        Gyro A/D scale and LM629 clock (Hz; ``lm629.CLOCK_HZ``) of the emulated bridge.
-    tick_s : float
-        Longest idle wait of the bench loop, s (it wakes on incoming bytes too).
-    realtime : bool
-        Run the bench loop at real-time priority, so that a loaded machine does not
-        delay frames and replies.
-    truth_file : path, optional
-        Where to publish the twin's true state (:class:`TruthWriter`, for logging only;
-        default: ``<ports file>.truth``).
+    ``cfg``: flight configuration (camera, thrusters, control period); ``scenario``:
+    twin parameters, seed, initial offset and disturbances (timed on the bench clock);
+    ``only``: ``"camera"`` (emulate the frame grabber only; the bridge is real and the
+    host feeds back its speeds) or ``"bridge"``; ``grabber_baud``, ``bridge_baud``: line
+    rates the output is paced at (when ``throttle``); ``ports_file``: where to write
+    :attr:`ports` once ready; ``rate_scale``, ``clock_hz``: gyro A/D scale and LM629
+    clock (Hz) of the emulated bridge; ``tick_s``: longest idle wait of the loop, s (it
+    wakes on incoming bytes too); ``realtime``: run the loop at real-time priority
+    :data:`LOOP_PRIORITY`; ``truth_file``: where to publish the twin's true state
+    (:class:`TruthWriter`, logging only; default ``<ports file>.truth``).
     """
 
     def __init__(self, cfg: FlightConfig, scenario=None, *, only: str | None = None,
@@ -180,7 +146,6 @@ class Bench:
         self.cfg = cfg
         self.scenario = scenario
         self.emulate = {ONLY[only]} if only else set(DEVICES)
-        self.only = only
         self.grabber_baud, self.bridge_baud = int(grabber_baud), int(bridge_baud)
         self.throttle = throttle
         self.ports_file = Path(ports_file) if ports_file else None
@@ -201,7 +166,6 @@ class Bench:
         self._snap: BenchSnapshot | None = None
         self._feed_sock: socket.socket | None = None
         self.feed_address: str | None = None
-        self.frames_rendered = 0
         self.frames_dropped = 0                # video frames the renderer could not keep up with
         self.render_s: deque[float] = deque(maxlen=1000)
         #: Wall time of each bench loop iteration (its wait included), s: a long one is a
@@ -218,7 +182,8 @@ class Bench:
     # ---- life cycle
     @property
     def ports(self) -> dict:
-        """``{"frame_grabber": PATH or None, "bridge": PATH or None}`` (+ ``rpm_feed``)."""
+        """``{"frame_grabber": PATH or None, "bridge": PATH or None}``, plus ``"truth"``
+        (the truth file) and, with ``only="camera"``, ``"rpm_feed": "127.0.0.1:PORT"``."""
         d = {k: (self.links[k].path if k in self.links else None) for k in DEVICES}
         if self._truth is not None:
             d["truth"] = str(self.truth_file)
@@ -312,9 +277,6 @@ class Bench:
         k = twin.thrust_coefficient
         cols, rows = self.cfg.resolution_px
         if "frame_grabber" in self.emulate:
-            # The camera renders a copy of the twin in a process of its own, so that the
-            # bridge keeps answering while a frame renders (MuJoCo's pixel read-back
-            # holds the interpreter lock for the whole render).
             self._renderer = RenderProcess(self.cfg, sc.params if sc else None, sc.seed if sc else 0,
                                            realtime=self.realtime)
             self.grabber = GrabberNode((rows, cols))
@@ -408,7 +370,6 @@ class Bench:
             if done is not None:
                 image, t_us, render_s = done
                 self.render_s.append(render_s)
-                self.frames_rendered += 1
                 g.capture(image, t_us, time.monotonic())
         now = time.monotonic()
         for node, link in nodes:
@@ -421,12 +382,9 @@ class Bench:
         wait = self.tick_s
         if any(not link.idle for link in self.links.values()):
             wait = min(wait, 0.001)            # pacing the output
-        if fds:
-            try:
-                select.select(fds, [], [], wait)
-            except (OSError, ValueError):
-                time.sleep(wait)
-        else:
+        try:
+            select.select(fds, [], [], wait)       # with no fds: a plain sleep
+        except (OSError, ValueError):
             time.sleep(wait)
 
     def _read_feed(self, now: float) -> None:
@@ -454,7 +412,6 @@ class Bench:
             motor_off=np.array([c.motor_off for c in chips]) if chips else np.ones(N_THRUSTERS, bool),
             failsafe_trips=self.bridge.core.failsafe_trips if self.bridge else 0,
             strips_sent=self.grabber.strips_sent if self.grabber else 0,
-            frame_counter=self.grabber.counter if self.grabber else 0,
             cut={k: link.t_cut for k, link in self.links.items()})
 
     def _shutdown(self) -> None:

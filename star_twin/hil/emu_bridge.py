@@ -28,12 +28,10 @@ class BridgeCore:
     host liveness (:meth:`heartbeat`: any valid frame from the host) and time
     (:meth:`tick`). Outputs: replies. No I/O; ``now`` is the caller's clock, s.
 
-    Failsafe: when no heartbeat arrived for ``heartbeat_timeout`` (after the first
-    one), every motor is switched off (LTRJ motor-off + STT) at exactly
-    ``last_heartbeat + heartbeat_timeout`` on the chips' time line. The motors stay off
-    until the host commands them again; the next status reply carries FLAG_FAILSAFE.
-
-    Safety: every velocity word of a ``SetVelocities`` is clamped to the 3200 RPM word
+    Failsafe (``hil/PROTOCOL.md`` sec. 5): when no heartbeat arrived for
+    ``heartbeat_timeout`` (after the first one), every motor is switched off at exactly
+    ``last_heartbeat + heartbeat_timeout`` on the chips' time line; the next status
+    reply carries FLAG_FAILSAFE. Every velocity word is clamped to the 3200 RPM word
     (FLAG_CLAMPED in the reply when one was).
 
     Parameters: ``chips`` (one per axis, 8 fresh ones by default; ``None`` = an
@@ -70,10 +68,9 @@ class BridgeCore:
     def heartbeat(self, now: float) -> None:
         """The host is alive at ``now`` (call for every valid frame from the host).
 
-        The frame arrived at or before ``now``; the watchdog is not checked first: a
-        firmware never stalls, so a frame that waited in the bench's buffer while the
-        emulator was late came in time (the watchdog runs from :meth:`tick`, which the
-        emulator calls every millisecond or two while no bytes come).
+        The watchdog is not checked first: a firmware never stalls, so a frame that
+        waited in the bench's buffer while the emulator was late came in time (the
+        watchdog runs from :meth:`tick`).
         """
         self._advance(now)
         self.last_heartbeat = now

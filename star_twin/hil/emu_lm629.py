@@ -37,29 +37,18 @@ class LM629Chip:
     Port operations (what a bridge microcontroller does on the chip's parallel port):
     :meth:`write_command`, :meth:`write_data`, :meth:`read_data`, :meth:`read_status`;
     :meth:`transact` runs one :class:`Transaction` with them. Time only moves in
-    :meth:`step`. Per sample period T = 2048/f_clk:
+    :meth:`step`; each sample period T = 2048/f_clk runs the profile, the filter
+    (datasheet SNVS781 p. 19-20, in the chip's arithmetic: :meth:`_sample`) and the
+    motor (:class:`MotorModel`, integrated exactly over T; the encoder position is the
+    integer part of the shaft angle in counts).
 
-    1. Profile: the desired velocity ramps to the commanded one at the loaded
-       acceleration (none loaded: it never changes, as on the chip) and the desired
-       position integrates it (1/65536-count fixed point).
-    2. Filter (datasheet SNVS781 p. 19-20): e = desired - real position (clipped to 16
-       bits); u = kp e + kd (e(n') - e(n'-1)) + ki (S >> 8) limited to +-il, where S is
-       the 24-bit sum of e and n' is sampled every ds + 1 periods; u keeps its bottom 16
-       bits (it wraps, as on the chip: with kp = 30 past |e| = 1,092 counts the drive
-       reverses) and its top 8 bits (sign + 7-bit magnitude) set the PWM duty in steps
-       of 1/128.
-    3. Motor: :class:`MotorModel`, integrated exactly over T; the encoder position is
-       the integer part of the shaft angle in counts.
-
-    Status bits: busy for ``reset_busy_s`` after RESET and ``command_busy_s`` after the
-    command byte and after each data word (the handshake is per byte pair; writes while
-    busy are ignored, counted in ``ignored_writes``, and reads return the stale port
-    value); command error (a byte that is not one of ``lm629.Cmd``, data written or
-    read when none is due, a command left unfinished, a value out of range, an LTRJ bit
-    outside :data:`LTRJ_BITS`, STT after an acceleration change in motion, a
-    position-mode STT); trajectory complete (the motor was switched off); motor off
-    (after RESET or a motor-off STT); excessive position error (|e| above
-    ``position_error_limit``, counts); wraparound (the position passed +-2**30).
+    Status bits: busy for ``reset_busy_s`` after RESET and ``command_busy_s`` (s) after
+    the command byte and after each data word (the handshake is per byte pair; writes
+    while busy are ignored, counted in ``ignored_writes``, and reads return the stale
+    port value); command error (an unknown command byte, data written or read when none
+    is due, a command left unfinished, a value out of range, an LTRJ bit outside
+    :data:`LTRJ_BITS`, STT after an acceleration change in motion, a position-mode STT);
+    excessive position error (|e| above ``position_error_limit``, counts); wraparound.
 
     ``clock_hz``: chip clock, Hz; ``velocity_window``: samples averaged by
     :meth:`velocity_rpm`.
@@ -123,11 +112,6 @@ class LM629Chip:
         return max(0.0, self._busy_until - self.time_s)
 
     @property
-    def status(self) -> int:
-        """Status byte (what RDSTAT returns)."""
-        return int((self.flags & 0x7E) | (Status.MOTOR_OFF if self.motor_off else 0) | (Status.BUSY if self.busy else 0))
-
-    @property
     def position(self) -> int:
         """Real position register, counts, wrapped to [-2**30, 2**30)."""
         return ((self.p + POSITION_SPAN) % (2 * POSITION_SPAN)) - POSITION_SPAN
@@ -146,7 +130,7 @@ class LM629Chip:
     # ---- host port
     def read_status(self) -> int:
         """RDSTAT: the status byte (allowed at any time, busy or not)."""
-        return self.status
+        return int((self.flags & 0x7E) | (Status.MOTOR_OFF if self.motor_off else 0) | (Status.BUSY if self.busy else 0))
 
     def write_command(self, cmd: int) -> None:
         """Write a byte to the command port."""
@@ -289,7 +273,8 @@ class LM629Chip:
         self._samples = max(self._samples, due)
 
     def _sample(self) -> None:
-        # 1. profile generator
+        # 1. profile: the desired velocity ramps to the commanded one at the loaded
+        # acceleration; the desired position integrates it (1/65536-count fixed point)
         if self.motor_off:
             self.p_des_fx = self.p << 16
         else:
@@ -298,7 +283,9 @@ class LM629Chip:
             elif self.v_des > self.v_target:
                 self.v_des = max(self.v_des - self.accel, self.v_target)
             self.p_des_fx += self.v_des
-        # 2. filter, in the chip's arithmetic
+        # 2. filter: u = kp e + kd (e(n') - e(n'-1)) + ki (S >> 8) limited to +-il (S: the
+        # 24-bit sum of e; n' every ds + 1 periods); u keeps its bottom 16 bits (it wraps,
+        # as on the chip) and its top 8 bits (sign + 7-bit magnitude) set the PWM duty
         e = (self.p_des_fx >> 16) - self.p
         if self.error_limit is not None and abs(e) > self.error_limit:
             self.flags |= Status.POSITION_ERROR

@@ -82,7 +82,6 @@ class BenchProcess:
         # not daemonic: the bench starts its own render process (stop() ends both)
         self._proc = self._ctx.Process(target=_bench_child, name="bench",
                                        args=(cfg, scenario, kwargs, child))
-        self._child_conn = child
         self._lock = threading.Lock()
         self.ports: dict = {}
 

@@ -96,9 +96,6 @@ class LinkStats:
     retries: int = 0
     timeouts: int = 0
     duplicates: int = 0
-    stale_acks: int = 0
-    nacks_sent: int = 0
-    nacks_received: int = 0
     stream_lost: int = 0
     links_lost: int = 0
 
@@ -118,49 +115,28 @@ class _Pending:
 class Endpoint:
     """Sans-I/O link endpoint: reliable requests, replies, streams, heartbeats, link loss.
 
-    Both ends of a link run one (create it when the port is opened: its first output
-    is a lone 0x00 that flushes any partial frame out of the peer's decoder). Drive it
-    with three calls and move the bytes yourself::
+    The rules (stop-and-wait, the ACK payload is the reply, retries, at-most-once, SYNC,
+    heartbeat, link loss) are ``hil/PROTOCOL.md`` sec. 4. Both ends of a link run one,
+    created when the port is opened (its first output is a lone 0x00 that flushes any
+    partial frame out of the peer's decoder). Drive it and move the bytes yourself::
 
         events = ep.receive(port.read(), now)   # bytes from the peer
         events += ep.poll(now)                  # timeouts, retries, heartbeats
         port.write(ep.take_output())            # bytes for the peer
 
-    Reliable requests are stop-and-wait: one DATA frame outstanding, the rest queued
-    FIFO. The peer answers with an ACK whose payload is the reply (so a request and its
-    answer are one round trip). A request that is not acknowledged within
-    ``ack_timeout`` (+ its own wire time when ``baud`` is given) is sent again, at most
-    ``max_retries`` times; then it fails (:class:`Failed`) and the next one goes. On a
-    noisy line that is the occasional unlucky request, not a dead link. DATA sequence
-    numbers count mod 256. A receiver that gets a DATA frame with the seq it accepted
-    last (a retransmission after a lost ACK) answers with the same cached ACK without
-    running the handler again, so every request takes effect at most once.
-
-    The link is up from the first valid frame and lost when no valid frame arrives
-    for ``link_timeout``, or when requests have been outstanding for
-    ``request_timeout`` without a single answer, counted from the first unanswered
-    one until a poll finds nothing asked (every queued request then gets a
-    :class:`Failed`; the one in flight keeps its retries). Each side sends a
-    HEARTBEAT whenever it has sent nothing for ``heartbeat_interval``, so an idle but
-    healthy link never times out. ``link_up``
-    means "frames from the peer arrive": after a one-way failure (our frames lost,
-    the peer's heartbeats still arriving) the unanswered requests report
-    :class:`LinkLost` and the next valid frame :class:`LinkUp`; a host treats every
-    LinkLost as "stop the thrusters".
+    ``link_up`` means "frames from the peer arrive"; a host treats every
+    :class:`LinkLost` as "stop the thrusters".
 
     Parameters (times in s): ``handler(payload, now) -> bytes`` answers incoming DATA
     (the ACK payload; raising :class:`PayloadError` sends NACK(REJECTED); without a
     handler DATA is ACKed empty and surfaces as :class:`Received`); ``max_retries``
-    retransmissions after the first try (3: 4 tries); ``ack_timeout`` before a resend;
-    ``link_timeout`` (0.25) without a valid frame = link lost; ``request_timeout``
-    (1.0) with requests outstanding and no answer at all = link lost (at 1 % of bytes
-    corrupted a 120-byte exchange fails 4 tries in a row about a quarter of the time,
-    20 in a row about once in 1,400); ``heartbeat_interval`` without sending = send a
-    HEARTBEAT; ``baud``: when given, each ACK deadline also allows for the request's
-    wire time at ``BITS_PER_BYTE`` bits per byte; ``max_queue`` requests may wait
-    behind the outstanding one (more raises LinkError); ``sync_on_start`` queues a SYNC
-    (retried like a request) before the first request: for the side that may restart,
-    the host.
+    retransmissions after the first try; ``ack_timeout`` before a resend;
+    ``link_timeout`` without a valid frame = link lost; ``request_timeout`` with
+    requests outstanding and no answer at all = link lost; ``heartbeat_interval``
+    without sending = send a HEARTBEAT; ``baud``: when given, each ACK deadline also
+    allows for the request's wire time; ``max_queue`` requests may wait behind the
+    outstanding one (more raises LinkError); ``sync_on_start`` queues a SYNC before the
+    first request (for the side that may restart, the host).
     """
 
     def __init__(self, handler: Handler | None = None, *, max_retries: int = 3,
@@ -226,16 +202,6 @@ class Endpoint:
         out = bytes(self._out)
         self._out.clear()
         return out
-
-    @property
-    def busy(self) -> bool:
-        """True while a request is outstanding or queued."""
-        return self._pending is not None or bool(self._queue)
-
-    @property
-    def queued(self) -> int:
-        """Requests waiting behind the outstanding one."""
-        return len(self._queue)
 
     # ---- receiving
     def receive(self, data: Bytes, now: float) -> list[Event]:
@@ -351,7 +317,6 @@ class Endpoint:
         last_ok = self._rx_last_seq is not None
         seq = self._rx_last_seq if last_ok else 0
         self._emit(encode_frame(FrameType.NACK, seq, bytes((NackReason.CORRUPT, int(last_ok)))), now)
-        self.stats.nacks_sent += 1
 
     def _dispatch(self, fr: LinkFrame, now: float, events: list[Event]) -> None:
         t = fr.type
@@ -375,21 +340,18 @@ class Endpoint:
                 except PayloadError as err:
                     text = str(err).encode("utf-8", "replace")[:64]
                     answer = encode_frame(FrameType.NACK, fr.seq, bytes((NackReason.REJECTED,)) + text)
-                    self.stats.nacks_sent += 1
             self._rx_last_answer = answer
             self._emit(answer, now)
         elif t == FrameType.ACK:
             p = self._pending
             if p is None or fr.seq != p.seq:
-                self.stats.stale_acks += 1
-                return
+                return                         # stale: answers a request given up on
             self._pending = None
             self._unanswered_since = None      # the peer answers
             if p.ftype == FrameType.DATA:
                 events.append(Reply(p.token, p.seq, p.payload, fr.payload, now - p.first_sent, p.tries))
             self._pump(now)
         elif t == FrameType.NACK:
-            self.stats.nacks_received += 1
             p = self._pending
             reason = fr.payload[0] if fr.payload else 0
             if p is None:

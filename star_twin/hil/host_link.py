@@ -27,18 +27,8 @@ call                            blocks for
                                 trips, ~25 ms, at most 0.5 s when replies are late
 ==============================  =========================================================
 
-Safety (``docs/hil.md`` sec. 5, ``hil/PROTOCOL.md`` sec. 5): every RPM becomes a
-velocity word through ``lm629.rpm_to_velocity_word`` alone (``config.clamp_rpm``);
-a lost link (no valid frame for 250 ms, checked also before every thruster command;
-no request answered for 1 s; a failed port) or a bridge failsafe trips the thruster
-adapter: zero at once, ``"link lost"`` in every ``ThrusterState.faults``, zero for
-every later command until ``SerialBridge.rearm``. A grabber that sends no frame in
-time gives a stale, black frame (the flight code loses the target and resets the
-thrusters); a frame is never handed out twice.
-
-Ports are opened with ``serial.Serial(port, baud, timeout=0, exclusive=True)``; a
-device that cannot take the exclusive lock because the call is unsupported (some
-pseudo-terminals) is opened without it; a port locked by another process is an error.
+Safety (a lost link or a bridge failsafe trips the thruster adapter; a late grabber
+gives a stale, black frame): ``docs/hil.md`` sec. 5, ``hil/PROTOCOL.md`` sec. 5.
 """
 from __future__ import annotations
 
@@ -60,7 +50,6 @@ from star_twin.hil.link import STANDARD_BAUDS, LinkError, PayloadError
 #: Default line rates, baud (``hil/PROTOCOL.md`` sec. 9: the recommended rates at 10 Hz).
 DEFAULT_GRABBER_BAUD = 921_600
 DEFAULT_BRIDGE_BAUD = 115_200
-#: Fault string the thruster adapter reports while tripped by a lost link.
 #: The fault a tripped bridge reports in every ``ThrusterState.faults`` (matched on its kind).
 LINK_LOST = ThrusterFault(FaultKind.LINK_LOST, "link lost")
 #: ``SerialThrusters.read`` asks for a fresh status when the newest is this many periods old.
@@ -219,7 +208,6 @@ class SerialLink:
         self.tick_s = float(tick_s)
         self.realtime = bool(realtime)
         self.port_ok = True
-        self.port_error: str | None = None
         self.write_errors = 0
         self._replies: dict[int, Reply | Failed] = {}
         self._waiting: set[int] = set()       # tokens a caller waits on (others are not kept)
@@ -354,7 +342,6 @@ class SerialLink:
         if not self.port_ok:
             return
         self.port_ok = False
-        self.port_error = f"{self.port_name}: {err}"
         self.on_events([LinkLost(time.monotonic(), f"port failed: {err}")], time.monotonic())
         self.cond.notify_all()
 
