@@ -1,22 +1,16 @@
 """Host <-> frame grabber: the scan table once, then the scan strips of every frame.
 
-The control loop needs only the pixels along the N scan lines (``Frame.strips``,
-shape (N, L)), so the host sends the scan table once (reliable DATA) and the grabber
-then streams ``image.reshape(-1)[flat_index]`` with a frame counter and a time stamp
-as unacknowledged STREAM frames, cut into STRIPS messages of ``strips_per_message``
-strips each (the host's choice in STREAM_CONTROL; 0 = the whole frame in one). A
-corrupted message costs only its own strips, which the host marks missing
-(``Frame.strips_valid``). Byte tables: ``hil/PROTOCOL.md``; integers are big-endian.
-
-Scan-table form ARITH (0), the only one: every strip is an arithmetic run of flat
-indices, sent as ``start u32, step i32`` (8 bytes per strip): a row scan has step
-+-1, a column scan +-cols. A table may be split over several SCAN_TABLE messages.
+The host sends the scan table once (reliable DATA; form ARITH: every strip an
+arithmetic run of flat indices, ``start u32, step i32``); the grabber then streams
+``image.reshape(-1)[flat_index]``, shape (N, L), with a frame counter and a time stamp
+as STREAM frames, ``strips_per_message`` strips per STRIPS message (0: the whole
+frame); the host marks the strips of lost messages missing (``Frame.strips_valid``).
+Byte tables: ``hil/PROTOCOL.md`` sec. 8; integers are big-endian.
 """
 from __future__ import annotations
 
 import struct
 from dataclasses import dataclass
-from typing import Union
 
 import numpy as np
 
@@ -132,9 +126,6 @@ class StripsFrame:
         u = slice(None) if order is None else order
         return Frame(t=t, strips=self.strips[u], counter=self.counter,
                      strips_valid=None if self.valid.all() else self.valid[u].copy())
-
-
-Message = Union[ScanTableChunk, StreamControl, TableStatus, Strips]
 
 
 # --------------------------------------------------------------------------- builders

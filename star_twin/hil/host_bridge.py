@@ -16,36 +16,37 @@ from star_twin.core.events import FaultKind, ThrusterFault
 from star_twin.hil.bridge_protocol import (FLAG_FAILSAFE, AdcReading, CycleStatus, InitAxis, InitStatus, RateScale,
                                            ReadAdc, ReadStatus, SetVelocities, counts_to_rad_s, decode_reply,
                                            encode_request, rpm_between)
-from star_twin.hil.host_link import (DEFAULT_BRIDGE_BAUD, LINK_LOST, REFRESH_WAIT_S, STALE_PERIODS, DeviceClock,
-                                     DeviceError, LinkCounters, SerialLink, check_baud)
+from star_twin.hil.host_link import (DEFAULT_BRIDGE_BAUD, LINK_LOST, REFRESH_WAIT_S, STALE_PERIODS, DeviceError,
+                                     SerialDevice, check_baud)
 from star_twin.hil.endpoint import Failed, LinkLost, LinkUp, Reply
-from star_twin.hil.link import LinkError, PayloadError, max_wire_size, wire_time_s
+from star_twin.hil.link import LinkError, max_wire_size, wire_time_s
 from star_twin.hil.lm629 import (CLOCK_HZ, COUNTS_PER_REV, accel_word, check_init, rpm_to_velocity_word,
                                  velocity_word_to_rpm)
 from star_twin.core.ports import N_THRUSTERS, Rates, ThrusterState
 
 
-class SerialBridge:
+class SerialBridge(SerialDevice):
     """The LM629 bridge behind a serial port: ``.thrusters`` and ``.rates``.
 
     On construction it initialises the 8 axes, one INIT_AXIS each (``lm629.init_sequence``:
     RESET, RSTI, filter kp 30 / kd 100, acceleration; motors stay off; the status bytes
     checked with ``lm629.check_init``), and reads a first status.
 
-    Parameters: ``port`` (serial device or pty slave path); ``baud`` (115,200
-    recommended at 10 Hz); ``cfg`` (``rpm_limit`` <= 3200 RPM, ``period_s``);
-    ``rate_scale`` (gyro A/D calibration); ``initialise`` (send the start-up sequence);
-    ``accel_rpm_s`` (velocity-mode acceleration loaded at start-up, rpm/s);
-    ``setup_timeout_s`` (longest wait for each start-up reply, s); ``reply_wait_s``
-    (longest wait for a READ_ADC / READ_STATUS reply in a port call, s; default twice
-    the exchange's wire time + 4 ms); ``clock_hz``, ``counts_per_rev`` (LM629 clock, Hz,
-    and encoder resolution); ``realtime`` (I/O thread at real-time priority).
+    Parameters: ``port`` (serial device or pty slave path); ``baud``; ``cfg``
+    (``rpm_limit`` <= 3200 RPM, ``period_s``); ``rate_scale`` (gyro A/D calibration);
+    ``initialise`` (send the start-up sequence); ``accel_rpm_s`` (acceleration loaded
+    at start-up, rpm/s); ``setup_timeout_s`` (longest wait for each start-up reply, s);
+    ``reply_wait_s`` (longest wait for a READ_ADC / READ_STATUS reply in a port call, s;
+    default twice the exchange's wire time + 4 ms); ``clock_hz``, ``counts_per_rev``
+    (LM629 clock, Hz, and encoder resolution); ``realtime`` (I/O thread priority).
 
-    Attributes: ``thrusters`` (:class:`SerialThrusters`), ``rates``
-    (:class:`SerialRateSensor`), ``stats`` (:class:`LinkCounters`), ``tripped`` (a lost
-    link stopped the thrusters; commands stay zero until :meth:`rearm`),
-    ``commanded_rpm`` (the last command sent, shape (8,), rev/min, after clamping).
+    Attributes: ``thrusters``, ``rates``, ``tripped`` (a lost link stopped the
+    thrusters; commands stay zero until :meth:`rearm`), ``commanded_rpm`` (the last
+    command sent, shape (8,), rev/min, after clamping).
     """
+
+    encode = staticmethod(encode_request)
+    decode = staticmethod(decode_reply)
 
     def __init__(self, port: str, baud: int = DEFAULT_BRIDGE_BAUD, cfg: FlightConfig | None = None, *,
                  rate_scale: RateScale = RateScale(), initialise: bool = True,
@@ -55,8 +56,8 @@ class SerialBridge:
         if cfg is None:
             from star_twin.core.config import load_config
             cfg = load_config()
+        super().__init__(check_baud(baud, f"{port}: bridge baud"), setup_timeout_s)
         self.cfg = cfg
-        self.baud = check_baud(baud, f"{port}: bridge baud")
         self.rate_scale = rate_scale
         self.clock_hz = float(clock_hz)
         self.counts_per_rev = int(counts_per_rev)
@@ -64,11 +65,7 @@ class SerialBridge:
         self.period_s = float(cfg.period_s)
         exch = wire_time_s(max_wire_size(1) + max_wire_size(72), self.baud)
         self.reply_wait_s = 2 * exch + 0.004 if reply_wait_s is None else float(reply_wait_s)
-        self.setup_timeout_s = float(setup_timeout_s)
-        self.stats = LinkCounters()
-        self.clock = DeviceClock()
         self.tripped = False
-        self.lost_reason: str | None = None
         self.t_tripped: float | None = None
         self.link_up = False
         self.commanded_rpm = np.zeros(N_THRUSTERS)
@@ -79,8 +76,8 @@ class SerialBridge:
         self._status: deque[tuple[CycleStatus, float]] = deque(maxlen=64)
         self._prev_fault_set: frozenset[str] = frozenset()
         self._faults: list[str] = []
-        self._adc: tuple[tuple[int, int, int], float, int] | None = None   # counts, host t, token
-        self.link = SerialLink(port, self.baud, "bridge", self._on_events, realtime=realtime)
+        self._adc: tuple[tuple[int, int, int], float] | None = None   # counts, host t
+        self._open(port, "bridge", realtime)
         self.thrusters = SerialThrusters(self)
         self.rates = SerialRateSensor(self)
         try:
@@ -92,12 +89,8 @@ class SerialBridge:
             raise
 
     def _start_up(self, accel_rpm_s: float) -> None:
-        """Initialise the 8 LM629s, one INIT_AXIS each (retried on its own, so that it
-        gets through a noisy line), and check each chip's status bytes.
-
-        DeviceTimeout: an INIT_AXIS not answered within ``setup_timeout_s``; DeviceError:
-        a chip failed its reset checks, or latched a command error.
-        """
+        """One INIT_AXIS per LM629, each chip's status bytes checked. DeviceTimeout: no
+        answer within ``setup_timeout_s``; DeviceError: failed reset checks or a command error."""
         accel = accel_word(accel_rpm_s, self.clock_hz, self.counts_per_rev)
         for axis in range(N_THRUSTERS):
             rep = self._request(InitAxis(axis, accel=accel), f"the LM629 start-up INIT_AXIS of T{axis + 1}")
@@ -114,16 +107,12 @@ class SerialBridge:
         resend = False
         for ev in events:
             if isinstance(ev, Reply):
-                try:
-                    rep = decode_reply(ev.payload)
-                except PayloadError:
-                    self.stats.bad_replies += 1
-                    rep = None
+                rep = self._decoded(ev.payload)
                 if isinstance(rep, CycleStatus):
-                    self._take_status(rep, now, wire_time_s(max_wire_size(len(ev.payload)), self.baud))
+                    self._take_status(rep, now, ev.payload)
                 elif isinstance(rep, AdcReading):
-                    self.clock.update(rep.t_us, now, wire_time_s(max_wire_size(len(ev.payload)), self.baud))
-                    self._adc = (rep.counts, self.clock.host(rep.t_us, now), ev.token)
+                    self._sample_clock(rep.t_us, ev.payload, now)
+                    self._adc = (rep.counts, self._host_time(rep.t_us, now))
                 if ev.token == self._vel_token:
                     self._vel_token = None
                     self._send_next_velocity()
@@ -151,10 +140,10 @@ class SerialBridge:
                 self._vel_next = self._vel_last
             self._send_next_velocity()
 
-    def _take_status(self, st: CycleStatus, now: float, wire_s: float) -> None:
+    def _take_status(self, st: CycleStatus, now: float, payload: bytes) -> None:
         if self._status and st.t_us <= self._status[-1][0].t_us:
             self._status.clear()               # bridge rebooted (clock went back)
-        self.clock.update(st.t_us, now, wire_s)
+        self._sample_clock(st.t_us, payload, now)
         self._status.append((st, now))
         # Axis faults are latched status bits: report each when it appears, not on every
         # status; bridge flags (failsafe, e-stop) are reported whenever they are set.
@@ -191,13 +180,8 @@ class SerialBridge:
             self._vel_next = req               # queue full: keep only the newest
 
     def _command(self, rpm) -> None:
-        """Latest-wins velocity command (cond held).
-
-        First the link timer: after a stall of this process (the I/O thread not run for
-        longer than the link timeout) the link counts as lost before anything is sent,
-        whatever frames wait unread in the port, so a frozen host trips instead of
-        re-commanding motors that the bridge's watchdog has stopped.
-        """
+        """Latest-wins velocity command (cond held). The link timer first: a host that
+        was frozen trips instead of re-commanding motors the bridge's watchdog stopped."""
         now = time.monotonic()
         gap = self.link.ep.check_gap(now)
         if gap:
@@ -216,10 +200,6 @@ class SerialBridge:
             self._vel_next = req               # one in flight: send the newest when it is answered
 
     # ---- helpers
-    def _request(self, req, what: str):
-        """A set-up request (``SerialLink.request``); the decoded reply."""
-        return self.link.request(encode_request(req), self.setup_timeout_s, what, decode_reply)
-
     def _older(self) -> CycleStatus | None:
         """The newest status at least 10 ms older than the newest (the speed window's start)."""
         cur = self._status[-1][0]
@@ -227,13 +207,7 @@ class SerialBridge:
 
     def _rpm_now(self) -> tuple[np.ndarray, float]:
         """Speeds from the newest status and :meth:`_older`, shape (8,) rpm; host time, s.
-
-        The position difference over the window is timed by the bridge clock, which is
-        not aligned with the chips' 256 µs samples: +-1 sample of jitter, +-0.26 % over
-        0.1 s. A reading past the hard limit by less than 5 % is that jitter and is
-        clamped to the limit (the chips cannot be commanded faster); a larger one is
-        reported as an overspeed fault and passed through.
-        """
+        Within 5 % past the hard limit is sample jitter, clamped; more is an overspeed fault."""
         cur, rx = self._status[-1]
         old = self._older()
         rpm = cur.rpm_rdrv(self.clock_hz, self.counts_per_rev) if old is None else \
@@ -241,13 +215,12 @@ class SerialBridge:
         over = np.abs(rpm) > 1.05 * THRUSTER_RPM_LIMIT
         for i in np.flatnonzero(over):
             self._faults.append(ThrusterFault(FaultKind.OVERSPEED, f"T{i + 1}: overspeed ({rpm[i]:.0f} rpm)", i))
-        return np.where(over, rpm, clamp_rpm(rpm)), self.clock.host(cur.t_us, rx)
+        return np.where(over, rpm, clamp_rpm(rpm)), self._host_time(cur.t_us, rx)
 
     def _refresh(self) -> None:
         """Fresh speeds outside the loop: READ_STATUS, and a second one 20 ms later when
-        the window to the previous status would exceed three periods (blocks ~25 ms;
-        with late replies up to 2 x REFRESH_WAIT_S: no loop is waiting, and a status
-        given up on too soon would report speeds from before the last command)."""
+        the window to the previous status would exceed three periods (at most 2 x
+        REFRESH_WAIT_S)."""
         for k in range(2):
             tok = self.link.ask(encode_request(ReadStatus()))
             if tok is None or self.link.await_answer(tok, REFRESH_WAIT_S) is None:
@@ -268,11 +241,6 @@ class SerialBridge:
                 raise DeviceError(f"bridge on {self.link.port_name}: link still down ({self.lost_reason})")
             self.tripped = False
 
-    def counters(self) -> LinkCounters:
-        """A snapshot of :attr:`stats` with the link counters filled in."""
-        with self.link.cond:
-            return LinkCounters(**self.link.counters(self.stats).as_dict())
-
     def close(self) -> None:
         """Command zero, give it a moment to go out, close the port."""
         with self.link.cond:
@@ -286,24 +254,17 @@ class SerialBridge:
 class SerialThrusters:
     """The 8 thrusters through the bridge (a :class:`~star_twin.core.ports.Thrusters`).
 
-    ``command_rpm`` sends one SET_VELOCITIES (34 bytes) without waiting; if the
-    previous one is still in flight, only the newest command is kept and sent when it
-    is answered. ``read`` returns the newest CYCLE_STATUS (in the control loop: the
-    reply to the previous cycle's command) without waiting, unless it is older than
-    :data:`STALE_PERIODS` control periods and no command went out in that time (no
-    loop running), when it asks for a fresh one (READ_STATUS). In a running loop a
-    stale status (its replies lost on a noisy line) is returned as it is: its ``t``
-    says how old it is.
+    ``command_rpm`` never waits (latest wins); ``read`` returns the newest CYCLE_STATUS
+    without waiting, unless no loop is running (see :mod:`~star_twin.hil.host_link`).
+    In a running loop a stale status is returned as it is: its ``t`` says how old.
     """
 
     def __init__(self, bridge: SerialBridge) -> None:
         self.bridge = bridge
 
     def command_rpm(self, rpm: np.ndarray) -> None:
-        """Command shaft speeds, shape (8,), rev/min; clamped to +-min(rpm_limit, 3200), NaN -> 0.
-
-        While the adapter is tripped (lost link) this commands zero.
-        """
+        """Command shaft speeds, shape (8,), rev/min; clamped to +-min(rpm_limit, 3200),
+        NaN -> 0; zero while the adapter is tripped (lost link)."""
         r = np.asarray(rpm, dtype=float).reshape(-1)
         if r.shape != (N_THRUSTERS,):
             raise ValueError(f"need {N_THRUSTERS} speeds, got shape {np.shape(rpm)}")
@@ -318,16 +279,10 @@ class SerialThrusters:
             b._command(np.zeros(N_THRUSTERS))
 
     def read(self) -> ThrusterState:
-        """Speeds reached and fault events since the last read.
-
-        Returns
-        -------
-        ThrusterState
-            ``rpm``, shape (8,), rev/min: mean speed between the newest status and
-            one at least 10 ms older (encoder positions; in the control loop, over the
-            last period); ``t``: when the bridge sampled it, host clock, s; ``faults``
-            includes ``"link lost"`` while tripped.
-        """
+        """Speeds reached and fault events since the last read: ``rpm``, shape (8,),
+        rev/min, mean speed between the newest status and one at least 10 ms older;
+        ``t``: when the bridge sampled it, host clock, s; ``faults`` includes
+        ``"link lost"`` while tripped."""
         b = self.bridge
         now = time.monotonic()
         with b.link.cond:
@@ -363,10 +318,8 @@ class SerialRateSensor:
         self.last_wait_s = 0.0
 
     def read(self) -> Rates:
-        """Body rates (p, q, r), shape (3,), rad/s, scaled by ``bridge.rate_scale``.
-
-        ``t`` is when the bridge sampled the A/D, host clock, s.
-        """
+        """Body rates (p, q, r), shape (3,), rad/s (``bridge.rate_scale``); ``t``: when the
+        bridge sampled the A/D, host clock, s."""
         b = self.bridge
         t_call = time.monotonic()
         tok = b.link.ask(encode_request(ReadAdc())) if b.link.port_ok else None
@@ -376,5 +329,5 @@ class SerialRateSensor:
         with b.link.cond:
             if b._adc is None:
                 return Rates(t=time.monotonic(), pqr=np.zeros(3))
-            counts, t, _ = b._adc
+            counts, t = b._adc
             return Rates(t=t, pqr=counts_to_rad_s(counts, b.rate_scale))

@@ -13,14 +13,13 @@ from star_twin.hil.grabber_protocol import (StreamControl, Strips, StripsAssembl
                                             decode_message, encode_message, interleaved_order,
                                             scan_table_messages, strips_frame_bytes)
 from star_twin.hil.host_link import (DEFAULT_GRABBER_BAUD, DEFAULT_STRIPS_PER_MESSAGE, TABLE_MESSAGE_BYTES,
-                                     TAIL_LATE_S, TAIL_QUIET_S, DeviceClock, DeviceError, LinkCounters, SerialLink,
-                                     check_baud)
+                                     TAIL_LATE_S, TAIL_QUIET_S, DeviceError, SerialDevice, check_baud)
 from star_twin.hil.endpoint import LinkLost, LinkUp, Streamed
-from star_twin.hil.link import LinkError, PayloadError, max_wire_size, wire_time_s
+from star_twin.hil.link import LinkError, wire_time_s
 from star_twin.core.ports import Frame
 
 
-class SerialFrameGrabber:
+class SerialFrameGrabber(SerialDevice):
     """The frame grabber behind a serial port (a :class:`~star_twin.core.ports.Camera`).
 
     Parameters: ``port`` (serial device or pty slave path); ``baud`` (921,600
@@ -33,16 +32,18 @@ class SerialFrameGrabber:
     64 % more bytes, but a corrupted message then loses one strip, not the frame);
     ``realtime`` (I/O thread at real-time priority).
 
-    ``stats`` (:class:`LinkCounters`) are live counters; ``last_arrival`` is the host
-    monotonic time the newest STRIPS frame was decoded, s.
+    ``last_arrival`` is the host monotonic time the newest STRIPS frame was decoded, s.
     """
+
+    encode = staticmethod(encode_message)
+    decode = staticmethod(decode_message)
 
     def __init__(self, port: str, baud: int = DEFAULT_GRABBER_BAUD, *,
                  image_shape: tuple[int, int] = (480, 640), period_s: float = 0.1,
                  grab_timeout_s: float | None = None, setup_timeout_s: float = 2.0,
                  divisor: int = 1, strips_per_message: int = DEFAULT_STRIPS_PER_MESSAGE,
                  realtime: bool = False) -> None:
-        self.baud = check_baud(baud, f"{port}: frame-grabber baud")
+        super().__init__(check_baud(baud, f"{port}: frame-grabber baud"), setup_timeout_s)
         self.strips_per_message = int(strips_per_message)
         self.image_shape = (int(image_shape[0]), int(image_shape[1]))
         self.period_s = float(period_s)
@@ -53,12 +54,8 @@ class SerialFrameGrabber:
         self.give_up_at: float | None = None
         #: How long the last :meth:`grab` waited, s.
         self.last_wait_s = 0.0
-        self.setup_timeout_s = float(setup_timeout_s)
         self.divisor = int(divisor)
-        self.stats = LinkCounters()
-        self.clock = DeviceClock()
         self.link_lost = False
-        self.lost_reason: str | None = None
         self.t_lost: float | None = None
         self.last_arrival: float | None = None
         self._table_id = 0
@@ -66,27 +63,22 @@ class SerialFrameGrabber:
         self._asm: StripsAssembler | None = None
         self._order: np.ndarray | None = None     # wire position -> caller's strip index
         self._unorder: np.ndarray | None = None   # caller's strip index -> wire position
-        self._frame_wire_s = 0.0
+        self.frame_wire_s = 0.0                   # line time of one strips frame, s (0: no table yet)
         self._first_part_rx = self._last_part_rx = 0.0
         self._newest: tuple[StripsFrame, float] | None = None
         self._returned: int | None = None        # counter of the last frame handed out
         self._last_counter = 0
         self._last_t: float | None = None
-        self.link = SerialLink(port, self.baud, "frame grabber", self._on_events, realtime=realtime)
+        self._open(port, "frame grabber", realtime)
 
     # ---- I/O thread
     def _on_events(self, events: list, now: float) -> None:
         for ev in events:
             if isinstance(ev, Streamed):
-                try:
-                    msg = decode_message(ev.payload)
-                except PayloadError:
-                    self.stats.bad_replies += 1
-                    continue
+                msg = self._decoded(ev.payload)
                 if isinstance(msg, Strips):
                     if self._asm is not None and msg.table_id == self._table_id and (msg.n, msg.l) == self._shape:
-                        self.clock.update(msg.t_us, now,
-                                          wire_time_s(max_wire_size(len(ev.payload)), self.baud))
+                        self._sample_clock(msg.t_us, ev.payload, now)
                         if self._asm.counter != msg.counter:
                             self._first_part_rx = now
                         self._last_part_rx = now
@@ -105,12 +97,11 @@ class SerialFrameGrabber:
         """The frame in progress has lost its last messages: it is done as it is (cond
         held). That is when it is overdue (its first message came more than its line
         time + TAIL_LATE_S ago), nothing of it has come for TAIL_QUIET_S, and no bytes
-        wait unread in the port. A frame still arriving is never cut short: if it
-        misses this grab, the next one takes it whole."""
+        wait unread in the port."""
         if self._asm is None or not self._asm.in_progress:
             return False
         now = time.monotonic()
-        if now - self._first_part_rx < self.frame_wire_s() + TAIL_LATE_S or now - self._last_part_rx < TAIL_QUIET_S:
+        if now - self._first_part_rx < self.frame_wire_s + TAIL_LATE_S or now - self._last_part_rx < TAIL_QUIET_S:
             return False
         if self.link.unread():
             return False                       # bytes wait in the port: our reader is late, not the line
@@ -121,10 +112,6 @@ class SerialFrameGrabber:
         """A finished frame becomes the newest (cond held)."""
         self._newest = (f, now)
         self.last_arrival = now
-
-    def _request(self, msg, what: str):
-        """A set-up request (``SerialLink.request``); the decoded reply."""
-        return self.link.request(encode_message(msg), self.setup_timeout_s, what, decode_message)
 
     # ---- Camera port
     def set_scan_table(self, flat_index: np.ndarray) -> None:
@@ -143,7 +130,7 @@ class SerialFrameGrabber:
         # frames are put back in the caller's order in grab()
         self._order = interleaved_order(idx.shape[0]) if idx.ndim == 2 else None
         self._unorder = np.argsort(self._order) if self._order is not None else None
-        self._frame_wire_s = wire_time_s(strips_frame_bytes(*self._shape, self.strips_per_message),
+        self.frame_wire_s = wire_time_s(strips_frame_bytes(*self._shape, self.strips_per_message),
                                          self.baud) if self._shape else 0.0
         msgs = scan_table_messages(idx[self._order] if self._order is not None else idx, self.image_shape,
                                    table_id=self._table_id, max_payload=TABLE_MESSAGE_BYTES)
@@ -153,22 +140,18 @@ class SerialFrameGrabber:
         if not isinstance(status, TableStatus) or not status.complete or status.table_id != self._table_id:
             raise DeviceError(f"frame grabber on {self.link.port_name}: scan table not accepted ({status})")
         if self._grab_timeout_given is None:
-            self.grab_timeout_s = 0.6 * self.period_s + self.frame_wire_s()
+            self.grab_timeout_s = 0.6 * self.period_s + self.frame_wire_s
         self._request(StreamControl(True, self.divisor, self.strips_per_message), "STREAM_CONTROL")
 
     def grab(self) -> Frame:
-        """The newest strips frame not yet returned.
+        """The newest strips frame not yet returned: ``Frame.strips`` shape (N, L) uint8,
+        ``t`` exposure time, host monotonic clock, s.
 
-        Waits at most ``grab_timeout_s`` for one, and never past :attr:`give_up_at`
-        when that is set. A frame is done when its last strip arrives, or when nothing
-        more of it comes while it is overdue (its last messages were lost:
-        :meth:`_tail_lost`). Strips whose messages were lost are zeros, marked in
-        ``Frame.strips_valid`` (counted in ``stats.partial_frames``,
-        ``stats.strips_missing``). Without any frame (grabber stalled or link down) it
-        returns a frame that repeats the last counter and time stamp, with black strips,
-        shape (N, L) zeros: the flight code sees a stale frame (and no edge), declares the
-        target lost and resets the thrusters (counted in ``stats.grab_timeouts``).
-        ``Frame.strips``: shape (N, L) uint8; ``t``: exposure time, host monotonic clock, s.
+        Waits at most ``grab_timeout_s``, and never past :attr:`give_up_at` when set.
+        Strips whose messages were lost are zeros, marked in ``Frame.strips_valid``
+        (counted in ``stats.partial_frames``, ``stats.strips_missing``). Without a new
+        frame it returns the last counter and time stamp with black strips (a stale
+        frame: counted in ``stats.grab_timeouts``).
         """
         if self._shape is None:
             raise RuntimeError("set_scan_table() first")
@@ -191,7 +174,7 @@ class SerialFrameGrabber:
                     self.stats.strips_missing += int((~msg.valid).sum())
                 self._returned = msg.counter
                 self._last_counter = msg.counter
-                frame = msg.to_frame(self.clock.host(msg.t_us, rx), self._unorder)   # caller's order
+                frame = msg.to_frame(self._host_time(msg.t_us, rx), self._unorder)   # caller's order
                 self._last_t = frame.t
                 return frame
             self.stats.grab_timeouts += 1
@@ -200,10 +183,6 @@ class SerialFrameGrabber:
             # edge): either way the target is lost and the thrusters are reset.
             return Frame(t=self._last_t if self._last_t is not None else time.monotonic(),
                          strips=np.zeros(self._shape, np.uint8), counter=self._last_counter)
-
-    def frame_wire_s(self) -> float:
-        """Line time of one strips frame (all its STRIPS messages), s; 0 before a scan table."""
-        return self._frame_wire_s
 
     def close(self) -> None:
         """Stop streaming (best effort) and close the port."""
@@ -214,9 +193,4 @@ class SerialFrameGrabber:
             except LinkError:
                 pass
         self.link.close()
-
-    def counters(self) -> LinkCounters:
-        """A snapshot of :attr:`stats` with the link counters filled in."""
-        with self.link.cond:
-            return LinkCounters(**self.link.counters(self.stats).as_dict())
 

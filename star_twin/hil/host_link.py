@@ -37,7 +37,7 @@ import os
 import select
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable
 
 import serial
@@ -45,7 +45,7 @@ import serial
 from star_twin.core.errors import UserError
 from star_twin.core.events import FaultKind, ThrusterFault
 from star_twin.hil.endpoint import Endpoint, Event, Failed, LinkLost, Reply
-from star_twin.hil.link import STANDARD_BAUDS, LinkError, PayloadError
+from star_twin.hil.link import STANDARD_BAUDS, LinkError, PayloadError, max_wire_size, wire_time_s
 
 #: Default line rates, baud (``hil/PROTOCOL.md`` sec. 9: the recommended rates at 10 Hz).
 DEFAULT_GRABBER_BAUD = 921_600
@@ -192,12 +192,13 @@ class SerialLink:
     ``on_events(events, now)`` (``now`` = ``time.monotonic()``; called in the I/O thread
     with :attr:`cond` held). Other threads send requests with :meth:`ask` /
     :meth:`request` and wait on :attr:`cond`. ``name`` ("bridge", "frame grabber")
-    names the thread and the device in messages; ``realtime`` runs the thread at
-    real-time priority; ``endpoint_kwargs`` go to the :class:`Endpoint`.
+    names the thread and the device in messages; failed port writes are counted in
+    ``stats.write_errors``; ``realtime`` runs the thread at real-time priority;
+    ``endpoint_kwargs`` go to the :class:`Endpoint`.
     """
 
     def __init__(self, port: str, baud: int, name: str, on_events: Callable[[list, float], None],
-                 tick_s: float = 0.005, realtime: bool = False, **endpoint_kwargs) -> None:
+                 stats: LinkCounters, tick_s: float = 0.005, realtime: bool = False, **endpoint_kwargs) -> None:
         self.port_name = port
         self.name = name
         self.baud = int(baud)
@@ -208,7 +209,7 @@ class SerialLink:
         self.tick_s = float(tick_s)
         self.realtime = bool(realtime)
         self.port_ok = True
-        self.write_errors = 0
+        self.stats = stats
         self._replies: dict[int, Reply | Failed] = {}
         self._waiting: set[int] = set()       # tokens a caller waits on (others are not kept)
         self._stop = False
@@ -315,14 +316,6 @@ class SerialLink:
             except OSError:
                 pass
 
-    def counters(self, into: LinkCounters) -> LinkCounters:
-        """Copy the endpoint's counters into ``into``."""
-        s = self.ep.stats
-        into.crc_errors, into.framing_errors = self.ep.decoder.crc_errors, self.ep.decoder.framing_errors
-        into.retries, into.timeouts, into.stream_lost = s.retries, s.timeouts, s.stream_lost
-        into.write_errors = self.write_errors
-        return into
-
     # ---- internals (cond held)
     def flush(self) -> None:
         """Write what the endpoint has to send (cond held)."""
@@ -332,9 +325,9 @@ class SerialLink:
         try:
             n = self.ser.write(out)
             if n is not None and n < len(out):
-                self.write_errors += 1
+                self.stats.write_errors += 1
         except serial.SerialTimeoutException:
-            self.write_errors += 1         # peer not reading: the link timers will tell
+            self.stats.write_errors += 1   # peer not reading: the link timers will tell
         except (serial.SerialException, OSError) as err:
             self._port_failed(err)
 
@@ -388,28 +381,59 @@ class SerialLink:
                 self.cond.notify_all()
 
 
-class DeviceClock:
-    """Maps a device clock (µs, u64) to the host's monotonic clock (s).
+class SerialDevice:
+    """Base of the two adapters: the port's :class:`SerialLink` (:meth:`_open`, once the
+    subclass is ready for ``_on_events(events, now)``: I/O thread, cond held) speaking
+    the device's messages (``encode``, ``decode``), live ``stats``
+    (:class:`LinkCounters`), and the device clock (µs, u64) mapped to the host's.
 
-    offset = min over samples of (host receive time - frame wire time - device time):
-    the sample with the least extra delay wins; a device clock that jumps back (reboot)
-    resets it. What the device does between sampling and sending (a grabber's read-out)
-    is not known to the host and stays in the offset.
+    Clock offset = min over samples of (host receive time - frame wire time - device
+    time): the sample with the least extra delay wins; a device clock that jumps back
+    (reboot) resets it. What the device does between sampling and sending (a grabber's
+    read-out) is not known to the host and stays in the offset.
     """
 
-    def __init__(self) -> None:
-        self.offset: float | None = None
+    encode: Callable[[object], bytes]
+    decode: Callable[[bytes], object]
+
+    def __init__(self, baud: int, setup_timeout_s: float) -> None:
+        self.baud = baud
+        self.setup_timeout_s = float(setup_timeout_s)
+        self.stats = LinkCounters()
+        self.lost_reason: str | None = None
+        self.clock_offset: float | None = None    # host monotonic s - device s
         self._last_us: int | None = None
 
-    def update(self, t_us: int, rx_host: float, wire_s: float = 0.0) -> None:
-        """One sample: device time ``t_us`` (µs) received at ``rx_host`` (s) after a
-        frame that took ``wire_s`` on the line, s."""
-        if self._last_us is not None and t_us < self._last_us:
-            self.offset = None
-        self._last_us = t_us
-        o = rx_host - wire_s - t_us * 1e-6
-        self.offset = o if self.offset is None else min(self.offset, o)
+    def _open(self, port: str, name: str, realtime: bool) -> None:
+        self.link = SerialLink(port, self.baud, name, self._on_events, self.stats, realtime=realtime)
 
-    def host(self, t_us: int, fallback: float) -> float:
+    def _request(self, msg, what: str):
+        """A set-up request (:meth:`SerialLink.request`); the decoded reply."""
+        return self.link.request(self.encode(msg), self.setup_timeout_s, what, self.decode)
+
+    def _decoded(self, payload: bytes):
+        """A payload from the device decoded; None (counted in ``bad_replies``) if it does not decode."""
+        try:
+            return self.decode(payload)
+        except PayloadError:
+            self.stats.bad_replies += 1
+            return None
+
+    def _sample_clock(self, t_us: int, payload: bytes, now: float) -> None:
+        """A device time stamp ``t_us`` (µs) in ``payload``, received at ``now`` (s)."""
+        if self._last_us is not None and t_us < self._last_us:
+            self.clock_offset = None
+        self._last_us = t_us
+        o = now - wire_time_s(max_wire_size(len(payload)), self.baud) - t_us * 1e-6
+        self.clock_offset = o if self.clock_offset is None else min(self.clock_offset, o)
+
+    def _host_time(self, t_us: int, fallback: float) -> float:
         """Device time ``t_us`` on the host clock, s (``fallback`` before any sample)."""
-        return fallback if self.offset is None else t_us * 1e-6 + self.offset
+        return fallback if self.clock_offset is None else t_us * 1e-6 + self.clock_offset
+
+    def counters(self) -> LinkCounters:
+        """A snapshot of :attr:`stats` with the link's counters filled in."""
+        with self.link.cond:
+            d, s = self.link.ep.decoder, self.link.ep.stats
+            return replace(self.stats, crc_errors=d.crc_errors, framing_errors=d.framing_errors,
+                           retries=s.retries, timeouts=s.timeouts, stream_lost=s.stream_lost)
