@@ -1,16 +1,10 @@
 """Protocol: host <-> LM629 bridge payloads, carried in link DATA/ACK frames.
 
-The bridge microcontroller sits on the parallel host ports of 8 LM629s (axis 0..7 =
-thrusters T1..T8) and on a 12-bit A/D with the 3 rate gyros. The host sends one
-request per DATA frame; the bridge answers in the ACK payload (``hil/PROTOCOL.md``).
-One control cycle is one round trip: :class:`SetVelocities` (all 8 axes) answered by
-:class:`CycleStatus` (status, RDRV, position of every axis and the 3 A/D channels).
-At start-up the host sends one :class:`InitAxis` per axis (the bridge runs
-``lm629.init_sequence`` on that chip), answered by :class:`InitStatus`.
-
-All integers are big-endian; every message has a fixed size. Requests have ids
-0x02..0x04 and 0x08, replies 0x82, 0x84 and 0x88 (retired, now unknown: 0x01/0x81, the
-generic TRANSACT relay, and 0x05..0x07/0x85). The firmware that answers them is emulated in
+One request per DATA frame, the reply in its ACK payload (byte tables and retired
+ids: ``hil/PROTOCOL.md`` sec. 6; big-endian, fixed sizes). One control cycle is one
+round trip: :class:`SetVelocities` (all 8 axes) answered by :class:`CycleStatus`; at
+start-up one :class:`InitAxis` per axis (``lm629.init_sequence`` on that chip),
+answered by :class:`InitStatus`. The firmware is emulated in
 :mod:`star_twin.hil.emu_bridge`.
 """
 from __future__ import annotations
@@ -138,10 +132,6 @@ class CycleStatus:
     def rpm_rdrv(self, clock_hz: float = CLOCK_HZ, counts_per_rev: int = COUNTS_PER_REV) -> np.ndarray:
         """Speeds from RDRV, shape (8,), rev/min (one-sample resolution: 117 RPM)."""
         return np.array([rdrv_to_rpm(v, clock_hz, counts_per_rev) for v in self.rdrv])
-
-    def rates(self, scale: RateScale = RateScale()) -> np.ndarray:
-        """Body rates (p, q, r), shape (3,), rad/s."""
-        return counts_to_rad_s(self.adc, scale)
 
     def faults(self) -> tuple[ThrusterFault, ...]:
         """Typed faults for ``ThrusterState.faults`` (e.g. ``"T3: excessive position error"``, AXIS, axis 2)."""

@@ -1,10 +1,7 @@
 """Emulator: the LM629 bridge's firmware over 8 emulated chips.
 
-:class:`BridgeCore` is the firmware as a pure state machine (no I/O, clock passed in)
-over 8 :class:`~star_twin.hil.emu_lm629.LM629Chip`; it stops every motor by itself when
-no valid frame has come from the host for ``heartbeat_timeout``. :class:`BridgeNode`
-wraps it with a link :class:`~star_twin.hil.endpoint.Endpoint`: bytes in, bytes out, for the
-bench. The messages are ``bridge_protocol``'s.
+:class:`BridgeCore` (the firmware, pure) and :class:`BridgeNode` (it behind a link
+:class:`~star_twin.hil.endpoint.Endpoint`: bytes in, bytes out, for the bench).
 """
 from __future__ import annotations
 
@@ -24,9 +21,8 @@ from star_twin.hil.lm629 import (CLOCK_HZ, COUNTS_PER_REV, Cmd, Transaction, Tra
 class BridgeCore:
     """The bridge firmware as a pure state machine over 8 emulated LM629s.
 
-    Inputs: decoded requests (:meth:`handle`) or payloads (:meth:`handle_payload`),
-    host liveness (:meth:`heartbeat`: any valid frame from the host) and time
-    (:meth:`tick`). Outputs: replies. No I/O; ``now`` is the caller's clock, s.
+    Inputs: requests (:meth:`handle`, :meth:`handle_payload`), host liveness
+    (:meth:`heartbeat`) and time (:meth:`tick`; ``now`` is the caller's clock, s).
 
     Failsafe (``hil/PROTOCOL.md`` sec. 5): when no heartbeat arrived for
     ``heartbeat_timeout`` (after the first one), every motor is switched off at exactly
@@ -184,11 +180,8 @@ class BridgeCore:
 class BridgeNode:
     """A whole bridge at byte level: link :class:`Endpoint` + :class:`BridgeCore`.
 
-    For the bench emulator: write what the host sent into :meth:`receive`, call
-    :meth:`poll` regularly (1 kHz is plenty), send :meth:`take_output` to the host.
-
-    ``core``: the firmware (default: 8 fresh chips); ``endpoint_kwargs`` go to the
-    :class:`Endpoint` (``sync_on_start`` False: the bridge only answers).
+    Bytes from the host into :meth:`receive`, :meth:`poll` at ~1 kHz, :meth:`take_output`
+    to the host. ``endpoint_kwargs`` go to the :class:`Endpoint` (the bridge only answers).
     """
 
     def __init__(self, core: BridgeCore | None = None, **endpoint_kwargs) -> None:

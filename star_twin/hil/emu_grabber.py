@@ -14,11 +14,10 @@ class GrabberNode:
     (:meth:`poll`) and video frames (:meth:`capture`) in, bytes for the host out
     (:meth:`take_output`).
 
-    Requests (``hil/PROTOCOL.md`` sec. 8): SCAN_TABLE (ACK: TABLE_STATUS) and
-    STREAM_CONTROL (ACK empty); anything else is NACKed REJECTED. ``image_shape`` is
-    (rows, cols), px; ``endpoint_kwargs`` go to the link :class:`Endpoint`
-    (``sync_on_start`` False: the grabber answers). Setting :attr:`stalled` stops the
-    strips (the link stays up); :attr:`counter` is the video frame counter (u32).
+    Requests: ``hil/PROTOCOL.md`` sec. 8. ``image_shape``: (rows, cols), px;
+    ``endpoint_kwargs`` go to the link :class:`Endpoint` (the grabber only answers).
+    Setting :attr:`stalled` stops the strips (the link stays up); :attr:`counter` is the
+    video frame counter (u32).
     """
 
     def __init__(self, image_shape: tuple[int, int] = (480, 640), **endpoint_kwargs) -> None:

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import os
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -91,8 +92,6 @@ def check_ports_file(path: str | Path) -> Path:
     if isinstance(pid, int) and pid != os.getpid() and _is_bench(pid):
         raise UserError(f"--ports-file {p}: in use by a running bench (pid {pid}); stop it or "
                         f"choose another file")
-    import tempfile
-
     try:                                        # can a file be made there at all?
         fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
         os.close(fd)
@@ -118,15 +117,9 @@ def _is_bench(pid: int) -> bool:
 
 
 def write_ports_file(path: str | Path, ports: dict) -> None:
-    """Write ``ports`` (plus this process's ``pid``) to ``path`` atomically.
-
-    The JSON goes to a temporary file in the same folder, which then replaces ``path``
-    in one step (a reader never sees half a file; a stale file is overwritten); the
-    temporary file is removed whatever fails. UserError: see :func:`check_ports_file`,
-    or the write itself failed (one line naming the file and the reason).
-    """
-    import tempfile
-
+    """Write ``ports`` (plus this process's ``pid``) to ``path`` atomically (a temporary
+    file in the same folder replaces it: a reader never sees half a file).
+    UserError: see :func:`check_ports_file`, or the write itself failed."""
     p = check_ports_file(path)
     tmp = None
     try:
@@ -143,5 +136,3 @@ def write_ports_file(path: str | Path, ports: dict) -> None:
                 os.unlink(tmp)
             except OSError:
                 pass
-
-

@@ -1,6 +1,8 @@
 """Emulator: the bench in a process of its own (its own interpreter lock), driven from here."""
 from __future__ import annotations
 
+import multiprocessing as mp
+import tempfile
 import threading
 from pathlib import Path
 
@@ -69,10 +71,6 @@ class BenchProcess:
     """
 
     def __init__(self, cfg: FlightConfig, scenario=None, **kwargs) -> None:
-        import multiprocessing as mp
-
-        import tempfile
-
         self._ctx = mp.get_context("spawn")
         if not kwargs.get("truth_file") and not kwargs.get("ports_file"):
             self._tmp = tempfile.TemporaryDirectory(prefix="star-twin-bench-")
@@ -110,11 +108,8 @@ class BenchProcess:
         return val
 
     def true_body_state(self) -> np.ndarray:
-        """The twin's true body state, shape (6,), m and rad (ground truth: logging only).
-
-        Never waits for the bench: it reads the slot the bench published last (the bench
-        writes the other one).
-        """
+        """The twin's true body state, shape (6,), m and rad (ground truth: logging only);
+        never waits for the bench (:class:`TruthReader`)."""
         if self._truth is None:
             self._truth = TruthReader(self.ports["truth"])
         return self._truth.read()[1]
@@ -161,5 +156,3 @@ class BenchProcess:
 
     def __exit__(self, *exc) -> None:
         self.stop()
-
-

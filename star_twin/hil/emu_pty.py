@@ -69,11 +69,9 @@ class Corruptor:
 class PtyLink:
     """One pty pair: the device side of a serial cable.
 
-    The host opens :attr:`path` (the slave). The bench reads and writes the master,
-    non-blocking. Output goes out at ``baud / 10`` bytes per second when ``throttle``
-    is set; bytes the pty cannot take (the host is slow to read) wait, up to
-    :data:`MAX_BACKLOG_S` of line time, so a clean link never loses a byte. ``name``:
-    ``"frame_grabber"`` or ``"bridge"``; ``baud``: line rate.
+    The host opens :attr:`path` (the slave); the bench reads and writes the master,
+    non-blocking, its output paced at ``baud / 10`` bytes per second when ``throttle``
+    is set. ``name``: ``"frame_grabber"`` or ``"bridge"``.
     """
 
     def __init__(self, name: str, baud: int, throttle: bool = True) -> None:
@@ -151,9 +149,8 @@ class PtyLink:
             self._budget -= k
         del self.out[:k]
         self.bytes_out += k
-        # Bytes the pty cannot take yet (the host has not read its buffer) wait here, as
-        # in a USB adapter's and the kernel's buffers: a clean link loses nothing. Only
-        # a host that reads nothing for MAX_BACKLOG_S of line time loses the oldest.
+        # Bytes the pty cannot take yet wait here, as in a USB adapter's and the kernel's
+        # buffers: only a host that reads nothing for MAX_BACKLOG_S loses the oldest.
         excess = len(self.out) - int(MAX_BACKLOG_S * self.bytes_per_s)
         if excess > 0:
             del self.out[:excess]
@@ -167,9 +164,7 @@ class PtyLink:
 
     def close(self, now: float | None = None) -> None:
         """Close both ends (pulls the cable: the host sees a hang-up)."""
-        if not self.cut:
-            self.cut = True
-            self.t_cut = time.monotonic() if now is None else now
+        self.mute(now)
         for fd in (self.master, self.slave):
             if fd >= 0:
                 try:
@@ -177,5 +172,3 @@ class PtyLink:
                 except OSError:
                     pass
         self.master = self.slave = -1
-
-

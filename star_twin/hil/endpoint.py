@@ -206,11 +206,10 @@ class Endpoint:
     # ---- receiving
     def receive(self, data: Bytes, now: float) -> list[Event]:
         """Consume bytes from the peer; return the events they cause."""
-        events: list[Event] = []
         # A gap longer than link_timeout is a lost link, whatever is buffered: after a
         # stall (a frozen host), frames read now may be old, and must not refresh the
         # timer as if the peer had been heard all along (the next frame brings LinkUp).
-        self._check_gap(now, events)
+        events: list[Event] = self.check_gap(now)
         before = self.decoder.errors
         frames = self.decoder.feed(data)
         for fr in frames:
@@ -233,7 +232,7 @@ class Endpoint:
         if p is not None and now >= p.deadline:
             self.stats.timeouts += 1
             self._retry_or_fail(now, events, "no ACK")
-        self._check_gap(now, events)
+        events += self.check_gap(now)
         if self._unanswered_since is not None and now - self._unanswered_since > self.request_timeout:
             self._lose(now, f"no request answered for {now - self._unanswered_since:.3f} s "
                             f"(request_timeout {self.request_timeout:g} s)", events)
@@ -250,14 +249,12 @@ class Endpoint:
         than the one reading the port: after a stall it must not act first.
         """
         events: list[Event] = []
-        self._check_gap(now, events)
-        return events
-
-    # ---- internals
-    def _check_gap(self, now: float, events: list[Event]) -> None:
         if self.link_up and self.last_rx_time is not None and now - self.last_rx_time > self.link_timeout:
             self._lose(now, f"no valid frame for {now - self.last_rx_time:.3f} s "
                             f"(link_timeout {self.link_timeout:g} s)", events)
+        return events
+
+    # ---- internals
 
     def _enqueue(self, ftype: FrameType, payload: bytes) -> int:
         token = self._next_token

@@ -193,4 +193,3 @@ class SerialFrameGrabber(SerialDevice):
             except LinkError:
                 pass
         self.link.close()
-

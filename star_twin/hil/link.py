@@ -1,13 +1,9 @@
 """Framing for every HIL link: COBS frames, CRC-16, the streaming decoder, payload codecs.
 
-Wire format (``hil/PROTOCOL.md`` has the byte tables)::
+Wire format (``hil/PROTOCOL.md`` sec. 1-3)::
 
     body  = [type u8][seq u8][payload 0..MAX_PAYLOAD bytes][crc16 u16 big-endian]
     wire  = COBS(body) + 0x00
-
-The CRC is CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection, xorout 0)
-over ``type, seq, payload``. COBS guarantees no 0x00 inside a frame, so 0x00 is the
-only delimiter and a receiver resynchronises at the next one after any garbage.
 
 Everything here is pure: no I/O, no clock.
 
@@ -157,14 +153,11 @@ def decode_frame(encoded: Bytes, max_payload: int = MAX_PAYLOAD) -> LinkFrame:
 class Decoder:
     """Streaming frame decoder: bytes in, good frames out, bad frames counted and dropped.
 
-    Feed it whatever the port delivers, in any chunking. Bytes up to a 0x00 form a
-    frame candidate; a bad candidate is counted (``crc_errors`` or ``framing_errors``)
-    and dropped, so the decoder resynchronises at the next delimiter. A run of more
-    than ``max_cobs_size(max_payload + 4)`` bytes without a delimiter is an overrun: it
-    is dropped up to the next delimiter (counted in ``framing_errors`` and ``overruns``).
-    Empty candidates (``00 00``) are idle fill and are ignored. Counters since
-    construction: ``frames, crc_errors, framing_errors, overruns``; ``last_error`` is
-    the most recent error, for diagnostics.
+    Feed it whatever the port delivers, in any chunking; a bad candidate (counted in
+    ``crc_errors`` or ``framing_errors``) is dropped up to the next delimiter, and so is
+    a run longer than ``max_cobs_size(max_payload + 4)`` without one (also counted in
+    ``overruns``). Empty candidates (``00 00``) are idle fill. ``frames`` counts the good
+    ones; ``last_error`` is the most recent error, for diagnostics.
     """
 
     def __init__(self, max_payload: int = MAX_PAYLOAD) -> None:

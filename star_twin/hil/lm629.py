@@ -1,17 +1,12 @@
 """National Semiconductor LM629 motion controller: the commands STAR uses, scaling, sequences.
 
-STAR drives each thruster with an LM629 in velocity mode (thesis app. B: PD filter
-kp = 30, kd = 100; 500-line encoder = 2000 counts/rev; limit 3200 RPM underwater).
-The bridge firmware (emulated in :mod:`star_twin.hil.emu_bridge`) runs these
-:class:`Transaction` sequences on its chips: :func:`init_sequence` at start-up (the
-host asks for it per axis with INIT_AXIS), :func:`velocity_sequence` for every
-SET_VELOCITIES, :func:`stop_sequence` for the failsafe. RDSTAT is not a command (it
-is a hardware status-port read); it has the pseudo code 0xFF here.
-
-Scaling (datasheet SNVS781): sample period T = 2048 / f_clk (256 µs at 8 MHz);
-velocity words are counts/sample x 65536, acceleration words counts/sample^2 x 65536.
-:func:`rpm_to_velocity_word` is the one place an RPM becomes a velocity word; it clamps
-with ``config.clamp_rpm`` (|rpm| <= min(limit, 3200), NaN -> 0).
+Velocity mode (thesis app. B: PD filter kp = 30, kd = 100; 2000 counts/rev; 3200 RPM
+underwater). The bridge firmware runs these :class:`Transaction` sequences on its
+chips: :func:`init_sequence` (INIT_AXIS), :func:`velocity_sequence` (SET_VELOCITIES),
+:func:`stop_sequence` (failsafe); ``hil/PROTOCOL.md`` sec. 7. RDSTAT, a status-port
+read, has the pseudo code 0xFF. Scaling (datasheet SNVS781): T = 2048 / f_clk; velocity
+words are counts/sample x 65536, acceleration words counts/sample^2 x 65536.
+:func:`rpm_to_velocity_word` is the one place an RPM becomes a velocity word.
 """
 from __future__ import annotations
 
