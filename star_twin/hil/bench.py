@@ -123,16 +123,13 @@ class BenchSnapshot:
 class Bench:
     """The bench emulator (see the module docstring).
 
-    ``cfg``: flight configuration (camera, thrusters, control period); ``scenario``:
-    twin parameters, seed, initial offset and disturbances (timed on the bench clock);
-    ``only``: ``"camera"`` (emulate the frame grabber only; the bridge is real and the
-    host feeds back its speeds) or ``"bridge"``; ``grabber_baud``, ``bridge_baud``: line
-    rates the output is paced at (when ``throttle``); ``ports_file``: where to write
-    :attr:`ports` once ready; ``rate_scale``, ``clock_hz``: gyro A/D scale and LM629
-    clock (Hz) of the emulated bridge; ``tick_s``: longest idle wait of the loop, s (it
-    wakes on incoming bytes too); ``realtime``: run the loop at real-time priority
-    :data:`LOOP_PRIORITY`; ``truth_file``: where to publish the twin's true state
-    (:class:`TruthWriter`, logging only; default ``<ports file>.truth``).
+    ``scenario``: twin parameters, seed, initial offset and disturbances (timed on the
+    bench clock); ``only``: ``"camera"`` (the bridge is real, the host feeds back its
+    speeds) or ``"bridge"``; ``grabber_baud``, ``bridge_baud``: line rates the output
+    is paced at (when ``throttle``); ``ports_file``: where to write :attr:`ports`;
+    ``rate_scale``, ``clock_hz``: the emulated bridge's gyro A/D scale and LM629 clock,
+    Hz; ``tick_s``: longest idle wait of the loop, s; ``realtime``: loop at
+    :data:`LOOP_PRIORITY`; ``truth_file``: default ``<ports file>.truth``.
     """
 
     def __init__(self, cfg: FlightConfig, scenario=None, *, only: str | None = None,
@@ -251,10 +248,6 @@ class Bench:
                     setattr(link, f"{dr}_fault", c)
         Corruptor(rate, mode)                  # validate now, in the caller's thread
         self._later(f)
-
-    def corrupted_bytes(self) -> int:
-        """Bytes changed by the fault injection so far."""
-        return sum(c.corrupted for link in self.links.values() for c in (link.rx_fault, link.tx_fault) if c)
 
     def snapshot(self) -> BenchSnapshot:
         """The latest state (updated every loop iteration)."""

@@ -30,12 +30,10 @@ class BridgeCore:
     reply carries FLAG_FAILSAFE. Every velocity word is clamped to the 3200 RPM word
     (FLAG_CLAMPED in the reply when one was).
 
-    Parameters: ``chips`` (one per axis, 8 fresh ones by default; ``None`` = an
-    unfitted axis), ``heartbeat_timeout`` (watchdog time, s), ``adc(now) -> (p, q, r)``
-    counts 0..4095 (default: zero rate, mid-scale), ``clock_hz``, ``counts_per_rev``
-    (LM629 clock, Hz, and encoder resolution: the velocity clamp), ``busy_timeout_s``
-    (longest busy-wait on a chip before a transaction is given up, s), ``t0`` (the
-    caller's time at which the chips' clocks read 0, s).
+    Parameters: ``chips`` (one per axis, default 8 fresh ones; ``None``: unfitted),
+    ``heartbeat_timeout`` (s), ``adc(now) -> (p, q, r)`` counts 0..4095 (default
+    mid-scale), ``clock_hz``, ``counts_per_rev`` (for the velocity clamp),
+    ``busy_timeout_s`` (longest busy-wait on a chip, s), ``t0`` (when the chips read 0, s).
     """
 
     def __init__(self, chips: Sequence[LM629Chip | None] | None = None, *,

@@ -1,8 +1,7 @@
 """Emulator: a behavioural LM629 in velocity mode (chip, motor and encoder) for the bench.
 
-The chip's side of :mod:`~star_twin.hil.lm629`: the port operations and
-:class:`~star_twin.hil.lm629.Transaction` objects a bridge firmware uses, a first-order
-motor and a 2000-count encoder, with the chip's filter arithmetic.
+The chip's side of :mod:`~star_twin.hil.lm629`: the port operations a bridge firmware
+uses, the chip's filter arithmetic, a first-order motor and a 2000-count encoder.
 """
 from __future__ import annotations
 
@@ -42,13 +41,11 @@ class LM629Chip:
     motor (:class:`MotorModel`, integrated exactly over T; the encoder position is the
     integer part of the shaft angle in counts).
 
-    Status bits: busy for ``reset_busy_s`` after RESET and ``command_busy_s`` (s) after
-    the command byte and after each data word (the handshake is per byte pair; writes
-    while busy are ignored, counted in ``ignored_writes``, and reads return the stale
-    port value); command error (an unknown command byte, data written or read when none
-    is due, a command left unfinished, a value out of range, an LTRJ bit outside
-    :data:`LTRJ_BITS`, STT after an acceleration change in motion, a position-mode STT);
-    excessive position error (|e| above ``position_error_limit``, counts); wraparound.
+    Busy for ``reset_busy_s`` after RESET and ``command_busy_s`` (s) after the command
+    byte and each data word (per byte pair; writes while busy are ignored, counted in
+    ``ignored_writes``, reads return the stale port value). Command error: anything
+    the velocity-mode emulation does not take (``docs/hil.md`` sec. 4); excessive
+    position error: |e| above ``position_error_limit``, counts.
 
     ``clock_hz``: chip clock, Hz; ``velocity_window``: samples averaged by
     :meth:`velocity_rpm`.
@@ -189,10 +186,9 @@ class LM629Chip:
             self.step(self.busy_remaining_s)
 
     def transact(self, txn: Transaction) -> TransactionResult:
-        """Run one transaction as a bridge firmware does: wait for not-busy before the
-        command byte and before every data word, then, once busy is clear, read the
-        status byte. Time advances by the busy waits (after a RESET the status read is
-        the one the start-up checks, 0x84 or 0xC4)."""
+        """Run one transaction as a bridge firmware does (``hil/PROTOCOL.md`` sec. 7): wait
+        for not-busy before the command byte and every data word, then read the status
+        byte once busy is clear. Time advances by the busy waits."""
         if txn.cmd == Cmd.RDSTAT:
             return TransactionResult(txn.cmd, (), self.read_status())
         self.wait_ready()

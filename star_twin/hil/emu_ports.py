@@ -18,9 +18,8 @@ class TruthWriter:
     """The bench's ground truth on a side channel: a small memory-mapped file.
 
     Layout: 8 float64 = ``[seq, twin_time_s, x, y, z, roll, pitch, yaw]`` (m, rad, body
-    state). ``seq`` is odd while a write is in progress (a seqlock): the reader retries.
-    It is for logging (``true_*`` columns) only; no flight code reads it. ``path`` is
-    created (replaced if it exists).
+    state); ``seq`` is odd while a write is in progress (a seqlock). For the log's
+    ``true_*`` columns only. ``path`` is created (replaced if it exists).
     """
 
     def __init__(self, path: str | Path) -> None:
@@ -73,12 +72,9 @@ class TruthReader:
 
 
 def check_ports_file(path: str | Path) -> Path:
-    """Check that a bench may write its ports file at ``path``.
-
-    A file left by a bench that was killed (SIGKILL: no clean-up) is stale and is
-    overwritten; a file whose ``pid`` is a bench still running is not. UserError when
-    ``path`` is a folder, its folder is missing or not writable, or a running bench owns it.
-    """
+    """Check that a bench may write its ports file at ``path`` (a stale one, left by a
+    killed bench, may be overwritten). UserError when ``path`` is a folder, its folder
+    is missing or not writable, or a running bench owns it."""
     p = Path(path)
     if p.is_dir():
         raise UserError(f"--ports-file {p}: is a folder; allowed: a file path (e.g. ports.json)")

@@ -27,7 +27,8 @@ def _bench_child(cfg, scenario, kwargs: dict, conn) -> None:
         if cmd == "snapshot":
             return bench.snapshot()
         if cmd == "stats":
-            return {"corrupted": bench.corrupted_bytes(), "render_s": list(bench.render_s),
+            faults = [c for v in bench.links.values() for c in (v.rx_fault, v.tx_fault) if c]
+            return {"corrupted": sum(c.corrupted for c in faults), "render_s": list(bench.render_s),
                     "loop_gap_s": list(bench.loop_gap_s), "frames_dropped": bench.frames_dropped,
                     "links": {k: {"bytes_in": v.bytes_in, "bytes_out": v.bytes_out,
                                   "bytes_dropped": v.bytes_dropped} for k, v in bench.links.items()}}
@@ -62,12 +63,8 @@ def _bench_child(cfg, scenario, kwargs: dict, conn) -> None:
 
 
 class BenchProcess:
-    """A :class:`Bench` in its own process (its own interpreter lock), driven from here.
-
-    This is the bench as a user runs it (``star-twin bench`` in one terminal, ``star-twin
-    hil`` in another), with the ground truth read back from its truth file
-    (:class:`TruthReader`) so that a test can log ``true_*`` columns. Same controls as
-    :class:`Bench`, whose arguments it takes.
+    """A :class:`Bench` in its own process, as a user runs it (``star-twin bench``), with
+    the same arguments and controls; the ground truth is read back from its truth file.
     """
 
     def __init__(self, cfg: FlightConfig, scenario=None, **kwargs) -> None:

@@ -18,11 +18,10 @@ MAX_BACKLOG_S = 1.0
 class Corruptor:
     """Flip bits in a byte stream (fault injection in the bench's pump).
 
-    ``rate`` 0..1: with ``mode="byte"`` each byte is corrupted with this probability
-    (independently); with ``mode="frame"`` one byte (at a random place) of every
-    ``round(1 / rate)``-th frame, frames being the runs of bytes between 0x00
-    delimiters: exactly ``rate`` of the frames, reproducibly. ``seed`` seeds which bytes
-    and bits; :attr:`corrupted` counts the bytes changed so far.
+    ``rate`` 0..1: with ``mode="byte"`` each byte is corrupted with this probability;
+    with ``mode="frame"`` one random byte of every ``round(1 / rate)``-th frame (runs of
+    bytes between 0x00 delimiters). ``seed`` seeds which bytes and bits;
+    :attr:`corrupted` counts the bytes changed so far.
     """
 
     def __init__(self, rate: float, mode: str = "byte", seed: int = 0) -> None:

@@ -1,9 +1,8 @@
 """Emulator: the bench camera's renderer, in a process of its own.
 
-MuJoCo's pixel read-back holds the interpreter lock for the whole render (10 ms alone,
-far more on a loaded machine), so rendering in the bench's process would stall the
-emulated bridge. The bench sends the twin's state at each exposure to a child process
-(:func:`_render_child`) and reads the image back through a pipe.
+MuJoCo's pixel read-back holds the interpreter lock for the whole render, so rendering
+in the bench's process would stall the emulated bridge: the bench sends the twin's
+state to a child process (:func:`_render_child`) and reads the image back.
 """
 from __future__ import annotations
 
@@ -58,10 +57,9 @@ def _render_child(cfg, params, seed: int, realtime: bool, conn) -> None:
 class RenderProcess:
     """The bench camera's renderer in a process of its own (see the module docstring).
 
-    ``params``, ``seed``: the twin's parameters (video gain, offset, noise...) and the
-    render twin's seed (video noise); ``timeout_s``: longest wait for the renderer to
-    start, s; ``realtime``: render at ``RENDER_PRIORITY`` (below the bench loop's), so
-    that other work does not delay frames.
+    ``params``, ``seed``: the render twin's parameters and seed (video noise);
+    ``timeout_s``: longest wait for it to start, s; ``realtime``: render at
+    ``RENDER_PRIORITY``.
     """
 
     def __init__(self, cfg: FlightConfig, params=None, seed: int = 0, timeout_s: float = 60.0,

@@ -115,28 +115,19 @@ class _Pending:
 class Endpoint:
     """Sans-I/O link endpoint: reliable requests, replies, streams, heartbeats, link loss.
 
-    The rules (stop-and-wait, the ACK payload is the reply, retries, at-most-once, SYNC,
-    heartbeat, link loss) are ``hil/PROTOCOL.md`` sec. 4. Both ends of a link run one,
-    created when the port is opened (its first output is a lone 0x00 that flushes any
-    partial frame out of the peer's decoder). Drive it and move the bytes yourself::
+    The rules and the meaning of every parameter (times in s) are ``hil/PROTOCOL.md``
+    sec. 4. Both ends of a link run one, created when the port is opened (its first
+    output is a lone 0x00 that flushes any partial frame out of the peer's decoder)::
 
         events = ep.receive(port.read(), now)   # bytes from the peer
         events += ep.poll(now)                  # timeouts, retries, heartbeats
         port.write(ep.take_output())            # bytes for the peer
 
-    ``link_up`` means "frames from the peer arrive"; a host treats every
-    :class:`LinkLost` as "stop the thrusters".
-
-    Parameters (times in s): ``handler(payload, now) -> bytes`` answers incoming DATA
-    (the ACK payload; raising :class:`PayloadError` sends NACK(REJECTED); without a
-    handler DATA is ACKed empty and surfaces as :class:`Received`); ``max_retries``
-    retransmissions after the first try; ``ack_timeout`` before a resend;
-    ``link_timeout`` without a valid frame = link lost; ``request_timeout`` with
-    requests outstanding and no answer at all = link lost; ``heartbeat_interval``
-    without sending = send a HEARTBEAT; ``baud``: when given, each ACK deadline also
-    allows for the request's wire time; ``max_queue`` requests may wait behind the
-    outstanding one (more raises LinkError); ``sync_on_start`` queues a SYNC before the
-    first request (for the side that may restart, the host).
+    ``handler(payload, now) -> bytes`` answers incoming DATA with the ACK payload
+    (raising :class:`PayloadError` sends NACK(REJECTED); without a handler DATA is ACKed
+    empty and surfaces as :class:`Received`); ``baud``, when given, adds each request's
+    wire time to its ACK deadline; more than ``max_queue`` waiting requests raise
+    LinkError; ``sync_on_start`` (the host: the side that may restart) sends a SYNC first.
     """
 
     def __init__(self, handler: Handler | None = None, *, max_retries: int = 3,

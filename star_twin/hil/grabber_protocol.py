@@ -34,11 +34,9 @@ MAX_STRIP_PIXELS = MAX_PAYLOAD - _STRIPS_HDR_SIZE
 
 @dataclass(frozen=True)
 class ScanTableChunk:
-    """Strips ``first .. first+count-1`` of scan table ``table_id`` (host -> grabber, DATA).
-
-    ``cols, rows``: the image the indices refer to, px; ``n, l``: the whole table's
-    shape; ``data``: (start0, step0, start1, step1, ...) for ``count`` strips.
-    """
+    """Strips ``first .. first+count-1`` of scan table ``table_id`` (host -> grabber, DATA):
+    ``cols, rows`` of the image, px; ``n, l``: the whole table's shape; ``data``:
+    (start0, step0, start1, step1, ...) for ``count`` strips."""
 
     table_id: int
     form: int
@@ -81,12 +79,9 @@ class TableStatus:
 
 @dataclass(frozen=True)
 class Strips:
-    """Strips ``first .. first + count - 1`` of one frame (grabber -> host, STREAM).
-
-    ``counter``: frame counter (u32, wraps); ``t_us``: exposure time, grabber clock,
-    µs (u64); ``n, l``: the whole frame's strip array shape; ``pixels``: ``count * l``
-    uint8, strip-major.
-    """
+    """Strips ``first .. first + count - 1`` of one frame (grabber -> host, STREAM):
+    ``counter`` (u32, wraps); ``t_us``: exposure time, grabber clock, µs (u64); ``n, l``:
+    the frame's strip array shape; ``pixels``: ``count * l`` uint8, strip-major."""
 
     table_id: int
     counter: int
@@ -118,11 +113,8 @@ class StripsFrame:
     valid: np.ndarray
 
     def to_frame(self, t: float, order: np.ndarray | None = None) -> Frame:
-        """``ports.Frame`` with strips set; ``t`` = time stamp on the caller's clock, s.
-
-        ``order`` (shape (N,)): the frame's strip i is row ``order[i]`` here (a table
-        sent in another order, :func:`interleaved_order`); default: the same order.
-        """
+        """``ports.Frame`` with strips set; ``t`` = time stamp on the caller's clock, s;
+        ``order`` (shape (N,)): the frame's strip i is row ``order[i]`` here."""
         u = slice(None) if order is None else order
         return Frame(t=t, strips=self.strips[u], counter=self.counter,
                      strips_valid=None if self.valid.all() else self.valid[u].copy())
@@ -134,9 +126,7 @@ def scan_table_messages(flat_index: np.ndarray, image_shape: tuple[int, int] = (
                         table_id: int = 0, max_payload: int = MAX_PAYLOAD) -> list[ScanTableChunk]:
     """Cut a scan table, flat pixel indices shape (N, L) int in [0, rows * cols), into
     SCAN_TABLE messages of at most ``max_payload`` bytes; ``image_shape`` = (rows, cols).
-    ValueError: wrong shape, index out of the image, N * L too large for one STRIPS
-    message, or a strip that is not an arithmetic run of indices.
-    """
+    ValueError: wrong shape, out of the image, too large, or a strip not arithmetic."""
     idx = np.asarray(flat_index)
     if idx.ndim != 2 or idx.shape[0] < 1 or idx.shape[1] < 1:
         raise ValueError(f"flat_index must have shape (N, L), got {idx.shape}")
@@ -208,9 +198,8 @@ def take_strips(image: np.ndarray, flat_index: np.ndarray) -> np.ndarray:
 
 def interleaved_order(n: int) -> np.ndarray:
     """A permutation of 0..n-1 in which every prefix samples the whole range evenly
-    (golden-ratio sequence), shape (n,). The host sends its scan table in this order,
-    so that a frame cut short (its last messages lost) still covers every edge of the
-    target, not just the first squares' (scan tables list the scans edge by edge)."""
+    (golden-ratio sequence), shape (n,): the host's table order, so that a frame cut
+    short still covers every edge of the target."""
     phi = (5 ** 0.5 - 1) / 2
     return np.argsort((np.arange(n) * phi) % 1.0, kind="stable")
 
@@ -237,11 +226,10 @@ def strips_messages(image: np.ndarray, flat_index: np.ndarray, counter: int, t_u
 class StripsAssembler:
     """Host side: STRIPS messages of table ``table_id``, shape (n, l) -> :class:`StripsFrame`.
 
-    The grabber sends a frame's messages in strip order, so a frame is done when all
-    its strips are in, when its last strip arrives, or when a message of a newer frame
-    does; the strips of messages lost on the way are marked missing. :meth:`flush`
-    hands out the frame in progress as it is (the host's deadline). Messages of another
-    table or shape, of a frame already done, or out of range are ignored.
+    A frame is done when all its strips are in, when its last strip arrives (the
+    grabber sends them in order), or when a message of a newer frame does; :meth:`flush`
+    hands it out as it is. Messages of another table or shape, of a frame already done,
+    or out of range are ignored.
     """
 
     def __init__(self, table_id: int, n: int, l: int) -> None:

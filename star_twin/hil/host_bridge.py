@@ -40,9 +40,8 @@ class SerialBridge(SerialDevice):
     default twice the exchange's wire time + 4 ms); ``clock_hz``, ``counts_per_rev``
     (LM629 clock, Hz, and encoder resolution); ``realtime`` (I/O thread priority).
 
-    Attributes: ``thrusters``, ``rates``, ``tripped`` (a lost link stopped the
-    thrusters; commands stay zero until :meth:`rearm`), ``commanded_rpm`` (the last
-    command sent, shape (8,), rev/min, after clamping).
+    ``tripped``: a lost link stopped the thrusters (commands stay zero until
+    :meth:`rearm`); ``commanded_rpm``: the last command sent, shape (8,), rev/min.
     """
 
     encode = staticmethod(encode_request)

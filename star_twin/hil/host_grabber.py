@@ -22,15 +22,12 @@ from star_twin.core.ports import Frame
 class SerialFrameGrabber(SerialDevice):
     """The frame grabber behind a serial port (a :class:`~star_twin.core.ports.Camera`).
 
-    Parameters: ``port`` (serial device or pty slave path); ``baud`` (921,600
-    recommended at 10 Hz, ``hil/PROTOCOL.md`` sec. 9); ``image_shape`` ((rows, cols),
-    px); ``period_s`` (control period, s); ``grab_timeout_s`` (longest wait in
-    :meth:`grab` for a new frame, s; default ``0.6 * period_s`` plus the line time of one
-    strips frame, so that a grab at any phase gets a whole one); ``setup_timeout_s``
-    (longest wait for each set-up reply, s); ``divisor`` (strips every ``divisor``-th
-    video frame); ``strips_per_message`` (0: a whole frame in one; the default 1 costs
-    64 % more bytes, but a corrupted message then loses one strip, not the frame);
-    ``realtime`` (I/O thread at real-time priority).
+    Parameters: ``port`` (serial device or pty slave path); ``baud``; ``image_shape``
+    ((rows, cols), px); ``period_s`` (control period, s); ``grab_timeout_s`` (longest
+    wait in :meth:`grab`, s; default ``0.6 * period_s`` plus one strips frame's line
+    time); ``setup_timeout_s`` (longest wait for each set-up reply, s); ``divisor``
+    (strips every ``divisor``-th video frame); ``strips_per_message`` (0: a whole frame
+    in one; ``hil/PROTOCOL.md`` sec. 9); ``realtime`` (I/O thread priority).
 
     ``last_arrival`` is the host monotonic time the newest STRIPS frame was decoded, s.
     """

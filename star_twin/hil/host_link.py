@@ -1,10 +1,8 @@
 """Host: serial ports, their I/O threads and real-time scheduling, for the HIL adapters.
 
 The adapters (the flight ports of :mod:`star_twin.core.ports` over pyserial) are
-:class:`~star_twin.hil.host_grabber.SerialFrameGrabber` (a ``Camera``: the scan table
-once, then the STRIPS stream as ``Frame.strips``) and
-:class:`~star_twin.hil.host_bridge.SerialBridge` (``.thrusters``: one SET_VELOCITIES
-per cycle; ``.rates``: the gyro A/D channels).
+:class:`~star_twin.hil.host_grabber.SerialFrameGrabber` and
+:class:`~star_twin.hil.host_bridge.SerialBridge`, both :class:`SerialDevice`.
 
 Threads and blocking. Each port has one background I/O thread (:class:`SerialLink`)
 that reads the port, drives the link :class:`~star_twin.hil.endpoint.Endpoint` (retries,
@@ -133,10 +131,9 @@ def check_baud(baud: int, what: str = "baud") -> int:
 
 def open_port(port: str, baud: int) -> serial.Serial:
     """Open a serial port (a device path, a pty slave, or a pyserial URL such as
-    ``loop://``) raw at ``baud``, 8N1, non-blocking reads (``timeout=0``), writes
-    bounded by a 0.2 s write timeout, exclusively where supported. PortOpenError: the
-    port does not exist, is locked by another process, or is not a tty.
-    """
+    ``loop://``) raw at ``baud``, 8N1, non-blocking reads, a 0.2 s write timeout,
+    exclusively where supported. PortOpenError: missing, locked by another process, or
+    not a tty."""
     kw = dict(baudrate=int(baud), timeout=0, write_timeout=0.2)
     opener = serial.serial_for_url if "://" in port else serial.Serial
     try:
@@ -159,12 +156,10 @@ def open_port(port: str, baud: int) -> serial.Serial:
 
 @dataclass
 class LinkCounters:
-    """Counters of one host-side link: the link's own (CRC and framing errors, retries,
-    ACK timeouts, lost STREAM frames, LinkLost events, failed port writes, replies that
-    did not decode) and the adapter's: grabs that got no new frame in time, frames
-    handed out with strips missing and how many strips in all (frame grabber); A/D
-    reads with no reply in time, velocity commands unacknowledged after every retry
-    (bridge)."""
+    """Counters of one host-side link (``metrics.json["timing"]``): the link's own, and
+    the adapter's (grabs with no new frame in time, frames handed out with strips
+    missing and how many strips; A/D reads with no reply in time, velocity commands
+    unacknowledged after every retry)."""
 
     crc_errors: int = 0
     framing_errors: int = 0
@@ -187,14 +182,11 @@ class LinkCounters:
 class SerialLink:
     """One serial port, one link :class:`Endpoint` and a background I/O thread.
 
-    The thread wakes on incoming bytes or every ``tick_s`` (s), feeds the endpoint
-    (``receive``, ``poll``), writes its output and hands the events to
-    ``on_events(events, now)`` (``now`` = ``time.monotonic()``; called in the I/O thread
-    with :attr:`cond` held). Other threads send requests with :meth:`ask` /
-    :meth:`request` and wait on :attr:`cond`. ``name`` ("bridge", "frame grabber")
-    names the thread and the device in messages; failed port writes are counted in
-    ``stats.write_errors``; ``realtime`` runs the thread at real-time priority;
-    ``endpoint_kwargs`` go to the :class:`Endpoint`.
+    The thread wakes on incoming bytes or every ``tick_s`` (s), feeds the endpoint,
+    writes its output and hands the events to ``on_events(events, now)`` (monotonic s;
+    in the I/O thread, :attr:`cond` held). Other threads send requests with :meth:`ask`
+    / :meth:`request` and wait on :attr:`cond`. ``name`` names the thread and the device
+    in messages; failed port writes count in ``stats.write_errors``.
     """
 
     def __init__(self, port: str, baud: int, name: str, on_events: Callable[[list, float], None],
@@ -249,12 +241,10 @@ class SerialLink:
             return self._replies.pop(tok, None)
 
     def request(self, payload: bytes, timeout: float, what: str, decode: Callable[[bytes], object]):
-        """A set-up request: sent until answered (one that fails all its tries on a noisy
-        line is sent again: set-up requests are idempotent), for ``timeout`` s from a
-        silent device, up to ``SETUP_NOISY_FACTOR`` times that while frames still
-        arrive. Returns ``decode(reply payload)`` (None for an empty reply).
-        DeviceTimeout: no answer in time; DeviceError: refused (NACK REJECTED), queue
-        full, or a reply that does not decode.
+        """A set-up request (idempotent): sent until answered, for ``timeout`` s from a
+        silent device, ``SETUP_NOISY_FACTOR`` times that while frames still arrive.
+        Returns ``decode(reply payload)`` (None for an empty reply). DeviceTimeout: no
+        answer in time; DeviceError: refused, queue full, or a reply that does not decode.
         """
         who = f"{self.name} on {self.port_name}"
         t0 = time.monotonic()

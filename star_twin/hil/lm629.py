@@ -233,11 +233,9 @@ def ltrj(*, forward: bool = False, motor_off: bool = False, accel: int | None = 
 
 
 def init_sequence(kp: int = 30, ki: int = 0, kd: int = 100, il: int = 0, accel: int = 1) -> list[Transaction]:
-    """Power-up sequence (datasheet SNVS781 p. 12): RESET, RSTI (clear the reset's flags),
-    LFIL + UDF (defaults: the thesis app. B gains), LTRJ loading the acceleration word
-    (only while stopped: the chip refuses an STT after an acceleration change in
-    motion). The motor stays off until the first velocity command; no RSTI comes after
-    the configuration, so a command error it caused stays latched (:func:`check_init`)."""
+    """Power-up sequence (datasheet SNVS781 p. 12): RESET, RSTI, LFIL + UDF (defaults: the
+    thesis app. B gains), LTRJ loading the acceleration word. The motor stays off; no
+    RSTI follows, so a command error stays latched for :func:`check_init`."""
     return [Transaction(Cmd.RESET), Transaction(Cmd.RSTI, (0,)), lfil(kp, ki, kd, il),
             Transaction(Cmd.UDF), ltrj(accel=accel)]
 
