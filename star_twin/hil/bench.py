@@ -1,19 +1,15 @@
 """Emulator: the bench, STAR's serial devices behind pseudo-terminals, driven by the twin.
 
-One bench loop (:meth:`Bench.serve`: ``star-twin bench`` runs it, and
-:class:`~star_twin.hil.emu_process.BenchProcess` runs it in a process of its own for
-tests and drills) emulates in real time (``time.monotonic``) the frame grabber
-(:class:`~star_twin.hil.emu_grabber.GrabberNode`, its camera rendered by
-:class:`~star_twin.hil.emu_render.RenderProcess`), the LM629 bridge
-(:class:`~star_twin.hil.emu_bridge.BridgeNode`) and its gyro A/D, and the plant: the
-twin, its thrust from the emulated motors (:class:`ChipMotors`) or, with
-``only="camera"`` (real bridge), from the speeds the host feeds back
-(:class:`FeedMotors`: UDP datagrams of 8 big-endian float64 RPM, ``star-twin hil
---rpm-feed``). Each device sits behind its own pty pair
-(:class:`~star_twin.hil.emu_pty.PtyLink`) and keeps its own clock (µs since the bench
-started). What each part does, and the faults for tests and drills: ``docs/hil.md``
-sec. 4. Ground truth (the snapshot, the truth file: :mod:`star_twin.hil.emu_ports`) is
-for logging only.
+One bench loop (:meth:`Bench.serve`; ``star-twin bench``, or
+:class:`~star_twin.hil.emu_process.BenchProcess` for tests and drills) emulates in real
+time the frame grabber (``GrabberNode``, its camera rendered by ``RenderProcess``), the
+LM629 bridge (``BridgeNode``) and its gyro A/D, and the plant: the twin, its thrust from
+the emulated motors (:class:`ChipMotors`) or, with ``only="camera"`` (real bridge),
+from the speeds the host feeds back (:class:`FeedMotors`: UDP datagrams of 8
+big-endian float64 RPM, ``star-twin hil --rpm-feed``). Each device sits behind its own
+pty pair (``PtyLink``) and keeps its own clock (µs since the bench started). What each
+part does, and the faults for drills: ``docs/hil.md`` sec. 4. Ground truth (snapshot,
+truth file) is for logging only.
 """
 from __future__ import annotations
 
@@ -214,10 +210,9 @@ class Bench:
             self._pending.append(fn)
 
     def cut_link(self, device: str, silent: bool = False) -> None:
-        """Cut the cable of ``"frame_grabber"`` or ``"bridge"``; the device keeps running
-        (the bridge's watchdog too). ``silent`` False: close the pty master (the host's
-        port reports a hang-up at once, like a USB adapter pulled out); True: keep the pty
-        open but move no more bytes (a broken wire: only the 250 ms link timeout tells)."""
+        """Cut the cable of ``"frame_grabber"`` or ``"bridge"``; the device keeps running.
+        ``silent`` False: close the pty master (the host sees a hang-up at once); True: move
+        no more bytes (a broken wire: only the 250 ms link timeout tells)."""
         if device not in self.links:
             raise ValueError(f"no emulated link {device!r}; have {sorted(self.links)}")
         link = self.links[device]

@@ -60,12 +60,8 @@ class BridgeCore:
 
     # ---- time and liveness
     def heartbeat(self, now: float) -> None:
-        """The host is alive at ``now`` (call for every valid frame from the host).
-
-        The watchdog is not checked first: a firmware never stalls, so a frame that
-        waited in the bench's buffer while the emulator was late came in time (the
-        watchdog runs from :meth:`tick`).
-        """
+        """The host is alive at ``now`` (every valid frame from the host). The watchdog is
+        not checked first: a frame that waited while the emulator was late came in time."""
         self._advance(now)
         self.last_heartbeat = now
         self.failsafe_active = False

@@ -10,14 +10,12 @@ from star_twin.hil.link import PayloadError
 
 
 class GrabberNode:
-    """The frame grabber's firmware: bytes from the host in (:meth:`receive`), time
-    (:meth:`poll`) and video frames (:meth:`capture`) in, bytes for the host out
-    (:meth:`take_output`).
+    """The frame grabber's firmware (``hil/PROTOCOL.md`` sec. 8): bytes (:meth:`receive`),
+    time (:meth:`poll`) and video frames (:meth:`capture`) in, bytes out (:meth:`take_output`).
 
-    Requests: ``hil/PROTOCOL.md`` sec. 8. ``image_shape``: (rows, cols), px;
-    ``endpoint_kwargs`` go to the link :class:`Endpoint` (the grabber only answers).
-    Setting :attr:`stalled` stops the strips (the link stays up); :attr:`counter` is the
-    video frame counter (u32).
+    ``image_shape``: (rows, cols), px; ``endpoint_kwargs`` go to the link
+    :class:`Endpoint` (the grabber only answers). Setting :attr:`stalled` stops the
+    strips (the link stays up); :attr:`counter` is the video frame counter (u32).
     """
 
     def __init__(self, image_shape: tuple[int, int] = (480, 640), **endpoint_kwargs) -> None:

@@ -127,7 +127,8 @@ class LM629Chip:
     # ---- host port
     def read_status(self) -> int:
         """RDSTAT: the status byte (allowed at any time, busy or not)."""
-        return int((self.flags & 0x7E) | (Status.MOTOR_OFF if self.motor_off else 0) | (Status.BUSY if self.busy else 0))
+        off, busy = Status.MOTOR_OFF if self.motor_off else 0, Status.BUSY if self.busy else 0
+        return int((self.flags & 0x7E) | off | busy)
 
     def write_command(self, cmd: int) -> None:
         """Write a byte to the command port."""

@@ -1,7 +1,5 @@
-"""Emulator: the bench's ports file and its ground-truth side channel.
-
-The ports file tells ``star-twin hil`` (or a script) where the emulated devices are;
-the truth file carries the twin's true state for the log only, never for flight code.
+"""Emulator: the bench's ports file (where the emulated devices are) and its
+ground-truth side channel (the twin's true state, for the log only, never for flight code).
 """
 from __future__ import annotations
 

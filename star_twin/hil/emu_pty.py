@@ -1,7 +1,5 @@
-"""Emulator: the device side of a serial cable (a pty pair) and fault injection.
-
-:class:`PtyLink` paces a device's output at its line rate and holds what the host has
-not read yet (a clean link loses nothing); :class:`Corruptor` flips bytes for drills.
+"""Emulator: the device side of a serial cable (:class:`PtyLink`, a pty pair: a clean
+link loses nothing) and fault injection (:class:`Corruptor`).
 """
 from __future__ import annotations
 

@@ -31,10 +31,8 @@ class Reply:
 
 @dataclass(frozen=True)
 class Failed:
-    """Request ``token`` was not delivered (retries exhausted, rejected, or flushed: seq None).
-
-    ``rejected``: the peer refused it (sending it again would not help).
-    """
+    """Request ``token`` was not delivered (retries exhausted, rejected, or flushed: seq
+    None); ``rejected``: the peer refused it (sending it again would not help)."""
 
     token: int
     seq: int | None

@@ -1,8 +1,6 @@
-"""Host: the LM629 bridge behind a serial port: ``.thrusters`` and ``.rates``.
-
-One SET_VELOCITIES per cycle (clamped by the ``lm629`` helpers), READ_ADC for the
-gyros, and the trip on a lost link or a bridge failsafe. Threads, blocking and safety:
-:mod:`star_twin.hil.host_link`.
+"""Host: the LM629 bridge behind a serial port: ``.thrusters`` (one SET_VELOCITIES per
+cycle; the trip on a lost link or a bridge failsafe) and ``.rates`` (READ_ADC).
+Threads, blocking and safety: :mod:`star_twin.hil.host_link`.
 """
 from __future__ import annotations
 
@@ -304,12 +302,9 @@ class SerialThrusters:
 
 
 class SerialRateSensor:
-    """The 3 rate gyros on the bridge's A/D (a :class:`~star_twin.core.ports.RateSensor`).
-
-    ``read`` does one READ_ADC round trip (at most ``reply_wait_s``); without an
-    answer it returns the newest rates it has (zeros before the first), counted in
-    ``stats.rate_timeouts``.
-    """
+    """The 3 rate gyros on the bridge's A/D (a :class:`~star_twin.core.ports.RateSensor`):
+    without an answer in ``reply_wait_s``, ``read`` returns the newest rates it has
+    (zeros before the first), counted in ``stats.rate_timeouts``."""
 
     def __init__(self, bridge: SerialBridge) -> None:
         self.bridge = bridge

@@ -1,7 +1,6 @@
-"""Host: the frame grabber behind a serial port (a :class:`~star_twin.core.ports.Camera`).
-
-Sends the scan table once and turns the STRIPS stream into ``Frame.strips``
-(``hil/PROTOCOL.md`` sec. 8). Threads, blocking and safety: :mod:`star_twin.hil.host_link`.
+"""Host: the frame grabber behind a serial port (a :class:`~star_twin.core.ports.Camera`):
+the scan table once, then the STRIPS stream as ``Frame.strips`` (``hil/PROTOCOL.md``
+sec. 8). Threads, blocking and safety: :mod:`star_twin.hil.host_link`.
 """
 from __future__ import annotations
 

@@ -8,22 +8,15 @@ Threads and blocking. Each port has one background I/O thread (:class:`SerialLin
 that reads the port, drives the link :class:`~star_twin.hil.endpoint.Endpoint` (retries,
 heartbeats every 50 ms, the 250 ms link timeout) and writes its output, so the link
 stays alive while the control loop sleeps. The port calls only exchange data with
-that thread:
+that thread, and block:
 
-==============================  =========================================================
-call                            blocks for
-==============================  =========================================================
-``SerialFrameGrabber.grab``     until a frame newer than the last one returned, at most
-                                ``grab_timeout_s`` (default 0.6 control period + one
-                                frame's line time) and never past ``give_up_at`` (set
-                                by the control loop)
-``SerialBridge.rates.read``     one READ_ADC round trip (28 bytes: 2.4 ms at 115,200 baud),
-                                at most ``reply_wait_s``
-``SerialBridge.thrusters.*``    never, except ``read`` when its newest status is older
-                                than 3 control periods and no command went out in that
-                                time (no loop running): one or two READ_STATUS round
-                                trips, ~25 ms, at most 0.5 s when replies are late
-==============================  =========================================================
+- ``SerialFrameGrabber.grab``: until a frame newer than the last one returned, at most
+  ``grab_timeout_s`` and never past ``give_up_at`` (set by the control loop);
+- ``SerialBridge.rates.read``: one READ_ADC round trip (2.4 ms at 115,200 baud), at
+  most ``reply_wait_s``;
+- ``SerialBridge.thrusters.*``: never, except ``read`` when its newest status is older
+  than 3 control periods and no command went out in that time (no loop running): one
+  or two READ_STATUS round trips, ~25 ms, at most 0.5 s when replies are late.
 
 Safety (a lost link or a bridge failsafe trips the thruster adapter; a late grabber
 gives a stale, black frame): ``docs/hil.md`` sec. 5, ``hil/PROTOCOL.md`` sec. 5.
@@ -85,10 +78,9 @@ class DeviceError(RuntimeError):
 # --------------------------------------------------------------------------- priority
 
 def realtime_priority(priority: int = 10) -> tuple[str, object]:
-    """Raise the calling thread's priority for a real-time loop: ``SCHED_RR`` at
-    ``priority`` (needs CAP_SYS_NICE), else nice -10, else unchanged. Threads it starts
-    afterwards inherit it. Returns what was obtained (``"SCHED_RR"``, ``"nice -10"``
-    or ``"normal"``) and a token for :func:`restore_priority`."""
+    """Raise the calling thread's priority (inherited by threads it starts): ``SCHED_RR``
+    at ``priority`` (needs CAP_SYS_NICE), else nice -10, else unchanged. Returns what was
+    obtained (``"SCHED_RR"``, ``"nice -10"``, ``"normal"``) and a token for :func:`restore_priority`."""
     try:
         old = (os.sched_getscheduler(0), os.sched_getparam(0))
         os.sched_setscheduler(0, os.SCHED_RR, os.sched_param(int(priority)))
@@ -372,10 +364,9 @@ class SerialLink:
 
 
 class SerialDevice:
-    """Base of the two adapters: the port's :class:`SerialLink` (:meth:`_open`, once the
-    subclass is ready for ``_on_events(events, now)``: I/O thread, cond held) speaking
-    the device's messages (``encode``, ``decode``), live ``stats``
-    (:class:`LinkCounters`), and the device clock (µs, u64) mapped to the host's.
+    """Base of the two adapters: the port's :class:`SerialLink` (:meth:`_open`: events go
+    to ``_on_events(events, now)``, I/O thread, cond held) speaking the device's messages
+    (``encode``, ``decode``), live ``stats``, and the device clock (µs) on the host's.
 
     Clock offset = min over samples of (host receive time - frame wire time - device
     time): the sample with the least extra delay wins; a device clock that jumps back

@@ -224,10 +224,9 @@ class Decoder:
 
 
 class Codec:
-    """Table-driven message payloads (the protocols' messages): an id byte, a fixed
-    big-endian ``struct`` layout, and for some messages a variable tail (the rest of the
-    payload). :meth:`add` registers a dataclass with ``to(msg) -> (values, tail bytes)``
-    and ``make(values, tail) -> msg``, which raises PayloadError on inconsistent fields."""
+    """Table-driven message payloads: an id byte, a fixed big-endian ``struct`` layout, and
+    for some messages a variable tail. :meth:`add` registers a dataclass with ``to(msg) ->
+    (values, tail bytes)`` and ``make(values, tail) -> msg`` (PayloadError: bad fields)."""
 
     def __init__(self, what: str) -> None:
         self.what = what

@@ -241,9 +241,8 @@ def init_sequence(kp: int = 30, ki: int = 0, kd: int = 100, il: int = 0, accel: 
 
 
 def check_init(status: Sequence[int]) -> list[str]:
-    """Problems in the status bytes read after each transaction of :func:`init_sequence`
-    (empty: all good): 0x84/0xC4 after RESET (read once its 1.5 ms busy time is over),
-    0x80/0xC0 after RSTI, no command error after the configuration."""
+    """Problems in the status bytes after each transaction of :func:`init_sequence` (empty:
+    all good): 0x84/0xC4 after RESET, 0x80/0xC0 after RSTI, then no command error."""
     names = [Cmd(t.cmd).name for t in init_sequence()]
     if len(status) != len(names):
         return [f"{len(status)} status bytes for the {len(names)} start-up transactions"]
