@@ -7,7 +7,8 @@ in a second terminal) and the HIL loop in this one, or ``star-twin hil`` as a ch
 the freeze:
 
 - clean: ``y_step`` cut to 15 s, HIL against ``run_sim`` of the same scenario;
-- corrupt: 1 % of all bytes corrupted from the bench's start (``bench --corrupt 0.01``);
+- corrupt: ``y_step`` cut to 15 s, 1 % of all bytes corrupted from the bench's start
+  (``bench --corrupt 0.01``);
 - kill: SIGKILL of the bench at step 52, motors running; host trip and run end after it;
 - freeze: SIGSTOP of ``star-twin hil`` for 1.5 s at step 55: when the bridge's watchdog
   switched the motors off, and whether the host re-commanded any motor after the resume.
@@ -97,7 +98,7 @@ def clean(n: int, tmp: Path) -> None:
 
 
 def corrupt(n: int, tmp: Path) -> None:
-    _, sc = scenario(tmp, 10.0)
+    _, sc = scenario(tmp, 15.0)
     rows = []
     for i in range(n):
         out = tmp / f"corrupt{i}"
