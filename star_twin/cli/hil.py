@@ -127,9 +127,7 @@ def cmd_hil(args) -> int:
         from star_twin.hil.emu_ports import TruthReader
 
         reader = TruthReader(args.truth)               # ground truth: logged, never flown on
-
-        def truth():
-            return reader.read()[1]
+        truth = lambda: reader.read()[1]              # noqa: E731
     try:
         res = run_hil(sc, cfg, gains, args.frame_grabber, args.bridge, args.baud, args.out, args.duration,
                       truth=truth, rrd=not args.no_rrd, grabber_baud=args.grabber_baud, bridge_baud=args.bridge_baud,
