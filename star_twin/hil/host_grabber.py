@@ -127,7 +127,7 @@ class SerialFrameGrabber(SerialDevice):
         self._order = interleaved_order(idx.shape[0]) if idx.ndim == 2 else None
         self._unorder = np.argsort(self._order) if self._order is not None else None
         self.frame_wire_s = wire_time_s(strips_frame_bytes(*self._shape, self.strips_per_message),
-                                         self.baud) if self._shape else 0.0
+                                        self.baud) if self._shape else 0.0
         msgs = scan_table_messages(idx[self._order] if self._order is not None else idx, self.image_shape,
                                    table_id=self._table_id, max_payload=TABLE_MESSAGE_BYTES)
         status = None
