@@ -320,3 +320,40 @@ def test_only_camera_moves_the_twin_with_the_fed_back_speeds():
     assert x1[0] - x0[0] > 0.003                      # moved forward
     assert abs(x3[0] - x2[0]) < 0.002                 # and stopped without a feed
     assert np.all(np.abs(x1[1:3] - x0[1:3]) < 0.002)
+
+
+def test_after_a_trip_the_motors_run_again_only_after_rearm(fresh_bench):
+    """A lost link trips the host adapter; when the link is back, commands stay zero until
+    the operator's explicit ``rearm()`` (which is refused while the link is still down)."""
+    from star_twin.hil.host_link import DeviceError
+
+    bridge = SerialBridge(fresh_bench.ports["bridge"], 115_200, CFG)
+    try:
+        bridge.thrusters.command_rpm(np.full(8, 1500.0))
+        time.sleep(0.3)
+        fresh_bench.set_corruption(1.0, "byte", devices=("bridge",))    # every byte garbled: the link dies
+        t_end = time.monotonic() + 2.0
+        while not bridge.tripped and time.monotonic() < t_end:
+            time.sleep(0.01)
+        assert bridge.tripped and not bridge.commanded_rpm.any()
+        with pytest.raises(DeviceError, match="link still down"):
+            bridge.rearm()
+        fresh_bench.set_corruption(0.0, "byte", devices=("bridge",))    # the line is clean again
+        t_end = time.monotonic() + 2.0
+        while not bridge.link_up and time.monotonic() < t_end:
+            time.sleep(0.01)
+        assert bridge.link_up and bridge.tripped
+        bridge.thrusters.command_rpm(np.full(8, 1500.0))
+        time.sleep(0.3)
+        assert not bridge.commanded_rpm.any()                               # still tripped: zero
+        assert np.all(np.abs(fresh_bench.snapshot().shaft_rpm) < 50.0)
+        bridge.rearm()
+        t_end = time.monotonic() + 3.0
+        while time.monotonic() < t_end:
+            bridge.thrusters.command_rpm(np.full(8, 1500.0))
+            time.sleep(0.1)
+            if np.all(fresh_bench.snapshot().shaft_rpm > 1000.0):
+                break
+        assert bridge.commanded_rpm.any() and np.all(fresh_bench.snapshot().shaft_rpm > 1000.0)
+    finally:
+        bridge.close()
