@@ -62,7 +62,7 @@ def span(vals, fmt="{:.3g}", scale=1.0) -> str:
 
 
 def clean(n: int, tmp: Path) -> None:
-    _, sc = scenario(tmp, 15.0)
+    path, sc = scenario(tmp, 15.0)
     sim = run_sim(sc, CFG, GAINS, tmp / "sim", rrd=False, progress=False).metrics
     slog = read_log(tmp / "sim" / "log.csv")
     rows = []
@@ -85,6 +85,12 @@ def clean(n: int, tmp: Path) -> None:
         rows.append(r)
         print(f"clean {i + 1}: " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}"
                                               for k, v in r.items()), flush=True)
+    from star_twin.analysis.compare import compare_run
+
+    cmp = compare_run(tmp / f"clean{n - 1}" / "log.csv", path, out_dir=tmp / "compare", progress=False)
+    print("compare (last clean run against the twin), true-state RMS: " + ", ".join(
+        f"{d} {a['rms_error'] * (1e3):.2f} {'mm' if a['unit'] == 'm' else 'mrad'}"
+        for d, a in cmp.summary["axes"].items()), flush=True)
     col = lambda k: [r[k] for r in rows]  # noqa: E731
     print(f"clean, {n} runs: period p50 {span(col('p50'), '{:.1f}', 1e3)} ms, p99 {span(col('p99'), '{:.1f}', 1e3)} ms, "
           f"deadline misses {span(col('misses'), '{:.0f}')}, step p99 {span(col('step_p99'), '{:.1f}', 1e3)} ms; "
