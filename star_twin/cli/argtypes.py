@@ -76,3 +76,17 @@ def window_arg(text: str) -> float | None:
     if not (v > 0 and math.isfinite(v)):
         raise argparse.ArgumentTypeError(f"{text} must be > 0 (or 'none')")
     return v
+
+
+def baud_arg(text: str) -> int:
+    """A standard serial line rate, baud (``hil.link.STANDARD_BAUDS``)."""
+    from star_twin.hil.link import STANDARD_BAUDS
+
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if v not in STANDARD_BAUDS:
+        raise argparse.ArgumentTypeError(f"{v} is not a standard rate; allowed: "
+                                         f"{', '.join(map(str, STANDARD_BAUDS))}")
+    return v

@@ -17,22 +17,9 @@ import os
 import sys
 from pathlib import Path
 
-from star_twin.cli.argtypes import duration_arg, float_in
+from star_twin.cli.argtypes import baud_arg, duration_arg, float_in
 from star_twin.cli.core import OneLineParser, dispatch
 from star_twin.core.errors import UserError
-
-
-def _baud(text: str) -> int:
-    from star_twin.hil.link import STANDARD_BAUDS
-
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if v not in STANDARD_BAUDS:
-        raise argparse.ArgumentTypeError(f"{v} is not a standard rate; allowed: "
-                                         f"{', '.join(map(str, STANDARD_BAUDS))}")
-    return v
 
 
 def _clock_arg(p: argparse.ArgumentParser) -> None:
@@ -97,9 +84,9 @@ def add_bench_parser(sub) -> argparse.ArgumentParser:
     b.add_argument("--config", help="flight configuration (default config/flight.toml)")
     b.add_argument("--scenario", metavar="S",
                    help="scenario whose [twin] parameters, seed and initial offset the twin takes")
-    b.add_argument("--grabber-baud", type=_baud, default=921_600, metavar="B",
+    b.add_argument("--grabber-baud", type=baud_arg, default=921_600, metavar="B",
                    help="frame-grabber line rate the output is paced at (default 921600)")
-    b.add_argument("--bridge-baud", type=_baud, default=115_200, metavar="B",
+    b.add_argument("--bridge-baud", type=baud_arg, default=115_200, metavar="B",
                    help="bridge line rate the output is paced at (default 115200)")
     b.add_argument("--corrupt", type=float_in(0.0, 1.0), default=0.0, metavar="RATE",
                    help="fault drill: corrupt this fraction of the bytes on every link")
@@ -154,10 +141,10 @@ def add_hil_parser(sub) -> argparse.ArgumentParser:
     h.add_argument("scenario", metavar="SCENARIO", help="scenario name (scenarios/) or .toml path")
     h.add_argument("--frame-grabber", required=True, metavar="PORT", help="frame-grabber serial port")
     h.add_argument("--bridge", required=True, metavar="PORT", help="LM629-bridge serial port")
-    h.add_argument("--baud", type=_baud, default=None, metavar="B",
+    h.add_argument("--baud", type=baud_arg, default=None, metavar="B",
                    help="line rate of both links (default: 921600 grabber, 115200 bridge)")
-    h.add_argument("--grabber-baud", type=_baud, default=None, metavar="B", help="frame-grabber line rate")
-    h.add_argument("--bridge-baud", type=_baud, default=None, metavar="B", help="bridge line rate")
+    h.add_argument("--grabber-baud", type=baud_arg, default=None, metavar="B", help="frame-grabber line rate")
+    h.add_argument("--bridge-baud", type=baud_arg, default=None, metavar="B", help="bridge line rate")
     h.add_argument("--out", help="run folder (default runs/<scenario>-<timestamp>/)")
     h.add_argument("--duration", type=duration_arg, metavar="S",
                    help="override the length, s (one control period to 3600)")
