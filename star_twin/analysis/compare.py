@@ -180,7 +180,8 @@ def compare_run(log_path, scenario: str | Path, config: str | Path | None = None
     """
     from star_twin.core.config import load_config
     from star_twin.control.gains import load_gains
-    from star_twin.session.runner import prepare_out_dir, run_sim
+    from star_twin.session.rundir import prepare_run_dir
+    from star_twin.session.runner import run_sim
     from star_twin.session.scenario import load_scenario
     from star_twin.twin.params import PlantParams, load_overrides
 
@@ -198,7 +199,7 @@ def compare_run(log_path, scenario: str | Path, config: str | Path | None = None
     sc = load_scenario(scenario, base_params=base)
     if window_s is not None and not (window_s > 0 and math.isfinite(window_s)):
         raise UserError(f"--fit-window {window_s}: allowed: a window length > 0 s")
-    out = prepare_out_dir(out_dir, f"compare-{sc.name}", force)      # one comparison per folder
+    out = prepare_run_dir(out_dir, f"compare-{sc.name}", force=force)      # one comparison per folder
     t = log["t"]
     notes = []
     for q in paths:

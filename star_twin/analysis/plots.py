@@ -19,6 +19,16 @@ _UNITS = {"x": ("m", 1.0), "y": ("m", 1.0), "z": ("m", 1.0),
           "roll": ("rad", 1.0), "pitch": ("rad", 1.0), "yaw": ("rad", 1.0)}
 
 
+def _save(fig, path, title: str) -> Path:
+    """Title, layout, PNG at 90 dpi, figure closed; the path written."""
+    fig.suptitle(title)
+    fig.tight_layout()
+    p = Path(path)
+    fig.savefig(p, dpi=90)
+    plt.close(fig)
+    return p
+
+
 def plot_response(log: dict, path: str | Path, title: str) -> Path:
     """State and command against time per axis (fig. 4-2, 4-4..4-13)."""
     t = log["t"]
@@ -39,12 +49,7 @@ def plot_response(log: dict, path: str | Path, title: str) -> Path:
     axes[0, 0].legend(loc="best", fontsize=8)
     for ax in axes[-1]:
         ax.set_xlabel("time (s)")
-    fig.suptitle(title)
-    fig.tight_layout()
-    p = Path(path)
-    fig.savefig(p, dpi=90)
-    plt.close(fig)
-    return p
+    return _save(fig, path, title)
 
 
 def plot_thrust(log: dict, path: str | Path, title: str) -> Path:
@@ -73,9 +78,4 @@ def plot_thrust(log: dict, path: str | Path, title: str) -> Path:
     a3.legend(ncol=4, fontsize=6, loc="upper right")
     for a in (a1, a2, a3):
         a.grid(alpha=0.3)
-    fig.suptitle(title)
-    fig.tight_layout()
-    p = Path(path)
-    fig.savefig(p, dpi=90)
-    plt.close(fig)
-    return p
+    return _save(fig, path, title)

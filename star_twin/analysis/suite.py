@@ -28,6 +28,7 @@ from datetime import datetime
 from pathlib import Path
 
 from star_twin.analysis.acceptance import check_acceptance
+from star_twin.analysis.report import write_reports
 from star_twin.core.errors import ConfigError, UserError
 from star_twin.core.jsonable import jsonable
 from star_twin.session.rundir import prepare_run_dir, safe_name, unfinished
@@ -292,8 +293,6 @@ def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int |
     suite.finished = datetime.now()
     print(f"validate: {sum(r.passed for r in results)}/{len(results)} passed in "
           f"{time.monotonic() - t0:.1f} s", file=stream, flush=True)
-    from star_twin.analysis.report import write_reports
-
     suite.report_md, suite.report_html = write_reports(suite)
     return suite
 

@@ -7,12 +7,23 @@ import math
 from star_twin.core.schema import MAX_DURATION_S
 
 
-def positive_int(text: str) -> int:
-    """An integer >= 1."""
+def _int(text: str) -> int:
     try:
-        v = int(text)
+        return int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+
+
+def _float(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+
+
+def positive_int(text: str) -> int:
+    """An integer >= 1."""
+    v = _int(text)
     if v < 1:
         raise argparse.ArgumentTypeError(f"{text} must be >= 1")
     return v
@@ -20,10 +31,7 @@ def positive_int(text: str) -> int:
 
 def positive_float(text: str) -> float:
     """A finite number > 0."""
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    v = _float(text)
     if not (v > 0 and math.isfinite(v)):
         raise argparse.ArgumentTypeError(f"{text} must be > 0")
     return v
@@ -32,10 +40,7 @@ def positive_float(text: str) -> float:
 def float_in(lo: float, hi: float, unit: str = ""):
     """An argparse type: a number within [lo, hi]."""
     def parse(text: str) -> float:
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        v = _float(text)
         if not lo <= v <= hi:
             raise argparse.ArgumentTypeError(f"{text}: allowed {lo:g}..{hi:g}{unit}")
         return v
@@ -44,10 +49,7 @@ def float_in(lo: float, hi: float, unit: str = ""):
 
 def non_negative_int(text: str) -> int:
     """An integer >= 0 (a seed)."""
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    v = _int(text)
     if v < 0:
         raise argparse.ArgumentTypeError(f"{text} must be >= 0")
     return v
@@ -69,10 +71,7 @@ def window_arg(text: str) -> float | None:
     """A time window, s: a finite number > 0, or ``none`` (also ``0``, ``inf``) for no window."""
     if text.lower() in ("none", "0", "inf"):
         return None
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    v = _float(text)
     if not (v > 0 and math.isfinite(v)):
         raise argparse.ArgumentTypeError(f"{text} must be > 0 (or 'none')")
     return v
@@ -82,10 +81,7 @@ def baud_arg(text: str) -> int:
     """A standard serial line rate, baud (``hil.link.STANDARD_BAUDS``)."""
     from star_twin.hil.link import STANDARD_BAUDS
 
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    v = _int(text)
     if v not in STANDARD_BAUDS:
         raise argparse.ArgumentTypeError(f"{v} is not a standard rate; allowed: "
                                          f"{', '.join(map(str, STANDARD_BAUDS))}")

@@ -253,13 +253,14 @@ def _run(scenario, cfg, gains, fc, frame_grabber_port, bridge_port, gb, bb, out,
     tlog = (out / "timing.csv").open("w", buffering=1)
     tlog.write("k,t,start_monotonic_s,start_late_s,grab_wait_s,rates_wait_s,step_s\n")
     step_s: list[float] = []
-    grab_timeouts0 = [0]
+    grab_timeouts0 = 0
 
     def first_deadline() -> float:
+        nonlocal grab_timeouts0
         t0 = _phase_lock(camera, P)
         bridge.thrusters.stop()                          # zero, and a fresh status for step 0
         bridge.thrusters.read()
-        grab_timeouts0[0] = camera.stats.grab_timeouts   # the phase lock's own waits
+        grab_timeouts0 = camera.stats.grab_timeouts      # the phase lock's own waits
         return t0
 
     def give_up_at(deadline: float) -> None:
@@ -286,7 +287,7 @@ def _run(scenario, cfg, gains, fc, frame_grabber_port, bridge_port, gb, bb, out,
 
     def finish(stopped: str | None) -> dict:
         return _finish(book, scenario, duration, clock.starts, step_s, clock.misses, bridge, camera, stopped,
-                       grab_timeouts0[0], priority)
+                       grab_timeouts0, priority)
 
     try:
         stopped = fly(loop, book, clock, int(round(duration / P)), P, truth=truth, after_step=after_step,

@@ -20,7 +20,7 @@ from star_twin.control.mixer import Mixer
 from star_twin.core.config import FlightConfig
 from star_twin.core.frames import R_nb_from_angles, quat_wxyz_from_R
 from star_twin.session.loop import LockstepClock, Progress, fly
-from star_twin.session.rundir import default_run_dir, mark_finished, mark_started, prepare_run_dir
+from star_twin.session.rundir import mark_finished, mark_started, prepare_run_dir
 from star_twin.session.runbook import RunBook, world_for_recorder
 from star_twin.session.scenario import Scenario, run_duration
 from star_twin.vision.estimator import ESTIMATORS
@@ -46,16 +46,6 @@ class RunResult:
     out_dir: Path
     metrics: dict
     plots: list = field(default_factory=list)
-
-
-def default_out_dir(name: str) -> Path:
-    """``runs/<safe name>-<timestamp>`` (:func:`star_twin.session.rundir.default_run_dir`)."""
-    return default_run_dir(name)
-
-
-def prepare_out_dir(out_dir, name: str, force: bool = False) -> Path:
-    """The run folder, created and holding no other run (:func:`star_twin.session.rundir.prepare_run_dir`)."""
-    return prepare_run_dir(out_dir, name, force=force)
 
 
 def pose_logger(twin, cfg: FlightConfig, book: RunBook):
@@ -86,7 +76,7 @@ def run_sim(scenario: Scenario, cfg: FlightConfig, gains: Gains, out_dir: Path |
     from star_twin.analysis.plots import plot_response, plot_thrust
     from star_twin.twin.devices import SimCamera, SimRateSensor, SimThrusters
     duration = run_duration(scenario, duration_s, cfg.period_s)
-    out = prepare_out_dir(out_dir, scenario.name, force)
+    out = prepare_run_dir(out_dir, scenario.name, force=force)
     mark_started(out, kind="sim", scenario=scenario.name, scenario_file=str(scenario.path),
                  duration_s=duration, config=cfg.source, gains=gains.source)
     from star_twin.twin.plant import Twin

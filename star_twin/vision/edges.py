@@ -29,6 +29,18 @@ import numpy as np
 from star_twin.vision.scans import ScanTable
 
 
+class EdgeCounts:
+    """``edges_found`` and ``edges_total`` of an estimate whose ``edges`` has ``found`` (bool (N,))."""
+
+    @property
+    def edges_found(self) -> int:
+        return int(np.count_nonzero(self.edges.found))
+
+    @property
+    def edges_total(self) -> int:
+        return int(self.edges.found.size)
+
+
 @dataclass(frozen=True)
 class EdgeResult:
     """Edges found on one frame.

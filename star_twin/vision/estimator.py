@@ -20,14 +20,14 @@ import numpy as np
 
 from star_twin.core.config import FlightConfig
 from star_twin.vision.camera import CameraModel
-from star_twin.vision.edges import EdgeFinder, EdgeResult
+from star_twin.vision.edges import EdgeCounts, EdgeFinder, EdgeResult
 from star_twin.vision.scans import ScanTable, build_scan_table
 from star_twin.vision.sensitivity import (MAX_CONDITION, Sensitivity, compute_sensitivity,
                                          scaled_condition, subset_pinv)
 from star_twin.vision.target import EDGE_NAMES
 
 @dataclass(frozen=True)
-class Estimate:
+class Estimate(EdgeCounts):
     """One frame's estimate.
 
     Attributes
@@ -51,14 +51,6 @@ class Estimate:
     locked: bool
     missing: int = 0
     why: str = ""
-
-    @property
-    def edges_found(self) -> int:
-        return int(np.count_nonzero(self.edges.found))
-
-    @property
-    def edges_total(self) -> int:
-        return int(self.edges.found.size)
 
 
 class LinearEstimator:

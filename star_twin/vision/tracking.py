@@ -36,6 +36,7 @@ from star_twin.core.config import FlightConfig
 from star_twin.core.frames import body_state_from_camera_state, mount_position
 from star_twin.vision.acquire import acquire
 from star_twin.vision.camera import CameraModel, compose, points_in_displaced_camera
+from star_twin.vision.edges import EdgeCounts
 from star_twin.vision.sensitivity import MAX_CONDITION, point_jacobian_px, scaled_condition
 from star_twin.vision.target import R_aligned_to_nominal, target_edges
 
@@ -62,7 +63,7 @@ class TrackEdges:
 
 
 @dataclass(frozen=True)
-class TrackEstimate:
+class TrackEstimate(EdgeCounts):
     """One frame's estimate (the fields of :class:`star_twin.vision.estimator.Estimate`).
 
     Attributes
@@ -86,14 +87,6 @@ class TrackEstimate:
     residual_px: float = float("nan")
     acquired: bool = False
     missing: int = 0          # as Estimate.missing: no strips are ever missing from a full image
-
-    @property
-    def edges_found(self) -> int:
-        return int(np.count_nonzero(self.edges.found))
-
-    @property
-    def edges_total(self) -> int:
-        return int(self.edges.found.size)
 
 
 class TrackingEstimator:
