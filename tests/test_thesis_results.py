@@ -18,6 +18,7 @@ from star_twin.control.gains import load_gains
 from star_twin.recording.runlog import read_log
 from star_twin.session.runner import run_sim
 from star_twin.session.scenario import load_scenario
+from star_twin.twin.params import PlantParams
 
 _CACHE: dict = {}
 
@@ -59,8 +60,8 @@ def test_r2_y_and_z_settle_in_3_to_20_s_before_x(tmp_path_factory):
 
 
 @pytest.mark.xfail(strict=True, reason="conflict (docs/thesis.md): on the drag-dominated plant of "
-                   "sec. 3.3.1 (terminal velocity in 0.2 s) every translation is first order; X does "
-                   "not overshoot (0 %), Y and Z only by noise (1-2 %)")
+                   "sec. 3.3.1 (terminal velocity in 0.2 s) every translation is first order; X hardly "
+                   "overshoots (0.3 %), Y and Z only by noise (2.5 %)")
 def test_r2_y_and_z_overshoot_less_than_x(tmp_path_factory):
     x = fly("x_step", tmp_path_factory).metrics["dof"]["x"]["overshoot_frac"]
     for name, d in (("y_step", "y"), ("z_step", "z")):
@@ -79,15 +80,16 @@ def test_r3_angles_settle_within_5_s_faster_than_any_translation(tmp_path_factor
 
 
 @pytest.mark.xfail(strict=True, reason="not reproduced (docs/thesis.md, conflict D): the paraxial "
-                   "render separates pitch from Z (measured offset 0.44 mrad with z -0.41 mm); exact "
-                   "refraction with a taught nominal gives the offset (-2.0 mrad, z -3.5 mm) but then "
-                   "pitch, X, Y and Z never settle")
+                   "render separates pitch from Z, and the residual force acts along Y, so the pitch step "
+                   "keeps neither a Z error of 1 mm nor a pointing offset (measured 0.3-0.4 mrad, z 0.5 mm); "
+                   "exact refraction with a taught nominal couples them (-2.0 mrad, z -3.5 mm) but reads "
+                   "y, z and pitch 25-70 % off")
 def test_r3_pitch_step_keeps_a_z_compensation_offset(tmp_path_factory):
     """Sec. 4.2: pitch "does not settle to the commanded input value as it also compensates
-    to point the vehicle at center of the target for the error in Z". Inside R3's own band
-    (pitch settled: |true - command| <= 1 mrad after t = 10 s), the offset must be the one
-    that points the camera at the target's centre: about z error / range, with a Z error
-    of at least 1 mm."""
+    to point the vehicle at center of the target for the error in Z". R3's band holds the
+    pitch about its final value, so it allows an offset from the command; the offset must
+    be the one that points the camera at the target's centre: about z error / range, with a
+    Z error of at least 1 mm."""
     res = fly("pitch_step", tmp_path_factory)
     log = _log(res)
     late = log["t"] >= 10.0
@@ -105,14 +107,15 @@ def test_r4_angles_stay_small_during_the_x_step(tmp_path_factory):
         assert m[d]["max_abs_error"] < 0.005, d       # a few mrad
 
 
-@pytest.mark.xfail(strict=True, reason="conflict (docs/thesis.md, B): the X, Y, Z step runs share "
-                   "plant and seed and R2's 10 % bands allow 1-1.5 mm of Y/Z error, so the 5 mm must "
-                   "come from the X step (gain >= 0.25 from X); thruster tilt, drag cross-coupling, a "
-                   "tether, refraction give <= 2.2 mm at physical sizes; measured 0.6 mm y, 1.2 mm z")
 def test_r4_y_or_z_drifts_5_to_50_mm_during_the_x_step(tmp_path_factory):
+    """ "Without integral control to correct the steady-state error, the positions along
+    these two axes do drift by a few centimeters" (sec. 4.2): the residual force held off
+    by Kp alone, F / Kp (docs/thesis.md, B)."""
     m = fly("x_step", tmp_path_factory).metrics["dof"]
     drift = max(m["y"]["max_abs_error"], m["z"]["max_abs_error"])
     assert 0.005 <= drift <= 0.05, drift
+    f_y = PlantParams().residual_force_fixed_n[1]
+    assert m["y"]["steady_state_error"] == pytest.approx(abs(f_y) / load_gains().Kp_t[1], rel=0.25)
 
 
 def test_r5_roll_noise_2_to_10_mrad_y_z_noisier_than_x(tmp_path_factory):
@@ -279,4 +282,5 @@ def test_engage_flown_in_by_hand_engages_when_every_edge_is_found(tmp_path_facto
     assert log["true_y"][t <= t_eng][-1] < 0.5 * sc.initial_body_offset[1]
     # engaged only on locked frames (every edge found), then vision holds the nominal pose
     assert np.all(log["locked"][(t >= t_eng - 0.25) & (t <= t_eng)] > 0.5)
-    assert abs(np.mean(log["true_y"][t > t[-1] - 5.0])) < 0.002
+    held = PlantParams().residual_force_fixed_n[1] / load_gains().Kp_t[1]   # F / Kp: no integral
+    assert abs(np.mean(log["true_y"][t > t[-1] - 5.0]) - held) < 0.002

@@ -9,6 +9,7 @@ from star_twin.core.config import load_config
 from star_twin.control.gains import load_gains
 from star_twin.session.runner import run_sim
 from star_twin.session.scenario import load_scenario
+from star_twin.twin.params import PlantParams
 from star_twin.analysis.acceptance import check_acceptance
 
 
@@ -38,7 +39,9 @@ def test_reacquire_loses_the_target_finds_it_again_and_reengages(tmp_path):
     drops = [k for k in range(1, len(locked)) if locked[k - 1] == 1 and locked[k] == 0]
     assert m["lock_lost"] >= 1 and drops                       # the target was lost...
     assert locked[drops[0]:].max() == 1 and locked[-50:].min() == 1   # ...found again, and held
-    assert m["dof"]["y"]["steady_state_error"] == pytest.approx(0.0, abs=3e-3)
+    # back where it held before the push: nominal, off by the residual force's F / Kp_y
+    held = PlantParams().residual_force_fixed_n[1] / load_gains().Kp_t[1]
+    assert m["dof"]["y"]["steady_state_error"] == pytest.approx(held, abs=3e-3)
 
 
 def test_occlusion_tracking_drops_covered_scans_fixed_scans_lose_the_target(tmp_path):

@@ -310,18 +310,17 @@ def _demean(e: np.ndarray, groups: np.ndarray) -> np.ndarray:
     return e - mean[groups]
 
 
-def _project(e: np.ndarray, groups: np.ndarray, other: np.ndarray | None) -> np.ndarray:
+def _project(e: np.ndarray, groups: np.ndarray, other: np.ndarray) -> np.ndarray:
     """e minus its least-squares fit by per-window offsets and the columns of ``other``.
 
     Parameters
     ----------
     e : (K,) residual, NaN where missing;  groups : (K,) window index
-    other : (K, n) or None
-        The model's motion on the other axes: the vision estimate's cross-coupling
-        (a few % of x shows in y and z, docs/vision.md) is linear in it.
+    other : (K, n)
+        Nuisance columns: the steady wrench's response, and the model's motion on the
+        other axes (the vision estimate's cross-coupling, a few % of x shows in y and z,
+        docs/vision.md, is linear in it).
     """
-    if other is None:
-        return _demean(e, groups)
     ok = np.isfinite(e)
     n_w = groups.max() + 1
     A = np.zeros((int(ok.sum()), n_w + other.shape[1]))
@@ -333,18 +332,36 @@ def _project(e: np.ndarray, groups: np.ndarray, other: np.ndarray | None) -> np.
     return out
 
 
+def steady_response(rp: Replay, D: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """Each axis's own displacement (K, 6) under a unit steady wrench on it from t[0].
+
+    A pool log's steady force (trim, tether: ``residual_force_fixed_n`` in the twin) is
+    not known; its response is linear in it, so the fit takes it out like an offset. At
+    the few mrad the vehicle turns the body and nominal axes agree (R, Einv ~ I).
+    """
+    ones = np.ones(len(rp.W))
+    dq = np.stack([_body_response(rp.dt, ones, m[j], D[j])[1] for j in range(6)], 1)
+    pos = np.vstack([np.zeros((1, 6)), np.cumsum(dq, 0)])
+    return pos[np.maximum(rp.node - SENSOR_LAG_STEPS, 0)]
+
+
 def channel_errors(rp: Replay, g, D, m, coupling: bool = True) -> np.ndarray:
     """Recorded - model, offsets removed: (K, 9) = 6 states then 3 rates; NaN where missing.
 
-    With ``coupling``, each vision state also loses the part that is linear in the
-    model's motion on the other five axes (the estimator's cross-coupling).
+    Each vision state also loses the part that is linear in the response to a steady
+    wrench on its own axis (:func:`steady_response`: the unknown trim and tether force)
+    and, with ``coupling``, the part linear in the model's motion on the other five axes
+    (the estimator's cross-coupling).
     """
     pos, rates = predict(rp, g, D, m)
+    steady = steady_response(rp, D, m)
     e = np.hstack([rp.X - pos, rp.rates - rates])
     # translation: the other axes' motion; rotation: all six (the vision angles' own
     # scale error too, e.g. -2.5 % in pitch: the gyros, not vision, fix the angular gains)
-    cols = [_project(e[:, c], rp.groups, (np.delete(pos, c, 1) if c < 3 else pos)
-                     if coupling else None) for c in range(6)]
+    cols = [_project(e[:, c], rp.groups,
+                     np.hstack([steady[:, c:c + 1]]
+                               + ([np.delete(pos, c, 1) if c < 3 else pos] if coupling else [])))
+            for c in range(6)]
     cols += [_demean(e[:, c], rp.groups) for c in range(6, 9)]
     return np.stack(cols, 1)
 

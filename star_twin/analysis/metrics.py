@@ -1,12 +1,17 @@
 """Step-response metrics from a run's log (docs/scenarios.md gives the definitions).
 
 - settling_time_s: from the step's time to the first sample after the last one whose
-  true state lies outside +-10 % of the step size around the command (the time it
-  is back inside the band for good); null if the last sample is
-  still outside (never settles), for an axis without a step, or when the run ends
-  before the step.
-- overshoot_frac: largest excursion of the true state past the command, in the step
-  direction, as a fraction of the step; null without a step.
+  true state lies outside +-10 % of the step size around the final value (the time it
+  is back inside the band for good); null if the last sample is still outside (never
+  settles) or if it moved less than half the step (it never followed it), for an
+  axis without a step, or when the run ends before the step. The final value is the
+  mean true state over the last 20 % of the time after the step: the textbook
+  settling time (e.g. Ogata, *Modern Control Engineering*, sec. 5-3). Without integral
+  action a loop settles away from its command ("without integral control to correct
+  the steady-state error", thesis sec. 4.2); that offset is ``steady_state_error``,
+  bounded on its own.
+- overshoot_frac: largest excursion of the true state past the final value, in the
+  step direction, as a fraction of the step; null without a step.
 - steady_state_error: |mean(true - ref)| over the last 20 % of the run.
 - noise_pp: peak-to-peak of (meas - true) over the settled window (after settling,
   or from 2 s after engagement for an axis without a step), locked samples only.
@@ -31,6 +36,8 @@ import numpy as np
 from star_twin.recording.runlog import DOFS
 
 SETTLE_BAND = 0.10
+#: a response that moved less than this fraction of its step did not follow it: never settles
+FOLLOWED = 0.5
 #: |speed| below this (rev/min) counts as stopped, not as a direction (reversals).
 REVERSAL_DEADBAND_RPM = 20.0
 
@@ -51,12 +58,17 @@ def dof_metrics(t, ref, meas, true, locked, step, t_engage) -> dict:
     n = len(t)
     err = true - ref
     settled_from = (t_engage if t_engage is not None else t[0]) + 2.0
+    tail = t >= t[0] + 0.8 * (t[-1] - t[0])
     if step is not None and step[1] != 0 and t[-1] >= step[0]:
         ts, size = step
         after = t >= ts
-        final = ref[-1]
+        final = np.nanmean(true[t >= ts + 0.8 * (t[-1] - ts)])
+        before = (t >= ts - 1.0) & (t < ts)
+        start = np.nanmean(true[before]) if before.any() else true[0]
         outside = after & (np.abs(true - final) > SETTLE_BAND * abs(size))
-        if outside.any():
+        if np.sign(size) * (final - start) < FOLLOWED * abs(size):
+            out["settling_time_s"] = None          # it never followed the step
+        elif outside.any():
             last = np.flatnonzero(outside)[-1]
             out["settling_time_s"] = None if last == n - 1 else round(float(t[last + 1] - ts), 6)
         else:
@@ -65,7 +77,6 @@ def dof_metrics(t, ref, meas, true, locked, step, t_engage) -> dict:
         out["overshoot_frac"] = float(max(0.0, np.nanmax(exc)) / abs(size)) if exc.size else None
         settled_from = ts + out["settling_time_s"] if out["settling_time_s"] is not None else t[-1] + 1
     win = t >= settled_from
-    tail = t >= t[0] + 0.8 * (t[-1] - t[0])
     out["steady_state_error"] = float(abs(np.nanmean(err[tail])))
     m = win & (locked > 0.5) & np.isfinite(meas)
     out["noise_pp"] = peak_to_peak(meas[m] - true[m]) if m.any() else None

@@ -38,6 +38,11 @@ class PlantParams:
         Buoyancy minus weight, N (positive: the vehicle rises).
     cob_offset_body_m : list of 3
         Centre of buoyancy relative to the CoM, body frame, m.
+    residual_force_fixed_n : list of 3
+        A steady force through the CoM, fixed (pool) frame, Z down, N: what trimming
+        leaves and the umbilical's pull. Without integral action it holds the vehicle
+        off its command by F / Kp (R4's "drift by a few centimeters"); calibrated,
+        docs/thesis.md.
     thruster_mode : str
         ``"closed_loop"`` (LM629 velocity loop) or ``"open_loop"`` (PWM), every motor.
     open_loop_thrusters : list of int, optional
@@ -78,6 +83,7 @@ class PlantParams:
     drag_matrix: tuple | None = None
     buoyancy_offset_n: float = 0.0
     cob_offset_body_m: tuple = (0.0, 0.0, 0.0)
+    residual_force_fixed_n: tuple = (0.0, 20.0, 0.0)
     thruster_mode: str = "closed_loop"
     open_loop_thrusters: tuple | None = None
     motor_tau_s: float = 0.03
@@ -103,6 +109,10 @@ class PlantParams:
             return (self.thruster_mode,) * n
         ol = set(self.open_loop_thrusters)
         return tuple("open_loop" if i + 1 in ol else "closed_loop" for i in range(n))
+
+    def has_steady_wrench(self) -> bool:
+        """Whether a balance error or residual force acts (star_twin.twin.plant.steady_wrench_body)."""
+        return bool(self.buoyancy_offset_n or any(self.cob_offset_body_m) or any(self.residual_force_fixed_n))
 
     def drag(self) -> np.ndarray:
         """D, shape (6, 6)."""
@@ -133,6 +143,7 @@ SCHEMA: dict[str, Field] = {
     "drag_matrix": Field("matrix", length=6, width=6, lo=-1e7, hi=1e7, check=_psd),
     "buoyancy_offset_n": Field("float", lo=-1e4, hi=1e4),
     "cob_offset_body_m": Field("floats", length=3, lo=-2.0, hi=2.0),
+    "residual_force_fixed_n": Field("floats", length=3, lo=-1e4, hi=1e4),
     "thruster_mode": Field("str", choices=("closed_loop", "open_loop")),
     "open_loop_thrusters": Field("ints", lo=1, hi=8),
     "motor_tau_s": Field("float", lo=0.0, hi=5.0, lo_open=True),

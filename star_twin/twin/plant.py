@@ -90,6 +90,31 @@ class Disturbance:
                    d["t_start"], d["t_end"], d.get("ramp_s", 0.0))
 
 
+def steady_wrench_body(params: PlantParams, R_fb: np.ndarray) -> np.ndarray:
+    """The plant's steady wrench on the body: balance error and residual force.
+
+    ``gravcomp`` cancels the weight at the CoM; what is left is the buoyancy offset (up),
+    the torque of the buoyancy acting at the centre of buoyancy, and
+    ``residual_force_fixed_n`` through the CoM.
+
+    Parameters
+    ----------
+    params : PlantParams
+    R_fb : np.ndarray
+        Body orientation in the fixed frame (Z down), shape (3, 3).
+
+    Returns
+    -------
+    np.ndarray
+        (force N, torque about the CoM N m) in body axes, shape (6,).
+    """
+    up_b = R_fb.T @ np.array([0.0, 0.0, -1.0])
+    buoyancy = params.mass_kg * G + params.buoyancy_offset_n
+    f = up_b * params.buoyancy_offset_n + R_fb.T @ np.asarray(params.residual_force_fixed_n, float)
+    tau = np.cross(np.asarray(params.cob_offset_body_m, float), up_b * buoyancy)
+    return np.concatenate([f, tau])
+
+
 class Twin:
     """STAR's plant.
 
@@ -119,7 +144,7 @@ class Twin:
         self._thrust_adr = np.array(self._ids["thrust_actuators"])
         self._last_thrust = np.zeros(N_THRUSTERS)
         self.pending_rpm: list[tuple[float, np.ndarray]] = []   # (time of effect, rpm) in order
-        self._balance_error = bool(self.params.buoyancy_offset_n or any(self.params.cob_offset_body_m))
+        self._balance_error = self.params.has_steady_wrench()
         self.reset()
 
     @classmethod
@@ -231,16 +256,10 @@ class Twin:
     # ------------------------------------------------------------------ stepping
     def _external_wrench(self) -> np.ndarray:
         """Balance errors and disturbances at this instant, world frame (force, torque about CoM)."""
-        p = self.params
         t = self.time
-        f = np.zeros(3)
-        tau = np.zeros(3)
         _, R = self.pose_world()
-        if p.buoyancy_offset_n or any(p.cob_offset_body_m):
-            up = np.array([0.0, 0.0, 1.0])
-            buoy = up * (p.mass_kg * G)
-            f += up * p.buoyancy_offset_n
-            tau += np.cross(R @ np.asarray(p.cob_offset_body_m), buoy + up * p.buoyancy_offset_n)
+        w_b = steady_wrench_body(self.params, R_WF @ R)
+        f, tau = R @ w_b[:3], R @ w_b[3:]
         for d in self.disturbances:
             k = d.scale(t)
             if k > 0:

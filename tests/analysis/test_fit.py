@@ -40,8 +40,13 @@ def _true_latency() -> float:
     return grid * max(round(1.5 * BASE.command_latency_s / grid), n0 + 1)
 
 
+#: the identified vehicle, flown in a still pool: no steady force (the base has the default one;
+#: the fit estimates it, so its prior does not matter). Off nominal, where a steady force holds
+#: the vehicle, the linear estimator's scale shifts: a 20 N force (4 mm of y with the sysid
+#: gains) biases the vision-only drags by 1-3.4 % (measured), hence the still pool here.
 TRUE = replace(BASE, drag_diag=tuple(np.array(BASE.drag_diag) * DRAG_FACTOR),
-               thrust_gain=BASE.thrust_gain * GAIN_FACTOR, command_latency_s=_true_latency())
+               thrust_gain=BASE.thrust_gain * GAIN_FACTOR, command_latency_s=_true_latency(),
+               residual_force_fixed_n=(0.0, 0.0, 0.0))
 TRUTH = {"command_latency_s": TRUE.command_latency_s, "thrust_gain": TRUE.thrust_gain,
          **{f"drag_{d}": v for d, v in zip(DOFS, TRUE.drag_diag)}}
 
@@ -81,6 +86,21 @@ def test_replay_reproduces_the_twins_thruster_speeds(sysid_log):
 def test_replay_model_is_the_twin_with_true_states(sysid_log):
     """With the twin's true states the replay model leaves no bias (< 0.1 %)."""
     fit = fit_plant([sysid_log], CFG, BASE)
+    for name, truth in TRUTH.items():
+        p = fit.params[name]
+        assert p.identified, (name, p.reason)
+        assert abs(p.value / truth - 1) < 1e-3, (name, p.value, truth)
+
+
+def test_an_unknown_steady_force_leaves_the_replay_exact(tmp_path_factory):
+    """A trim and tether force the fit is not told of (the base holds another) is taken out
+    as the response to a steady wrench: with true states the fit is still exact."""
+    assert BASE.residual_force_fixed_n != (0.0, 12.0, -5.0)
+    pushed = replace(TRUE, residual_force_fixed_n=(0.0, 12.0, -5.0))
+    res = run_sim(replace(SYSID, params=pushed), CFG, load_gains(SYSID_GAINS),
+                  tmp_path_factory.mktemp("pushed") / "run", rrd=False, progress=False)
+    assert res.metrics["dof"]["y"]["steady_state_error"] > 1e-3      # the force holds it off
+    fit = fit_plant([read_recorded(res.out_dir / "log.csv")], CFG, BASE)
     for name, truth in TRUTH.items():
         p = fit.params[name]
         assert p.identified, (name, p.reason)

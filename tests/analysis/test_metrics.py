@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 
 from star_twin.analysis.metrics import dof_metrics
 
@@ -13,7 +14,7 @@ def test_settling_time_of_a_first_order_step():
     true = _step_response(t)
     m = dof_metrics(t, ref, true + 0.001, true, np.ones_like(t), (1.0, 0.1), 0.0)
     assert abs(m["settling_time_s"] - np.log(10)) <= 0.1      # 10 % band of tau = 1 s
-    assert m["overshoot_frac"] == 0.0
+    assert m["overshoot_frac"] < 1e-6                         # first order: none (the tail mean sits a hair under the last samples)
     assert abs(m["noise_pp"]) < 1e-12                          # constant offset: no noise
 
 
@@ -31,4 +32,26 @@ def test_overshoot_fraction():
     ref = np.where(t >= 1.0, 0.1, 0.0)
     true = ref * (1 + 0.2 * np.exp(-(t - 1)) * (t >= 1))
     m = dof_metrics(t, ref, true, true, np.ones_like(t), (1.0, 0.1), 0.0)
-    assert abs(m["overshoot_frac"] - 0.2) < 1e-9
+    assert abs(m["overshoot_frac"] - 0.2) < 1e-6            # past the final value (the tail mean)
+
+
+def test_a_p_only_loop_settles_about_its_final_value_and_reports_the_offset():
+    """No integral action: the step settles short of its command (the textbook settling
+    time, about the final value); the offset is steady_state_error, not "never settles"."""
+    t = np.arange(0, 30, 0.1)
+    ref = np.where(t >= 1.0, 0.01, 0.0)
+    true = 0.008 + _step_response(t, size=0.01)               # held 8 mm off by a steady force
+    m = dof_metrics(t, ref, true, true, np.ones_like(t), (1.0, 0.01), 0.0)
+    assert abs(m["settling_time_s"] - np.log(10)) <= 0.1
+    assert m["steady_state_error"] == pytest.approx(0.008, abs=1e-6)
+    assert m["max_abs_error"] == pytest.approx(0.008, abs=1e-3)
+
+
+def test_a_response_that_does_not_follow_its_step_never_settles():
+    t = np.arange(0, 30, 0.1)
+    ref = np.where(t >= 1.0, 0.01, 0.0)
+    true = _step_response(t, size=0.004)                      # moved 40 % of the step
+    m = dof_metrics(t, ref, true, true, np.ones_like(t), (1.0, 0.01), 0.0)
+    assert m["settling_time_s"] is None
+    assert dof_metrics(t, ref, true * 1.5, true * 1.5, np.ones_like(t), (1.0, 0.01), 0.0)[
+        "settling_time_s"] is not None                        # 60 %: it followed

@@ -1,4 +1,6 @@
 """Plant behaviour: neutral buoyancy, terminal velocity (sec. 3.3.1), determinism, frames."""
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -12,10 +14,27 @@ def cfg():
     return load_config()
 
 
+#: the default plant without its residual trim and tether force: a still pool
+STILL = PlantParams(residual_force_fixed_n=(0.0, 0.0, 0.0))
+
+
 def test_neutrally_buoyant_vehicle_stays_put(cfg):
-    tw = Twin(cfg)
+    tw = Twin(cfg, STILL)
     tw.advance(5.0)
     np.testing.assert_allclose(tw.true_body_state(), 0.0, atol=1e-9)
+
+
+def test_residual_force_drifts_the_uncontrolled_vehicle_at_f_over_d(cfg):
+    """The default plant's steady trim and tether force, fixed frame, through the CoM:
+    with the thrusters off the vehicle creeps at F / D and does not turn."""
+    p = PlantParams()
+    f = np.asarray(p.residual_force_fixed_n)
+    assert np.linalg.norm(f) > 0
+    tw = Twin(cfg, p)
+    tw.advance(2.0)
+    v = tw.body_twist()
+    assert np.allclose(v[:3], f / np.asarray(p.drag_diag[:3]), rtol=1e-3, atol=1e-9)
+    assert np.abs(tw.true_body_state()[3:]).max() < 1e-9
 
 
 def test_half_thrust_reaches_terminal_velocity_within_about_0_2_s(cfg):
@@ -146,7 +165,7 @@ def test_balance_errors_and_added_mass(cfg):
 def test_added_mass_has_no_weight(cfg):
     """Entrained water adds inertia, not weight: a neutrally buoyant vehicle with added
     mass stays where it is."""
-    tw = Twin(cfg, PlantParams(added_mass_kg=190.0))
+    tw = Twin(cfg, replace(STILL, added_mass_kg=190.0))
     tw.advance(2.0)
     assert np.abs(tw.true_body_state()).max() < 1e-6
 
@@ -173,7 +192,7 @@ def test_physics_state_copies_pose_and_occluder_to_another_twin(cfg):
     a.set_occluder_path(np.array([[0.0, 0.3, 0.0], [10.0, 0.3, 0.0]]))
     a.advance()
     b.set_physics_state(a.physics_state())
-    assert np.allclose(b.true_body_state(), a.true_body_state())
+    assert np.allclose(b.data.qpos, a.data.qpos) and np.allclose(b.data.qvel, a.data.qvel)
     assert np.allclose(b.data.mocap_pos, a.data.mocap_pos) and b.time == a.time
     assert not np.allclose(b.data.mocap_pos, Twin(cfg).data.mocap_pos)   # the occluder moved too
 
