@@ -3,8 +3,8 @@
 - settling_time_s: from the step's time to the first sample after the last one whose
   true state lies outside +-10 % of the step size around the final value (the time it
   is back inside the band for good); null if the last sample is still outside (never
-  settles) or if it moved less than half the step (it never followed it), for an
-  axis without a step, or when the run ends before the step. The final value is the
+  settles) or if it moved less than half the command's net change (it never followed
+  the step), for an axis without a step, or when the run ends before the step. The final value is the
   mean true state over the last 20 % of the time after the step: the textbook
   settling time (e.g. Ogata, *Modern Control Engineering*, sec. 5-3). Without integral
   action a loop settles away from its command ("without integral control to correct
@@ -65,8 +65,9 @@ def dof_metrics(t, ref, meas, true, locked, step, t_engage) -> dict:
         final = np.nanmean(true[t >= ts + 0.8 * (t[-1] - ts)])
         before = (t >= ts - 1.0) & (t < ts)
         start = np.nanmean(true[before]) if before.any() else true[0]
+        moved = ref[-1] - (ref[before][-1] if before.any() else ref[0])   # the command's net change
         outside = after & (np.abs(true - final) > SETTLE_BAND * abs(size))
-        if np.sign(size) * (final - start) < FOLLOWED * abs(size):
+        if moved != 0 and np.sign(moved) * (final - start) < FOLLOWED * abs(moved):
             out["settling_time_s"] = None          # it never followed the step
         elif outside.any():
             last = np.flatnonzero(outside)[-1]
