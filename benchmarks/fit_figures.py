@@ -30,7 +30,7 @@ from star_twin.core.config import load_config  # noqa: E402
 from star_twin.control.gains import load_gains  # noqa: E402
 from star_twin.recording.runlog import DOFS  # noqa: E402
 from star_twin.session.runner import run_sim  # noqa: E402
-from tests.test_fit import BASE, SYSID, SYSID_GAINS, TRUE, TRUTH  # noqa: E402
+from tests.analysis.test_fit import BASE, SYSID, SYSID_GAINS, TRUE, TRUTH  # noqa: E402
 
 DOC = REPO / "docs" / "validation.md"
 

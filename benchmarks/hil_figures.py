@@ -48,6 +48,9 @@ GAINS = load_gains(None)
 def scenario(tmp: Path, duration_s: float):
     lines = [f"duration_s = {duration_s}" if ln.startswith("duration_s") else ln
              for ln in (SCENARIOS_DIR / "y_step.toml").read_text().splitlines()]
+    # a still pool, as in tests/hil/test_bench_hil.py (docs/hil.md sec. 7 says why)
+    lines = [ln + "\nresidual_force_fixed_n = [0.0, 0.0, 0.0]" if ln.strip() == "[twin]" else ln
+             for ln in lines]
     p = tmp / "y_step.toml"
     p.write_text("\n".join(lines) + "\n")
     return p, load_scenario(p)
@@ -65,13 +68,19 @@ def clean(n: int, tmp: Path) -> None:
     path, sc = scenario(tmp, 15.0)
     sim = run_sim(sc, CFG, GAINS, tmp / "sim", rrd=False, progress=False).metrics
     slog = read_log(tmp / "sim" / "log.csv")
-    rows = []
+    rows, lost, last = [], [], None
     for i in range(n):
         out = tmp / f"clean{i}"
         with BenchProcess(CFG, sc) as bench:
-            res = run_hil(sc, CFG, GAINS, bench.ports["frame_grabber"], bench.ports["bridge"], None, out, None,
-                          truth=bench.true_body_state, progress=False, rrd=True)
+            try:
+                res = run_hil(sc, CFG, GAINS, bench.ports["frame_grabber"], bench.ports["bridge"], None, out,
+                              None, truth=bench.true_body_state, progress=False, rrd=True)
+            except LinkLostError as err:      # reported, not hidden (the test flies such a run again)
+                lost.append(str(err))
+                print(f"clean {i + 1}: {err}", flush=True)
+                continue
             links, snap = bench.stats()["links"], bench.snapshot()
+        last = out
         m, tm = res.metrics, res.metrics["timing"]
         log = read_log(out / "log.csv")
         dy = log["true_y"] - slog["true_y"]
@@ -87,12 +96,15 @@ def clean(n: int, tmp: Path) -> None:
                                               for k, v in r.items()), flush=True)
     from star_twin.analysis.compare import compare_run
 
-    cmp = compare_run(tmp / f"clean{n - 1}" / "log.csv", path, out_dir=tmp / "compare", progress=False)
+    print(f"clean: {len(lost)} of {n} runs lost a link" + (f" ({'; '.join(lost)})" if lost else ""), flush=True)
+    if last is None:
+        return
+    cmp = compare_run(last / "log.csv", path, out_dir=tmp / "compare", progress=False)
     print("compare (last clean run against the twin), true-state RMS: " + ", ".join(
         f"{d} {a['rms_error'] * (1e3):.2f} {'mm' if a['unit'] == 'm' else 'mrad'}"
         for d, a in cmp.summary["axes"].items()), flush=True)
     col = lambda k: [r[k] for r in rows]  # noqa: E731
-    print(f"clean, {n} runs: period p50 {span(col('p50'), '{:.1f}', 1e3)} ms, p99 {span(col('p99'), '{:.1f}', 1e3)} ms, "
+    print(f"clean, {len(rows)} runs: period p50 {span(col('p50'), '{:.1f}', 1e3)} ms, p99 {span(col('p99'), '{:.1f}', 1e3)} ms, "
           f"deadline misses {span(col('misses'), '{:.0f}')}, step p99 {span(col('step_p99'), '{:.1f}', 1e3)} ms; "
           f"y settling {span(col('settle'), '{:.1f}')} s (sim {sim['dof']['y']['settling_time_s']:.1f} s), "
           f"steady error {span(col('sse'), '{:.2f}', 1e3)} mm (sim {sim['dof']['y']['steady_state_error'] * 1e3:.2f}), "

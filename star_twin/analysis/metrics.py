@@ -2,14 +2,14 @@
 
 - settling_time_s: from the step's time to the first sample after the last one whose
   true state lies outside +-10 % of the step size around the final value (the time it
-  is back inside the band for good); null if the last sample is still outside (never
-  settles) or if it moved less than half the command's net change (it never followed
-  the step), for an axis without a step, or when the run ends before the step. The final value is the
-  mean true state over the last 20 % of the time after the step: the textbook
-  settling time (e.g. Ogata, *Modern Control Engineering*, sec. 5-3). Without integral
-  action a loop settles away from its command ("without integral control to correct
-  the steady-state error", thesis sec. 4.2); that offset is ``steady_state_error``,
-  bounded on its own.
+  is back inside the band for good). The final value is the mean true state over the
+  last 20 % of the time after the step: the textbook settling time (e.g. Ogata, *Modern
+  Control Engineering*, sec. 5-3). Null if the last sample is still outside (never
+  settles), if the state moved less than half the command's net change (it never
+  followed the step), for an axis without a step, or when the run ends before the
+  step. Without integral action a loop settles away from its command ("without
+  integral control to correct the steady-state error", thesis sec. 4.2); that offset
+  is ``steady_state_error``, bounded on its own.
 - overshoot_frac: largest excursion of the true state past the final value, in the
   step direction, as a fraction of the step; null without a step.
 - steady_state_error: |mean(true - ref)| over the last 20 % of the run.
@@ -36,7 +36,7 @@ import numpy as np
 from star_twin.recording.runlog import DOFS
 
 SETTLE_BAND = 0.10
-#: a response that moved less than this fraction of its step did not follow it: never settles
+#: a response that moved less than this fraction of the command's net change did not follow it
 FOLLOWED = 0.5
 #: |speed| below this (rev/min) counts as stopped, not as a direction (reversals).
 REVERSAL_DEADBAND_RPM = 20.0

@@ -120,9 +120,13 @@ class Bench:
     """The bench emulator (see the module docstring).
 
     ``scenario``: twin parameters, seed, initial offset and disturbances (timed on the
-    bench clock); ``only``: ``"camera"`` (the bridge is real, the host feeds back its
-    speeds) or ``"bridge"``; ``grabber_baud``, ``bridge_baud``: line rates the output
-    is paced at (when ``throttle``); ``ports_file``: where to write :attr:`ports`;
+    bench clock, from the bench's start). The twin's pose is held (a diver's hand) until
+    a host is heard: its first bytes on either link, or its first speed feed. So the
+    pool's steady force (``residual_force_fixed_n``) does not push an unflown vehicle
+    out of view; physics, frames and the renderer run all along. ``only``: ``"camera"``
+    (the bridge is real, the host feeds back its speeds) or ``"bridge"``;
+    ``grabber_baud``, ``bridge_baud``: line rates the output is paced at (when
+    ``throttle``); ``ports_file``: where to write :attr:`ports`;
     ``rate_scale``, ``clock_hz``: the emulated bridge's gyro A/D scale and LM629 clock,
     Hz; ``tick_s``: longest idle wait of the loop, s; ``realtime``: loop at
     :data:`LOOP_PRIORITY`; ``truth_file``: default ``<ports file>.truth``.
@@ -152,6 +156,8 @@ class Bench:
         self.twin = None
         self.error: BaseException | None = None
         self.t0: float | None = None
+        self._released = False                 # the twin moves once a host has been heard
+        self._x_hold: np.ndarray | None = None  # the body state it is held at until then
         self._lock = threading.Lock()
         self._pending: list[Callable[[], None]] = []
         self._stop = threading.Event()
@@ -221,7 +227,11 @@ class Bench:
     def set_body_state(self, x_b) -> None:
         """Put the twin at a body state, shape (6,), m and rad, at rest (set-up and drills)."""
         x = np.asarray(x_b, float).reshape(6)
-        self._later(lambda: self.twin.set_body_state(x))
+
+        def f():
+            self.twin.set_body_state(x)
+            self._x_hold = x
+        self._later(f)
 
     def stall_camera(self, stalled: bool = True) -> None:
         """Stop (or resume) the frame grabber's strips; the link stays up."""
@@ -262,6 +272,7 @@ class Bench:
             twin = Twin(self.cfg, None, seed=0)
             twin.reset(None)
         self.twin = twin
+        self._x_hold = twin.true_body_state()
         k = twin.thrust_coefficient
         cols, rows = self.cfg.resolution_px
         if "frame_grabber" in self.emulate:
@@ -334,6 +345,7 @@ class Bench:
             data = link.read()
             if data:
                 node.receive(data, now)
+                self._released = True
             node.poll(now)                      # the bridge: chips to now, watchdog even with the cable cut
         self._read_feed(now)
         twin = self.twin
@@ -342,6 +354,8 @@ class Bench:
         n = int(math.floor((target - twin.time) / dt + 1e-9))
         for _ in range(max(0, n)):
             twin.advance(dt)
+        if n > 0 and not self._released:      # held until a host is heard
+            twin.set_body_state(self._x_hold)
         if g is not None and twin.time + 1e-9 >= self._next_frame:
             t_us = int(round(twin.time * 1e6))
             if not g.wants_image:
@@ -386,6 +400,7 @@ class Bench:
                 return
             if len(data) == 8 * N_THRUSTERS:
                 self._feed.feed(struct.unpack(">8d", data), now)
+                self._released = True
 
     def _update_snapshot(self, now: float) -> None:
         chips = self.bridge.core.chips if self.bridge else []

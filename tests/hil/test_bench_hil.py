@@ -42,6 +42,11 @@ TRAJECTORY_MAX_TOL_M = 0.003
 def _scenario(tmp_path: Path, duration_s: float):
     src = (SCENARIOS_DIR / "y_step.toml").read_text()
     lines = [f"duration_s = {duration_s}" if ln.startswith("duration_s") else ln for ln in src.splitlines()]
+    # a still pool: the bench's twin starts drifting under the pool's steady force at the
+    # host's first bytes, up to a second before the run's t = 0, the sim's at t = 0; with
+    # the default 20 N the HIL trajectory then starts 2-4 mm off (docs/hil.md sec. 7)
+    lines = [ln + "\nresidual_force_fixed_n = [0.0, 0.0, 0.0]" if ln.strip() == "[twin]" else ln
+             for ln in lines]
     p = tmp_path / "y_step.toml"
     p.write_text("\n".join(lines) + "\n")
     return load_scenario(p)

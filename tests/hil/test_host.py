@@ -84,6 +84,23 @@ def test_streamed_strips_find_every_edge_and_the_pose(bench):
     bench.set_body_state(np.zeros(6))
 
 
+def test_an_idle_bench_holds_its_twin_until_a_host_is_heard(fresh_bench):
+    """No host yet: the pool's steady force must not push the vehicle out of view (a
+    diver holds it); once a host talks, the twin moves (here: creeps, thrusters off)."""
+    from star_twin.twin.params import PlantParams
+
+    assert PlantParams().residual_force_fixed_n[1] > 0
+    time.sleep(0.5)
+    assert np.abs(fresh_bench.true_body_state()).max() < 1e-9       # 0.5 s at 2.6 mm/s: 1.3 mm
+    cam = _grabber(fresh_bench)
+    try:
+        cam.set_scan_table(LinearEstimator(CFG).scans.flat_index)   # the host's first bytes
+        time.sleep(0.5)
+        assert fresh_bench.true_body_state()[1] > 5e-4
+    finally:
+        cam.close()
+
+
 def test_grabber_stall_gives_black_frames_and_keeps_the_link(bench):
     cam = _grabber(bench)
     try:
