@@ -40,13 +40,14 @@ from star_twin.core.config import FlightConfig
 from star_twin.control.gains import Gains
 from star_twin.control.loop import ControlLoop
 from star_twin.core.errors import UserError
+from star_twin.core.events import FaultKind
 from star_twin.hil.link import BITS_PER_BYTE, lowest_standard_baud, max_wire_size, wire_time_s
 from star_twin.hil.grabber_protocol import strips_frame_bytes
 from star_twin.hil.lm629 import CLOCK_HZ
 from star_twin.hil.host_bridge import SerialBridge
 from star_twin.hil.host_grabber import SerialFrameGrabber
 from star_twin.hil.host_link import (DEFAULT_BRIDGE_BAUD, DEFAULT_GRABBER_BAUD, DEFAULT_STRIPS_PER_MESSAGE,
-                                     check_baud, realtime_priority, restore_priority)
+                                     LINK_LOST, check_baud, realtime_priority, restore_priority)
 from star_twin.core.ports import N_THRUSTERS
 from star_twin.session.rundir import mark_finished, mark_started, prepare_run_dir
 from star_twin.session.loop import Progress, WallClock, fly
@@ -279,6 +280,8 @@ def _run(scenario, cfg, gains, fc, frame_grabber_port, bridge_port, gb, bb, out,
             on_step(k, t)
 
     def lost(r, t: float) -> str | None:
+        if bridge.tripped and not any(f.kind is FaultKind.LINK_LOST for f in r.thrusters.faults):
+            book.add_fault(t, LINK_LOST)        # it tripped after this step read the thrusters
         if any(f.kind.trips for f in r.thrusters.faults) or bridge.tripped or camera.t_lost is not None:
             why = bridge.lost_reason if bridge.tripped else camera.lost_reason
             which = "bridge" if bridge.tripped else "frame grabber"

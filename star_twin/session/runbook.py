@@ -42,6 +42,12 @@ class RunBook:
             from star_twin.recording.recorder import RunRecorder
             self.rec = RunRecorder(out_dir / "run.rrd", image_every=image_every, **(world or {}))
 
+    def add_fault(self, t: float, f) -> None:
+        """A thruster fault (:class:`~star_twin.core.events.ThrusterFault`) at ``t`` (s): events and recording."""
+        self.events.append((t, f))
+        if self.rec:
+            self.rec.log_event(t, f, "error")
+
     def add(self, r: LoopRecord, true_state) -> None:
         o = r.out
         self.log.write(r.t, r.ref, o.meas, true_state, o.rates, o.thrust, r.thrusters.rpm, o.locked)
@@ -58,9 +64,7 @@ class RunBook:
             if self.rec:
                 self.rec.log_event(r.t, ev, "warn" if ev.kind.lost else "info")
         for f in r.thrusters.faults:
-            self.events.append((r.t, f))
-            if self.rec:
-                self.rec.log_event(r.t, f, "error")
+            self.add_fault(r.t, f)
         if self.rec:
             self.rec.log_state(r.t, r.ref, o.meas, true_state, o.thrust, r.thrusters.rpm, o.locked)
             pts, found, seg = self.fc.overlay(o.edges)
