@@ -39,21 +39,16 @@ from star_twin.hil.emu_process import BenchProcess  # noqa: E402
 from star_twin.recording.runlog import read_log  # noqa: E402
 from star_twin.session.hil import LinkLostError, run_hil  # noqa: E402
 from star_twin.session.runner import run_sim  # noqa: E402
-from star_twin.session.scenario import SCENARIOS_DIR, load_scenario  # noqa: E402
+from tests.hil.test_bench_hil import _scenario as test_scenario  # noqa: E402
 
 CFG = load_config()
 GAINS = load_gains(None)
 
 
 def scenario(tmp: Path, duration_s: float):
-    lines = [f"duration_s = {duration_s}" if ln.startswith("duration_s") else ln
-             for ln in (SCENARIOS_DIR / "y_step.toml").read_text().splitlines()]
-    # a still pool, as in tests/hil/test_bench_hil.py (docs/hil.md sec. 7 says why)
-    lines = [ln + "\nresidual_force_fixed_n = [0.0, 0.0, 0.0]" if ln.strip() == "[twin]" else ln
-             for ln in lines]
-    p = tmp / "y_step.toml"
-    p.write_text("\n".join(lines) + "\n")
-    return p, load_scenario(p)
+    """The HIL tests' y_step (still pool, cut to ``duration_s``): its file and the scenario."""
+    sc = test_scenario(tmp, duration_s)
+    return sc.path, sc
 
 
 def span(vals, fmt="{:.3g}", scale=1.0) -> str:
