@@ -8,6 +8,7 @@ docs/thesis.md gives the calibration table and the analysis of each conflict.
 """
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -23,13 +24,16 @@ from star_twin.twin.params import PlantParams
 _CACHE: dict = {}
 
 
-def fly(name, tmp_path_factory, gains=None, tag=""):
-    """Fly a scenario once per module; gains: a gain file path (default config/gains.toml)."""
-    key = (name, tag)
+def fly(name, tmp_path_factory, gains=None, tag="", refraction=None):
+    """Fly a scenario once per module; gains: a gain file path (default config/gains.toml);
+    refraction: the twin camera's render ("paraxial", "snell"), default the scenario's."""
+    key = (name, tag, refraction)
     if key not in _CACHE:
-        out = tmp_path_factory.mktemp(f"{name}{tag}")
-        _CACHE[key] = run_sim(load_scenario(name), load_config(), load_gains(gains), out, rrd=False,
-                              progress=False)
+        out = tmp_path_factory.mktemp(f"{name}{tag}{refraction or ''}")
+        sc = load_scenario(name)
+        if refraction is not None:
+            sc = dataclasses.replace(sc, params=dataclasses.replace(sc.params, refraction=refraction))
+        _CACHE[key] = run_sim(sc, load_config(), load_gains(gains), out, rrd=False, progress=False)
     return _CACHE[key]
 
 
@@ -79,25 +83,44 @@ def test_r3_angles_settle_within_5_s_faster_than_any_translation(tmp_path_factor
     assert fly(name, tmp_path_factory).metrics["lock_lost"] == 0
 
 
-@pytest.mark.xfail(strict=True, reason="not reproduced (docs/thesis.md, conflict D): the paraxial "
-                   "render separates pitch from Z, and the residual force acts along Y, so the pitch step "
-                   "keeps neither a Z error of 1 mm nor a pointing offset (measured 0.3-0.4 mrad, z 0.5 mm); "
-                   "exact refraction with a taught nominal couples them (-2.0 mrad, z -3.5 mm) but reads "
-                   "y, z and pitch 25-70 % off")
-def test_r3_pitch_step_keeps_a_z_compensation_offset(tmp_path_factory):
-    """Sec. 4.2: pitch "does not settle to the commanded input value as it also compensates
-    to point the vehicle at center of the target for the error in Z". R3's band holds the
-    pitch about its final value, so it allows an offset from the command; the offset must
-    be the one that points the camera at the target's centre: about z error / range, with a
-    Z error of at least 1 mm."""
-    res = fly("pitch_step", tmp_path_factory)
+def _pitch_offset_and_z_error(res):
+    """(rad, m): the pitch step's true pitch and z less their commands, mean over t >= 10 s."""
     log = _log(res)
     late = log["t"] >= 10.0
-    offset = np.mean(log["true_pitch"][late] - log["ref_pitch"][late])
-    z_err = np.mean(log["true_z"][late] - log["ref_z"][late])
+    return (np.mean(log["true_pitch"][late] - log["ref_pitch"][late]),
+            np.mean(log["true_z"][late] - log["ref_z"][late]))
+
+
+def _assert_points_at_the_target_centre(offset, z_err):
+    """Sec. 4.2's offset: a Z error of at least 1 mm, and a pitch offset of about the angle
+    that points the camera at the target's centre, |z error| / range (within a factor of 2),
+    toward it (Z_b down, pitch nose up: above the centre, z < 0, the nose goes down)."""
     pointing = abs(z_err) / load_config().range_m        # rad: the angle to the centre, small
     assert abs(z_err) >= 1e-3, (offset, z_err)
     assert 0.5 * pointing <= abs(offset) <= 2.0 * pointing, (offset, z_err)
+    assert np.sign(offset) == np.sign(z_err), (offset, z_err)
+
+
+@pytest.mark.xfail(strict=True, reason="conflict D (docs/thesis.md): on the paraxial render the "
+                   "estimator is exact to first order, so the loop holds true pitch where it holds "
+                   "its estimate; measured 0.2-0.4 mrad off with z within 0.5 mm, pointing at nothing. "
+                   "Exact refraction shows the offset (next test) but breaks R1 (x never settles), loses "
+                   "the yaw step's lock and lands Y and Z steps 25 and 10 mm off in truth")
+def test_r3_pitch_step_keeps_a_z_compensation_offset(tmp_path_factory):
+    """Sec. 4.2: pitch "does not settle to the commanded input value as it also compensates
+    to point the vehicle at center of the target for the error in Z", on the default set."""
+    _assert_points_at_the_target_centre(*_pitch_offset_and_z_error(fly("pitch_step", tmp_path_factory)))
+
+
+def test_r3_exact_refraction_shows_the_z_compensation_offset(tmp_path_factory):
+    """The same clause, flown with `refraction = "snell"`: the paraxial estimator reads part of
+    a true Z error as pitch, so the pitch loop points the camera back at the target's centre
+    (measured 0.58-0.76 of the pointing angle over seeds 1-4). The clause needs such a
+    confusion: holding its estimate, the loop can put true pitch off in proportion to
+    z / range only through an estimator that mixes them (docs/thesis.md, conflict D)."""
+    res = fly("pitch_step", tmp_path_factory, refraction="snell")
+    assert res.metrics["lock_lost"] == 0
+    _assert_points_at_the_target_centre(*_pitch_offset_and_z_error(res))
 
 
 # --------------------------------------------------------------------------- R4, R5
