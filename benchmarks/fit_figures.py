@@ -95,7 +95,8 @@ def main(argv=None) -> int:
         true_toml = out / "true_plant.toml"
         true_toml.write_text("[twin]\n" + "".join(f"{k} = {v!r}\n" for k, v in (
             ("command_latency_s", TRUE.command_latency_s), ("thrust_gain", TRUE.thrust_gain),
-            ("drag_diag", [float(v) for v in TRUE.drag_diag]))))
+            ("drag_diag", [float(v) for v in TRUE.drag_diag]),
+            ("residual_force_fixed_n", [float(v) for v in TRUE.residual_force_fixed_n]))))
         for label, params, folder in (("fit.toml", out / "cmp" / "fit.toml", "validate"),
                                       ("the true plant (for comparison)", true_toml,
                                        "validate-true")):

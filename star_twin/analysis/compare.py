@@ -30,7 +30,7 @@ import numpy as np
 from star_twin.core.errors import InputError, UserError
 from star_twin.core.jsonable import jsonable
 from star_twin.analysis.fit import WINDOW_S, FitResult, predict, prepare_replay, recorded_state, usable_rows
-from star_twin.analysis.identify import fit_plant, write_overrides
+from star_twin.analysis.identify import fit_plant, is_written, write_overrides
 from star_twin.analysis.metrics import peak_to_peak
 from star_twin.recording.runlog import DOFS, read_log
 
@@ -321,11 +321,9 @@ def format_table(summary: dict) -> str:
         for n, q in fit["params"].items():
             ci = "-" if q["ci95"] is None else f"[{q['ci95'][0]:.4g}, {q['ci95'][1]:.4g}]"
             val = f"{q['value']:.4g}" if q["identified"] else "-"
+            written = is_written({m: r["identified"] for m, r in fit["params"].items()}, n)
             lines.append(f"{n:20s} {q['prior']:10.4g} {val:>10s} {ci:>23s} {q['excitation']:10.3g}  "
-                         + ("yes" if q["identified"] and not n.startswith("drag")
-                            else ("yes" if q["identified"] and all(
-                                fit["params"][f"drag_{d}"]["identified"] for d in DOFS) else
-                                  f"no: {q['reason'] or 'not every axis identified'}")))
+                         + ("yes" if written else f"no: {q['reason'] or 'not every axis identified'}"))
         lines += [f"fit note: {n}" for n in fit.get("notes", [])]
         lines.append(f"wrote {fit['override_file']}")
     for n in summary.get("notes", []):

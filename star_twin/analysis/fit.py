@@ -322,14 +322,31 @@ def _project(e: np.ndarray, groups: np.ndarray, other: np.ndarray) -> np.ndarray
         docs/vision.md, is linear in it).
     """
     ok = np.isfinite(e)
-    n_w = groups.max() + 1
-    A = np.zeros((int(ok.sum()), n_w + other.shape[1]))
-    A[np.arange(len(A)), groups[ok]] = 1.0
-    A[:, n_w:] = other[ok]
+    A = nuisance_design(groups, ok, other)
     coef, *_ = np.linalg.lstsq(A, e[ok], rcond=None)
     out = np.full_like(e, np.nan)
     out[ok] = e[ok] - A @ coef
     return out
+
+
+def nuisance_design(groups: np.ndarray, ok: np.ndarray, other: np.ndarray) -> np.ndarray:
+    """The least-squares design of :func:`_project` on the ``ok`` rows: one offset column
+    per window, then ``other``'s columns; shape (ok.sum(), n_windows + other.shape[1])."""
+    n_w = groups.max() + 1
+    A = np.zeros((int(ok.sum()), n_w + other.shape[1]))
+    A[np.arange(len(A)), groups[ok]] = 1.0
+    A[:, n_w:] = other[ok]
+    return A
+
+
+def nuisance_columns(steady: np.ndarray, pos: np.ndarray, c: int, coupling: bool = True) -> np.ndarray:
+    """What vision state ``c`` loses besides its offsets, shape (K, n): first the response
+    to a steady wrench on its own axis (``steady[:, c]``, :func:`steady_response`), then,
+    with ``coupling``, the model's motion on the other axes (translation) or on all six
+    (rotation: the vision angles' own scale error too, e.g. -2.5 % in pitch; the gyros,
+    not vision, fix the angular gains)."""
+    return np.hstack([steady[:, c:c + 1]]
+                     + ([np.delete(pos, c, 1) if c < 3 else pos] if coupling else []))
 
 
 def steady_response(rp: Replay, D: np.ndarray, m: np.ndarray) -> np.ndarray:
@@ -356,12 +373,7 @@ def channel_errors(rp: Replay, g, D, m, coupling: bool = True) -> np.ndarray:
     pos, rates = predict(rp, g, D, m)
     steady = steady_response(rp, D, m)
     e = np.hstack([rp.X - pos, rp.rates - rates])
-    # translation: the other axes' motion; rotation: all six (the vision angles' own
-    # scale error too, e.g. -2.5 % in pitch: the gyros, not vision, fix the angular gains)
-    cols = [_project(e[:, c], rp.groups,
-                     np.hstack([steady[:, c:c + 1]]
-                               + ([np.delete(pos, c, 1) if c < 3 else pos] if coupling else [])))
-            for c in range(6)]
+    cols = [_project(e[:, c], rp.groups, nuisance_columns(steady, pos, c, coupling)) for c in range(6)]
     cols += [_demean(e[:, c], rp.groups) for c in range(6, 9)]
     return np.stack(cols, 1)
 
@@ -413,7 +425,8 @@ class FitResult:
         ``"thrust_gain"`` (drag held).
     params : dict
         Name -> ParamFit: ``command_latency_s``, ``thrust_gain``, ``drag_x`` ..
-        ``drag_yaw``, ``added_mass_kg``, ``added_inertia_kgm2``.
+        ``drag_yaw``, ``added_mass_kg``, ``added_inertia_kgm2``, and the steady force
+        ``residual_force_x`` .. ``_z`` (N, the twin's ``residual_force_fixed_n``).
     axes : dict
         Axis -> {source, excitation, rms_prior, rms_fit, unit} (first log's source).
     logs : list of str

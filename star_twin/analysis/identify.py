@@ -13,11 +13,25 @@ import numpy as np
 
 from star_twin.analysis.fit import (CORR_SEPARABLE, _demean, DRAG_NAMES, EXCITATION_MIN, LATENCY_MAX_S,
                            REL_CI_MAX, WINDOW_S, Z95, FitResult, ParamFit, _UNITS,
-                           channel_errors, latency_grid, predict, prepare_replay,
-                           replay_thrusters, usable_rows)
+                           channel_errors, latency_grid, nuisance_columns, nuisance_design, predict,
+                           prepare_replay, replay_thrusters, steady_response, usable_rows)
 from star_twin.recording.runlog import DOFS
 
 _DRAG_UNITS = ("N s/m",) * 3 + ("N m s/rad",) * 3
+#: The components of the twin's ``residual_force_fixed_n`` the fit reports.
+FORCE_NAMES = ("residual_force_x", "residual_force_y", "residual_force_z")
+#: Largest 95 % half-interval, N, for the steady force to count as identified.
+FORCE_CI_MAX_N = 2.0
+#: Parameters fit.toml writes all together or not at all (one vector each in [twin]).
+WRITTEN_TOGETHER = (DRAG_NAMES, FORCE_NAMES)
+
+
+def is_written(identified: dict, name: str) -> bool:
+    """Whether fit.toml writes ``name``, given name -> identified of every parameter: it is
+    identified, and so is every other member of its :data:`WRITTEN_TOGETHER` group (the
+    file cannot hold part of a vector, and a base value must not pass for a fitted one)."""
+    group = next((g for g in WRITTEN_TOGETHER if name in g), (name,))
+    return all(identified[n] for n in group)
 
 
 def fit_latency(logs: list[dict], cfg, params) -> ParamFit:
@@ -254,12 +268,68 @@ def fit_plant(logs: list[dict], cfg, params, mode: str = "joint",
     e_fit = prob.errors(x if free else np.zeros(0))
     for j, d in enumerate(DOFS):
         axes[d]["rms_fit"] = _rms(np.concatenate([e[:, j] for e in e_fit]))
+    out.update(_force_params([steady_force(rp, g, D, m) for rp in replays], params, list(names)))
     notes = []
     if not out["thrust_gain"].identified and any(out[n].identified for n in DRAG_NAMES):
         notes.append(f"thrust_gain held at {g0:g}: the fitted drags are conditional on it (their "
                      "intervals leave its uncertainty out) and right as thrust_gain / drag; if the "
                      "real thrust gain differs, their time constants m / D differ too")
     return FitResult(mode, out, axes, list(names), window_s, corr, notes)
+
+
+def steady_force(rp, g: float, D: np.ndarray, m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A log's steady force (trim, tether) on x, y, z and its standard error, N, each (3,).
+
+    The coefficient of the steady-wrench column (:func:`~star_twin.analysis.fit.steady_response`)
+    in each translation state's least squares, the one :func:`~star_twin.analysis.fit.channel_errors`
+    takes out, at the fitted plant; its variance from the residual's, widened for their
+    lag-1 autocorrelation. Body axes: at the few mrad the vehicle turns, the pool's.
+    The error is inf where the log has no such state.
+    """
+    pos, _ = predict(rp, g, D, m)
+    steady = steady_response(rp, D, m)
+    n_w = rp.groups.max() + 1
+    F, sd = np.zeros(3), np.full(3, np.inf)
+    for c in range(3):
+        e = rp.X[:, c] - pos[:, c]
+        ok = np.isfinite(e)
+        A = nuisance_design(rp.groups, ok, nuisance_columns(steady, pos, c))
+        if len(A) <= A.shape[1]:
+            continue
+        coef, *_ = np.linalg.lstsq(A, e[ok], rcond=None)
+        r = e[ok] - A @ coef
+        rho = min(_lag1(r, 1), 0.95)
+        cov = float(r @ r) / (len(r) - A.shape[1]) * (1 + rho) / (1 - rho) * np.linalg.pinv(A.T @ A)
+        F[c], sd[c] = coef[n_w], math.sqrt(max(cov[n_w, n_w], 0.0))
+    return F, sd
+
+
+def _force_params(forces: list, params, names: list[str]) -> dict:
+    """ParamFit per component of ``residual_force_fixed_n`` from each log's (F, sd) (N).
+
+    The steady force seen is the residual force plus the buoyancy offset's (up, -Z), so
+    z adds the base's ``buoyancy_offset_n`` back. Identified from one log only (a pool's
+    trim and tether change between days), when its 95 % half-interval is within
+    :data:`FORCE_CI_MAX_N`.
+    """
+    out = {}
+    for c, n in enumerate(FORCE_NAMES):
+        prior = float(params.residual_force_fixed_n[c])
+        vals = [float(F[c] + (params.buoyancy_offset_n if c == 2 else 0.0)) for F, _ in forces]
+        sd = [float(s[c]) for _, s in forces]
+        if len(forces) > 1:
+            each = ", ".join(f"{nm} {v:.3g} N" for nm, v in zip(names, vals))
+            why = f"one per log ({each}): a pool's trim and tether change; fit one log to write it"
+        elif not math.isfinite(sd[0]):
+            why = "the log has no such state"
+        elif Z95 * sd[0] > FORCE_CI_MAX_N:
+            why = f"95 % interval +-{Z95 * sd[0]:.2g} N is wider than {FORCE_CI_MAX_N:g} N; held"
+        else:
+            v, h = vals[0], Z95 * sd[0]
+            out[n] = ParamFit(n, "N", prior, v, (v - h, v + h), abs(v) / max(sd[0], 1e-300), True)
+            continue
+        out[n] = ParamFit(n, "N", prior, prior, None, 0.0, False, why)
+    return out
 
 
 def _gain_consistency(prob: _Problem, free: list[str]) -> str:
@@ -331,7 +401,7 @@ def write_overrides(path, fit: FitResult, params, note: str = "") -> Path:
     """Write a parameter override file (``[twin]``) with what the fit identified, only.
 
     ``command_latency_s`` and ``thrust_gain`` appear when identified; ``drag_diag``
-    only when all six axes are (the file cannot hold part of it, and a base value must
+    only when all six axes are, ``residual_force_fixed_n`` only when all three components are (the file cannot hold part of it, and a base value must
     not pass for a fitted one). Everything else is listed in the header as not written,
     with the reason. When the base has a full ``drag_matrix`` a diagonal one is written
     with ``drag_diag`` (the matrix would shadow it).
@@ -355,7 +425,8 @@ def write_overrides(path, fit: FitResult, params, note: str = "") -> Path:
         else:
             lines.append(f"# NOT fitted, not written: {n}: {q.reason}")
     lines += [f"# note: {n}" for n in fit.notes]
-    drag_all = all(ps[n].identified for n in DRAG_NAMES)
+    ident = {n: q.identified for n, q in ps.items()}
+    drag_all = is_written(ident, DRAG_NAMES[0])
     if not drag_all:
         lines.append("# drag_diag not written: not every axis identified (fly scenarios/sysid.toml, "
                      "or fit several logs together)")
@@ -364,6 +435,10 @@ def write_overrides(path, fit: FitResult, params, note: str = "") -> Path:
         lines.append(f"command_latency_s = {fmt(ps['command_latency_s'].value)}")
     if ps["thrust_gain"].identified:
         lines.append(f"thrust_gain = {fmt(ps['thrust_gain'].value)}")
+    if is_written(ident, FORCE_NAMES[0]):
+        lines.append("residual_force_fixed_n = [" + ", ".join(fmt(ps[n].value) for n in FORCE_NAMES) + "]")
+    else:
+        lines.append("# residual_force_fixed_n not written: not every component identified")
     if drag_all:
         lines.append("drag_diag = [" + ", ".join(fmt(v) for v in fit.drag_diag) + "]")
         if params.drag_matrix is not None:

@@ -25,14 +25,14 @@ def cmd_compare(args) -> int:
 def add_compare_parser(sub) -> argparse.ArgumentParser:
     """Add the ``compare`` subcommand to an argparse subparsers object."""
     c = sub.add_parser("compare", help="compare a recorded run with the twin; --fit identifies "
-                       "latency, thrust gain and drag")
+                       "latency, thrust gain, drag and the steady force")
     c.add_argument("log", metavar="LOG.csv", nargs="+",
                    help="recorded run(s) (log.csv schema: pool, HIL or twin); several are fitted "
                    "jointly (--fit), the first is compared with the twin")
     c.add_argument("scenario", metavar="SCENARIO", help="the scenario the (first) log flew "
                    "(name or .toml)")
     c.add_argument("--fit", action="store_true",
-                   help="identify latency, thrust gain and drag; write OUT/fit.toml (identified "
+                   help="identify latency, thrust gain, drag and the steady force; write OUT/fit.toml (identified "
                    "parameters only)")
     c.add_argument("--fit-thrust-gain", action="store_true",
                    help="hold the drag and fit thrust_gain (and latency) instead (implies --fit)")

@@ -20,6 +20,7 @@ from star_twin.cli import main
 from star_twin.cli.compare import add_compare_parser
 from star_twin.analysis.compare import (compare_run, fit_plant, max_duration_s,
                                read_recorded, recorded_state, run_unfinished)
+from star_twin.analysis.identify import FORCE_NAMES
 from star_twin.core.config import REPO_ROOT, load_config
 from star_twin.control.gains import load_gains
 from star_twin.core.errors import InputError, UserError
@@ -113,9 +114,13 @@ def test_true_states_of_one_y_step_identify_what_they_can(drag_log):
     fit = fit_plant([read_recorded(drag_log)], CFG, PlantParams())
     truth = {"thrust_gain": 1.0, "command_latency_s": PlantParams().command_latency_s,
              **{f"drag_{d}": v for d, v in zip(DOFS, TRUE_DRAG)}}
-    assert {"drag_y", "drag_roll", "command_latency_s"} <= set(fit.identified)
+    force = dict(zip(FORCE_NAMES, PlantParams().residual_force_fixed_n))     # the default pool's
+    assert {"drag_y", "drag_roll", "command_latency_s", *FORCE_NAMES} <= set(fit.identified)
     for n in fit.identified:
-        assert abs(fit.params[n].value / truth[n] - 1) < 0.03, (n, fit.params[n])
+        if n in force:
+            assert abs(fit.params[n].value - force[n]) < 0.6, (n, fit.params[n])    # 3 % of 20 N
+        else:
+            assert abs(fit.params[n].value / truth[n] - 1) < 0.03, (n, fit.params[n])
 
 
 def test_fit_thrust_gain_sees_the_ratio(drag_log):

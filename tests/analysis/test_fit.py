@@ -17,7 +17,7 @@ from star_twin.analysis.compare import read_recorded
 from star_twin.core.config import REPO_ROOT, load_config
 from star_twin.control.gains import load_gains
 from star_twin.analysis.fit import latency_grid, replay_thrusters
-from star_twin.analysis.identify import fit_plant, write_overrides
+from star_twin.analysis.identify import FORCE_CI_MAX_N, FORCE_NAMES, fit_plant, write_overrides
 from star_twin.recording.runlog import DOFS
 from star_twin.session.runner import run_sim
 from star_twin.session.scenario import load_scenario
@@ -92,19 +92,50 @@ def test_replay_model_is_the_twin_with_true_states(sysid_log):
         assert abs(p.value / truth - 1) < 1e-3, (name, p.value, truth)
 
 
-def test_an_unknown_steady_force_leaves_the_replay_exact(tmp_path_factory):
-    """A trim and tether force the fit is not told of (the base holds another) is taken out
-    as the response to a steady wrench: with true states the fit is still exact."""
-    assert BASE.residual_force_fixed_n != (0.0, 12.0, -5.0)
-    pushed = replace(TRUE, residual_force_fixed_n=(0.0, 12.0, -5.0))
-    res = run_sim(replace(SYSID, params=pushed), CFG, load_gains(SYSID_GAINS),
-                  tmp_path_factory.mktemp("pushed") / "run", rrd=False, progress=False)
+#: the steady force of the pushed vehicle (trim and tether), fixed frame, N; not the base's
+PUSH = (6.0, -15.0, 9.0)
+
+
+@pytest.fixture(scope="module")
+def pushed_log(tmp_path_factory) -> dict:
+    """The same vehicle flying sysid under the steady force PUSH."""
+    assert BASE.residual_force_fixed_n != PUSH
+    res = run_sim(replace(SYSID, params=replace(TRUE, residual_force_fixed_n=PUSH)), CFG,
+                  load_gains(SYSID_GAINS), tmp_path_factory.mktemp("pushed") / "run", rrd=False,
+                  progress=False)
+    assert res.metrics["lock_lost"] == 0
     assert res.metrics["dof"]["y"]["steady_state_error"] > 1e-3      # the force holds it off
-    fit = fit_plant([read_recorded(res.out_dir / "log.csv")], CFG, BASE)
+    return read_recorded(res.out_dir / "log.csv")
+
+
+def _forces(fit) -> np.ndarray:
+    return np.array([fit.params[n].value for n in FORCE_NAMES])
+
+
+def test_an_unknown_steady_force_leaves_the_replay_exact(pushed_log):
+    """A trim and tether force the fit is not told of (the base holds another) is taken out
+    as the response to a steady wrench: with true states the fit is still exact, and the
+    force comes out within 1 % (the body axes at the log's few mrad of roll and pitch)."""
+    fit = fit_plant([pushed_log], CFG, BASE)
     for name, truth in TRUTH.items():
         p = fit.params[name]
         assert p.identified, (name, p.reason)
         assert abs(p.value / truth - 1) < 1e-3, (name, p.value, truth)
+    assert np.allclose(_forces(fit), PUSH, rtol=0.01, atol=0.05)
+
+
+def test_vision_sysid_identifies_the_steady_force_and_fit_toml_carries_it(pushed_log, tmp_path):
+    """From the vision states alone the pushed vehicle's force comes out within 3 % (and
+    0.3 N) on every axis, and fit.toml hands it to the twin as ``residual_force_fixed_n``:
+    a twin with the fitted file meets the pool's force."""
+    fit = fit_plant([_vision_only(pushed_log)], CFG, BASE)
+    assert all(fit.params[n].identified for n in FORCE_NAMES), [fit.params[n].reason for n in FORCE_NAMES]
+    assert np.allclose(_forces(fit), PUSH, rtol=0.03, atol=0.3), _forces(fit)
+    for n in FORCE_NAMES:
+        lo, hi = fit.params[n].ci
+        assert hi - lo <= 2 * FORCE_CI_MAX_N and lo <= fit.params[n].value <= hi
+    fitted = load_overrides(write_overrides(tmp_path / "fit.toml", fit, BASE))
+    assert np.allclose(fitted.residual_force_fixed_n, _forces(fit), rtol=1e-5)
 
 
 def test_vision_sysid_recovers_every_parameter_within_3_percent(vision_fit):
@@ -119,6 +150,9 @@ def test_vision_sysid_recovers_every_parameter_within_3_percent(vision_fit):
     for j, d in enumerate(DOFS):                  # every axis excited
         assert vision_fit.axes[d]["excitation"] >= 10.0
         assert vision_fit.axes[d]["rms_fit"] < vision_fit.axes[d]["rms_prior"]
+    # a still pool: no steady force found (within 0.3 N)
+    assert all(vision_fit.params[n].identified for n in FORCE_NAMES)
+    assert np.abs(_forces(vision_fit)).max() < 0.3, _forces(vision_fit)
     # added mass and inertia cannot be told from the thrust gain: said so, held
     for name in ("added_mass_kg", "added_inertia_kgm2"):
         p = vision_fit.params[name]
@@ -134,6 +168,7 @@ def test_fit_toml_holds_what_was_identified(vision_fit, tmp_path):
     assert fitted.thrust_gain == pytest.approx(vision_fit.thrust_gain, rel=1e-5)
     assert np.allclose(fitted.drag_diag, vision_fit.drag_diag, rtol=1e-5)
     assert fitted.added_mass_kg == BASE.added_mass_kg     # not written: the base stays
+    assert np.allclose(fitted.residual_force_fixed_n, _forces(vision_fit), atol=1e-6)   # the still pool's
 
 
 def test_one_axis_log_reports_what_it_cannot_identify(sysid_log, tmp_path):
@@ -174,3 +209,5 @@ def test_logs_fit_jointly(sysid_log):
         p = joint.params[name]
         assert p.identified, (name, p.reason)
         assert abs(p.value / truth - 1) < TOL, (name, p.value, truth)
+    for n in FORCE_NAMES:                           # two logs, two pool days: not written
+        assert not joint.params[n].identified and "one per log" in joint.params[n].reason
