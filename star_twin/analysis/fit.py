@@ -28,6 +28,8 @@ Fitting, jointly over every log given:
   m_j / D_j (the time constant) per axis; with the mass and inertia known, g follows from
   the time constants. Added mass and inertia are therefore *not separable* from g
   (only (m + m_a) / g is seen): they are held and reported as such.
+- each log's steady force on x, y, z (trim, tether): the coefficient of the response to
+  a steady wrench that each vision state's least squares takes out (:func:`steady_response`).
 - Each parameter gets a 95 % interval from the Jacobian (residual variance, inflated for
   the residuals' lag-1 autocorrelation) and an excitation. A parameter whose interval is
   wider than ``REL_CI_MAX`` (or whose axis was not excited) is held at its base value,

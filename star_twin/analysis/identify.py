@@ -1,8 +1,9 @@
 """The joint plant fit of ``compare --fit`` over one or more logs, and fit.toml.
 
 The replay model and the result types are in :mod:`star_twin.analysis.fit`; this module picks
-the latency on the motor-update grid, fits thrust gain and drag by least squares, decides
-what the logs identify and writes only that.
+the latency on the motor-update grid, fits thrust gain and drag by least squares, reads
+each log's steady force off the same least squares, decides what the logs identify and
+writes only that.
 """
 from __future__ import annotations
 
@@ -401,8 +402,8 @@ def write_overrides(path, fit: FitResult, params, note: str = "") -> Path:
     """Write a parameter override file (``[twin]``) with what the fit identified, only.
 
     ``command_latency_s`` and ``thrust_gain`` appear when identified; ``drag_diag``
-    only when all six axes are, ``residual_force_fixed_n`` only when all three components are (the file cannot hold part of it, and a base value must
-    not pass for a fitted one). Everything else is listed in the header as not written,
+    only when all six axes are and ``residual_force_fixed_n`` only when all three
+    components are (:func:`is_written`). Everything else is listed in the header as not written,
     with the reason. When the base has a full ``drag_matrix`` a diagonal one is written
     with ``drag_diag`` (the matrix would shadow it).
 
