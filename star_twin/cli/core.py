@@ -19,6 +19,13 @@ class OneLineParser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog.split()[0]} --help)\n")
 
 
+def warn_if_never_engaged(command: str, metrics: dict) -> None:
+    """One line on stderr when a run never engaged vision control: it flew nothing."""
+    if metrics.get("vision_engaged_at_s") is None:
+        print(f"star-twin {command}: warning: vision control never engaged: not every scan found "
+              "its edge (the target outside the scan limits?)", file=sys.stderr)
+
+
 def dispatch(args) -> int:
     """Run a parsed subcommand: UserError or OSError -> one line and exit 2; Ctrl-C -> 130."""
     try:

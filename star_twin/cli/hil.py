@@ -18,7 +18,7 @@ import sys
 from pathlib import Path
 
 from star_twin.cli.argtypes import baud_arg, duration_arg, float_in
-from star_twin.cli.core import OneLineParser, dispatch
+from star_twin.cli.core import OneLineParser, dispatch, warn_if_never_engaged
 from star_twin.core.errors import UserError
 
 
@@ -132,6 +132,7 @@ def cmd_hil(args) -> int:
             st = v["settling_time_s"]
             print(f"  {d:5s} settling {'-' if st is None else f'{st:5.1f} s'}  noise_pp {v['noise_pp'] or 0:.2e}")
     print(f"wrote {res.out_dir}/: log.csv metrics.json" + ("" if args.no_rrd else " run.rrd"))
+    warn_if_never_engaged("hil", m)
     return 0
 
 

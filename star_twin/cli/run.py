@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from star_twin.cli.argtypes import duration_arg, positive_int
+from star_twin.cli.core import warn_if_never_engaged
 
 
 def _load_common(config=None, gains=None):
@@ -30,6 +31,7 @@ def cmd_run(args) -> int:
               f"  rms_error {fmt(v['rms_error'])}")
     print(f"wrote {res.out_dir}/: log.csv metrics.json " + " ".join(p.name for p in res.plots)
           + ("" if args.no_rrd else " run.rrd"))
+    warn_if_never_engaged("run", m)
     return 0
 
 

@@ -46,6 +46,9 @@ DEVICES = ("frame_grabber", "bridge")
 LOOP_PRIORITY = 10
 #: ``--only`` choices -> emulated device.
 ONLY = {"camera": "frame_grabber", "bridge": "bridge"}
+#: A host silent this long on every link and the speed feed has gone, s (its links send
+#: heartbeats every 50 ms): the bench holds its twin again, where it is, until the next host.
+HOST_GONE_S = 1.0
 
 
 # --------------------------------------------------------------------------- motors
@@ -121,9 +124,11 @@ class Bench:
 
     ``scenario``: twin parameters, seed, initial offset and disturbances (timed on the
     bench clock, from the bench's start). The twin's pose is held (a diver's hand) until
-    a host is heard: its first bytes on either link, or its first speed feed. So the
-    pool's steady force (``residual_force_fixed_n``) does not push an unflown vehicle
-    out of view; physics, frames and the renderer run all along. ``only``: ``"camera"``
+    a host is heard: its first bytes on either link, or its first speed feed; and again,
+    where it is, once the host has been silent for :data:`HOST_GONE_S` (it has gone), until
+    the next. So the pool's steady force (``residual_force_fixed_n``) does not push an
+    unflown vehicle out of view between sessions; physics, frames and the renderer run
+    all along. ``only``: ``"camera"``
     (the bridge is real, the host feeds back its speeds) or ``"bridge"``;
     ``grabber_baud``, ``bridge_baud``: line rates the output is paced at (when
     ``throttle``); ``ports_file``: where to write :attr:`ports`;
@@ -156,8 +161,9 @@ class Bench:
         self.twin = None
         self.error: BaseException | None = None
         self.t0: float | None = None
-        self._released = False                 # the twin moves once a host has been heard
-        self._x_hold: np.ndarray | None = None  # the body state it is held at until then
+        self._t_heard: float | None = None      # when a host's bytes or speeds last came, monotonic s
+        self._released = False                 # the twin moves while a host is heard
+        self._x_hold: np.ndarray | None = None  # the body state it is held at otherwise
         self._lock = threading.Lock()
         self._pending: list[Callable[[], None]] = []
         self._stop = threading.Event()
@@ -345,16 +351,20 @@ class Bench:
             data = link.read()
             if data:
                 node.receive(data, now)
-                self._released = True
+                self._t_heard = now
             node.poll(now)                      # the bridge: chips to now, watchdog even with the cable cut
         self._read_feed(now)
         twin = self.twin
+        heard = self._t_heard is not None and now - self._t_heard <= HOST_GONE_S
+        if self._released and not heard:       # the host has gone: a diver takes the vehicle where it is
+            self._x_hold = twin.true_body_state()
+        self._released = heard
         dt = twin.params.physics_dt
         target = now - self.t0
         n = int(math.floor((target - twin.time) / dt + 1e-9))
         for _ in range(max(0, n)):
             twin.advance(dt)
-        if n > 0 and not self._released:      # held until a host is heard
+        if n > 0 and not self._released:      # held while no host is heard
             twin.set_body_state(self._x_hold)
         if g is not None and twin.time + 1e-9 >= self._next_frame:
             t_us = int(round(twin.time * 1e6))
@@ -400,7 +410,7 @@ class Bench:
                 return
             if len(data) == 8 * N_THRUSTERS:
                 self._feed.feed(struct.unpack(">8d", data), now)
-                self._released = True
+                self._t_heard = now
 
     def _update_snapshot(self, now: float) -> None:
         chips = self.bridge.core.chips if self.bridge else []

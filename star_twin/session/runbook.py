@@ -82,6 +82,7 @@ class RunBook:
         log = self.final_log = read_log(self.out / "log.csv")
         m = {"scenario": name}
         m.update(run_metrics(log, reference, self.t_engage, self.lock_lost, self.saturated, self.engaged))
+        m["vision_engaged_at_s"] = self.t_engage      # None: vision control never engaged
         m.update(extra)
         if end_effector_body_m is not None:
             m["end_effector_std_m"] = end_effector_std(log, end_effector_body_m, (self.t_engage or 0.0) + 5.0)

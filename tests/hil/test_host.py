@@ -101,6 +101,32 @@ def test_an_idle_bench_holds_its_twin_until_a_host_is_heard(fresh_bench):
         cam.close()
 
 
+def test_a_bench_holds_its_twin_again_once_its_host_has_gone(fresh_bench):
+    """Between two sessions on one bench (two `star-twin hil` runs): once the host has
+    been silent for HOST_GONE_S the bench holds the vehicle where it is, so the pool's
+    force does not carry it out of view before the next host; that host lets it go."""
+    from star_twin.hil.bench import HOST_GONE_S
+
+    cam = _grabber(fresh_bench)
+    try:
+        cam.set_scan_table(LinearEstimator(CFG).scans.flat_index)
+        time.sleep(0.5)
+    finally:
+        cam.close()                                   # the first host goes
+    time.sleep(HOST_GONE_S + 0.3)
+    held = fresh_bench.true_body_state()
+    assert held[1] > 5e-4                             # it moved while the host was there
+    time.sleep(1.0)                                   # 2.6 mm/s if it were free
+    assert np.abs(fresh_bench.true_body_state() - held).max() < 1e-9
+    cam = _grabber(fresh_bench)
+    try:
+        cam.set_scan_table(LinearEstimator(CFG).scans.flat_index)   # the next host
+        time.sleep(0.5)
+        assert fresh_bench.true_body_state()[1] > held[1] + 5e-4
+    finally:
+        cam.close()
+
+
 def test_grabber_stall_gives_black_frames_and_keeps_the_link(bench):
     cam = _grabber(bench)
     try:

@@ -18,6 +18,8 @@ def test_run_writes_log_metrics_plots_and_a_recording(tmp_path, capsys):
     np.testing.assert_allclose(np.diff(log["t"]), 0.1, atol=1e-9)
     m = json.loads((out / "metrics.json").read_text())
     assert set(m) >= {"scenario", "dof", "lock_lost", "thrust_saturation_frac", "real_time_factor"}
+    assert 1.0 <= m["vision_engaged_at_s"] <= 2.0         # after the 1 s still period
+    assert "never engaged" not in capsys.readouterr().err
     assert set(m["dof"]) == {"x", "y", "z", "roll", "pitch", "yaw"}
     for d in m["dof"].values():
         assert set(d) >= {"settling_time_s", "overshoot_frac", "steady_state_error", "noise_pp", "rms_error"}
@@ -27,6 +29,27 @@ def test_run_writes_log_metrics_plots_and_a_recording(tmp_path, capsys):
     assert counts["state/y/true"] == 30 and counts["thrusters/rpm/8"] == 30
     assert counts["world/vehicle/true"] == 30
     assert counts["events"] >= 2                       # gyro bias measured, control engaged
+
+
+def test_a_run_that_never_engages_says_so(tmp_path, capsys):
+    """Started 10 cm to the side, outside every scan's reach: vision never engages, the
+    thrusters stay off; metrics.json says so (``vision_engaged_at_s`` null) and so does
+    one warning line."""
+    from star_twin.session.scenario import SCENARIOS_DIR
+
+    text = (SCENARIOS_DIR / "y_step.toml").read_text().replace(
+        "[reference]", "initial_body_offset = [0.0, 0.1, 0.0, 0.0, 0.0, 0.0]\n\n[reference]", 1)
+    sc = tmp_path / "far_off.toml"
+    sc.write_text(text)
+    out = tmp_path / "run"
+    assert main(["run", str(sc), "--duration", "3", "--out", str(out), "--no-rrd"]) == 0
+    err = capsys.readouterr().err
+    warnings = [ln for ln in err.splitlines() if "warning" in ln]
+    assert warnings == ["star-twin run: warning: vision control never engaged: not every scan "
+                        "found its edge (the target outside the scan limits?)"]
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["vision_engaged_at_s"] is None
+    assert not np.any(np.isfinite(read_log(out / "log.csv")["meas_y"]))
 
 
 def test_no_rrd_switch(tmp_path):
