@@ -128,8 +128,8 @@ class Bench:
     where it is, once the host has been silent for :data:`HOST_GONE_S` (it has gone), until
     the next. So the pool's steady force (``residual_force_fixed_n``) does not push an
     unflown vehicle out of view between sessions; physics, frames and the renderer run
-    all along. ``only``: ``"camera"``
-    (the bridge is real, the host feeds back its speeds) or ``"bridge"``;
+    all along. ``only``: ``"camera"`` (the bridge is real, the host feeds back its
+    speeds) or ``"bridge"``;
     ``grabber_baud``, ``bridge_baud``: line rates the output is paced at (when
     ``throttle``); ``ports_file``: where to write :attr:`ports`;
     ``rate_scale``, ``clock_hz``: the emulated bridge's gyro A/D scale and LM629 clock,
