@@ -58,7 +58,7 @@ def _run(bench, sc, out, **kw):
 
 
 class Sampler:
-    """Polls the bench's snapshot in a thread (for times-to-zero after a fault)."""
+    """Polls the bench's snapshot in a thread (times-to-zero after a fault, the chips' words)."""
 
     def __init__(self, bench, period_s=0.005):
         self.bench, self.period_s, self.snaps, self._stop = bench, period_s, [], False
@@ -123,11 +123,17 @@ class Canary:
 
 
 def _misses(out_dir: Path) -> list:
-    """Steps that ended after their deadline, from timing.csv: (k, start, end) monotonic s."""
-    rows = np.genfromtxt(out_dir / "timing.csv", delimiter=",", names=True)
-    late = rows["start_late_s"] + rows["step_s"] > CFG.period_s
-    return [(int(r["k"]), r["start_monotonic_s"] - r["start_late_s"], r["start_monotonic_s"] + r["step_s"])
-            for r in rows[late]]
+    """Steps that ended after their deadline, from timing.csv: (k, deadline, end) monotonic s.
+
+    A row's ``step_s`` ends when the row is written; what the loop does after it (the
+    thruster check, this test's hook) still counts for the clock, which then skips the
+    slots overrun: a jump in ``k`` is a miss too, ending by the next row's start."""
+    rows = np.atleast_1d(np.genfromtxt(out_dir / "timing.csv", delimiter=",", names=True))
+    start = rows["start_monotonic_s"]
+    skipped = np.append(np.diff(rows["k"]) > 1, False)
+    late = (rows["start_late_s"] + rows["step_s"] > CFG.period_s) | skipped
+    end = np.where(skipped, np.append(start[1:], np.inf), start + rows["step_s"])
+    return [(int(r["k"]), s0 - r["start_late_s"], e) for r, s0, e, bad in zip(rows, start, end, late) if bad]
 
 
 def _explained(window: tuple, stalls: list, min_stall_s: float = 0.03, lead_s: float = 0.5) -> bool:
@@ -157,13 +163,16 @@ def test_y_step_hil_matches_sim(tmp_path):
     notes = []
     for attempt in range(ATTEMPTS):
         out = tmp_path / f"hil{attempt}"
-        words = []
         canary = Canary(60.0)
         with BenchProcess(CFG, sc) as bench:
-            try:
-                res = _run(bench, sc, out, rrd=True, on_step=lambda k, t: words.append(bench.snapshot()))
-            except LinkLostError as err:
-                res = err
+            # the chips' words, sampled off the loop: a round trip to the bench inside a
+            # step would be this test's own overrun, counted as the loop's deadline miss
+            with Sampler(bench, 0.05) as sampler:
+                try:
+                    res = _run(bench, sc, out, rrd=True)
+                except LinkLostError as err:
+                    res = err
+            words = sampler.snaps
             links = bench.stats()["links"]
         stalls = canary.stalls()
         if isinstance(res, LinkLostError):
