@@ -6,7 +6,7 @@ configured mount), the target is rendered analytically (``star_twin.twin.synth.r
 area-sampled) and ``LinearEstimator.from_image`` is asked for a lock. The motion grows on
 a grid (0.25 mm / 0.25 mrad) until the lock is lost, then a bisection finds the limit to
 1 um / 1 urad. The table also gives the first-order prediction from H (the motion at which
-the first scan's predicted crossing reaches the end of its +-window strip), the edge that
+the first scan's predicted crossing reaches the end of its reach), the edge that
 goes first, and the estimate of that DOF at the last locked pose.
 
     .venv/bin/python benchmarks/scan_limits.py [--config F] [--roll RAD] [--write]
@@ -63,12 +63,15 @@ def first_order_limit(est: LinearEstimator, mount, dof: int, sign: int) -> tuple
     d[dof] = h
     dx_c = (camera_state_from_body_state(d, mount) - camera_state_from_body_state(-d, mount)) / (2 * h)
     rate = sign * (est.sens.H @ dx_c)                      # px per unit motion, (N,)
-    c0 = sc.start_px + sc.step * est.cfg.window_px         # strip centre, px
-    w = est.cfg.window_px
-    # found while c0 - w < crossing <= c0 + w (threshold at the mid grey level)
+    R = (sc.length - 1) // 2
+    c0 = sc.start_px + sc.step * R                         # nominal sample, px
+    # reach toward increasing / decreasing image coordinate (reach_px is dark, bright side)
+    up = np.where(sc.step > 0, sc.reach_px[:, 1], sc.reach_px[:, 0])
+    down = np.where(sc.step > 0, sc.reach_px[:, 0], sc.reach_px[:, 1])
+    # found while c0 - down < crossing <= c0 + up (threshold at the mid grey level)
     with np.errstate(divide="ignore"):
-        room = np.where(rate > 0, (c0 + w - sc.nominal_px) / rate,
-                        np.where(rate < 0, (sc.nominal_px - (c0 - w)) / -rate, np.inf))
+        room = np.where(rate > 0, (c0 + up - sc.nominal_px) / rate,
+                        np.where(rate < 0, (sc.nominal_px - (c0 - down)) / -rate, np.inf))
     i = int(np.argmin(room))
     return float(room[i]), EDGE_NAMES[sc.edge[i]]
 
@@ -109,9 +112,17 @@ def compute(cfg) -> list[dict]:
     return rows
 
 
+def reach_text(cfg) -> str:
+    """The scans' reach, as the table header says it."""
+    from star_twin.vision.scans import build_scan_table
+    r = build_scan_table(cfg).reach_px
+    cap = "geometric" if cfg.window_px is None else f"capped at {cfg.window_px} px (scans.window_px)"
+    return f"Reach {r.min()}-{r.max()} px ({cap}; strips of L = {2 * r.max() + 1})"
+
+
 def table(rows: list[dict], cfg) -> str:
     out = [
-        f"Window +-{cfg.window_px} px, nominal roll {cfg.nominal_roll_rad:g} rad, mount "
+        f"{reach_text(cfg)}, nominal roll {cfg.nominal_roll_rad:g} rad, mount "
         f"(Lx, Ly, Lz) = {tuple(cfg.camera_body_m)} m, range {cfg.range_m:g} m; computed by "
         "`benchmarks/scan_limits.py` on analytic renders (limit to 1 um / 1 urad).",
         "",

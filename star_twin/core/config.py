@@ -79,7 +79,7 @@ SCHEMA: dict[str, dict[str, Field]] = {
     "scans": {
         "samples_per_edge": Field("int", lo=1, hi=64),
         "span_m": Field("float", lo=0.0, hi=2.0),
-        "window_px": Field("int", lo=1, hi=200),
+        "window_px": Field("int", None, lo=1, hi=200),   # opt-in cap; absent: the geometry's reach
         "threshold": Field("int", lo=1, hi=254),
         "subpixel": Field("bool"),
     },
@@ -118,7 +118,7 @@ class FlightConfig:
     nominal_roll_rad: float
     samples_per_edge: int
     span_m: float
-    window_px: int
+    window_px: int | None
     threshold: int
     subpixel: bool
     camera_body_m: tuple[float, float, float]
@@ -174,20 +174,22 @@ def _check_geometry(cfg: FlightConfig, where: str) -> None:
     fu, fv = cfg.focal_px
     half = cfg.square_width_m / 2
     outer = cfg.square_pitch_m + half
-    w = cfg.window_px
+    w = 0 if cfg.window_px is None else cfg.window_px   # None: the scan table's reach stays inside itself
+    what = (f"scans.window_px = {w} puts a scan window" if cfg.window_px is not None else
+            f"nominal.range_m = {cfg.range_m:g} puts the target's scans")
     # Outermost scan samples at the nominal pose (roll ignored: small by schema).
     u_extent = fu * outer / cfg.range_m + w + 1
     v_extent = fv * half / (cfg.range_m - cfg.centre_raise_m) + w + 1
     if u0 - u_extent < 0 or u0 + u_extent > cols - 1:
-        raise ConfigError(f"{where}: scans.window_px = {w} puts a scan window past the image "
+        raise ConfigError(f"{where}: {what} past the image "
                           f"edge (target spans +-{u_extent - w - 1:.0f} px about u0 = {u0:g}, "
                           f"image is {cols} px wide); allowed: a smaller window or a longer range")
     if v0 - v_extent < 0 or v0 + v_extent > rows - 1:
-        raise ConfigError(f"{where}: scans.window_px = {w} puts a scan window past the image "
+        raise ConfigError(f"{where}: {what} past the image "
                           f"edge (target spans +-{v_extent - w - 1:.0f} px about v0 = {v0:g}, "
                           f"image is {rows} px high); allowed: a smaller window or a longer range")
     gap_px = fu * (cfg.square_pitch_m - cfg.square_width_m) / cfg.range_m
-    if 2 * w >= gap_px:
+    if cfg.window_px is not None and 2 * w >= gap_px:
         raise ConfigError(f"{where}: scans.window_px = {w} is too wide: windows of neighbouring "
                           f"edges would overlap across the {gap_px:.0f} px gap; allowed: "
                           f"< {gap_px / 2:.0f}")
@@ -196,8 +198,9 @@ def _check_geometry(cfg: FlightConfig, where: str) -> None:
 def load_config(path: str | Path | None = None) -> FlightConfig:
     """Read and validate a flight configuration file.
 
-    Every section and key is required: the file is the one source of these numbers
-    (no built-in defaults that could silently disagree with it).
+    Every section and key is required (the file is the one source of these numbers:
+    no built-in defaults that could silently disagree with it), except the opt-in cap
+    ``scans.window_px``: absent, each scan reaches as far as the geometry allows.
 
     Parameters
     ----------

@@ -10,11 +10,14 @@ Reach. Each scan reaches from its nominal crossing, on each side, as far as the
 geometry lets it without meeting another edge: up to half-way to the nearest other
 edge that crosses the same image line at the nominal pose (neighbouring scans then
 never overlap, and the whole target may shift by that much before a strip holds two
-edges), and never past the image border. ``scans.window_px`` caps the reach on either
-side (the serial frame grabber's link carries N x (2 window + 1) pixels per frame,
-docs/vision.md). Strips share one length L = 2 R + 1, R the longest reach; a scan
-that reaches less on one side repeats its last pixel there (``reach_px`` says how far
-each side really goes), so the sample coordinates stay ``start_px + step k``.
+edges), and never past the image border. Strips share one length L = 2 R + 1: R is
+the longest reach any scan has on its shorter side (41-55 px at nominal, 55 with the
+0.015 rad roll offset; a side with no edge beyond it, the target's outer sides, reaches
+R, not the border: more would lengthen every strip and move no lock limit, since the
+opposite scan of the same square meets its neighbour first). A scan that reaches
+less on one side repeats its last pixel there (``reach_px`` says how far each side
+really goes), so the sample coordinates stay ``start_px + step k``. An explicit
+``scans.window_px`` (opt-in, absent by default) caps R further.
 """
 from __future__ import annotations
 
@@ -133,7 +136,7 @@ def build_scan_table(cfg: FlightConfig, cam: CameraModel | None = None) -> ScanT
     cam = cam or CameraModel.from_config(cfg)
     R = R_aligned_to_nominal(cfg)
     n = cfg.samples_per_edge
-    w = cfg.window_px
+    w = cfg.window_px                        # None: no cap beyond the geometry
     offs = np.linspace(-cfg.span_m / 2, cfg.span_m / 2, n) if n > 1 else np.zeros(1)
     rows = dict(edge=[], is_u=[], line=[], nom=[], pt=[], tan=[], c0=[], sgn=[], reach=[])
     edges = target_edges(cfg)
@@ -161,7 +164,8 @@ def build_scan_table(cfg: FlightConfig, cam: CameraModel | None = None) -> ScanT
             limit = cam.cols if ax == 0 else cam.rows
             c0 = int(np.rint(nom))
             r_dark, r_bright = geometric_reach(cam, segments, ax, line, nom, k, sgn)
-            r_dark, r_bright = min(r_dark, w), min(r_bright, w)
+            if w is not None:
+                r_dark, r_bright = min(r_dark, w), min(r_bright, w)
             if min(r_dark, r_bright) < 1 or not 0 <= c0 <= limit - 1:
                 raise ConfigError(f"{cfg.source}: the scan of edge {e.name} at "
                                   f"{'row' if ax == 0 else 'column'} {line} cannot reach a pixel on "
@@ -177,7 +181,9 @@ def build_scan_table(cfg: FlightConfig, cam: CameraModel | None = None) -> ScanT
             rows["sgn"].append(sgn)
             rows["reach"].append((r_dark, r_bright))
     reach = np.array(rows["reach"], dtype=int)
-    Rmax = int(reach.max())
+    # strip half-length: the longest reach a scan has on its shorter side (module docstring)
+    Rmax = int(reach.min(axis=1).max())
+    reach = np.minimum(reach, Rmax)
     j = np.arange(2 * Rmax + 1) - Rmax                 # sample offset from the nominal sample
     idx = []
     for ax_u, line, c0, sgn, (r_dark, r_bright) in zip(rows["is_u"], rows["line"], rows["c0"],

@@ -10,7 +10,7 @@ from star_twin.core.errors import UserError
 
 
 def test_error_map_of_fixed_scan_and_tracking_estimators(tmp_path):
-    em = run_errormap(["linear", "direct", "tracking"], tmp_path, points=3, span_m=0.04, pairs="x:y",
+    em = run_errormap(["linear", "direct", "tracking"], tmp_path, points=3, span_m=0.08, pairs="x:y",
                       workers=1)
     rows = list(csv.DictReader(open(tmp_path / "errormap.csv")))
     assert list(rows[0]) == CSV_COLUMNS and len(rows) == 3 * 9
@@ -20,8 +20,8 @@ def test_error_map_of_fixed_scan_and_tracking_estimators(tmp_path):
     for name, bound_mm in (("linear", 1.0), ("direct", 50.0), ("tracking", 1.0)):
         assert centre[name]["locked"] == "1"
         assert float(centre[name]["pos_err_mm"]) < bound_mm
-    # 4 cm of y is beyond the fixed scans' reach: lock lost there
-    far = [r for r in rows if r["estimator"] == "linear" and abs(float(r["b"])) == 0.04]
+    # 8 cm of y (49-57 px) is beyond the fixed scans' 41-55 px reach: lock lost there
+    far = [r for r in rows if r["estimator"] == "linear" and abs(float(r["b"])) == 0.08]
     assert far and all(r["locked"] == "0" and r["pos_err_mm"] == "" for r in far)
     # the tracking estimator holds lock over the whole grid, within 2 mm
     tr = [r for r in rows if r["estimator"] == "tracking"]

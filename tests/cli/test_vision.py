@@ -71,8 +71,8 @@ def files(tmp_path_factory, image):
     paths["missing"] = d / "no_such_image.png"
     paths["dir"] = d
     paths["bad_config"] = d / "bad.toml"
-    paths["bad_config"].write_text(DEFAULT_CONFIG.read_text().replace("window_px = 23 ",
-                                                                      "window_px = 0 "))
+    paths["bad_config"].write_text(DEFAULT_CONFIG.read_text().replace("threshold = 128 ",
+                                                                      "window_px = 0\nthreshold = 128 "))
     return paths
 
 

@@ -14,8 +14,11 @@ CFG = load_config()
 CAM = CameraModel.from_config(CFG)
 SCANS = build_scan_table(CFG, CAM)
 THR = CFG.threshold                 # 128
-L = SCANS.length                    # 2 * window + 1
+L = SCANS.length                    # 2 R + 1, R the longest reach
 N = SCANS.n                         # 84
+#: strip index of sample 23 - R: the ramps and steps below sit where they sat in the
+#: +-23 px strips, inside every scan's reach (41 px at least)
+C = (L - 1) // 2 - 23
 
 
 @pytest.fixture(scope="module")
@@ -28,8 +31,11 @@ def images():
 
 
 def _gather_by_hand(img: np.ndarray) -> np.ndarray:
-    """Strips read with explicit (row, column) indexing, independent of flat_index."""
-    coords = SCANS.strip_coords().astype(int)
+    """Strips read with explicit (row, column) indexing, independent of flat_index; past
+    a scan's own reach a strip repeats the pixel at its end."""
+    R = (L - 1) // 2
+    j = np.clip(np.arange(L)[None, :] - R, -SCANS.reach_px[:, :1], SCANS.reach_px[:, 1:])
+    coords = (SCANS.start_px[:, None] + SCANS.step[:, None] * (R + j)).astype(int)
     out = np.empty((N, L), np.uint8)
     for i in range(N):
         if SCANS.is_u[i]:
@@ -179,6 +185,7 @@ def _pos_to_s(i: int, pos: float) -> float:
                                             (25.0, 20.88), (10.0, 7.7)])
 def test_subpixel_exact_on_linear_ramp(slope, crossing):
     """A brightness ramp linear across the bracketing samples: interpolation is exact."""
+    crossing += C
     k = np.arange(L)
     ramp = np.clip(THR + slope * (k - crossing), 0, 255)
     assert np.allclose(ramp, np.rint(ramp), atol=1e-9), "choose ramps with integer samples"
@@ -205,6 +212,7 @@ def _area_sampled_step(p: float, black: int = 28, white: int = 228) -> np.ndarra
 def test_subpixel_exact_for_step_at_centre_or_boundary(p):
     """Black 28, white 228, threshold 128 = mid level: a step on a pixel centre or on a
     pixel boundary gives integer samples and the exact position."""
+    p += C
     strip = _area_sampled_step(p)
     assert np.all(strip == np.rint(strip))
     strips = np.tile(strip.astype(np.uint8), (N, 1))
@@ -224,7 +232,7 @@ def test_subpixel_bias_bound_between():
     bound = 1.5 - np.sqrt(2.0)
     worst_sub, worst_int = 0.0, 0.0
     f, fi = EdgeFinder(SCANS, 128, True), EdgeFinder(SCANS, 128, False)
-    for p in np.linspace(10.0, 11.0, 201):
+    for p in np.linspace(10.0, 11.0, 201) + C:
         # float strips, levels 0 and 256: threshold 128 is the exact mid level, no rounding
         strip = np.tile(_area_sampled_step(p, 0, 256), (N, 1))
         worst_sub = max(worst_sub, abs(_pos_to_s(0, f.find(strip).position_px[0]) - p))

@@ -130,8 +130,8 @@ def test_partly_hidden_target_lost():
 
 
 def test_large_motion_target_lost():
-    # 5 cm sideways is past the 23 px reach of every vertical edge
-    e = LinearEstimator(BASE).from_image(render_target(BASE, [0.05, 0, 0, 0, 0, 0]))
+    # 10 cm sideways (61-72 px) is past the 41-55 px reach of every vertical edge
+    e = LinearEstimator(BASE).from_image(render_target(BASE, [0.10, 0, 0, 0, 0, 0]))
     assert not e.locked and e.edges_found <= 42
 
 

@@ -35,7 +35,7 @@ def test_strips_inside_the_image_on_their_line(setup):
     cfg, cam, scans, _ = setup
     R = int(scans.reach_px.max())
     L = 2 * R + 1
-    assert R <= cfg.window_px
+    assert cfg.window_px is None                              # the default: no cap
     assert scans.flat_index.shape == (84, L) and scans.length == L
     assert scans.flat_index.min() >= 0
     assert scans.flat_index.max() < cam.rows * cam.cols
@@ -102,42 +102,63 @@ def test_polarity_from_edge_side(setup):
         assert e.rising == (e.name.endswith(".left") or e.name.endswith(".top"))
 
 
-def test_reach_follows_the_geometry():
-    """Uncapped, each scan reaches half-way to the nearest other edge on its image line
-    (or to the image border): the 83 px gap between squares gives 41 px, the outer
-    squares' 91 px width 45 px, the L.left edge 75 px to the left border."""
-    import dataclasses
-    cfg = dataclasses.replace(BASE, window_px=10_000)           # no cap (bypasses the cap checks)
-    scans = build_scan_table(cfg)
-    cam = CameraModel.from_config(cfg)
+def _inside(sc):
+    """Mask of the samples within each scan's own reach, shape (N, L)."""
+    R = (sc.length - 1) // 2
+    j = np.arange(sc.length) - R
+    return (j[None, :] >= -sc.reach_px[:, :1]) & (j[None, :] <= sc.reach_px[:, 1:])
+
+
+def test_reach_follows_the_geometry(setup):
+    """Each scan reaches half-way to the nearest other edge on its image line: the 83 px
+    gap between squares gives 41 px, the outer squares' 91 x 94 px 45 / 46 px, the raised
+    centre square's 107 x 110 px 53-55 px. A side with no edge beyond it (the target's
+    outer sides) reaches as far as the longest shorter side, R. So 41-55 px at nominal."""
+    cfg, cam, scans, _ = setup
     reach = scans.reach_px.reshape(12, 7, 2)
-    assert np.all(reach == reach[:, :1])                       # the same along each edge
-    # edge order of fig. A-1; (dark side, bright side)
-    fu = cam.fu
+    lo, hi = reach.min(), reach.max()
+    assert (lo, hi) == ((41, 54) if cfg.nominal_roll_rad == 0 else (41, 55))
+    R = (scans.length - 1) // 2
+    assert hi == R == int(scans.reach_px.min(axis=1).max())   # strips as long as the reach, no longer
+    fu, fv = cam.fu, cam.fv
     gap = fu * (cfg.square_pitch_m - cfg.square_width_m / 2) / cfg.range_m \
         - fu * (cfg.square_width_m / 2) / (cfg.range_m - cfg.centre_raise_m)
-    assert abs(reach[1, 0, 0] - gap / 2) <= 1.5               # L.right: dark side is the gap
-    assert abs(reach[0, 0, 1] - fu * cfg.square_width_m / cfg.range_m / 2) <= 1.5    # L.left inward
-    left = scans.nominal_px[0]
-    assert reach[0, 0, 0] == int(np.rint(left))                # L.left: out to column 0
-    # no two scans along the same image line share a pixel, whatever the cap
-    for sc in (scans, build_scan_table(BASE)):
-        R = int(sc.reach_px.max())
-        j = np.arange(sc.length) - R
-        inside = (j[None, :] >= -sc.reach_px[:, :1]) & (j[None, :] <= sc.reach_px[:, 1:])
-        for is_u in (True, False):
-            rows = np.flatnonzero(sc.is_u == is_u)
-            px = [set(sc.flat_index[i][inside[i]].tolist()) for i in rows]
-            for a in range(len(rows)):
-                for b in range(a + 1, len(rows)):
-                    if sc.line_px[rows[a]] == sc.line_px[rows[b]]:
-                        assert not px[a] & px[b], (rows[a], rows[b])
+    # edge order of fig. A-1; (dark side, bright side)
+    assert abs(reach[1, :, 0].min() - gap / 2) <= 1.5                              # L.right: the gap
+    assert abs(reach[0, :, 1].min() - fu * cfg.square_width_m / cfg.range_m / 2) <= 1.5   # L.left inward
+    assert abs(reach[10, :, 1].max() - fv * cfg.square_width_m / (cfg.range_m - cfg.centre_raise_m) / 2) <= 1.5
+    assert reach[0, :, 0].min() == R                           # L.left outward: 75 px to the border, R used
 
 
-def test_reach_capped_by_window():
-    scans = build_scan_table(BASE)
-    assert scans.reach_px.max() == BASE.window_px
-    assert scans.reach_px.min() >= 1
+def test_no_scan_meets_another_edge(setup):
+    """Within its reach no scan holds a second edge at the nominal pose: each reach stops
+    short of half-way to every other edge crossing its line, and no two scans along the
+    same image line share a pixel."""
+    from star_twin.vision.scans import _crossings
+    cfg, cam, scans, _ = setup
+    R = R_aligned_to_nominal(cfg)
+    segs = [(R @ e.a, R @ e.b) for e in target_edges(cfg)]
+    coords = scans.strip_coords()
+    inside = _inside(scans)
+    for i in range(scans.n):
+        ax = 0 if scans.is_u[i] else 1
+        others = _crossings(cam, [s for k, s in enumerate(segs) if k != scans.edge[i]], ax, int(scans.line_px[i]))
+        span = coords[i][inside[i]]
+        for c in others:                                       # half-way to it, exclusive
+            mid = (c + scans.nominal_px[i]) / 2
+            assert not (span.min() <= mid <= span.max()) and not (span.min() <= c <= span.max()), (i, c)
+    px = [set(scans.flat_index[i][inside[i]].tolist()) for i in range(scans.n)]
+    for a in range(scans.n):
+        for b in range(a + 1, scans.n):
+            if scans.is_u[a] == scans.is_u[b] and scans.line_px[a] == scans.line_px[b]:
+                assert not px[a] & px[b], (a, b)
+
+
+def test_window_px_is_an_opt_in_cap():
+    capped = build_scan_table(BASE.with_changes(window_px=23))
+    assert capped.reach_px.max() == 23 and capped.length == 47
+    assert capped.reach_px.min() >= 1
+    assert build_scan_table(BASE).length == 109                 # uncapped, roll 0: R = 54
 
 
 def test_target_shift_within_reach_keeps_lock():
@@ -145,7 +166,7 @@ def test_target_shift_within_reach_keeps_lock():
     loses it."""
     from star_twin.vision.estimator import LinearEstimator
     est = LinearEstimator(BASE)
-    r = BASE.window_px / est.cam.fu * (BASE.range_m - BASE.centre_raise_m)   # m at the centre square
+    r = 41 / est.cam.fu * (BASE.range_m - BASE.centre_raise_m)   # m: the shortest reach, at the centre square
     for d in (0, 1):
         for sign in (1, -1):
             x = np.zeros(6)
