@@ -85,7 +85,8 @@ def add_bench_parser(sub) -> argparse.ArgumentParser:
     b.add_argument("--scenario", metavar="S",
                    help="scenario whose [twin] parameters, seed and initial offset the twin takes")
     b.add_argument("--grabber-baud", type=baud_arg, default=921_600, metavar="B",
-                   help="frame-grabber line rate the output is paced at (default 921600)")
+                   help="frame-grabber line rate the output is paced at (default 921600, for the thesis "
+                        "profile's thresholded BITS strips; sub-pixel edges need GREY8 strips: 2000000)")
     b.add_argument("--bridge-baud", type=baud_arg, default=115_200, metavar="B",
                    help="bridge line rate the output is paced at (default 115200)")
     b.add_argument("--corrupt", type=float_in(0.0, 1.0), default=0.0, metavar="RATE",
@@ -143,7 +144,8 @@ def add_hil_parser(sub) -> argparse.ArgumentParser:
     h.add_argument("--frame-grabber", required=True, metavar="PORT", help="frame-grabber serial port")
     h.add_argument("--bridge", required=True, metavar="PORT", help="LM629-bridge serial port")
     h.add_argument("--baud", type=baud_arg, default=None, metavar="B",
-                   help="line rate of both links (default: 921600 grabber, 115200 bridge)")
+                   help="line rate of both links (default: grabber 921600 for integer edges, BITS strips, "
+                        "or 2000000 for sub-pixel edges, GREY8 strips; bridge 115200)")
     h.add_argument("--grabber-baud", type=baud_arg, default=None, metavar="B", help="frame-grabber line rate")
     h.add_argument("--bridge-baud", type=baud_arg, default=None, metavar="B", help="bridge line rate")
     h.add_argument("--out", help="run folder (default runs/<scenario>-<timestamp>/)")

@@ -125,6 +125,14 @@ class FlightComputer:
         return bool(getattr(self.est, "needs_image", False))
 
     @property
+    def strips_threshold(self) -> int | None:
+        """The edge search's threshold (0..255) when it reads the strips only as above or
+        below it (the thesis's binary search): a camera may then send thresholded strips.
+        None when it needs the grey levels (sub-pixel) or whole images."""
+        finder = getattr(self.est, "finder", None)
+        return None if self.needs_image or finder is None or finder.subpixel else int(finder.threshold)
+
+    @property
     def scan_table(self):
         """Flat pixel indices of the fixed scans, shape (N, L), int; None for a tracking estimator."""
         return None if self.needs_image else self.est.scans.flat_index

@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from star_twin.hil.grabber_protocol import (ScanTableAssembler, ScanTableChunk, StreamControl, decode_message,
-                                            encode_message, strips_messages)
+from star_twin.hil.grabber_protocol import (GREY8, ScanTableAssembler, ScanTableChunk, StreamControl,
+                                            decode_message, encode_message, strips_messages)
 from star_twin.hil.endpoint import Endpoint
 from star_twin.hil.link import PayloadError
 
@@ -12,6 +12,8 @@ from star_twin.hil.link import PayloadError
 class GrabberNode:
     """The frame grabber's firmware (``hil/PROTOCOL.md`` sec. 8): bytes (:meth:`receive`),
     time (:meth:`poll`) and video frames (:meth:`capture`) in, bytes out (:meth:`take_output`).
+    It streams the strips in the pixel format the host asked for (GREY8, or BITS:
+    thresholded at the host's threshold and bit-packed on the grabber).
 
     ``image_shape``: (rows, cols), px; ``endpoint_kwargs`` go to the link
     :class:`Endpoint` (the grabber only answers). Setting :attr:`stalled` stops the
@@ -26,6 +28,7 @@ class GrabberNode:
         self.streaming = False
         self.divisor = 1
         self.strips_per_message = 0
+        self.fmt, self.threshold = GREY8, 0        # pixel format of the strips (STREAM_CONTROL)
         self.counter = 0
         self.stalled = False
         self.strips_sent = 0
@@ -45,6 +48,7 @@ class GrabberNode:
         if isinstance(msg, StreamControl):
             self.streaming, self.divisor = bool(msg.enable), int(msg.divisor)
             self.strips_per_message = int(msg.strips_per_message)
+            self.fmt, self.threshold = int(msg.fmt), int(msg.threshold)
             return b""
         raise PayloadError(f"the frame grabber does not take {type(msg).__name__}")
 
@@ -64,7 +68,7 @@ class GrabberNode:
                 or self.counter % self.divisor:
             return
         for msg in strips_messages(image, self.table.table, self.counter, int(t_us), self.table.table_id,
-                                   self.strips_per_message):
+                                   self.strips_per_message, self.fmt, self.threshold):
             self.endpoint.send_stream(encode_message(msg), now)
         self.strips_sent += 1
 

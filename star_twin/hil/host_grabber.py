@@ -8,8 +8,8 @@ import time
 
 import numpy as np
 
-from star_twin.hil.grabber_protocol import (StreamControl, Strips, StripsAssembler, StripsFrame, TableStatus,
-                                            decode_message, encode_message, interleaved_order,
+from star_twin.hil.grabber_protocol import (BITS, GREY8, StreamControl, Strips, StripsAssembler, StripsFrame,
+                                            TableStatus, decode_message, encode_message, interleaved_order,
                                             scan_table_messages, strips_frame_bytes)
 from star_twin.hil.host_link import (DEFAULT_GRABBER_BAUD, DEFAULT_STRIPS_PER_MESSAGE, TABLE_MESSAGE_BYTES,
                                      TAIL_LATE_S, TAIL_QUIET_S, DeviceError, SerialDevice, check_baud)
@@ -23,10 +23,14 @@ class SerialFrameGrabber(SerialDevice):
 
     Parameters: ``port`` (serial device or pty slave path); ``baud``; ``image_shape``
     ((rows, cols), px); ``period_s`` (control period, s); ``grab_timeout_s`` (longest
-    wait in :meth:`grab`, s; default ``0.6 * period_s`` plus one strips frame's line
-    time); ``setup_timeout_s`` (longest wait for each set-up reply, s); ``divisor``
+    wait in :meth:`grab`, s; default one period plus one strips frame's line time, so
+    that a grab between two frames gets the next one; in a run the control loop's
+    :attr:`give_up_at` bounds it sooner); ``setup_timeout_s`` (longest wait for each set-up reply, s); ``divisor``
     (strips every ``divisor``-th video frame); ``strips_per_message`` (0: a whole frame
-    in one; ``hil/PROTOCOL.md`` sec. 9); ``realtime`` (I/O thread priority).
+    as fit one; ``hil/PROTOCOL.md`` sec. 9); ``threshold`` (0..255: ask for BITS strips,
+    ``sample >= threshold`` packed one bit per sample, handed on as 0 / 255: enough for the
+    thesis's binary search, which reads nothing else; None: GREY8, one byte per sample,
+    for the sub-pixel search); ``realtime`` (I/O thread priority).
 
     ``last_arrival`` is the host monotonic time the newest STRIPS frame was decoded, s.
     """
@@ -38,9 +42,14 @@ class SerialFrameGrabber(SerialDevice):
                  image_shape: tuple[int, int] = (480, 640), period_s: float = 0.1,
                  grab_timeout_s: float | None = None, setup_timeout_s: float = 2.0,
                  divisor: int = 1, strips_per_message: int = DEFAULT_STRIPS_PER_MESSAGE,
-                 realtime: bool = False) -> None:
+                 threshold: int | None = None, realtime: bool = False) -> None:
         super().__init__(check_baud(baud, f"{port}: frame-grabber baud"), setup_timeout_s)
         self.strips_per_message = int(strips_per_message)
+        if threshold is not None and not 0 <= int(threshold) <= 255:
+            raise ValueError(f"threshold {threshold}: allowed 0..255 or None")
+        #: Pixel format asked for (GREY8 or BITS) and the BITS threshold.
+        self.fmt = GREY8 if threshold is None else BITS
+        self.threshold = 0 if threshold is None else int(threshold)
         self.image_shape = (int(image_shape[0]), int(image_shape[1]))
         self.period_s = float(period_s)
         self._grab_timeout_given = grab_timeout_s
@@ -73,7 +82,8 @@ class SerialFrameGrabber(SerialDevice):
             if isinstance(ev, Streamed):
                 msg = self._decoded(ev.payload)
                 if isinstance(msg, Strips):
-                    if self._asm is not None and msg.table_id == self._table_id and (msg.n, msg.l) == self._shape:
+                    if self._asm is not None and msg.table_id == self._table_id and (msg.n, msg.l) == self._shape \
+                            and msg.fmt == self.fmt:
                         self._sample_clock(msg.t_us, ev.payload, now)
                         if self._asm.counter != msg.counter:
                             self._first_part_rx = now
@@ -126,7 +136,7 @@ class SerialFrameGrabber(SerialDevice):
         # frames are put back in the caller's order in grab()
         self._order = interleaved_order(idx.shape[0]) if idx.ndim == 2 else None
         self._unorder = np.argsort(self._order) if self._order is not None else None
-        self.frame_wire_s = wire_time_s(strips_frame_bytes(*self._shape, self.strips_per_message),
+        self.frame_wire_s = wire_time_s(strips_frame_bytes(*self._shape, self.strips_per_message, self.fmt),
                                         self.baud) if self._shape else 0.0
         msgs = scan_table_messages(idx[self._order] if self._order is not None else idx, self.image_shape,
                                    table_id=self._table_id, max_payload=TABLE_MESSAGE_BYTES)
@@ -136,12 +146,13 @@ class SerialFrameGrabber(SerialDevice):
         if not isinstance(status, TableStatus) or not status.complete or status.table_id != self._table_id:
             raise DeviceError(f"frame grabber on {self.link.port_name}: scan table not accepted ({status})")
         if self._grab_timeout_given is None:
-            self.grab_timeout_s = 0.6 * self.period_s + self.frame_wire_s
-        self._request(StreamControl(True, self.divisor, self.strips_per_message), "STREAM_CONTROL")
+            self.grab_timeout_s = self.period_s + self.frame_wire_s
+        self._request(StreamControl(True, self.divisor, self.strips_per_message, self.fmt, self.threshold),
+                      "STREAM_CONTROL")
 
     def grab(self) -> Frame:
-        """The newest strips frame not yet returned: ``Frame.strips`` shape (N, L) uint8,
-        ``t`` exposure time, host monotonic clock, s.
+        """The newest strips frame not yet returned: ``Frame.strips`` shape (N, L) uint8
+        (0 / 255 in format BITS), ``t`` exposure time, host monotonic clock, s.
 
         Waits at most ``grab_timeout_s``, and never past :attr:`give_up_at` when set.
         Strips whose messages were lost are zeros, marked in ``Frame.strips_valid``

@@ -39,7 +39,13 @@ from star_twin.hil.endpoint import Endpoint, Event, Failed, LinkLost, Reply
 from star_twin.hil.link import STANDARD_BAUDS, LinkError, PayloadError, max_wire_size, wire_time_s
 
 #: Default line rates, baud (``hil/PROTOCOL.md`` sec. 9: the recommended rates at 10 Hz).
+#: The grabber's default carries the thesis profile's BITS strips (37 % load at 10 Hz);
+#: GREY8 strips (sub-pixel edges need the grey levels) default to GREY_GRABBER_BAUD (58 %).
 DEFAULT_GRABBER_BAUD = 921_600
+GREY_GRABBER_BAUD = 2_000_000
+#: Design limit on the grabber line's load at the control rate (the issue-23 budget):
+#: the default rates meet it, and ``hil/PROTOCOL.md`` sec. 9 is computed against it.
+GRABBER_LOAD_LIMIT = 0.70
 DEFAULT_BRIDGE_BAUD = 115_200
 #: The fault a tripped bridge reports in every ``ThrusterState.faults`` (matched on its kind).
 LINK_LOST = ThrusterFault(FaultKind.LINK_LOST, "link lost")

@@ -42,11 +42,12 @@ from star_twin.control.loop import ControlLoop
 from star_twin.core.errors import UserError
 from star_twin.core.events import FaultKind
 from star_twin.hil.link import BITS_PER_BYTE, lowest_standard_baud, max_wire_size, wire_time_s
-from star_twin.hil.grabber_protocol import strips_frame_bytes
+from star_twin.hil.grabber_protocol import BITS, GREY8, strips_frame_bytes
 from star_twin.hil.lm629 import CLOCK_HZ
 from star_twin.hil.host_bridge import SerialBridge
 from star_twin.hil.host_grabber import SerialFrameGrabber
 from star_twin.hil.host_link import (DEFAULT_BRIDGE_BAUD, DEFAULT_GRABBER_BAUD, DEFAULT_STRIPS_PER_MESSAGE,
+                                     GRABBER_LOAD_LIMIT, GREY_GRABBER_BAUD,
                                      LINK_LOST, check_baud, realtime_priority, restore_priority)
 from star_twin.core.ports import N_THRUSTERS
 from star_twin.session.rundir import mark_finished, mark_started, prepare_run_dir
@@ -105,21 +106,24 @@ class HilResult:
 
 
 def link_budget_check(period_s: float, grabber_baud: int, bridge_baud: int, n: int, l: int,
-                      strips_per_message: int = DEFAULT_STRIPS_PER_MESSAGE) -> None:
-    """Refuse line rates that cannot carry one cycle's traffic (``hil/PROTOCOL.md`` sec. 9).
+                      strips_per_message: int = DEFAULT_STRIPS_PER_MESSAGE, fmt: int = GREY8) -> None:
+    """Refuse line rates that cannot carry one cycle's traffic (``hil/PROTOCOL.md`` sec. 9):
+    N strips of L samples in pixel format ``fmt`` (GREY8 or BITS).
 
     Raises
     ------
     UserError
-        One frame's STRIPS messages take more than 80 % of the period, or the bridge's
+        One frame's strips messages take more than 80 % of the period (the message names
+        the lowest rate at the 70 % design load, ``GRABBER_LOAD_LIMIT``), or the bridge's
         cycle exchange (SET_VELOCITIES + CYCLE_STATUS, READ_ADC + ADC) more than 50 %.
     """
-    nbytes = strips_frame_bytes(n, l, strips_per_message)
+    nbytes = strips_frame_bytes(n, l, strips_per_message, fmt)
     strips = wire_time_s(nbytes, grabber_baud)
     if strips > 0.8 * period_s:
-        need = lowest_standard_baud(nbytes * BITS_PER_BYTE / (0.8 * period_s))
-        raise UserError(f"frame-grabber baud {grabber_baud}: one frame's STRIPS messages ({nbytes} bytes) "
-                        f"take {strips * 1e3:.0f} ms of the {period_s * 1e3:.0f} ms period; use {need} or more")
+        need = lowest_standard_baud(nbytes * BITS_PER_BYTE / (GRABBER_LOAD_LIMIT * period_s))
+        raise UserError(f"frame-grabber baud {grabber_baud}: one frame's strips messages ({nbytes} bytes) "
+                        f"take {strips * 1e3:.0f} ms of the {period_s * 1e3:.0f} ms period; use {need} or more "
+                        f"(at most {GRABBER_LOAD_LIMIT:.0%} load)")
     exch = wire_time_s(max_wire_size(34) + max_wire_size(72) + max_wire_size(1) + max_wire_size(15), bridge_baud)
     if exch > 0.5 * period_s:
         raise UserError(f"bridge baud {bridge_baud}: one cycle's exchanges take {exch * 1e3:.0f} ms of the "
@@ -169,8 +173,9 @@ def run_hil(scenario: Scenario, cfg: FlightConfig, gains: Gains, frame_grabber_p
     frame_grabber_port, bridge_port : str
         Serial devices (or pty slave paths from the bench emulator's ports file).
     baud : int, optional
-        Line rate of both links, baud; by default 921,600 for the grabber and
-        115,200 for the bridge. ``grabber_baud`` / ``bridge_baud`` override one.
+        Line rate of both links, baud; by default 921,600 for the grabber (BITS strips
+        of the integer-edge search; 2,000,000 for the GREY8 strips of the sub-pixel
+        search) and 115,200 for the bridge. ``grabber_baud`` / ``bridge_baud`` override one.
     out_dir : path, optional
         Run folder (default ``runs/<scenario>-<timestamp>``).
     duration_s : float, optional
@@ -210,15 +215,18 @@ def run_hil(scenario: Scenario, cfg: FlightConfig, gains: Gains, frame_grabber_p
         Bad ports or line rates, or a device that does not answer at start-up.
     """
     P = float(cfg.period_s)
-    gb = check_baud(grabber_baud or baud or DEFAULT_GRABBER_BAUD, "frame-grabber baud")
-    bb = check_baud(bridge_baud or baud or DEFAULT_BRIDGE_BAUD, "bridge baud")
     duration = run_duration(scenario, duration_s, P)
     fc = make_flight_computer(cfg, gains, scenario.estimator, scenario.subpixel)
     if fc.needs_image:
         raise UserError(f"{scenario.path}: the {fc.estimator_name} estimator needs full images every frame; "
                         "the HIL frame-grabber link carries scan strips (allowed: linear, direct)")
+    # integer edges need only above / below the threshold: BITS strips; sub-pixel, GREY8
+    fmt = GREY8 if fc.strips_threshold is None else BITS
+    gb = check_baud(grabber_baud or baud or (DEFAULT_GRABBER_BAUD if fmt == BITS else GREY_GRABBER_BAUD),
+                    "frame-grabber baud")
+    bb = check_baud(bridge_baud or baud or DEFAULT_BRIDGE_BAUD, "bridge baud")
     n_scan, l_scan = fc.scan_table.shape
-    link_budget_check(P, gb, bb, n_scan, l_scan)
+    link_budget_check(P, gb, bb, n_scan, l_scan, fmt=fmt)
     out = prepare_run_dir(out_dir, scenario.name, force=force)
     mark_started(out, kind="hil", scenario=scenario.name, scenario_file=str(scenario.path),
                  duration_s=duration, config=cfg.source, gains=gains.source,
@@ -241,7 +249,7 @@ def _run(scenario, cfg, gains, fc, frame_grabber_port, bridge_port, gb, bb, out,
     try:
         cols, rows = cfg.resolution_px
         camera = SerialFrameGrabber(frame_grabber_port, gb, image_shape=(rows, cols), period_s=P,
-                                    realtime=realtime)
+                                    threshold=fc.strips_threshold, realtime=realtime)
         loop = ControlLoop(fc, camera, bridge.rates, bridge.thrusters, scenario.reference)
     except BaseException:
         bridge.close()

@@ -22,8 +22,9 @@ def rig():
     cfg = load_config()
     bench = BenchProcess(cfg).start()
     cols, rows = cfg.resolution_px
+    # BITS strips (the thesis's integer edges), as `star-twin hil` asks for them
     cam = SerialFrameGrabber(bench.ports["frame_grabber"], 921_600, image_shape=(rows, cols),
-                             period_s=cfg.period_s)
+                             period_s=cfg.period_s, threshold=cfg.threshold)
     bridge = SerialBridge(bench.ports["bridge"], 115_200, cfg)
     yield cfg, bench, cam, bridge
     cam.close()

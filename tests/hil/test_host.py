@@ -19,7 +19,8 @@ from star_twin.hil.grabber_protocol import StreamControl, decode_message, encode
 from star_twin.hil.lm629 import velocity_word_limit
 from star_twin.hil.host_bridge import SerialBridge
 from star_twin.hil.host_grabber import SerialFrameGrabber
-from star_twin.hil.host_link import LINK_LOST, DeviceTimeout, PortOpenError, check_baud, open_port
+from star_twin.hil.host_link import (DEFAULT_GRABBER_BAUD, GREY_GRABBER_BAUD, LINK_LOST, DeviceTimeout, PortOpenError,
+                                     check_baud, open_port)
 from star_twin.vision.estimator import LinearEstimator
 
 CFG = load_config()
@@ -27,8 +28,11 @@ WORD_LIMIT = velocity_word_limit()          # 1,789,569: the 3200 RPM word
 
 
 def _grabber(bench, **kw):
+    """The host's frame grabber at the host's default rate for its pixel format (BITS when
+    ``threshold`` is given: 921,600; GREY8: 2,000,000)."""
     cols, rows = CFG.resolution_px
-    return SerialFrameGrabber(bench.ports["frame_grabber"], 921_600, image_shape=(rows, cols),
+    baud = DEFAULT_GRABBER_BAUD if kw.get("threshold") is not None else GREY_GRABBER_BAUD
+    return SerialFrameGrabber(bench.ports["frame_grabber"], baud, image_shape=(rows, cols),
                               period_s=CFG.period_s, **kw)
 
 
@@ -45,7 +49,9 @@ def _fresh(cam, tries=10):
 
 @pytest.fixture(scope="module")
 def bench():
-    b = BenchProcess(CFG).start()
+    # paced at the GREY8 rate, so that the sub-pixel strips fit the line at 10 Hz
+    # (the thesis's BITS strips at the default 921,600: tests/hil/test_bench_hil.py)
+    b = BenchProcess(CFG, grabber_baud=GREY_GRABBER_BAUD).start()
     yield b
     b.stop()
 
@@ -60,13 +66,16 @@ def fresh_bench():
 
 # ----------------------------------------------------------------------------- vision
 
-def test_streamed_strips_find_every_edge_and_the_pose(bench):
+@pytest.mark.parametrize("search", ["sub-pixel", "integer"])
+def test_streamed_strips_find_every_edge_and_the_pose(bench, search):
     """The edge code on the streamed strips finds all 84 edges of a twin with its thrusters
-    off, and the pose the flight code measures from them is the twin's (first order)."""
+    off, and the pose the flight code measures from them is the twin's (first order).
+    Sub-pixel edges get GREY8 strips; the thesis's integer edges BITS strips (0 / 255),
+    one bit a sample, from the same geometric reach."""
     x_b = np.array([0.01, 0.02, -0.01, 0.015, 0.01, -0.008])
     bench.set_body_state(x_b)
-    est = LinearEstimator(CFG, subpixel=True)
-    cam = _grabber(bench)
+    est = LinearEstimator(CFG, subpixel=search == "sub-pixel")
+    cam = _grabber(bench, threshold=None if search == "sub-pixel" else CFG.threshold)
     try:
         cam.set_scan_table(est.scans.flat_index)
         before = bench.true_body_state()
@@ -76,11 +85,17 @@ def test_streamed_strips_find_every_edge_and_the_pose(bench):
     finally:
         cam.close()
     # the bench's twin creeps under the plant's residual force (2.6 mm/s) until it is read
-    np.testing.assert_allclose(before, x_b, atol=1e-4)
+    # (and, right after the previous case's host has gone, before the bench holds it again)
+    np.testing.assert_allclose(before, x_b, atol=1e-3)
     np.testing.assert_allclose(after, before, atol=1e-3)   # thrusters off: it only creeps
-    assert g.counter > f.counter and f.strips.shape == est.scans.flat_index.shape
+    assert g.counter > f.counter and f.strips.shape == est.scans.flat_index.shape == (84, 109)
+    if search == "integer":
+        assert set(np.unique(f.strips).tolist()) == {0, 255}
+        assert cam.frame_wire_s == pytest.approx(3444 * 10 / 921_600)        # 37 ms of line
+    else:
+        assert len(np.unique(f.strips)) > 2 and np.any((f.strips > 0) & (f.strips < 255))   # grey levels
     assert est.finder.find(f.strips).found.all()
-    np.testing.assert_allclose(est.from_strips(f.strips).state_body, x_b, atol=2e-3)
+    np.testing.assert_allclose(est.from_strips(f.strips).state_body, x_b, atol=2e-3 if search == "sub-pixel" else 4e-3)
     bench.set_body_state(np.zeros(6))
 
 
@@ -289,8 +304,11 @@ def test_a_silent_device_is_a_timeout_at_set_up():
 
 # ------------------------------------------------------------------------- pure pieces
 
-def test_grabber_node_protocol():
-    """The grabber firmware at byte level: table, stream, stall."""
+@pytest.mark.parametrize("fmt", ["grey", "bits"])
+def test_grabber_node_protocol(fmt):
+    """The grabber firmware at byte level: table, stream (GREY8: as many strips as fit a
+    message; BITS: thresholded on the grabber, one strip a message), stall."""
+    from star_twin.hil.grabber_protocol import BITS, GREY8, MAX_STRIP_PIXELS
     node = GrabberNode((480, 640))
     host = __import__("star_twin.hil.endpoint", fromlist=["Endpoint"]).Endpoint()
     idx = LinearEstimator(CFG).scans.flat_index
@@ -298,15 +316,21 @@ def test_grabber_node_protocol():
     now = 0.0
     for m in scan_table_messages(idx):
         host.send(encode_message(m), now)
-    host.send(encode_message(StreamControl(True, 1)), now)
+    ctl = StreamControl(True, 1) if fmt == "grey" else StreamControl(True, 1, 1, BITS, CFG.threshold)
+    host.send(encode_message(ctl), now)
     for _ in range(5):
         node.receive(host.take_output(), now)
         host.receive(node.take_output(), now)
         now += 0.001
+    assert node.fmt == (GREY8 if fmt == "grey" else BITS)
     node.capture(img, 1000, now)
     got = [decode_message(e.payload) for e in host.receive(node.take_output(), now) if hasattr(e, "lost")]
-    assert len(got) == 1 and got[0].counter == 1
-    np.testing.assert_array_equal(got[0].array, img.reshape(-1)[idx])
+    n_msgs = -(-84 // (MAX_STRIP_PIXELS // idx.shape[1])) if fmt == "grey" else 84
+    assert len(got) == n_msgs and {m.counter for m in got} == {1}
+    want = img.reshape(-1)[idx]
+    if fmt == "bits":
+        want = np.where(want >= CFG.threshold, 255, 0)
+    np.testing.assert_array_equal(np.vstack([m.array for m in got]), want)
     node.stalled = True
     assert not node.wants_image
     node.capture(img, 2000, now)                               # stalled: nothing goes out
@@ -314,7 +338,7 @@ def test_grabber_node_protocol():
     node.stalled = False
     node.capture(img, 3000, now)
     got = [decode_message(e.payload) for e in host.receive(node.take_output(), now) if hasattr(e, "lost")]
-    assert [m.counter for m in got] == [3]
+    assert {m.counter for m in got} == {3}
 
 
 def test_corruptor_rates():
