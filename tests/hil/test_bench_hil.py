@@ -415,7 +415,7 @@ def test_cli_bench_then_hil_then_sigterm(tmp_path):
     (["hil", "y_step", "--frame-grabber", "/dev/null", "--bridge", "/dev/null", "--baud", "12345"],
      "not a standard rate"),
     (["hil", "y_step", "--frame-grabber", "/dev/null", "--bridge", "/dev/null", "--baud", "9600"],
-     "STRIPS messages"),
+     "strips messages"),
     (["hil", "y_step", "--frame-grabber", "/dev/null", "--bridge", "/dev/null", "--truth", "/nonexistent-truth"],
      "--truth /nonexistent-truth"),
     (["hil", "y_step", "--frame-grabber", "/dev/null", "--bridge", "/dev/null", "--lm629-clock", "nan"],
