@@ -302,7 +302,9 @@ def test_engage_flown_in_by_hand_engages_when_every_edge_is_found(tmp_path_facto
     assert abs(log["true_y"][0] - sc.initial_body_offset[1]) < 1e-9
     # the pilot's hand moved the vehicle while vision was off
     assert np.any(np.abs(log["rpm_5"][before]) > 100.0)
-    assert log["true_y"][t <= t_eng][-1] < 0.5 * sc.initial_body_offset[1]
+    # engaged once inside the fixed scans' lateral lock range (about +-50 mm with the
+    # geometric reach, docs/vision.md sec. 10), flown in from 60 mm
+    assert log["true_y"][t <= t_eng][-1] < 0.050 < sc.initial_body_offset[1]
     # engaged only on locked frames (every edge found), then vision holds the nominal pose
     assert np.all(log["locked"][(t >= t_eng - 0.25) & (t <= t_eng)] > 0.5)
     held = PlantParams().residual_force_fixed_n[1] / load_gains().Kp_t[1]   # F / Kp: no integral
