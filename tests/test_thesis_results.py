@@ -9,6 +9,7 @@ docs/thesis.md gives the calibration table and the analysis of each conflict.
 from __future__ import annotations
 
 import dataclasses
+import json
 from pathlib import Path
 
 import numpy as np
@@ -307,3 +308,30 @@ def test_engage_flown_in_by_hand_engages_when_every_edge_is_found(tmp_path_facto
     assert np.all(log["locked"][(t >= t_eng - 0.25) & (t <= t_eng)] > 0.5)
     held = PlantParams().residual_force_fixed_n[1] / load_gains().Kp_t[1]   # F / Kp: no integral
     assert abs(np.mean(log["true_y"][t > t[-1] - 5.0]) - held) < 0.002
+
+
+def test_kp_x_halved_twice_fails_validate_x_step_as_not_settled(tmp_path_factory, capsys):
+    """Settling means settled (DESIGN.md): Kp_x / 4 leaves X still climbing at 45 s (about
+    70 % of the step); the mean of its last 20 % used to pass the 30 s bound (27.3 s)."""
+    import re
+    from argparse import ArgumentParser
+
+    from star_twin.cli.validate import add_validate_parser
+    from star_twin.control.gains import DEFAULT_GAINS
+
+    text = re.sub(r"(?s)(\[translation\.x\]\s*Kp = )([0-9.]+)",
+                  lambda mm: f"{mm.group(1)}{float(mm.group(2)) / 4}", DEFAULT_GAINS.read_text())
+    d = tmp_path_factory.mktemp("soft_x")
+    (d / "soft_x.toml").write_text(text)
+    assert load_gains(d / "soft_x.toml").Kp_t[0] == pytest.approx(load_gains().Kp_t[0] / 4)
+    p = ArgumentParser()
+    add_validate_parser(p.add_subparsers(dest="command", required=True))
+    args = p.parse_args(["validate", "x_step", "--gains", str(d / "soft_x.toml"),
+                         "--out", str(d / "report"), "--jobs", "1"])
+    assert args.func(args) == 1
+    md = (d / "report" / "report.md").read_text()
+    row = [ln for ln in md.splitlines() if ln.startswith("| `x.settling_time_s` |")]
+    assert row and "| null |" in row[0] and "FAIL" in row[0], md
+    assert "still moving" in md
+    m = json.loads((d / "report" / "x_step" / "metrics.json").read_text())["dof"]["x"]
+    assert m["settling_check"] == "trend" and m["final_trend_frac"] > m["final_trend_max_frac"]

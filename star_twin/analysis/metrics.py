@@ -3,13 +3,24 @@
 - settling_time_s: from the step's time to the first sample after the last one whose
   true state lies outside +-10 % of the step size around the final value (the time it
   is back inside the band for good). The final value is the mean true state over the
-  last 20 % of the time after the step: the textbook settling time (e.g. Ogata, *Modern
-  Control Engineering*, sec. 5-3). Null if the last sample is still outside (never
-  settles), if the state moved less than half the command's net change (it never
-  followed the step), for an axis without a step, or when the run ends before the
-  step. Without integral action a loop settles away from its command ("without
-  integral control to correct the steady-state error", thesis sec. 4.2); that offset
-  is ``steady_state_error``, bounded on its own.
+  final window, the last 20 % of the time after the step: the textbook settling time
+  (e.g. Ogata, *Modern Control Engineering*, sec. 5-3), about a final value that is
+  steady. Null ("not settled") when any check fails; ``settling_check`` names it:
+  ``"not followed"`` (the state moved less than half the command's net change),
+  ``"trend"`` (a least-squares line over the final window moves more than
+  ``TREND_FRAC`` of the step across the window, and by more than ``TREND_SIGMAS``
+  standard errors, so beyond the window's noise: still on its way, its "final value"
+  is a passing one), ``"outside band at end"`` (the last sample is outside the band),
+  ``"far from command"`` (only where the scenario bounds it: the final value is
+  further from the command than ``near_command``). ``"settled"`` otherwise. Also
+  null for an axis without a step or when the run ends before the step. Without
+  integral action a loop settles away from its command ("without integral control
+  to correct the steady-state error", thesis sec. 4.2); that offset is
+  ``steady_state_error``, bounded on its own.
+- final_trend_frac: the final window's fitted drift (slope times window length) as a
+  signed fraction of the step (positive: toward the step), and final_trend_max_frac
+  the limit it is held to (``TREND_FRAC``); final_noise_frac: the RMS of the
+  residuals about that line, as a fraction of the step.
 - overshoot_frac: largest excursion of the true state past the final value, in the
   step direction, as a fraction of the step; null without a step.
 - steady_state_error: |mean(true - ref)| over the last 20 % of the run.
@@ -36,6 +47,15 @@ import numpy as np
 from star_twin.recording.runlog import DOFS
 
 SETTLE_BAND = 0.10
+#: a final window whose fitted line moves more than this fraction of the step across the
+#: window has not settled (half the settle band: at that rate it leaves the band within
+#: about two more windows)
+TREND_FRAC = 0.05
+#: ... and more than this many standard errors of that drift (white residuals): a trend
+#: beyond the window's noise, not one the noise drew
+TREND_SIGMAS = 3.0
+#: the final window: the last fraction of the time after the step
+FINAL_WINDOW = 0.2
 #: a response that moved less than this fraction of the command's net change did not follow it
 FOLLOWED = 0.5
 #: |speed| below this (rev/min) counts as stopped, not as a direction (reversals).
@@ -49,32 +69,82 @@ def peak_to_peak(a) -> float | None:
     return float(a.max() - a.min()) if a.size else None
 
 
-def dof_metrics(t, ref, meas, true, locked, step, t_engage) -> dict:
-    """Metrics of one DOF; arrays shape (K,); step = (t_step, size) or None."""
+def final_trend(t: np.ndarray, y: np.ndarray) -> tuple[float, float]:
+    """A least-squares line through (t, y), finite samples only; shapes (K,), s and m (rad).
+
+    Returns (drift, residual RMS, drift's standard error): the line's change across the
+    window (slope times the window's length), the RMS of the residuals about it, and
+    the standard error of the drift were the residuals white, in y's unit; zeros for
+    fewer than 3 finite samples.
+    """
+    ok = np.isfinite(y)
+    if ok.sum() < 3:
+        return 0.0, 0.0, 0.0
+    tt, yy = t[ok], y[ok]
+    slope, icpt = np.polyfit(tt - tt[0], yy, 1)
+    resid = yy - (icpt + slope * (tt - tt[0]))
+    span = tt[-1] - tt[0]
+    sxx = float(np.sum((tt - tt.mean()) ** 2))
+    # standard error of an OLS slope, sigma / sqrt(Sxx), times the span (n - 2 dof)
+    se = float(np.sqrt(np.sum(resid ** 2) / (len(tt) - 2) / sxx) * span) if sxx > 0 else 0.0
+    return float(slope * span), float(np.sqrt(np.mean(resid ** 2))), se
+
+
+def settling(t, ref, true, step, near_command: float | None = None) -> dict:
+    """Settling of one DOF after its step; arrays shape (K,), step = (t_step, size).
+
+    ``near_command`` (m or rad; None: not checked) bounds |final value - command|, where
+    the scenario says "close to the command". Returns ``settling_time_s`` (s or None),
+    ``settling_check`` (which check failed, or "settled"), ``final_value``,
+    ``final_trend_frac`` and ``final_noise_frac`` (module docstring).
+    """
+    ts, size = step
+    n = len(t)
+    after = t >= ts
+    win = t >= ts + (1.0 - FINAL_WINDOW) * (t[-1] - ts)
+    final = float(np.nanmean(true[win]))
+    drift, resid, se = final_trend(t[win], true[win])
+    out = {"final_value": final, "final_trend_frac": float(np.sign(size) * drift / abs(size)),
+           "final_trend_max_frac": TREND_FRAC, "final_noise_frac": resid / abs(size)}
+    before = (t >= ts - 1.0) & (t < ts)
+    start = np.nanmean(true[before]) if before.any() else true[0]
+    moved = ref[-1] - (ref[before][-1] if before.any() else ref[0])   # the command's net change
+    outside = after & (np.abs(true - final) > SETTLE_BAND * abs(size))
+    command = float(np.nanmean(ref[win]))
+    if moved != 0 and np.sign(moved) * (final - start) < FOLLOWED * abs(moved):
+        check = "not followed"
+    elif abs(drift) > TREND_FRAC * abs(size) and abs(drift) > TREND_SIGMAS * se:
+        check = "trend"
+    elif outside.any() and np.flatnonzero(outside)[-1] == n - 1:
+        check = "outside band at end"
+    elif near_command is not None and abs(final - command) > near_command:
+        check = "far from command"
+    else:
+        check = "settled"
+    t_settle = None
+    if check == "settled":
+        t_settle = round(float(t[np.flatnonzero(outside)[-1] + 1] - ts), 6) if outside.any() else 0.0
+    return out | {"settling_time_s": t_settle, "settling_check": check}
+
+
+def dof_metrics(t, ref, meas, true, locked, step, t_engage, near_command: float | None = None) -> dict:
+    """Metrics of one DOF; arrays shape (K,); step = (t_step, size) or None.
+
+    ``near_command``: :func:`settling`'s bound of the command (m or rad), or None.
+    """
     out = {k: None for k in ("settling_time_s", "overshoot_frac", "steady_state_error",
                              "noise_pp", "rms_error", "max_abs_error", "late_pp")}
     if not np.isfinite(true).any():
         return out
-    n = len(t)
     err = true - ref
     settled_from = (t_engage if t_engage is not None else t[0]) + 2.0
     tail = t >= t[0] + 0.8 * (t[-1] - t[0])
     if step is not None and step[1] != 0 and t[-1] >= step[0]:
         ts, size = step
-        after = t >= ts
-        final = np.nanmean(true[t >= ts + 0.8 * (t[-1] - ts)])
-        before = (t >= ts - 1.0) & (t < ts)
-        start = np.nanmean(true[before]) if before.any() else true[0]
-        moved = ref[-1] - (ref[before][-1] if before.any() else ref[0])   # the command's net change
-        outside = after & (np.abs(true - final) > SETTLE_BAND * abs(size))
-        if moved != 0 and np.sign(moved) * (final - start) < FOLLOWED * abs(moved):
-            out["settling_time_s"] = None          # it never followed the step
-        elif outside.any():
-            last = np.flatnonzero(outside)[-1]
-            out["settling_time_s"] = None if last == n - 1 else round(float(t[last + 1] - ts), 6)
-        else:
-            out["settling_time_s"] = 0.0
-        exc = np.sign(size) * (true[after] - final)
+        s = settling(t, ref, true, step, near_command)
+        final = s.pop("final_value")
+        out.update(s)
+        exc = np.sign(size) * (true[t >= ts] - final)
         out["overshoot_frac"] = float(max(0.0, np.nanmax(exc)) / abs(size)) if exc.size else None
         settled_from = ts + out["settling_time_s"] if out["settling_time_s"] is not None else t[-1] + 1
     win = t >= settled_from
@@ -90,13 +160,18 @@ def dof_metrics(t, ref, meas, true, locked, step, t_engage) -> dict:
 
 
 def run_metrics(log: dict, reference, t_engage, lock_lost: int, saturated_steps: int,
-                engaged_steps: int) -> dict:
-    """The ``dof`` table plus run-wide metrics (without the caller's extras)."""
+                engaged_steps: int, near_command: dict | None = None) -> dict:
+    """The ``dof`` table plus run-wide metrics (without the caller's extras).
+
+    ``near_command``: dof -> bound of |final value - command| (m or rad) for the DOFs
+    whose scenario says "close to the command" (:func:`settling`).
+    """
     t = log["t"]
     dof = {}
     for d in DOFS:
         dof[d] = dof_metrics(t, log[f"ref_{d}"], log[f"meas_{d}"], log[f"true_{d}"], log["locked"],
-                             reference.step_of(d) if reference is not None else None, t_engage)
+                             reference.step_of(d) if reference is not None else None, t_engage,
+                             (near_command or {}).get(d))
     rpm = np.stack([log[f"rpm_{i}"] for i in range(1, 9)], axis=1)
     ps = propeller_stress(t, rpm, t_engage)
     out = {"dof": dof, "lock_lost": int(lock_lost),

@@ -362,7 +362,7 @@ def _finish(book: RunBook, scenario: Scenario, duration: float, starts, step_s, 
              "warnings": {}}
     if stopped:
         extra["stopped"] = stopped
-    return book.finish(scenario.name, scenario.reference, extra)
+    return book.finish(scenario.name, scenario.reference, extra, near_command=scenario.near_command())
 
 
 def _close(bridge: SerialBridge, camera: SerialFrameGrabber, feed) -> None:

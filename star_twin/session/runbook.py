@@ -74,14 +74,20 @@ class RunBook:
                                 scan_segments_px=None if self._scans_logged else seg)
             self._scans_logged = True
 
-    def finish(self, name: str, reference, extra: dict, end_effector_body_m=None) -> dict:
-        """Close the files, compute metrics.json from the log as written; ``self.final_log``."""
+    def finish(self, name: str, reference, extra: dict, end_effector_body_m=None,
+               near_command: dict | None = None) -> dict:
+        """Close the files, compute metrics.json from the log as written; ``self.final_log``.
+
+        ``near_command``: :func:`~star_twin.analysis.metrics.run_metrics`'s bounds of the
+        command (:meth:`Scenario.near_command`).
+        """
         self.log.close()
         if self.rec:
             self.rec.close()
         log = self.final_log = read_log(self.out / "log.csv")
         m = {"scenario": name}
-        m.update(run_metrics(log, reference, self.t_engage, self.lock_lost, self.saturated, self.engaged))
+        m.update(run_metrics(log, reference, self.t_engage, self.lock_lost, self.saturated, self.engaged,
+                             near_command))
         m["vision_engaged_at_s"] = self.t_engage      # None: vision control never engaged
         m.update(extra)
         if end_effector_body_m is not None:

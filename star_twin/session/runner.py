@@ -105,7 +105,8 @@ def run_sim(scenario: Scenario, cfg: FlightConfig, gains: Gains, out_dir: Path |
     camera.close()
     extra = {"real_time_factor": float(duration / wall) if wall > 0 else None,
              "duration_s": duration, "warnings": twin.warnings()}
-    metrics = book.finish(scenario.name, scenario.reference, extra, scenario.end_effector_body_m)
+    metrics = book.finish(scenario.name, scenario.reference, extra, scenario.end_effector_body_m,
+                          scenario.near_command())
     log = book.final_log
     pngs = [plot_response(log, out / "response.png", f"{scenario.name}: state and command"),
             plot_thrust(log, out / "thrust.png", f"{scenario.name}: thrusters")] if plots else []

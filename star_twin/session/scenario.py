@@ -50,7 +50,37 @@ _PILOT = {"wrench_body": Field("floats", length=6, lo=-1e3, hi=1e3),
 _OCCLUDER = {"t": Field("float", lo=0.0, hi=MAX_DURATION_S), "y": Field("float", lo=-2.0, hi=2.0),
              "z": Field("float", lo=-2.0, hi=2.0)}
 _END_EFFECTOR = {"point_body_m": Field("floats", length=3, lo=-5.0, hi=5.0)}
-_BOUND = {"min": Field("float", None, lo=-1e12, hi=1e12), "max": Field("float", None, lo=-1e12, hi=1e12)}
+_BOUND = {"min": Field("float", None, lo=-1e12, hi=1e12), "max": Field("float", None, lo=-1e12, hi=1e12),
+          "reason": Field("str", "")}
+
+
+def comment_reasons(text: str) -> dict[str, str]:
+    """Reasons stated as comments in a scenario's ``[acceptance]`` table: key -> text.
+
+    An envelope's reason is its ``reason`` key; a file may instead give it as the
+    comment that ends the envelope's line, or as a comment block right above a run
+    of envelope lines (no blank line between). Shown beside the bound in the report.
+    """
+    out: dict[str, str] = {}
+    inside, block = False, ""
+    for raw in text.splitlines():
+        line = raw.strip()
+        if line.startswith("["):
+            inside, block = line.startswith("[acceptance]"), ""
+            continue
+        if not inside:
+            continue
+        if not line:
+            block = ""
+        elif line.startswith("#"):
+            block = (block + " " + line.lstrip("#").strip()).strip()
+        elif line.startswith('"') and '"' in line[1:]:
+            key = line[1:line.index('"', 1)]
+            tail = line.split("}", 1)[1] if "}" in line else ""
+            said = tail.strip().lstrip("#").strip() if tail.strip().startswith("#") else ""
+            if said or block:
+                out[key] = said or block
+    return out
 
 
 @dataclass(frozen=True)
@@ -78,7 +108,9 @@ class Scenario:
         body wrench [N, N m] the pilot holds over [t_start, t_end).
     end_effector_body_m : np.ndarray or None, shape (3,)
     acceptance : dict
-        Metric key (``"x.settling_time_s"``, ``"lock_lost"``...) -> {"min": .., "max": ..}.
+        Metric key (``"x.settling_time_s"``, ``"lock_lost"``...) -> {"min": .., "max": ..,
+        "reason": ..} (the reason: its ``reason`` key or its comment, :func:`comment_reasons`;
+        "" when the file states none).
     """
 
     path: Path
@@ -96,6 +128,19 @@ class Scenario:
     acceptance: dict = field(default_factory=dict)
     pilot: list = field(default_factory=list)
     occluder: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+
+    def near_command(self) -> dict:
+        """dof -> how close to the command (m or rad) a step must settle to count as settled.
+
+        Where the scenario bounds a stepped DOF's ``steady_state_error`` (its "settles
+        close to the command"), that bound; other DOFs are absent (not checked).
+        """
+        out = {}
+        for key, b in self.acceptance.items():
+            d, _, m = key.partition(".")
+            if m == "steady_state_error" and b["max"] is not None and self.reference.step_of(d):
+                out[d] = b["max"]
+        return out
 
     def pilot_wrench(self, t: float):
         """The pilot's body wrench at time t, shape (6,), or None when there is none."""
@@ -198,6 +243,7 @@ def load_scenario(name_or_path: str | Path, base_params: PlantParams | None = No
     if not isinstance(acc_raw, dict):
         raise ConfigError(f"{w}: acceptance: expected a table")
     valid = {f"{d}.{m}" for d in DOF_INDEX for m in DOF_METRICS} | set(RUN_METRICS)
+    said = comment_reasons(p.read_text(encoding="utf-8", errors="replace"))
     for key, bound in acc_raw.items():
         if key not in valid:
             raise ConfigError(f"{w}: acceptance.{key}: unknown metric; allowed: <dof>.<metric> with "
@@ -208,6 +254,7 @@ def load_scenario(name_or_path: str | Path, base_params: PlantParams | None = No
             raise ConfigError(f"{w}: acceptance.{key}: give min, max or both")
         if b["min"] is not None and b["max"] is not None and b["min"] > b["max"]:
             raise ConfigError(f"{w}: acceptance.{key}: min {b['min']:g} is above max {b['max']:g}")
+        b["reason"] = b["reason"] or said.get(key, "")
         acc[key] = b
     return Scenario(path=p, name=sc["name"], description=sc["description"],
                     duration_s=sc["duration_s"], seed=sc["seed"], estimator=sc["estimator"],

@@ -55,3 +55,52 @@ def test_a_response_that_does_not_follow_its_step_never_settles():
     assert m["settling_time_s"] is None
     assert dof_metrics(t, ref, true * 1.5, true * 1.5, np.ones_like(t), (1.0, 0.01), 0.0)[
         "settling_time_s"] is not None                        # 60 %: it followed
+
+
+def test_a_response_still_climbing_in_its_final_window_is_not_settled():
+    """Kp_x halved twice (tau ~ 30 s): at 45 s X is at 70 % of the step and still climbing.
+    About the mean of its last 20 % it would pass a +-10 % band; the fitted trend fails it."""
+    t = np.arange(0, 45, 0.1)
+    ref = np.where(t >= 5.0, 0.02, 0.0)
+    true = _step_response(t, ts=5.0, size=0.02, tau=30.0)
+    m = dof_metrics(t, ref, true, true, np.ones_like(t), (5.0, 0.02), 0.0)
+    assert m["settling_time_s"] is None and m["settling_check"] == "trend"
+    assert m["final_trend_frac"] > m["final_trend_max_frac"]
+    fast = _step_response(t, ts=5.0, size=0.02, tau=7.6)        # the thesis gain: settled
+    m = dof_metrics(t, ref, fast, fast, np.ones_like(t), (5.0, 0.02), 0.0)
+    assert m["settling_check"] == "settled" and 15 < m["settling_time_s"] < 20
+    assert abs(m["final_trend_frac"]) < m["final_trend_max_frac"]
+
+
+def test_noise_without_trend_settles_and_a_slow_drift_in_noise_does_not():
+    rng = np.random.default_rng(0)
+    t = np.arange(0, 30, 0.1)
+    ref = np.where(t >= 1.0, 0.02, 0.0)
+    noise = rng.normal(0, 0.0004, t.size)                    # 2 % of the step, RMS
+    true = _step_response(t, size=0.02) + noise
+    m = dof_metrics(t, ref, true, true, np.ones_like(t), (1.0, 0.02), 0.0)
+    assert m["settling_check"] == "settled" and m["settling_time_s"] is not None
+    assert 0.01 < m["final_noise_frac"] < 0.03
+    drift = true - 0.0002 * np.clip(t - 20, 0, None)         # 1.1 mm (5.5 % of the step) over the window
+    m = dof_metrics(t, ref, drift, drift, np.ones_like(t), (1.0, 0.02), 0.0)
+    assert m["settling_time_s"] is None and m["settling_check"] == "trend"
+
+
+def test_where_the_scenario_bounds_the_command_a_far_final_value_is_not_settled():
+    t = np.arange(0, 30, 0.1)
+    ref = np.where(t >= 1.0, 0.01, 0.0)
+    true = 0.008 + _step_response(t, size=0.01)              # steady, 8 mm off its command
+    m = dof_metrics(t, ref, true, true, np.ones_like(t), (1.0, 0.01), 0.0, near_command=0.004)
+    assert m["settling_time_s"] is None and m["settling_check"] == "far from command"
+    m = dof_metrics(t, ref, true, true, np.ones_like(t), (1.0, 0.01), 0.0, near_command=0.01)
+    assert m["settling_check"] == "settled"
+
+
+def test_the_report_note_says_which_settling_check_failed():
+    from star_twin.analysis.acceptance import check_acceptance
+    t = np.arange(0, 45, 0.1)
+    ref = np.where(t >= 5.0, 0.02, 0.0)
+    true = _step_response(t, ts=5.0, size=0.02, tau=30.0)
+    dof = dof_metrics(t, ref, true, true, np.ones_like(t), (5.0, 0.02), 0.0)
+    (c,) = check_acceptance({"dof": {"x": dof}}, {"x.settling_time_s": {"min": 8.0, "max": 30.0}})
+    assert not c.passed and "still moving" in c.note and "5 %" in c.note
