@@ -61,9 +61,15 @@ class SimCamera:
 
     Like the HIL frame grabber, :meth:`grab` delivers the scan strips of every frame
     and the full image only when asked: on every ``full_every``-th grab (1: always,
-    0: never). Between those it draws just the band of the image that holds the scan
-    lines (the strips are the same pixels as in a full render; tested), which is what
-    makes closed-loop runs fast. Without a scan table every grab is a full image.
+    0: never). The strips always come from a draw of just the band of the image that
+    holds the scan lines, which is what makes closed-loop runs fast; the full image,
+    for people, is a second draw with the same video noise. A band's pixels equal a
+    full render's almost always, but not always: its narrower frustum rounds
+    differently, and one pixel in a few hundred frames comes out one grey level apart
+    (x_step: a scan pixel at t = 39.0 s). Taking the strips from the full image when
+    there is one made a run depend on what was recorded, so they never are: the
+    flight sees the same pixels whatever is drawn for people. Without a scan table
+    every grab is a full image.
 
     Parameters
     ----------
@@ -114,9 +120,13 @@ class SimCamera:
         self._region = (c0, r0, c1, r1)
         self._flat_in_region = (r - r0) * (c1 - c0) + (c - c0)
 
-    def render_gray(self, region=None) -> np.ndarray:
+    def render_gray(self, region=None, noise: np.ndarray | None = None) -> np.ndarray:
         """The current view, shape (rows, cols), uint8; or only ``region``
-        ((col0, row0, col1, row1), px, ends exclusive), shape (row1 - row0, col1 - col0)."""
+        ((col0, row0, col1, row1), px, ends exclusive), shape (row1 - row0, col1 - col0).
+
+        ``noise``: the whole image's video noise (:meth:`draw_noise`), shape (rows, cols),
+        float32, grey levels; None draws a fresh one (when the video is noisy).
+        """
         p = self.twin.params
         if self._refract is not None:
             # exact refraction: remap the whole paraxial render, then cut the region out
@@ -133,28 +143,38 @@ class SimCamera:
             gray = cv2.cvtColor(rgba, cv2.COLOR_RGBA2GRAY)
             if p.video_blur_px > 0:
                 gray = cv2.GaussianBlur(gray, (0, 0), p.video_blur_px)
-        if p.video_noise_std > 0:
-            # noise for the whole image, whatever is drawn: the same seed then gives the
-            # same pixels (and the same run) with or without full images
-            cv2.randn(self._noise, p.video_offset, p.video_noise_std)
+        if noise is None:
+            noise = self.draw_noise()
+        if noise is not None:
             c0, r0, c1, r1 = region or (0, 0, self._shape[1], self._shape[0])
             return cv2.convertScaleAbs(cv2.scaleAdd(gray.astype(np.float32), p.video_gain,
-                                                    self._noise[r0:r1, c0:c1]))
+                                                    noise[r0:r1, c0:c1]))
         # saturating gain * gray + offset, rounded
         return cv2.convertScaleAbs(gray, alpha=p.video_gain, beta=p.video_offset)
+
+    def draw_noise(self) -> np.ndarray | None:
+        """One frame's video noise, offset included, for the whole image, whatever is drawn:
+        the same seed then gives the same pixels (and the same run) with or without full
+        images. Shape (rows, cols), float32, grey levels; None for a noiseless video."""
+        p = self.twin.params
+        if p.video_noise_std <= 0:
+            return None
+        cv2.randn(self._noise, p.video_offset, p.video_noise_std)
+        return self._noise
 
     def grab(self) -> Frame:
         self.counter += 1
         self._grabs += 1
         if self._flat is None:
             return Frame(t=self.twin.time, image=self.render_gray(), counter=self.counter)
+        noise = self.draw_noise()
+        # the flight's pixels: always the band, whatever is drawn for people (class docstring)
+        band = self.render_gray(self._region, noise)
+        strips = np.take(band.reshape(-1), self._flat_in_region)
+        img = None
         if self.full_every and (self._grabs - 1) % self.full_every == 0:
-            img = self.render_gray()
-            return Frame(t=self.twin.time, image=img, strips=np.take(img.reshape(-1), self._flat),
-                         counter=self.counter)
-        band = self.render_gray(self._region)
-        return Frame(t=self.twin.time, strips=np.take(band.reshape(-1), self._flat_in_region),
-                     counter=self.counter)
+            img = self.render_gray(None, noise)
+        return Frame(t=self.twin.time, image=img, strips=strips, counter=self.counter)
 
     def close(self) -> None:
         self._renderer.close()

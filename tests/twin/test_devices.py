@@ -169,3 +169,32 @@ def test_snell_with_a_taught_nominal_still_misscales_y_and_couples_z_into_pitch(
     held = np.linalg.solve(A, np.eye(6))           # true pose that reads a unit command
     assert held[1, 1] > 1.3 and held[2, 2] > 1.15  # Y, Z steps land outside the 10 % band
     assert held[4, 4] < 0.8 and held[2, 4] < -0.2  # pitch short, paid for by a Z error
+
+
+def _pose_where_band_and_full_renders_differ():
+    """Pose 65 of this stream: on llvmpipe (Mesa) the band render and the full render of it
+    differ by one grey level on a scan pixel (the band's narrower frustum rounds
+    differently); found by searching 400 random poses. x_step met such a frame at 39.0 s."""
+    rng = np.random.default_rng(1)
+    poses = [np.concatenate([rng.uniform(-0.02, 0.02, 3), rng.uniform(-0.02, 0.02, 3)]) for _ in range(66)]
+    return poses[65]
+
+
+def test_the_strips_do_not_depend_on_whether_a_full_image_is_drawn(cfg):
+    """Issue 25: with run.rrd the strips came from the full image, without it from the band;
+    where those two renders differ the flight diverged. Now the strips are always the band's."""
+    flat = build_scan_table(cfg).flat_index
+    poses = [np.zeros(6), _pose_where_band_and_full_renders_differ()]
+    strips, images = {}, {}
+    for n in (0, 1):
+        tw = Twin(cfg, PlantParams(video_noise_std=2.0), seed=5)
+        cam = SimCamera(tw, full_every=n)
+        cam.set_scan_table(flat)
+        frames = []
+        for x_b in poses:
+            tw.set_body_state(x_b)
+            frames.append(cam.grab())
+        strips[n] = np.array([f.strips for f in frames])
+        images[n] = [f.image for f in frames]
+    np.testing.assert_array_equal(strips[0], strips[1])
+    assert images[0] == [None, None] and all(im is not None for im in images[1])
