@@ -15,25 +15,20 @@ from pathlib import Path
 import numpy as np
 
 from star_twin.campaign.table import as_float
+from star_twin.campaign.verdict import INCONCLUSIVE, PASS, Z95, combine, samples_to_decide, verdict, wilson  # noqa: F401 (Z95, wilson: re-exported)
 
-Z95 = 1.959963984540054          # two-sided 95 % normal quantile
-
-
-def wilson(k: int, n: int, z: float = Z95) -> tuple[float, float]:
-    """Wilson score interval of a binomial proportion k/n (95 % by default); (0, 1) for n = 0."""
-    if n == 0:
-        return 0.0, 1.0
-    p = k / n
-    den = 1.0 + z * z / n
-    mid = (p + z * z / (2 * n)) / den
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return max(0.0, mid - half), min(1.0, mid + half)
+#: the histogram figure's width, in: it fits the HTML page (max-width 70em) at its dpi
+HIST_WIDTH_IN, HIST_DPI = 11.0, 90
 
 
-def _prob(passed: list[bool]) -> dict:
+def _prob(passed: list[bool], p_min: float | None = None) -> dict:
+    """k of n, the rate, its 95 % Wilson interval; with p_min, the verdict and the runs that decide it."""
     k, n = int(sum(passed)), len(passed)
     lo, hi = wilson(k, n)
-    return {"passed": k, "n": n, "p": (k / n) if n else None, "ci95": [lo, hi]}
+    out = {"passed": k, "n": n, "p": (k / n) if n else None, "ci95": [lo, hi]}
+    if p_min is not None:
+        out.update(verdict=verdict(k, n, p_min), runs_to_decide=samples_to_decide(k, n, p_min))
+    return out
 
 
 def sensitivity(rows: list[dict], param_columns: list[str]) -> list[dict]:
@@ -90,7 +85,8 @@ def summarise(sweep, rows: list[dict], out: Path) -> dict:
         for group, rs in by_scen.items():
             rs = [r for r in rs if str(r["scenario"]) == scen_name]
             if rs:
-                env[f"{group}/{key}"] = _prob([r.get(k) in ("1", True) for r in rs])
+                env[f"{group}/{key}"] = _prob([r.get(k) in ("1", True) for r in rs],
+                                              sweep.min_pass_probability)
     by_sample: dict[int, bool] = {}
     for r in rows:
         by_sample[int(r["index"])] = by_sample.get(int(r["index"]), True) and ok(r)
@@ -98,13 +94,16 @@ def summarise(sweep, rows: list[dict], out: Path) -> dict:
     worst = sorted(rows, key=lambda r: (r.get("status") == "ok", as_float(r.get("margin"))
                                         if math.isfinite(as_float(r.get("margin"))) else -1e9))[:5]
     n_exp = sweep.n_samples * len(sweep.scenarios) * len(sweep.gains)
-    all_env_ok = all(e["p"] is not None and e["p"] >= sweep.min_pass_probability for e in env.values())
+    overall = combine(e["verdict"] for e in env.values())
+    if overall == PASS and len(rows) != n_exp:
+        overall = INCONCLUSIVE                     # an unfinished campaign (--resume completes it)
     return {
         "sweep": sweep.name, "sweep_file": str(sweep.path), "samples": sweep.n_samples,
         "runs": len(rows), "runs_expected": n_exp, "errors": len(errors),
         "min_pass_probability": sweep.min_pass_probability,
         "overall": _prob(list(by_sample.values())), "scenarios": scen, "envelopes": env,
-        "passed": bool(env) and all_env_ok and len(rows) == n_exp,
+        "verdict": overall, "passed": overall == PASS,
+        "samples_to_decide": _samples_to_decide(sweep, env, overall),
         "worst": [{"index": int(r["index"]), "scenario": r["scenario"], "status": r.get("status"),
                    "margin": as_float(r.get("margin")), "error": r.get("error") or "",
                    "failed": [k[5:] for k in r if k.startswith("pass:") and r[k] in ("0", False)],
@@ -112,6 +111,35 @@ def summarise(sweep, rows: list[dict], out: Path) -> dict:
                    "command": refly_command(sweep.path, r, out)} for r in worst],
         "sensitivity": sensitivity(rows, sweep.columns),
     }
+
+
+def _samples_to_decide(sweep, env: dict, overall: str) -> int | None:
+    """The sweep's ``samples`` that would decide every inconclusive envelope (rates holding);
+    None when decided or when some rate sits exactly on the minimum."""
+    if overall != INCONCLUSIVE:
+        return None
+    need = [e["runs_to_decide"] for e in env.values() if e["verdict"] == INCONCLUSIVE]
+    if not need or any(x is None for x in need):
+        return None
+    return math.ceil(max(need) / len(sweep.grid))     # runs per envelope = samples x grid points
+
+
+def verdict_line(s: dict) -> str:
+    """The campaign's verdict for people: PASS, FAIL, or INCONCLUSIVE with the samples that decide it."""
+    if s["verdict"] != INCONCLUSIVE:
+        return s["verdict"]
+    if s["runs"] != s["runs_expected"]:
+        return f"INCONCLUSIVE: {s['runs']} of {s['runs_expected']} runs flown (--resume flies the rest)"
+    n = s.get("samples_to_decide")
+    more = (f"about {n} samples would decide it if the pass rates hold (--samples {n})" if n
+            else "a pass rate sits on the minimum: no campaign size decides it")
+    return f"INCONCLUSIVE: too few samples; {more}"
+
+
+def _env_verdict(v: dict) -> str:
+    if v["verdict"] == INCONCLUSIVE and v.get("runs_to_decide"):
+        return f"INCONCLUSIVE (~{v['runs_to_decide']} runs decide)"
+    return v["verdict"]
 
 
 def _fmt(v, nd: int = 3) -> str:
@@ -126,13 +154,8 @@ def _pct(pr: dict) -> str:
     return f"{pr['p']:.0%} ({pr['passed']}/{pr['n']}; 95 % CI {pr['ci95'][0]:.0%}-{pr['ci95'][1]:.0%})"
 
 
-def histograms(sweep, rows: list[dict], path: Path) -> Path | None:
-    """One histogram per envelope metric (runs that flew), with its bounds; a PNG."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+def histogram_panels(sweep, rows: list[dict]) -> list[tuple[str, np.ndarray, dict]]:
+    """One panel per envelope of every scenario of the sweep: (title, finite values, bound)."""
     from star_twin.campaign.execute import _scenario
 
     panels = []
@@ -141,42 +164,55 @@ def histograms(sweep, rows: list[dict], path: Path) -> Path | None:
         for key, b in sc.acceptance.items():
             vals = np.array([as_float(r.get(f"m:{key}")) for r in rows if r["scenario"] == sc.name])
             panels.append((f"{sc.name}: {key}", vals[np.isfinite(vals)], b))
-    panels = panels[:16]
+    return panels
+
+
+def histograms(sweep, rows: list[dict], path: Path) -> Path | None:
+    """One histogram per envelope metric (runs that flew), with its bounds; a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels = histogram_panels(sweep, rows)
     if not panels:
         return None
-    n = len(panels)
+    n = len(panels)                               # every envelope: none left out
     cols = min(4, n)
     nrows = math.ceil(n / cols)
-    fig, axes = plt.subplots(nrows, cols, figsize=(4.0 * cols, 3.0 * nrows), squeeze=False)
+    w = HIST_WIDTH_IN / 4 * cols
+    fig, axes = plt.subplots(nrows, cols, figsize=(w, 0.75 * HIST_WIDTH_IN / 4 * nrows + 0.6), squeeze=False)
     for ax, (title, vals, b) in zip(axes.flat, panels):
         if len(vals):
             ax.hist(vals, bins=min(20, max(5, len(vals) // 3)), color="#4a78b5")
         for lim, lab in ((b.get("min"), "min"), (b.get("max"), "max")):
             if lim is not None:
                 ax.axvline(lim, color="#c0392b", ls="--", label=lab)
-        ax.set_title(f"{title} ({len(vals)} runs)", fontsize=9)
-        ax.tick_params(labelsize=8)
+        ax.set_title(f"{title}\n({len(vals)} runs)", fontsize=7)
+        ax.tick_params(labelsize=6)
     for ax in list(axes.flat)[n:]:
         ax.axis("off")
     fig.suptitle(f"{sweep.name}: envelope metrics (dashed: bounds)")
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    fig.savefig(path, dpi=HIST_DPI)
     plt.close(fig)
     return path
 
 
 def to_markdown(s: dict, hist: Path | None) -> str:
-    L = [f"# Campaign {s['sweep']}: {'PASS' if s['passed'] else 'FAIL'}", "",
+    L = [f"# Campaign {s['sweep']}: {verdict_line(s)}", "",
          f"Sweep file `{s['sweep_file']}`: {s['samples']} samples, {s['runs']} of "
-         f"{s['runs_expected']} runs in the table, {s['errors']} errors. Pass rule: every "
-         f"envelope's pass probability >= {s['min_pass_probability']:.0%}.", "",
+         f"{s['runs_expected']} runs in the table, {s['errors']} errors. Verdict rule: an "
+         f"envelope PASSes when the lower end of its pass probability's 95 % Wilson interval "
+         f"is at least {s['min_pass_probability']:.0%}, FAILs when the upper end is below it, "
+         f"and is INCONCLUSIVE (too few samples) otherwise; the campaign FAILs if any envelope "
+         f"does, PASSes if all do.", "",
          f"All scenarios of a sample pass: {_pct(s['overall'])}", "",
          "## Pass probability per scenario", "", "| scenario | pass probability |", "|---|---|"]
     L += [f"| {k} | {_pct(v)} |" for k, v in s["scenarios"].items()]
     L += ["", "## Pass probability per envelope", "", "| envelope | pass probability | verdict |",
           "|---|---|---|"]
-    L += [f"| {k} | {_pct(v)} | {'ok' if v['p'] is not None and v['p'] >= s['min_pass_probability'] else 'BELOW'} |"
-          for k, v in s["envelopes"].items()]
+    L += [f"| {k} | {_pct(v)} | {_env_verdict(v)} |" for k, v in s["envelopes"].items()]
     L += ["", "## What drives the failures", "",
           "Spearman rank correlation of each uncertain parameter with failure (1 = failed) and "
           "with the margin to the nearest bound.", "",
@@ -200,20 +236,23 @@ def to_html(s: dict, hist: Path | None) -> str:
     H = ["<!doctype html><html><head><meta charset='utf-8'>",
          f"<title>Campaign {e(s['sweep'])}</title><style>body{{font-family:sans-serif;max-width:70em;"
          "margin:1em auto}td,th{border:1px solid #ccc;padding:2px 6px}table{border-collapse:collapse}"
-         ".BELOW,.FAIL{color:#c0392b;font-weight:bold}.ok,.PASS{color:#1e8449}</style></head><body>",
-         f"<h1>Campaign {e(s['sweep'])}: <span class='{'PASS' if s['passed'] else 'FAIL'}'>"
-         f"{'PASS' if s['passed'] else 'FAIL'}</span></h1>",
+         ".BELOW,.FAIL{color:#c0392b;font-weight:bold}.ok,.PASS{color:#1e8449}"
+         ".INCONCLUSIVE{color:#b9770e;font-weight:bold}img{max-width:100%;height:auto}</style></head><body>",
+         f"<h1>Campaign {e(s['sweep'])}: <span class='{e(s['verdict'])}'>"
+         f"{e(verdict_line(s))}</span></h1>",
          f"<p>Sweep file <code>{e(s['sweep_file'])}</code>: {s['samples']} samples, {s['runs']} of "
-         f"{s['runs_expected']} runs, {s['errors']} errors. Pass rule: every envelope's pass "
-         f"probability &ge; {s['min_pass_probability']:.0%}.</p>",
+         f"{s['runs_expected']} runs, {s['errors']} errors. Verdict rule: an envelope PASSes when "
+         f"the lower end of its pass probability's 95 % Wilson interval is &ge; "
+         f"{s['min_pass_probability']:.0%}, FAILs when the upper end is below it, and is "
+         f"INCONCLUSIVE (too few samples) otherwise.</p>",
          f"<p>All scenarios of a sample pass: {e(_pct(s['overall']))}</p>",
          "<h2>Pass probability per scenario</h2><table><tr><th>scenario</th><th>pass probability</th></tr>"]
     H += [row(k, _pct(v)) for k, v in s["scenarios"].items()]
     H += ["</table><h2>Pass probability per envelope</h2><table><tr><th>envelope</th>"
           "<th>pass probability</th><th>verdict</th></tr>"]
     for k, v in s["envelopes"].items():
-        verdict = "ok" if v["p"] is not None and v["p"] >= s["min_pass_probability"] else "BELOW"
-        H.append(f"<tr><td>{e(k)}</td><td>{e(_pct(v))}</td><td class='{verdict}'>{verdict}</td></tr>")
+        H.append(f"<tr><td>{e(k)}</td><td>{e(_pct(v))}</td><td class='{e(v['verdict'])}'>"
+                 f"{e(_env_verdict(v))}</td></tr>")
     H += ["</table><h2>What drives the failures</h2><p>Spearman rank correlation with failure and "
           "with the margin to the nearest bound.</p><table><tr><th>parameter</th><th>rho (failure)</th>"
           "<th>p</th><th>rho (margin)</th><th>p</th></tr>"]
@@ -252,4 +291,4 @@ def write_report(sweep, rows: list[dict], out: Path) -> dict:
     return s
 
 
-__all__ = ["wilson", "sensitivity", "summarise", "write_report", "refly_command", "histograms"]
+__all__ = ["wilson", "verdict_line", "histogram_panels", "sensitivity", "summarise", "write_report", "refly_command", "histograms"]

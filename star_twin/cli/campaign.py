@@ -1,35 +1,69 @@
 """``star-twin sweep`` and ``star-twin errormap``: argument parsing and the commands."""
 from __future__ import annotations
 
+import shlex
+import sys
 from pathlib import Path
 
 from star_twin.cli.argtypes import positive_int
 from star_twin.core.errors import UserError
 
 
+#: exit code of a sweep whose verdict is INCONCLUSIVE (too few samples to decide)
+EXIT_INCONCLUSIVE = 3
+
+
 def cmd_sweep(args) -> int:
-    """Fly a campaign (or re-fly one of its runs); exit 0 when every envelope passes."""
+    """Fly a campaign (or re-fly one of its runs); exit 0 PASS, 1 FAIL, 3 INCONCLUSIVE."""
+    from dataclasses import replace
+
     from star_twin.campaign.execute import run_campaign
-    from star_twin.campaign.report import write_report
+    from star_twin.campaign.report import verdict_line, write_report
     from star_twin.campaign.spec import load_sweep
 
     sweep = load_sweep(args.file)
+    if args.samples is not None:
+        if args.samples * len(sweep.grid) > 100_000:
+            raise UserError(f"--samples {args.samples}: {args.samples * len(sweep.grid)} samples with the "
+                            f"grid's {len(sweep.grid)} points; allowed: at most 100000")
+        sweep = replace(sweep, samples=args.samples)
     if args.sample is not None:
         return _refly(sweep, args)
     if args.scenario or args.gains:
         raise UserError("--scenario, --gains: only with --sample (which run to re-fly)")
     out = Path(args.out) if args.out else Path("runs") / f"sweep-{sweep.name}"
-    res = run_campaign(sweep, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume)
-    s = write_report(sweep, res.rows, out)
-    print(f"{'PASS' if s['passed'] else 'FAIL'}: {sweep.name}, {len(res.rows)} runs "
+    try:
+        res = run_campaign(sweep, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume)
+    except KeyboardInterrupt:
+        print(f"star-twin sweep: the finished runs are kept in {out / 'results.csv'}; continue with: "
+              f"{resume_command(args, out)}", file=sys.stderr)
+        raise
+    rows = [r for r in res.rows if int(r["index"]) < sweep.n_samples]   # a larger earlier --samples
+    s = write_report(sweep, rows, out)
+    print(f"{verdict_line(s)}: {sweep.name}, {len(rows)} runs "
           f"({res.ran} flown now on {res.where}, {res.wall_s:.0f} s); all scenarios of a sample pass "
           f"{s['overall']['passed']}/{s['overall']['n']}")
     for k, v in s["envelopes"].items():
-        if v["p"] is None or v["p"] < sweep.min_pass_probability:
-            print(f"  BELOW {k}: pass probability {v['passed']}/{v['n']} "
-                  f"(95 % CI {v['ci95'][0]:.0%}-{v['ci95'][1]:.0%}), needed {sweep.min_pass_probability:.0%}")
+        if v["verdict"] != "PASS":
+            more = f"; ~{v['runs_to_decide']} runs would decide it" if v["verdict"] == "INCONCLUSIVE" \
+                and v["runs_to_decide"] else ""
+            print(f"  {v['verdict']} {k}: pass probability {v['passed']}/{v['n']} "
+                  f"(95 % CI {v['ci95'][0]:.0%}-{v['ci95'][1]:.0%}), needed {sweep.min_pass_probability:.0%}"
+                  + more)
     print(f"report: {out / 'report.md'} and {out / 'report.html'}; table: {out / 'results.csv'}")
-    return 0 if s["passed"] else 1
+    return {"PASS": 0, "FAIL": 1}.get(s["verdict"], EXIT_INCONCLUSIVE)
+
+
+def resume_command(args, out: Path) -> str:
+    """The command line that continues an interrupted campaign."""
+    parts = ["star-twin", "sweep", str(args.file), "--out", str(out), "--resume"]
+    if args.samples is not None:
+        parts += ["--samples", str(args.samples)]
+    if args.scheduler:
+        parts += ["--scheduler", args.scheduler]
+    elif args.workers != 2:
+        parts += ["--workers", str(args.workers)]
+    return " ".join(shlex.quote(p) for p in parts)
 
 
 def _refly(sweep, args) -> int:
@@ -71,6 +105,8 @@ def add_sweep_parser(sub) -> None:
                    help="run on this Dask scheduler instead (tcp://host:8786)")
     s.add_argument("--out", help="campaign folder (default runs/sweep-<name>/)")
     s.add_argument("--resume", action="store_true", help="keep the finished runs in --out, fly the rest")
+    s.add_argument("--samples", type=positive_int, metavar="N",
+                   help="fly N samples instead of the file's (a small campaign first; --resume adds more)")
     s.add_argument("--sample", type=int, metavar="I", help="re-fly sample I only, with run.rrd and plots")
     s.add_argument("--scenario", metavar="NAME", help="with --sample: that scenario only")
     s.add_argument("--gains", metavar="FILE", help="with --sample: that gain file only")

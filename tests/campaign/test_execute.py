@@ -90,7 +90,7 @@ def test_same_seeds_same_numbers_on_a_local_cluster_and_on_a_loopback_scheduler(
     assert local.ran == 4 and "local cluster of 2" in local.where
     p = _cli(["sweep", str(sweep_file), "--scheduler", loopback_cluster, "--out", str(tmp_path / "remote")],
              timeout=300)
-    assert p.returncode in (0, 1), p.stderr[-3000:]
+    assert p.returncode in (0, 1, 3), p.stderr[-3000:]
     assert f"on scheduler {loopback_cluster}" in p.stdout
     a, b = _rows(tmp_path / "local" / "results.csv"), _rows(tmp_path / "remote" / "results.csv")
     assert len(a) == 4 and all(r["status"] == "ok" for r in a)
@@ -122,7 +122,7 @@ def test_a_killed_campaign_loses_nothing_finished_and_resume_flies_the_rest(tmp_
     p = _cli(["sweep", str(sweep_file), "--out", str(out)], timeout=300)
     assert p.returncode == 2 and "--resume" in p.stderr and len(p.stderr.strip().splitlines()) == 1
     p = _cli(["sweep", str(sweep_file), "--out", str(out), "--resume", "--workers", "2"], timeout=300)
-    assert p.returncode in (0, 1), p.stderr[-3000:]
+    assert p.returncode in (0, 1, 3), p.stderr[-3000:]
     assert f"{8 - len(kept)} runs to fly ({len(kept)} already in" in p.stderr
     rows = _rows(table)
     assert [int(r["index"]) for r in rows] == list(range(8))
@@ -147,14 +147,49 @@ def test_refly_reproduces_a_row_with_a_recording(tmp_path):
     assert (out / "run.rrd").exists() and (out / "response.png").exists()
 
 
-def test_sweep_exit_codes_follow_min_pass_probability(tmp_path):
+def test_sweep_exit_codes_follow_the_wilson_verdict(tmp_path):
+    """0 PASS, 1 FAIL, 3 INCONCLUSIVE (too few samples), with the samples that would decide."""
     sweep_file = _sweep(tmp_path, n=2)
     strict = tmp_path / "strict.toml"
     strict.write_text(sweep_file.read_text().replace("duration_s = 2.0", "duration_s = 0.5"))
     p = _cli(["sweep", str(strict), "--out", str(tmp_path / "s"), "--workers", "1"], timeout=300)
-    # a 0.5 s run ends before the y step settles: that envelope fails in every sample
-    assert p.returncode == 1 and "BELOW y_step/y.settling_time_s" in p.stdout, p.stdout + p.stderr
+    # a 0.5 s run ends before the y step settles: that envelope fails in every sample; 0 of 2
+    # (95 % CI 0-66 %) cannot tell a 50 % minimum, 0 of 4 (0-49 %) can
+    assert p.returncode == 3 and p.stdout.startswith("INCONCLUSIVE: too few samples"), p.stdout + p.stderr
+    assert "--samples 4" in p.stdout and "INCONCLUSIVE y_step/y.settling_time_s" in p.stdout
+    p = _cli(["sweep", str(strict), "--out", str(tmp_path / "s"), "--workers", "1", "--samples", "4",
+              "--resume"], timeout=300)
+    assert p.returncode == 1 and p.stdout.startswith("FAIL"), p.stdout + p.stderr
+    assert "FAIL y_step/y.settling_time_s" in p.stdout and "2 runs to fly (2 already in" in p.stderr
     lax = tmp_path / "lax.toml"
     lax.write_text(strict.read_text().replace("min_pass_probability = 0.5", "min_pass_probability = 0.0"))
     p = _cli(["sweep", str(lax), "--out", str(tmp_path / "l"), "--workers", "1"], timeout=300)
     assert p.returncode == 0 and p.stdout.startswith("PASS"), p.stdout + p.stderr
+    p = _cli(["sweep", str(lax), "--samples", "0"], timeout=60)
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1
+
+
+def test_ctrl_c_says_how_to_resume(tmp_path):
+    sweep_file = _sweep(tmp_path, n=8)
+    out = tmp_path / "c"
+    proc = subprocess.Popen([sys.executable, "-m", "star_twin.cli", "sweep", str(sweep_file), "--out",
+                             str(out), "--workers", "1", "--samples", "6"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    table = out / "results.csv"
+    try:
+        deadline = time.monotonic() + 240
+        while time.monotonic() < deadline:
+            if table.exists() and len(table.read_text().splitlines()) >= 2:      # header + 1 row
+                break
+            assert proc.poll() is None, "the campaign ended before it could be interrupted"
+            time.sleep(0.2)
+        os.killpg(proc.pid, signal.SIGINT)                                     # Ctrl-C
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=30)
+    assert proc.returncode == 130, err[-2000:]
+    hint = [ln for ln in err.splitlines() if "continue with:" in ln]
+    assert len(hint) == 1 and f"star-twin sweep {sweep_file} --out {out} --resume --samples 6 --workers 1" \
+        in hint[0], err[-2000:]

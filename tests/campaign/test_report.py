@@ -47,3 +47,47 @@ def test_margin_ranks_by_envelopes_with_room_and_counts_zero_bounds_only_when_br
                    Check("y.settling_time_s", 5.0, None, 20.0, True)]) == pytest.approx(-2.0)
     assert margin([Check("x.noise_pp", None, None, 1e-3, False)]) == -1.0
     assert margin([ok_lock]) is None
+
+
+def _all_pass_rows(sweep, n):
+    from star_twin.campaign.execute import _scenario
+
+    rows = []
+    for i in range(n):
+        for sp in sweep.scenarios:
+            sc = _scenario(sp)
+            row = {"index": str(i), "scenario": sc.name, "gains": str(sweep.gains[0]), "status": "ok",
+                   "passed": "1", "margin": "0.5", "error": ""}
+            for key, b in sc.acceptance.items():
+                row[f"pass:{sc.name}/{key}"] = "1"
+                row[f"m:{key}"] = repr(float(b["max"] if b["max"] is not None else b["min"]) * 0.9)
+            rows.append(row)
+    return rows
+
+
+def test_a_four_sample_campaign_that_always_passed_is_inconclusive_and_says_how_many_decide(tmp_path):
+    from dataclasses import replace
+
+    import matplotlib.image
+
+    from star_twin.campaign.execute import _scenario
+    from star_twin.campaign.report import HIST_DPI, HIST_WIDTH_IN, histogram_panels, write_report
+    from star_twin.campaign.spec import load_sweep
+
+    sweep = replace(load_sweep("pre_pool"), samples=4)
+    rows = _all_pass_rows(sweep, 4)
+    s = write_report(sweep, rows, tmp_path)
+    assert s["verdict"] == "INCONCLUSIVE" and not s["passed"] and s["samples_to_decide"] == 16
+    env = s["envelopes"]["x_step/x.settling_time_s"]
+    assert env["verdict"] == "INCONCLUSIVE" and env["ci95"][0] == pytest.approx(0.5101, abs=1e-3)
+    md = (tmp_path / "report.md").read_text()
+    assert md.startswith("# Campaign pre_pool: INCONCLUSIVE: too few samples") and "--samples 16" in md
+    assert "INCONCLUSIVE" in (tmp_path / "report.html").read_text()
+    # every envelope of every scenario is drawn, yaw_step's too (issue 25: only the first 16 were)
+    n_env = sum(len(_scenario(p).acceptance) for p in sweep.scenarios)
+    titles = [t for t, _, _ in histogram_panels(sweep, rows)]
+    assert len(titles) == n_env > 16 and any(t.startswith("yaw_step:") for t in titles)
+    img = matplotlib.image.imread(tmp_path / "histograms.png")
+    assert img.shape[1] <= HIST_WIDTH_IN * HIST_DPI + 1 <= 1000     # fits the page (max-width 70em)
+    s16 = write_report(replace(sweep, samples=16), _all_pass_rows(sweep, 16), tmp_path)
+    assert s16["verdict"] == "PASS" and s16["passed"]
