@@ -263,6 +263,40 @@ def run_notes(r, suite=None) -> list[tuple]:
     return notes
 
 
+def change_text(now, before) -> str:
+    """A metric's change against the baseline: ``"+0.12 (+3.4 %)"``, ``"was null"``, ``"now null"``."""
+    if before is None and now is None:
+        return "0 (null)"
+    if before is None:
+        return "was null"
+    if now is None:
+        return "now null"
+    d = now - before
+    rel = f" ({100 * d / abs(before):+.1f} %)" if before else ""
+    return f"{d:+.4g}{rel}" if d else "0"
+
+
+def check_table(r, baseline: dict | None = None) -> Table:
+    """The envelopes of one scenario: metric, measured, bound, result (DESIGN.md's row), then
+    the metric's unit, the scenario's reason for the bound, the note; with a baseline
+    (:func:`star_twin.analysis.suite.load_baseline`), its value there and the change."""
+    header = ("metric", "measured", "bound", "result", "unit", "reason", "note")
+    base = None if baseline is None else baseline.get(r.name)
+    if baseline is not None:
+        header += ("baseline", "change")
+    rows = []
+    for c in r.checks:
+        row = ((Code(c.key),), (format_value(c.measured),), (c.bound_text(),), (Badge(_verdict(c.passed)),),
+               (c.unit or "-",), (c.reason or "-",), (c.note,))
+        if baseline is not None:
+            if base is None or c.key not in base:
+                row += (("-",), ("new: not in the baseline",))
+            else:
+                row += ((format_value(base[c.key]),), (change_text(c.measured, base[c.key]),))
+        rows.append(row)
+    return Table(header, tuple(rows))
+
+
 def _verdict(passed: bool) -> str:
     return "PASS" if passed else "FAIL"
 
@@ -282,6 +316,8 @@ def suite_document(suite, mach: dict) -> list:
         ("plant", "each scenario's own" if suite.params_path is None
          else f"{suite.params_path} under each scenario's [twin] (--params)"),
         ("processes", str(suite.jobs)),
+        *((("baseline", f"{suite.baseline_path} (each metric's change against that report)"),)
+          if getattr(suite, "baseline_path", None) else ()),
         ("machine", ", ".join(f"{k} {v}" for k, v in mach.items()))))]
     rows = []
     for r in suite.results:
@@ -301,9 +337,7 @@ def suite_document(suite, mach: dict) -> list:
             doc.append(Para(("Reproduce: ", Code(rerun_command(suite, r)))))
             continue
         if r.checks:
-            doc.append(Table(("metric", "measured", "bound", "result", "note"), tuple(
-                ((Code(c.key),), (format_value(c.measured),), (c.bound_text(),), (Badge(_verdict(c.passed)),),
-                 (c.note,)) for c in r.checks)))
+            doc.append(check_table(r, getattr(suite, "baseline", None)))
         else:
             doc.append(Para(("No [acceptance] envelopes in this scenario: passes when the run completes.",)))
         notes = run_notes(r, suite)
@@ -339,7 +373,8 @@ def write_reports(suite) -> tuple[Path, Path]:
             "scenarios": [{"name": r.name, "path": str(r.path), "out_dir": str(r.out_dir),
                            "passed": r.passed, "error": r.error, "elapsed_s": r.elapsed_s,
                            "checks": [{"key": c.key, "measured": c.measured, "min": c.min,
-                                       "max": c.max, "passed": c.passed, "note": c.note}
+                                       "max": c.max, "passed": c.passed, "note": c.note,
+                                       "unit": c.unit, "reason": c.reason}
                                       for c in r.checks]} for r in suite.results]}
     (out / "summary.json").write_text(json.dumps(jsonable(summ), indent=2, allow_nan=False))
     return md_path, html_path

@@ -136,6 +136,9 @@ class SuiteResult:
     params_path : str or None
         The --params plant file (None: each scenario's own plant).
     report_md, report_html : Path or None
+    baseline_path : str or None
+        The --baseline report folder; ``baseline`` its measured values,
+        {scenario: {metric key: value or None}} (:func:`load_baseline`).
     """
 
     out_dir: Path
@@ -152,6 +155,8 @@ class SuiteResult:
     params_path: str | None = None
     report_md: Path | None = None
     report_html: Path | None = None
+    baseline_path: str | None = None
+    baseline: dict | None = None
 
     @property
     def passed(self) -> bool:
@@ -163,7 +168,48 @@ class SuiteResult:
 
 
 
-def _prepare(scenarios, gains, config, params=None):
+def load_baseline(folder) -> dict:
+    """An earlier validate report's measured values: {scenario: {metric key: value or None}}.
+
+    Reads ``folder/summary.json`` (what :func:`~star_twin.analysis.report.write_reports`
+    wrote). UserError, before any run, when it is missing or not such a summary.
+    """
+    import json
+
+    f = Path(folder) / "summary.json"
+    try:
+        data = json.loads(f.read_text(encoding="utf-8"))
+        return {str(x["name"]): {str(c["key"]): c.get("measured") for c in x.get("checks", [])}
+                for x in data["scenarios"]}
+    except FileNotFoundError:
+        raise UserError(f"--baseline {folder}: no summary.json there (allowed: an earlier "
+                        f"validate --out folder)") from None
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise UserError(f"--baseline {folder}: {f.name} is not a validate summary "
+                        f"({type(e).__name__}: {str(e)[:80]})") from None
+
+
+def pick(names: list, patterns: list[str] | None) -> list:
+    """The scenarios whose name matches any ``-k`` pattern (a glob, or a substring without
+    glob characters); all of them without patterns. UserError when none matches."""
+    import fnmatch
+
+    if not patterns:
+        return names
+    def stem(n) -> str:
+        return Path(str(n)).stem
+
+    def match(n, pat: str) -> bool:
+        return fnmatch.fnmatchcase(stem(n), pat) if any(ch in pat for ch in "*?[") else pat in stem(n)
+
+    out = [n for n in names if any(match(n, pat) for pat in patterns)]
+    if not out:
+        raise UserError(f"-k {' '.join(patterns)}: no scenario matches; allowed: "
+                        + ", ".join(sorted(stem(n) for n in names)))
+    return out
+
+
+def _prepare(scenarios, gains, config, params=None, patterns=None):
     """Load and cross-check every input before any run (UserError on the first problem)."""
     import hashlib
 
@@ -178,6 +224,7 @@ def _prepare(scenarios, gains, config, params=None):
     names = list(scenarios) if scenarios else all_scenarios()
     if not names:
         raise ConfigError("no scenario given and none found in scenarios/")
+    names = pick(names, patterns)
     from star_twin.twin.params import load_overrides
 
     base = load_overrides(params) if params is not None else None
@@ -199,7 +246,8 @@ def _prepare(scenarios, gains, config, params=None):
 
 def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int | None = None,
               duration_s: float | None = None, stream=None, force: bool = False,
-              params=None) -> SuiteResult:
+              params=None, patterns: list[str] | None = None, baseline=None,
+              junit=None) -> SuiteResult:
     """Fly the acceptance suite and write the reports.
 
     Parameters
@@ -221,6 +269,12 @@ def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int |
     params : str or Path, optional
         Parameter override file (``[twin]``, e.g. compare --fit's fit.toml): the base
         plant of every scenario (a scenario's own [twin] keys still apply on top).
+    patterns : list of str, optional
+        ``-k``: fly only the scenarios whose name matches one (:func:`pick`).
+    baseline : str or Path, optional
+        An earlier report folder: the report shows each metric's change against it.
+    junit : str or Path, optional
+        Also write a JUnit XML file there (:mod:`star_twin.analysis.junit`).
 
     Returns
     -------
@@ -235,7 +289,11 @@ def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int |
     stream = stream or sys.stderr
     if jobs is not None and jobs < 1:
         raise UserError(f"--jobs {jobs}: allowed: an integer >= 1")
-    cfg, g, loaded, cpath, csha = _prepare(scenarios, gains, config, params)
+    cfg, g, loaded, cpath, csha = _prepare(scenarios, gains, config, params, patterns)
+    base = load_baseline(baseline) if baseline is not None else None
+    if junit is not None:
+        from star_twin.analysis.junit import check_junit_path
+        check_junit_path(junit)
     from star_twin.session.scenario import run_duration
 
     for sc in loaded:                              # the same duration rule as `run`, before any run
@@ -253,7 +311,8 @@ def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int |
         results.append(ScenarioResult(sc.name, sc.path, out / d))
     suite = SuiteResult(out, results, g.source, g.sha256, g.text, cpath, csha, datetime.now(),
                         jobs=jobs, duration_s=duration_s,
-                        params_path=None if params is None else str(params))
+                        params_path=None if params is None else str(params),
+                        baseline_path=None if baseline is None else str(baseline), baseline=base)
     job_of = [{"scenario": str(sc.path), "config": None if config is None else str(config),
                "gains": None if gains is None else str(gains), "out": str(r.out_dir),
                "duration": duration_s, "params": None if params is None else str(params)}
@@ -294,6 +353,9 @@ def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int |
     print(f"validate: {sum(r.passed for r in results)}/{len(results)} passed in "
           f"{time.monotonic() - t0:.1f} s", file=stream, flush=True)
     suite.report_md, suite.report_html = write_reports(suite)
+    if junit is not None:
+        from star_twin.analysis.junit import write_junit
+        write_junit(suite, junit)
     return suite
 
 

@@ -11,9 +11,11 @@ from star_twin.cli.argtypes import duration_arg, positive_int
 def cmd_validate(args) -> int:
     """``star-twin validate``: 0 all pass, 1 any fail (UserError -> 2 through the CLI)."""
     suite = run_suite(args.scenarios or None, args.gains, args.config, args.out, args.jobs,
-                      args.duration, force=args.force, params=args.params)
+                      args.duration, force=args.force, params=args.params, patterns=args.k,
+                      baseline=args.baseline, junit=args.junit)
     print(f"{'PASS' if suite.passed else 'FAIL'}: {sum(r.passed for r in suite.results)}/"
-          f"{len(suite.results)} scenarios passed; report {suite.report_md} and {suite.report_html}")
+          f"{len(suite.results)} scenarios passed; report {suite.report_md} and {suite.report_html}"
+          + (f"; JUnit {args.junit}" if args.junit else ""))
     for r in suite.results:
         if not r.passed:
             why = r.error or ", ".join(f"{c.key} = {format_value(c.measured)} (bound {c.bound_text()})"
@@ -38,5 +40,11 @@ def add_validate_parser(sub) -> argparse.ArgumentParser:
                    help="replace the suite already in --out (its reports and run files)")
     v.add_argument("--params", metavar="FILE", help="parameter override file ([twin]) for the "
                    "twin, e.g. compare --fit's fit.toml: fly the identified vehicle")
+    v.add_argument("-k", action="append", metavar="PATTERN",
+                   help="fly only the scenarios whose name contains PATTERN (or matches it as a glob: "
+                   "'*_step'); repeat for several")
+    v.add_argument("--junit", metavar="FILE", help="also write JUnit XML there, one testcase per envelope")
+    v.add_argument("--baseline", metavar="DIR",
+                   help="an earlier validate --out folder: the report shows each metric's change against it")
     v.set_defaults(func=cmd_validate)
     return v

@@ -71,6 +71,40 @@ def test_step_after_the_end_is_not_measured():
 def test_parser_defaults():
     a = _args()
     assert a.scenarios == [] and a.jobs is None and a.duration is None and a.func is cmd_validate
+    assert a.k is None and a.junit is None and a.baseline is None
+    assert _args("-k", "step", "-k", "dock*").k == ["step", "dock*"]
+
+
+def test_k_picks_scenarios_by_substring_or_glob():
+    from star_twin.analysis.suite import pick
+    from star_twin.session.scenario import all_scenarios
+
+    names = all_scenarios()
+    stems = lambda ns: sorted(Path(str(n)).stem for n in ns)  # noqa: E731
+    assert stems(pick(names, ["_step"])) == ["pitch_step", "roll_step", "x_step", "y_step", "yaw_step",
+                                             "z_step"]
+    assert stems(pick(names, ["x_step", "dock*"])) == ["docking", "x_step", ]
+    assert stems(pick(["y_step", "x_step"], ["y?step"])) == ["y_step"]
+    assert pick(names, None) == names
+    with pytest.raises(UserError, match=r"-k nothing: no scenario matches; allowed: .*x_step"):
+        pick(names, ["nothing"])
+
+
+def test_units_and_reasons_reach_the_checks(tmp_path):
+    p = _copy(tmp_path, "y_step_why",
+              '"y.max_abs_error" = { max = 0.05 }   # 20 % of the step\n'
+              '"lock_lost" = { max = 0, reason = "the thesis never lost the target" }\n'
+              '# propeller stress\n"rpm_slew_rms_max" = { max = 1000.0 }\n"yaw.noise_pp" = { max = 1.0 }\n\n'
+              '"y.settling_time_s" = { max = 20.0 }\n')
+    sc = load_scenario(p)
+    m = {"dof": {"y": {"max_abs_error": 0.01, "settling_time_s": 4.0}, "yaw": {"noise_pp": 0.001}},
+         "lock_lost": 0, "rpm_slew_rms_max": 10.0}
+    c = {x.key: x for x in check_acceptance(m, sc.acceptance)}
+    assert c["y.max_abs_error"].reason == "20 % of the step" and c["y.max_abs_error"].unit == "m"
+    assert c["lock_lost"].reason == "the thesis never lost the target" and c["lock_lost"].unit == "count"
+    assert c["rpm_slew_rms_max"].reason == "propeller stress" == c["yaw.noise_pp"].reason
+    assert c["yaw.noise_pp"].unit == "rad" and c["rpm_slew_rms_max"].unit == "rev/min per control step"
+    assert c["y.settling_time_s"].reason == "" and c["y.settling_time_s"].unit == "s"
 
 
 # ------------------------------------------------------------------ bad input
@@ -99,13 +133,26 @@ def test_failing_envelope_and_worker_error(tmp_path, capsys):
     out = tmp_path / "report"
     out.mkdir()
     (out / "y_step_crash").write_text("a file where the run folder must go")
+    junit = tmp_path / "validate.xml"
     rc = cmd_validate(_args(str(bad), str(crash), "--out", str(out), "--duration", "3",
-                            "--jobs", "2"))
+                            "--jobs", "2", "--junit", str(junit)))
     assert rc == 1
+    import xml.etree.ElementTree as ET
+
+    root = ET.parse(junit).getroot()                 # one testcase per envelope, a run error as one
+    assert root.tag == "testsuites" and root.get("tests") == "3"
+    assert root.get("failures") == "1" and root.get("errors") == "1"
+    cases = {(c.get("classname"), c.get("name")): c for c in root.iter("testcase")}
+    assert set(cases) == {("validate.y_step_impossible", "lock_lost"),
+                          ("validate.y_step_impossible", "x.max_abs_error"), ("validate.y_step_crash", "run")}
+    fail = cases[("validate.y_step_impossible", "lock_lost")].find("failure")
+    assert fail is not None and fail.get("message") == "measured 0, bound <= -1 count"
+    assert cases[("validate.y_step_impossible", "x.max_abs_error")].find("failure") is None
+    assert "exists and is not a folder" in cases[("validate.y_step_crash", "run")].find("error").get("message")
     err = capsys.readouterr().err
     assert "FAIL  y_step_impossible" in err and "FAIL  y_step_crash" in err
     md = (out / "report.md").read_text()
-    assert "| `lock_lost` | 0 | <= -1 | FAIL |" in md            # measured value and bound
+    assert "| `lock_lost` | 0 | <= -1 | FAIL | count |" in md    # measured value, bound, unit
     assert "| `x.max_abs_error` |" in md and "| <= 0.05 | PASS |" in md
     assert "FAILED: the run raised an error" in md and "exists and is not a folder" in md
     assert "sha256" in md and "[translation.x]" in md             # the full gain file
@@ -122,13 +169,26 @@ def test_failing_envelope_and_worker_error(tmp_path, capsys):
 
 def test_possible_envelopes_pass(tmp_path):
     good = _copy(tmp_path, "y_step_ok",
-                 '"lock_lost" = { max = 0 }\n"x.max_abs_error" = { max = 0.05 }\n'
+                 '"lock_lost" = { max = 0 }\n"x.max_abs_error" = { max = 0.05 }   # 20 % of the step\n'
                  '"thrust_saturation_frac" = { min = 0.0, max = 1.0 }\n')
-    suite = run_suite([good], out_dir=tmp_path / "report", duration_s=3.0)
+    base = tmp_path / "earlier"
+    base.mkdir()
+    (base / "summary.json").write_text(json.dumps({"scenarios": [{"name": "y_step_ok", "checks": [
+        {"key": "lock_lost", "measured": 2}, {"key": "x.max_abs_error", "measured": None}]}]}))
+    suite = run_suite([good], out_dir=tmp_path / "report", duration_s=3.0, baseline=base)
     assert suite.exit_code == 0 and suite.passed
     (r,) = suite.results
     assert r.error is None and len(r.checks) == 3 and all(c.passed for c in r.checks)
     assert r.metrics["duration_s"] == pytest.approx(3.0)
     md = suite.report_md.read_text()
     assert md.startswith("# star-twin validate: PASS")
-    assert "| `lock_lost` | 0 | <= 0 | PASS |" in md
+    assert "| `lock_lost` | 0 | <= 0 | PASS | count | - |  | 2 | -2 (-100.0 %) |" in md   # baseline, change
+    row = next(ln for ln in md.splitlines() if ln.startswith("| `x.max_abs_error` |"))
+    assert "| m | 20 % of the step |" in row and row.endswith("| null | was null |")
+    assert "| `thrust_saturation_frac` |" in md and "new: not in the baseline" in md
+    with pytest.raises(UserError, match="--baseline .*: no summary.json there"):
+        run_suite([good], out_dir=tmp_path / "r2", duration_s=3.0, baseline=tmp_path)
+    (tmp_path / "summary.json").write_text("{}")
+    with pytest.raises(UserError, match="not a validate summary"):
+        run_suite([good], out_dir=tmp_path / "r3", duration_s=3.0, baseline=tmp_path)
+    assert not (tmp_path / "r2").exists() and not (tmp_path / "r3").exists()    # refused before any run
