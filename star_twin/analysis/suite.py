@@ -301,14 +301,7 @@ def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int |
     out = prepare_run_dir(out_dir, "validate", force=force)
     _check_writable(out)
     jobs = min(jobs or DEFAULT_JOBS, len(loaded))
-    results, used = [], set()
-    for sc in loaded:
-        d = safe_name(sc.name)
-        k = 2
-        while d in used:
-            d, k = f"{safe_name(sc.name)}-{k}", k + 1
-        used.add(d)
-        results.append(ScenarioResult(sc.name, sc.path, out / d))
+    results = _results(loaded, out)
     suite = SuiteResult(out, results, g.source, g.sha256, g.text, cpath, csha, datetime.now(),
                         jobs=jobs, duration_s=duration_s,
                         params_path=None if params is None else str(params),
@@ -317,12 +310,44 @@ def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int |
                "gains": None if gains is None else str(gains), "out": str(r.out_dir),
                "duration": duration_s, "params": None if params is None else str(params)}
               for sc, r in zip(loaded, results)]
-    print(f"validate: {len(loaded)} scenario{'s' * (len(loaded) != 1)} on {jobs} process"
-          f"{'es' * (jobs != 1)}, gains {g.source} (sha256 {g.sha256[:12]}), "
-          f"{'duration ' + format(duration_s, 'g') + ' s, ' if duration_s else ''}"
-          f"{'plant ' + str(params) + ', ' if params is not None else ''}-> {out}/",
-          file=stream, flush=True)
+    print(_start_line(len(loaded), jobs, g, duration_s, params, out), file=stream, flush=True)
     t0 = time.monotonic()
+    finish = _finisher(results, loaded, stream)
+    broken = _run_pool(job_of, jobs, finish)
+    for i in broken:                               # a process died: retry each alone
+        _run_pool([job_of[i]], 1, lambda _j, r, i=i: finish(i, r), retry=False)
+    suite.finished = datetime.now()
+    print(f"validate: {sum(r.passed for r in results)}/{len(results)} passed in "
+          f"{time.monotonic() - t0:.1f} s", file=stream, flush=True)
+    suite.report_md, suite.report_html = write_reports(suite)
+    if junit is not None:
+        from star_twin.analysis.junit import write_junit
+        write_junit(suite, junit)
+    return suite
+
+
+def _start_line(n: int, jobs: int, g, duration_s, params, out: Path) -> str:
+    return (f"validate: {n} scenario{'s' * (n != 1)} on {jobs} process"
+            f"{'es' * (jobs != 1)}, gains {g.source} (sha256 {g.sha256[:12]}), "
+            f"{'duration ' + format(duration_s, 'g') + ' s, ' if duration_s else ''}"
+            f"{'plant ' + str(params) + ', ' if params is not None else ''}-> {out}/")
+
+
+def _results(loaded: list, out: Path) -> list[ScenarioResult]:
+    """One empty result per scenario, each with its own run folder under ``out``."""
+    results, used = [], set()
+    for sc in loaded:
+        d = safe_name(sc.name)
+        k = 2
+        while d in used:
+            d, k = f"{safe_name(sc.name)}-{k}", k + 1
+        used.add(d)
+        results.append(ScenarioResult(sc.name, sc.path, out / d))
+    return results
+
+
+def _finisher(results: list, loaded: list, stream):
+    """``finish(i, worker result)``: check scenario i's run and print its progress line."""
     done = [0]
 
     def finish(i: int, r: dict) -> None:
@@ -345,18 +370,7 @@ def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int |
         print(f"[{done[0]:{len(str(len(results)))}d}/{len(results)}] "
               f"{'PASS' if res.passed else 'FAIL'}  {res.name}  {res.elapsed_s:.1f} s{why}",
               file=stream, flush=True)
-
-    broken = _run_pool(job_of, jobs, finish)
-    for i in broken:                               # a process died: retry each alone
-        _run_pool([job_of[i]], 1, lambda _j, r, i=i: finish(i, r), retry=False)
-    suite.finished = datetime.now()
-    print(f"validate: {sum(r.passed for r in results)}/{len(results)} passed in "
-          f"{time.monotonic() - t0:.1f} s", file=stream, flush=True)
-    suite.report_md, suite.report_html = write_reports(suite)
-    if junit is not None:
-        from star_twin.analysis.junit import write_junit
-        write_junit(suite, junit)
-    return suite
+    return finish
 
 
 def _check_writable(out: Path) -> None:

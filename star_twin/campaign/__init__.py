@@ -6,6 +6,8 @@ Holds:
 - :mod:`.table`: the results table, one CSV row per run, streamed and resumable;
 - :mod:`.execute`: the worker function and the Dask driver (``distributed.LocalCluster``
   by default, any scheduler by address);
+- :mod:`.verdict`: PASS, FAIL or INCONCLUSIVE from the Wilson interval against the
+  minimum, and the samples that would decide it (pure);
 - :mod:`.report`: pass probabilities (Wilson intervals), worst samples, histograms and
   the sensitivity ranking, as report.md and report.html;
 - :mod:`.errormap`: the estimators' error and lock region over a workspace grid;

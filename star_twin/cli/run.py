@@ -27,7 +27,9 @@ def cmd_run(args) -> int:
     for d, v in m["dof"].items():
         st = v["settling_time_s"]
         fmt = lambda x: "-" if x is None else f"{x:.2e}"  # noqa: E731
-        print(f"  {d:5s} settling {'-' if st is None else f'{st:5.1f} s'}  noise_pp {fmt(v['noise_pp'])}"
+        chk = v.get("settling_check")
+        settle = f"{st:5.1f} s" if st is not None else (f"- (not settled: {chk})" if chk else "-")
+        print(f"  {d:5s} settling {settle}  noise_pp {fmt(v['noise_pp'])}"
               f"  rms_error {fmt(v['rms_error'])}")
     print(f"wrote {res.out_dir}/: log.csv metrics.json " + " ".join(p.name for p in res.plots)
           + ("" if args.no_rrd else " run.rrd"))
@@ -49,7 +51,8 @@ def cmd_demo(args) -> int:
     cfg, gains = _load_common()
     res = run_sim(load_scenario("x_step"), cfg, gains, args.out, force=args.force)
     m = res.metrics["dof"]["x"]
-    st = "never" if m["settling_time_s"] is None else f"{m['settling_time_s']:.1f} s"
+    st = (f"{m['settling_time_s']:.1f} s" if m["settling_time_s"] is not None
+          else f"never (not settled: {m.get('settling_check') or 'no step'})")
     noise = "-" if m["noise_pp"] is None else f"{m['noise_pp'] * 1e3:.2f} mm"
     print(f"x_step: X settled in {st}; X measurement noise {noise} peak-to-peak")
     print(f"plots: {res.out_dir / 'response.png'} and {res.out_dir / 'thrust.png'}")

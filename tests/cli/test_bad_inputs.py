@@ -90,13 +90,23 @@ def _setup(case: str, tmp: Path) -> tuple[list[str], list[str]]:
         (tmp / "v" / "y_step").mkdir(parents=True)
         (tmp / "v" / "report.md").write_text("# old\n")
         return ["validate", "y_step", "--out", str(tmp / "v")], [str(tmp / "v"), "already holds a run"]
+    if case == "validate-k-no-match":
+        return (["validate", "-k", "no_such", "--out", str(tmp / "v")],
+                ["-k no_such", "no scenario matches", "x_step"])
+    if case == "validate-baseline-missing":
+        return (["validate", "y_step", "--baseline", str(tmp), "--out", str(tmp / "v")],
+                [f"--baseline {tmp}", "no summary.json"])
+    if case == "validate-junit-no-folder":
+        return (["validate", "y_step", "--junit", str(tmp / "nope" / "j.xml"), "--out", str(tmp / "v")],
+                ["--junit", "does not exist"])
     raise AssertionError(case)
 
 
 CASES = ["validate-out-proc", "config-dev-zero", "config-fifo", "config-huge", "config-deep",
          "run-duration-huge", "validate-duration-huge", "hil-duration-huge", "run-duration-tiny", "validate-duration-tiny",
          "replay-folder", "estimate-cut-png", "estimate-garbled-png", "estimate-dev-zero",
-         "render-out-not-png", "run-folder-holds-a-run", "validate-folder-holds-a-run"]
+         "render-out-not-png", "run-folder-holds-a-run", "validate-folder-holds-a-run",
+         "validate-k-no-match", "validate-baseline-missing", "validate-junit-no-folder"]
 
 
 @pytest.mark.parametrize("case", CASES)
