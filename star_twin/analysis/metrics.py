@@ -51,8 +51,9 @@ SETTLE_BAND = 0.10
 #: window has not settled (half the settle band: at that rate it leaves the band within
 #: about two more windows)
 TREND_FRAC = 0.05
-#: ... and more than this many standard errors of that drift (white residuals): a trend
-#: beyond the window's noise, not one the noise drew
+#: ... and more than this many standard errors of that drift (residuals taken as AR(1), so
+#: a slow wander about the final value counts as noise): a trend beyond the window's
+#: noise, not one the noise drew
 TREND_SIGMAS = 3.0
 #: the final window: the last fraction of the time after the step
 FINAL_WINDOW = 0.2
@@ -74,8 +75,8 @@ def final_trend(t: np.ndarray, y: np.ndarray) -> tuple[float, float]:
 
     Returns (drift, residual RMS, drift's standard error): the line's change across the
     window (slope times the window's length), the RMS of the residuals about it, and
-    the standard error of the drift were the residuals white, in y's unit; zeros for
-    fewer than 3 finite samples.
+    the standard error of the drift, widened for residuals correlated from sample to
+    sample (AR(1)), in y's unit; zeros for fewer than 3 finite samples.
     """
     ok = np.isfinite(y)
     if ok.sum() < 3:
@@ -85,9 +86,13 @@ def final_trend(t: np.ndarray, y: np.ndarray) -> tuple[float, float]:
     resid = yy - (icpt + slope * (tt - tt[0]))
     span = tt[-1] - tt[0]
     sxx = float(np.sum((tt - tt.mean()) ** 2))
-    # standard error of an OLS slope, sigma / sqrt(Sxx), times the span (n - 2 dof)
+    # standard error of an OLS slope, sigma / sqrt(Sxx), times the span (n - 2 dof) ...
     se = float(np.sqrt(np.sum(resid ** 2) / (len(tt) - 2) / sxx) * span) if sxx > 0 else 0.0
-    return float(slope * span), float(np.sqrt(np.mean(resid ** 2))), se
+    # ... widened for residuals that are not white (a slow wander about the final value):
+    # AR(1) variance inflation sqrt((1 + rho) / (1 - rho)), rho the lag-1 autocorrelation
+    den = float(np.sum(resid ** 2))
+    rho = float(np.clip(np.sum(resid[1:] * resid[:-1]) / den, 0.0, 0.99)) if den > 0 else 0.0
+    return float(slope * span), float(np.sqrt(np.mean(resid ** 2))), se * float(np.sqrt((1 + rho) / (1 - rho)))
 
 
 def settling(t, ref, true, step, near_command: float | None = None) -> dict:
