@@ -136,6 +136,9 @@ class SuiteResult:
     params_path : str or None
         The --params plant file (None: each scenario's own plant).
     report_md, report_html : Path or None
+    baseline_path : str or None
+        The --baseline report folder; ``baseline`` its measured values,
+        {scenario: {metric key: value or None}} (:func:`load_baseline`).
     """
 
     out_dir: Path
@@ -152,6 +155,8 @@ class SuiteResult:
     params_path: str | None = None
     report_md: Path | None = None
     report_html: Path | None = None
+    baseline_path: str | None = None
+    baseline: dict | None = None
 
     @property
     def passed(self) -> bool:
@@ -163,7 +168,48 @@ class SuiteResult:
 
 
 
-def _prepare(scenarios, gains, config, params=None):
+def load_baseline(folder) -> dict:
+    """An earlier validate report's measured values: {scenario: {metric key: value or None}}.
+
+    Reads ``folder/summary.json`` (what :func:`~star_twin.analysis.report.write_reports`
+    wrote). UserError, before any run, when it is missing or not such a summary.
+    """
+    import json
+
+    f = Path(folder) / "summary.json"
+    try:
+        data = json.loads(f.read_text(encoding="utf-8"))
+        return {str(x["name"]): {str(c["key"]): c.get("measured") for c in x.get("checks", [])}
+                for x in data["scenarios"]}
+    except FileNotFoundError:
+        raise UserError(f"--baseline {folder}: no summary.json there (allowed: an earlier "
+                        f"validate --out folder)") from None
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise UserError(f"--baseline {folder}: {f.name} is not a validate summary "
+                        f"({type(e).__name__}: {str(e)[:80]})") from None
+
+
+def pick(names: list, patterns: list[str] | None) -> list:
+    """The scenarios whose name matches any ``-k`` pattern (a glob, or a substring without
+    glob characters); all of them without patterns. UserError when none matches."""
+    import fnmatch
+
+    if not patterns:
+        return names
+    def stem(n) -> str:
+        return Path(str(n)).stem
+
+    def match(n, pat: str) -> bool:
+        return fnmatch.fnmatchcase(stem(n), pat) if any(ch in pat for ch in "*?[") else pat in stem(n)
+
+    out = [n for n in names if any(match(n, pat) for pat in patterns)]
+    if not out:
+        raise UserError(f"-k {' '.join(patterns)}: no scenario matches; allowed: "
+                        + ", ".join(sorted(stem(n) for n in names)))
+    return out
+
+
+def _prepare(scenarios, gains, config, params=None, patterns=None):
     """Load and cross-check every input before any run (UserError on the first problem)."""
     import hashlib
 
@@ -178,6 +224,7 @@ def _prepare(scenarios, gains, config, params=None):
     names = list(scenarios) if scenarios else all_scenarios()
     if not names:
         raise ConfigError("no scenario given and none found in scenarios/")
+    names = pick(names, patterns)
     from star_twin.twin.params import load_overrides
 
     base = load_overrides(params) if params is not None else None
@@ -199,7 +246,8 @@ def _prepare(scenarios, gains, config, params=None):
 
 def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int | None = None,
               duration_s: float | None = None, stream=None, force: bool = False,
-              params=None) -> SuiteResult:
+              params=None, patterns: list[str] | None = None, baseline=None,
+              junit=None) -> SuiteResult:
     """Fly the acceptance suite and write the reports.
 
     Parameters
@@ -221,6 +269,12 @@ def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int |
     params : str or Path, optional
         Parameter override file (``[twin]``, e.g. compare --fit's fit.toml): the base
         plant of every scenario (a scenario's own [twin] keys still apply on top).
+    patterns : list of str, optional
+        ``-k``: fly only the scenarios whose name matches one (:func:`pick`).
+    baseline : str or Path, optional
+        An earlier report folder: the report shows each metric's change against it.
+    junit : str or Path, optional
+        Also write a JUnit XML file there (:mod:`star_twin.analysis.junit`).
 
     Returns
     -------
@@ -235,7 +289,11 @@ def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int |
     stream = stream or sys.stderr
     if jobs is not None and jobs < 1:
         raise UserError(f"--jobs {jobs}: allowed: an integer >= 1")
-    cfg, g, loaded, cpath, csha = _prepare(scenarios, gains, config, params)
+    cfg, g, loaded, cpath, csha = _prepare(scenarios, gains, config, params, patterns)
+    base = load_baseline(baseline) if baseline is not None else None
+    if junit is not None:
+        from star_twin.analysis.junit import check_junit_path
+        check_junit_path(junit)
     from star_twin.session.scenario import run_duration
 
     for sc in loaded:                              # the same duration rule as `run`, before any run
@@ -243,6 +301,40 @@ def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int |
     out = prepare_run_dir(out_dir, "validate", force=force)
     _check_writable(out)
     jobs = min(jobs or DEFAULT_JOBS, len(loaded))
+    results = _results(loaded, out)
+    suite = SuiteResult(out, results, g.source, g.sha256, g.text, cpath, csha, datetime.now(),
+                        jobs=jobs, duration_s=duration_s,
+                        params_path=None if params is None else str(params),
+                        baseline_path=None if baseline is None else str(baseline), baseline=base)
+    job_of = [{"scenario": str(sc.path), "config": None if config is None else str(config),
+               "gains": None if gains is None else str(gains), "out": str(r.out_dir),
+               "duration": duration_s, "params": None if params is None else str(params)}
+              for sc, r in zip(loaded, results)]
+    print(_start_line(len(loaded), jobs, g, duration_s, params, out), file=stream, flush=True)
+    t0 = time.monotonic()
+    finish = _finisher(results, loaded, stream)
+    broken = _run_pool(job_of, jobs, finish)
+    for i in broken:                               # a process died: retry each alone
+        _run_pool([job_of[i]], 1, lambda _j, r, i=i: finish(i, r), retry=False)
+    suite.finished = datetime.now()
+    print(f"validate: {sum(r.passed for r in results)}/{len(results)} passed in "
+          f"{time.monotonic() - t0:.1f} s", file=stream, flush=True)
+    suite.report_md, suite.report_html = write_reports(suite)
+    if junit is not None:
+        from star_twin.analysis.junit import write_junit
+        write_junit(suite, junit)
+    return suite
+
+
+def _start_line(n: int, jobs: int, g, duration_s, params, out: Path) -> str:
+    return (f"validate: {n} scenario{'s' * (n != 1)} on {jobs} process"
+            f"{'es' * (jobs != 1)}, gains {g.source} (sha256 {g.sha256[:12]}), "
+            f"{'duration ' + format(duration_s, 'g') + ' s, ' if duration_s else ''}"
+            f"{'plant ' + str(params) + ', ' if params is not None else ''}-> {out}/")
+
+
+def _results(loaded: list, out: Path) -> list[ScenarioResult]:
+    """One empty result per scenario, each with its own run folder under ``out``."""
     results, used = [], set()
     for sc in loaded:
         d = safe_name(sc.name)
@@ -251,19 +343,11 @@ def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int |
             d, k = f"{safe_name(sc.name)}-{k}", k + 1
         used.add(d)
         results.append(ScenarioResult(sc.name, sc.path, out / d))
-    suite = SuiteResult(out, results, g.source, g.sha256, g.text, cpath, csha, datetime.now(),
-                        jobs=jobs, duration_s=duration_s,
-                        params_path=None if params is None else str(params))
-    job_of = [{"scenario": str(sc.path), "config": None if config is None else str(config),
-               "gains": None if gains is None else str(gains), "out": str(r.out_dir),
-               "duration": duration_s, "params": None if params is None else str(params)}
-              for sc, r in zip(loaded, results)]
-    print(f"validate: {len(loaded)} scenario{'s' * (len(loaded) != 1)} on {jobs} process"
-          f"{'es' * (jobs != 1)}, gains {g.source} (sha256 {g.sha256[:12]}), "
-          f"{'duration ' + format(duration_s, 'g') + ' s, ' if duration_s else ''}"
-          f"{'plant ' + str(params) + ', ' if params is not None else ''}-> {out}/",
-          file=stream, flush=True)
-    t0 = time.monotonic()
+    return results
+
+
+def _finisher(results: list, loaded: list, stream):
+    """``finish(i, worker result)``: check scenario i's run and print its progress line."""
     done = [0]
 
     def finish(i: int, r: dict) -> None:
@@ -286,15 +370,7 @@ def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int |
         print(f"[{done[0]:{len(str(len(results)))}d}/{len(results)}] "
               f"{'PASS' if res.passed else 'FAIL'}  {res.name}  {res.elapsed_s:.1f} s{why}",
               file=stream, flush=True)
-
-    broken = _run_pool(job_of, jobs, finish)
-    for i in broken:                               # a process died: retry each alone
-        _run_pool([job_of[i]], 1, lambda _j, r, i=i: finish(i, r), retry=False)
-    suite.finished = datetime.now()
-    print(f"validate: {sum(r.passed for r in results)}/{len(results)} passed in "
-          f"{time.monotonic() - t0:.1f} s", file=stream, flush=True)
-    suite.report_md, suite.report_html = write_reports(suite)
-    return suite
+    return finish
 
 
 def _check_writable(out: Path) -> None:
