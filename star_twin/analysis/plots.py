@@ -1,7 +1,10 @@
 """PNG plots of a run in the manner of thesis figures 4-2 to 4-14.
 
 matplotlib (Agg, no display) is a project dependency for these: lab engineers read a
-step response faster from a plot than from a CSV.
+step response faster from a plot than from a CSV. Colours come from
+:mod:`star_twin.recording.colours` and units from :mod:`star_twin.recording.display`
+(mm and mrad), the same as the rerun viewer's. Legends sit outside the axes, so no
+data hides behind them.
 """
 from __future__ import annotations
 
@@ -13,69 +16,124 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from star_twin.recording.colours import (  # noqa: E402
+    LOST_RGB, SERIES_LABEL, SERIES_RGB, SERIES_WIDTH, THRUSTER_GROUPS, hex_rgb, thruster_rgb)
+from star_twin.recording.display import axis_label, to_display  # noqa: E402
 from star_twin.recording.runlog import DOFS  # noqa: E402
 
-_UNITS = {"x": ("m", 1.0), "y": ("m", 1.0), "z": ("m", 1.0),
-          "roll": ("rad", 1.0), "pitch": ("rad", 1.0), "yaw": ("rad", 1.0)}
+_LEGEND_PT = 9          # legend text, points (the axis labels are 10)
+_LINESTYLE = {"ref": "-", "meas": "-", "true": "--"}
 
 
-def _save(fig, path, title: str) -> Path:
-    """Title, layout, PNG at 90 dpi, figure closed; the path written."""
-    fig.suptitle(title)
-    fig.tight_layout()
+def _save(fig, path) -> Path:
+    """PNG at 90 dpi, figure closed; the path written."""
     p = Path(path)
     fig.savefig(p, dpi=90)
     plt.close(fig)
     return p
 
 
-def plot_response(log: dict, path: str | Path, title: str) -> Path:
-    """State and command against time per axis (fig. 4-2, 4-4..4-13)."""
-    t = log["t"]
-    fig, axes = plt.subplots(3, 2, figsize=(11, 8), sharex=True)
-    for ax, d in zip(axes.T.ravel(), DOFS):
-        unit, _ = _UNITS[d]
-        ax.plot(t, log[f"ref_{d}"], "k-", lw=1.5, label="command")
-        ax.plot(t, log[f"meas_{d}"], "-", color="tab:blue", lw=0.8, label="measured (vision)")
-        if np.isfinite(log[f"true_{d}"]).any():
-            ax.plot(t, log[f"true_{d}"], "--", color="tab:orange", lw=1.0, label="true (twin)")
-        ax.set_ylabel(f"{d} ({unit})")
-        ax.grid(alpha=0.3)
-    lost = log["locked"] < 0.5
+def _shade_lost(axes, t, locked) -> bool:
+    """Shade the spans where the target was lost on every axis; whether there were any."""
+    lost = locked < 0.5
     if lost.any():
-        for ax in axes.ravel():
+        for ax in axes:
             ax.fill_between(t, 0, 1, where=lost, transform=ax.get_xaxis_transform(),
-                            color="red", alpha=0.08, lw=0)
-    axes[0, 0].legend(loc="best", fontsize=8)
-    for ax in axes[-1]:
-        ax.set_xlabel("time (s)")
-    return _save(fig, path, title)
+                            color=hex_rgb(LOST_RGB), alpha=0.10, lw=0)
+    return bool(lost.any())
+
+
+def plot_response(log: dict, path: str | Path, title: str) -> Path:
+    """:func:`response_figure` written to ``path`` (PNG); the path."""
+    return _save(response_figure(log, title), path)
 
 
 def plot_thrust(log: dict, path: str | Path, title: str) -> Path:
-    """Thrust commands, thruster speeds and propeller stress against time (fig. 4-3,
-    4-14): the bottom panel is |delta RPM| per control step of each thruster, with its
-    RMS and 99th percentile (star_twin.analysis.metrics.propeller_stress) in the legend."""
+    """:func:`thrust_figure` written to ``path`` (PNG); the path."""
+    return _save(thrust_figure(log, title), path)
+
+
+def response_figure(log: dict, title: str):
+    """State and command against time per axis (fig. 4-2, 4-4..4-13), in mm and mrad.
+
+    ``log`` is :func:`star_twin.recording.runlog.read_log`'s dict of arrays, shape (n,),
+    SI. One legend for the whole figure, under the axes. Returns the matplotlib figure.
+    """
+    t = log["t"]
+    fig, axes = plt.subplots(3, 2, figsize=(11, 8.5), sharex=True, layout="constrained")
+    for ax, d in zip(axes.T.ravel(), DOFS):
+        for kind in ("ref", "meas", "true"):
+            y = log[f"{kind}_{d}"]
+            if kind == "true" and not np.isfinite(y).any():
+                continue                       # HIL: no truth
+            ax.plot(t, to_display(d, y), _LINESTYLE[kind], color=hex_rgb(SERIES_RGB[kind]),
+                    lw=SERIES_WIDTH[kind], label=SERIES_LABEL[kind])
+        ax.set_ylabel(axis_label(d))
+        ax.grid(alpha=0.3)
+    if _shade_lost(axes.ravel(), t, log["locked"]):
+        axes[0, 0].fill_between([], [], color=hex_rgb(LOST_RGB), alpha=0.10, label="target lost")
+    for ax in axes[-1]:
+        ax.set_xlabel("time (s)")
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncol=len(labels), fontsize=_LEGEND_PT,
+               frameon=False)
+    fig.suptitle(title)
+    return fig
+
+
+def _step_s(t: np.ndarray) -> float:
+    """The control period of a log, s (the median time step; 0.1 s for fewer than two rows)."""
+    return float(np.median(np.diff(t))) if t.size > 1 else 0.1
+
+
+def _moving_rms(x: np.ndarray, n: int) -> np.ndarray:
+    """RMS of ``x`` over a trailing window of ``n`` samples, shape of ``x`` (NaN treated as 0)."""
+    x2 = np.nan_to_num(np.asarray(x, float)) ** 2
+    c = np.concatenate([[0.0], np.cumsum(x2)])
+    k = np.arange(1, x2.size + 1)
+    lo = np.maximum(k - n, 0)
+    return np.sqrt((c[k] - c[lo]) / (k - lo))
+
+
+def thrust_figure(log: dict, title: str):
+    """Thrust commands, thruster speeds and propeller stress against time (fig. 4-3, 4-14).
+
+    Two columns of at most four thrusters each (:data:`THRUSTER_GROUPS`), each line in
+    its thruster's colour; the legend of each column sits under it. The bottom row is
+    the propeller stress: |delta RPM| per control step of each thruster as its moving
+    RMS over 1 s, with the whole run's RMS and 99th percentile
+    (star_twin.analysis.metrics.propeller_stress) in the legend. Returns the matplotlib
+    figure.
+    """
     from star_twin.analysis.metrics import propeller_stress
 
     t = log["t"]
-    fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(11, 8), sharex=True)
+    dt = _step_s(t)
     rpm = np.stack([log[f"rpm_{i}"] for i in range(1, 9)], axis=1)
     engaged = t[log["locked"] > 0.5]
     ps = propeller_stress(t, rpm, float(engaged[0]) if engaged.size else None)
-    for i in range(1, 9):
-        a1.plot(t, log[f"thrust_cmd_{i}"], lw=0.8, label=f"T{i}")
-        a2.plot(t, log[f"rpm_{i}"], lw=0.8, label=f"T{i}")
-        lab = f"T{i}"
-        if ps["rpm_slew_rms"] is not None:
-            lab += f" rms {ps['rpm_slew_rms'][i - 1]:.0f}, p99 {ps['rpm_slew_p99'][i - 1]:.0f}"
-        a3.plot(t[1:], np.abs(np.diff(log[f"rpm_{i}"])), lw=0.6, label=lab)
-    a1.set_ylabel("thrust command (N)")
-    a2.set_ylabel("speed reached (rev/min)")
-    a3.set_ylabel("|dRPM| per step")
-    a3.set_xlabel("time (s)")
-    a1.legend(ncol=8, fontsize=7, loc="upper right")
-    a3.legend(ncol=4, fontsize=6, loc="upper right")
-    for a in (a1, a2, a3):
-        a.grid(alpha=0.3)
-    return _save(fig, path, title)
+    ncol = len(THRUSTER_GROUPS)
+    fig, axes = plt.subplots(3, ncol, figsize=(12, 9), sharex=True, sharey="row", layout="constrained")
+    window = max(1, int(round(1.0 / dt)))
+    for c, group in enumerate(THRUSTER_GROUPS):
+        a1, a2, a3 = axes[:, c]
+        for i in group:
+            style = dict(color=hex_rgb(thruster_rgb(i)), lw=1.0)
+            a1.plot(t, log[f"thrust_cmd_{i}"], label=f"T{i}", **style)
+            a2.plot(t, log[f"rpm_{i}"], **style)
+            lab = f"T{i}"
+            if ps["rpm_slew_rms"] is not None:
+                lab += f": rms {ps['rpm_slew_rms'][i - 1]:.0f}, p99 {ps['rpm_slew_p99'][i - 1]:.0f} rev/min"
+            a3.plot(t[1:], _moving_rms(np.diff(log[f"rpm_{i}"]), window), label=lab, **style)
+        a1.set_title(f"thrusters T{group[0]}-T{group[-1]}", fontsize=10)
+        a3.set_xlabel("time (s)")
+        a3.legend(loc="upper center", bbox_to_anchor=(0.5, -0.22), ncol=2, fontsize=_LEGEND_PT,
+                  frameon=False)
+        for a in (a1, a2, a3):
+            a.grid(alpha=0.3)
+    axes[0, 0].set_ylabel("thrust command (N)")
+    axes[1, 0].set_ylabel("speed reached (rev/min)")
+    axes[2, 0].set_ylabel(f"|dRPM| per {dt:g} s step,\n1 s moving RMS (rev/min)")
+    _shade_lost(axes.ravel(), t, log["locked"])
+    fig.suptitle(title)
+    return fig

@@ -86,3 +86,12 @@ def baud_arg(text: str) -> int:
         raise argparse.ArgumentTypeError(f"{v} is not a standard rate; allowed: "
                                          f"{', '.join(map(str, STANDARD_BAUDS))}")
     return v
+
+
+def port_arg(text: str) -> int:
+    """A TCP port for a server star-twin starts: 0 (any free one) or 1024..65534 (its next
+    port is used too)."""
+    v = _int(text)
+    if v != 0 and not 1024 <= v <= 65534:
+        raise argparse.ArgumentTypeError(f"{text}: allowed 0 (any free ports) or 1024..65534")
+    return v

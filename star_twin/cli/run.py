@@ -1,7 +1,7 @@
 """``star-twin run``, ``replay`` and ``demo``: fly a scenario in the twin, and look at it."""
 from __future__ import annotations
 
-from star_twin.cli.argtypes import duration_arg, positive_int
+from star_twin.cli.argtypes import duration_arg, port_arg, positive_int
 from star_twin.cli.core import warn_if_never_engaged
 
 
@@ -38,7 +38,7 @@ def cmd_run(args) -> int:
 def cmd_replay(args) -> int:
     from star_twin.recording.replay import replay
 
-    return replay(args.file)
+    return replay(args.file, web=args.web, port=args.port)
 
 
 def cmd_demo(args) -> int:
@@ -76,8 +76,14 @@ def add_run_parser(sub) -> None:
 
 
 def add_replay_parser(sub) -> None:
-    rp = sub.add_parser("replay", help="open a run.rrd in the rerun viewer")
+    rp = sub.add_parser("replay", help="open a run.rrd in the rerun viewer (--web: in a browser)")
     rp.add_argument("file", metavar="FILE.rrd")
+    rp.add_argument("--web", action="store_true",
+                    help="serve it in rerun's web viewer on 127.0.0.1 (analytics off), print the URL, "
+                         "serve until Ctrl-C")
+    rp.add_argument("--port", type=port_arg, metavar="N",
+                    help="with --web: the viewer page's port (default 9090; the recording is served "
+                         "on N+1; 0: any free ports)")
     rp.set_defaults(func=cmd_replay)
 
 

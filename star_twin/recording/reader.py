@@ -137,3 +137,59 @@ def read_back(path, *, timeline: str = TIMELINE, static: bool = False,
     warnings.warn(f"{p}: truncated recording (run killed while writing?); "
                   f"read its first {n} of {size} bytes", RuntimeWarning, stacklevel=2)
     return counts
+
+
+def _first(rb, column: str):
+    """The first value of a blueprint column (a list of one string, or of strings), or None."""
+    i = rb.schema.get_field_index(column)
+    if i < 0:
+        return None
+    vals = rb.column(i).to_pylist()
+    return vals[0] if vals else None
+
+
+def blueprint_views(path) -> list[dict]:
+    """The views of the blueprint stored in a recording, read with rerun's own reader.
+
+    Parameters
+    ----------
+    path : str or Path
+        A closed ``.rrd`` file with a default blueprint (every :class:`RunRecorder` file).
+
+    Returns
+    -------
+    list of dict
+        One dict per view, sorted by name: ``name`` (the panel title), ``kind`` (rerun's
+        class: ``"2D"``, ``"3D"``, ``"TimeSeries"``, ``"TextLog"``...), ``origin`` (the
+        entity path it shows) and ``contents`` (its list of content queries).
+
+    Raises
+    ------
+    star_twin.core.errors.InputError
+        Missing or unreadable file, or no blueprint in it.
+    """
+    from rerun.chunk import RrdReader
+
+    p = Path(path)
+    try:
+        reader = RrdReader(p)
+        stores = reader.blueprints()
+        if not stores:
+            raise InputError(f"{p}: the recording holds no blueprint")
+        views: dict[str, dict] = {}
+        for chunk in reader.stream(store=stores[0]):
+            parts = chunk.entity_path.strip("/").split("/")
+            if parts[0] != "view" or len(parts) < 2:
+                continue
+            rb = chunk.to_record_batch()
+            v = views.setdefault(parts[1], {})
+            for key, column in (("name", "ViewBlueprint:display_name"),
+                                ("kind", "ViewBlueprint:class_identifier"),
+                                ("origin", "ViewBlueprint:space_origin"),
+                                ("contents", "ViewContents:query")):
+                val = _first(rb, column)
+                if val is not None:
+                    v[key] = list(val) if key == "contents" else (val[0] if isinstance(val, list) else val)
+    except (RuntimeError, ValueError, OSError) as err:
+        raise InputError(f"{p}: cannot read its blueprint ({str(err).strip().splitlines()[0]})") from None
+    return sorted((v for v in views.values() if "kind" in v), key=lambda v: str(v.get("name")))

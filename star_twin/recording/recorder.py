@@ -7,22 +7,27 @@ the timeline ``"sim_time"`` (a duration, seconds of simulated time).
 
 Entity layout (paths without the leading ``/``)::
 
-    camera/image                 rr.Image, gray (every ``image_every``-th frame)
+    camera/image                 rr.EncodedImage, gray JPEG (every ``image_every``-th frame;
+                                 rr.Image, raw, with jpeg_quality=None)
     camera/image/edges           rr.Points2D, green found / red not found
     camera/image/scans           rr.LineStrips2D, the scan segments
-    state/<dof>/{ref,meas,true}  rr.Scalars, dof in x y z (m) roll pitch yaw (rad)
+    state/<dof>/{ref,meas,true}  rr.Scalars, dof in x y z (mm) roll pitch yaw (mrad): the
+                                 display units of star_twin.recording.display (log.csv is SI)
     thrusters/cmd/<i>            rr.Scalars, commanded thrust, N, i = 1..8
     thrusters/rpm/<i>            rr.Scalars, propeller speed, rev/min
     status/locked                rr.Scalars, 1.0 locked on target / 0.0 lost
     events                       rr.TextLog
     world                        static rr.ViewCoordinates RIGHT_HAND_Z_UP (MuJoCo world)
     world/target                 static rr.LineStrips3D, squares L, C, R
+    world/target/labels          static rr.Points3D, the names L, C, R above the squares
     world/vehicle/true           rr.Transform3D per log_pose call
     world/vehicle/true/body      static rr.Boxes3D, the hull box
+    world/vehicle/true/label     static rr.Points3D, "true" above the hull
     world/vehicle/true/camera    static rr.Transform3D + rr.Pinhole (if K given)
     world/vehicle/true/thrust    rr.Arrows3D, thrust vectors at the thrusters
     world/vehicle/estimated      rr.Transform3D (when an estimate is given)
     world/vehicle/estimated/body static rr.Boxes3D
+    world/vehicle/estimated/label static rr.Points3D, "estimated" under the hull
 
 The file sink streams as it goes (rerun's batcher flushes every 200 ms by
 default, and the recorder forces a flush every ``flush_every_s`` seconds of wall
@@ -30,9 +35,12 @@ time), so a run that dies before :meth:`RunRecorder.close` leaves a readable
 prefix (without the footer; :func:`read_back` handles that, and also a file cut
 in the middle of a message).
 
+Colours come from :mod:`star_twin.recording.colours` (shared with the PNG plots), the
+layout from :mod:`star_twin.recording.blueprint`.
+
 Rerun 0.41 calls used: ``rr.RecordingStream(application_id, recording_id=...)``,
 ``rec.save(path, default_blueprint=...)``, ``rec.set_time("sim_time",
-duration=t)``, ``rec.log(...)``, ``rec.flush()``, ``rec.disconnect()``; reading:
+duration=t)``, ``rec.log(...)``, ``rr.Image(...).compress(jpeg_quality=...)``, ``rec.flush()``, ``rec.disconnect()``; reading:
 ``rerun.chunk.RrdReader(path).stream()`` (chunks with ``entity_path``,
 ``num_rows``, ``is_static``, ``timeline_names``).
 """
@@ -45,37 +53,30 @@ from pathlib import Path
 
 import numpy as np
 import rerun as rr
-import rerun.blueprint as rrb
 
 from star_twin.core.frames import C_CB, quat_wxyz_from_R
 from star_twin.core.ports import N_THRUSTERS
+from star_twin.recording.blueprint import HULL_HALF_SIZE_M, default_blueprint, world_eye
+from star_twin.recording.colours import (EDGE_FOUND_RGBA, EDGE_LOST_RGBA, LOCK_RGB, SCAN_RGBA,
+                                         SERIES_RGB, SERIES_SHORT_LABEL, SERIES_WIDTH, SQUARE_RGB,
+                                         THRUST_ARROW_RGB, THRUSTER_RGB)
+from star_twin.recording.display import to_display
 from star_twin.recording.reader import TIMELINE
 from star_twin.recording.runlog import DOFS
 
-#: Half size of the STAR hull box in the body frame (x, y, z), m.
-HULL_HALF_SIZE_M = (0.61, 0.57, 0.46)
+__all__ = ["HULL_HALF_SIZE_M", "THRUSTER_COLORS", "RunRecorder", "default_blueprint", "world_eye"]
 
-_GREEN = (0, 200, 0, 255)
-_RED = (230, 30, 30, 255)
-_SCAN = (255, 200, 0, 160)
-_DOF_COLOR = {"x": (230, 60, 60), "y": (60, 180, 60), "z": (60, 110, 230),
-              "roll": (230, 60, 60), "pitch": (60, 180, 60), "yaw": (60, 110, 230)}
-# the centre square is not white: the 3-D view's background is light
-_SQUARE_COLOR = {"L": (255, 140, 0), "C": (200, 30, 160), "R": (0, 170, 230)}
-#: one distinguishable colour per thruster T1..T8 (matplotlib's tab10), the same in every panel
-THRUSTER_COLORS = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40),
-                   (148, 103, 189), (140, 86, 75), (227, 119, 194), (23, 190, 207))
+#: kept for callers of the old name: the thruster colours of star_twin.recording.colours
+THRUSTER_COLORS = THRUSTER_RGB
+#: JPEG quality of the recorded camera images (rerun's default is 95; the frames are a
+#: few flat grey levels, so 85 keeps the edges crisp at a fraction of the size)
+DEFAULT_JPEG_QUALITY = 85
+#: how far the vehicle labels sit beyond the hull's top and bottom faces, m
+_LABEL_GAP_M = 0.15
 _LEVELS = {"trace": rr.TextLogLevel.TRACE, "debug": rr.TextLogLevel.DEBUG,
            "info": rr.TextLogLevel.INFO, "warn": rr.TextLogLevel.WARN,
            "warning": rr.TextLogLevel.WARN, "error": rr.TextLogLevel.ERROR,
            "critical": rr.TextLogLevel.CRITICAL}
-
-
-def _shade(rgb, f: float) -> tuple[int, int, int]:
-    """Blend an RGB colour towards white (f > 0) or black (f < 0), |f| <= 1."""
-    c = np.asarray(rgb, float)
-    c = c + (255.0 - c) * f if f >= 0 else c * (1.0 + f)
-    return tuple(int(round(v)) for v in c)
 
 
 def _xyzw(quat_wxyz) -> rr.Quaternion:
@@ -89,62 +90,6 @@ def _vec(a, shape: tuple[int, ...], name: str) -> np.ndarray:
     if arr.shape != shape:
         raise ValueError(f"{name}: expected shape {shape}, got {arr.shape}")
     return arr
-
-
-def world_eye(target_corners_world) -> rrb.EyeControls3D | None:
-    """A 3-D view eye that frames the target and the vehicle in front of it.
-
-    The vehicle sits about 1.5 m in front of the target (-X_w, the camera's range plus
-    the mount); the eye looks at the point half-way, from behind, the side and above.
-    None without target geometry (rerun's own default then).
-    """
-    if not target_corners_world:
-        return None
-    c = np.mean(np.vstack([np.asarray(v, float).reshape(-1, 3) for v in target_corners_world.values()]), axis=0)
-    look = c - np.array([0.8, 0.0, 0.0])
-    return rrb.EyeControls3D(position=look + np.array([-2.6, -2.2, 1.4]), look_target=look,
-                             eye_up=[0.0, 0.0, 1.0])
-
-
-def default_blueprint(eye: rrb.EyeControls3D | None = None) -> rrb.Blueprint:
-    """The viewer layout sent with every recording.
-
-    Left: the camera image with its edge / scan overlays above a 3-D view of the
-    world (target squares, true and estimated vehicle, camera frustum, thrust
-    arrows).  Right: time series of translation (x, y, z), angles (roll, pitch,
-    yaw), thruster commands and speeds, lock status, and the event log.
-
-    Returns
-    -------
-    rerun.blueprint.Blueprint
-    """
-    translation = [f"+ /state/{d}/**" for d in ("x", "y", "z")]
-    angles = [f"+ /state/{d}/**" for d in ("roll", "pitch", "yaw")]
-    return rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Vertical(
-                rrb.Spatial2DView(origin="/camera", name="Camera"),
-                rrb.Spatial3DView(origin="/world", name="World", eye_controls=eye),
-            ),
-            rrb.Vertical(
-                rrb.TimeSeriesView(origin="/state", contents=translation, name="Translation (m)"),
-                rrb.TimeSeriesView(origin="/state", contents=angles, name="Angles (rad)"),
-                # one slot, two tabs: each panel tall enough for its eight legend rows
-                rrb.Tabs(
-                    rrb.TimeSeriesView(origin="/thrusters/cmd", name="Thrust command (N)"),
-                    rrb.TimeSeriesView(origin="/thrusters/rpm", name="Thruster speed (rev/min)"),
-                ),
-                rrb.Horizontal(
-                    rrb.TimeSeriesView(origin="/status", name="Target lock"),
-                    rrb.TextLogView(origin="/events", name="Events"),
-                ),
-                # translation and angles show 9 series each (ref, meas, true per axis)
-                row_shares=[4, 4, 4, 2],
-            ),
-            column_shares=[1, 1],
-        ),
-        collapse_panels=True,
-    )
 
 
 class RunRecorder:
@@ -178,6 +123,12 @@ class RunRecorder:
         Arrow length per newton of thrust, m/N.
     recording_id : str, optional
         Rerun recording id; default a fresh UUID.
+    vehicle_position_world : np.ndarray, optional
+        The vehicle's nominal body origin in the world, shape (3,), m: with the
+        target, what the 3-D view frames (:func:`~star_twin.recording.blueprint.world_eye`).
+    jpeg_quality : int or None
+        Camera images are stored as JPEG of this quality (1-100); None stores
+        them raw (8 bit, 300 kB a frame).
     flush_every_s : float or None
         Force a blocking flush to the file at most this often (wall-clock
         seconds) so a killed run leaves data on disk; None: rely on rerun's
@@ -192,9 +143,13 @@ class RunRecorder:
     def __init__(self, path, *, image_every: int = 1, target_corners_world=None, K=None,
                  resolution=(640, 480), camera_pose_body=None, thruster_positions_body=None,
                  thrust_arrow_scale: float = 0.02, recording_id: str | None = None,
-                 flush_every_s: float | None = 1.0) -> None:
+                 flush_every_s: float | None = 1.0, vehicle_position_world=None,
+                 jpeg_quality: int | None = DEFAULT_JPEG_QUALITY) -> None:
         if int(image_every) < 1:
             raise ValueError(f"image_every must be >= 1, got {image_every}")
+        if jpeg_quality is not None and not 1 <= int(jpeg_quality) <= 100:
+            raise ValueError(f"jpeg_quality must be 1..100 or None, got {jpeg_quality}")
+        self.jpeg_quality = None if jpeg_quality is None else int(jpeg_quality)
         self.path = Path(path)
         self.image_every = int(image_every)
         self.thrust_arrow_scale = float(thrust_arrow_scale)
@@ -213,7 +168,8 @@ class RunRecorder:
         if not self.rec.is_enabled():
             warnings.warn("rerun logging is disabled (RERUN environment variable); "
                           f"{self.path} will be empty", RuntimeWarning, stacklevel=2)
-        self.rec.save(self.path, default_blueprint=default_blueprint(world_eye(target_corners_world)))
+        eye = world_eye(target_corners_world, vehicle_position_world)
+        self.rec.save(self.path, default_blueprint=default_blueprint(eye))
         self.rec.send_recording_name(self.path.stem)
         self._log_static(target_corners_world, K, resolution, camera_pose_body)
 
@@ -222,18 +178,8 @@ class RunRecorder:
         rec = self.rec
         rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         if target_corners_world is not None:
-            names, strips, colors = [], [], []
-            for name in sorted(target_corners_world):
-                c = _vec(target_corners_world[name], (4, 3), f"target_corners_world[{name!r}]")
-                strips.append(np.vstack([c, c[:1]]))
-                names.append(str(name))
-                colors.append(_SQUARE_COLOR.get(str(name), (255, 255, 255)))
-            rec.log("world/target", rr.LineStrips3D(strips, labels=names, colors=colors,
-                                                    radii=0.005), static=True)
-        for who, color in (("true", (80, 160, 255, 255)), ("estimated", (255, 170, 0, 255))):
-            rec.log(f"world/vehicle/{who}/body",
-                    rr.Boxes3D(half_sizes=[HULL_HALF_SIZE_M], colors=[color], labels=[who]),
-                    static=True)
+            self._log_target(target_corners_world)
+        self._log_vehicles()
         if K is not None:
             K = _vec(K, (3, 3), "K")
             if camera_pose_body is None:
@@ -247,18 +193,41 @@ class RunRecorder:
                                camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=0.3),
                     static=True)
         for dof in DOFS:
-            base = _DOF_COLOR[dof]
-            rec.log(f"state/{dof}/ref", rr.SeriesLines(names=[f"{dof} ref"], colors=[_shade(base, -0.45)],
-                                                       widths=[1.0]), static=True)
-            rec.log(f"state/{dof}/meas", rr.SeriesLines(names=[f"{dof} meas"], colors=[base],
-                                                        widths=[2.0]), static=True)
-            rec.log(f"state/{dof}/true", rr.SeriesLines(names=[f"{dof} true"], colors=[_shade(base, 0.55)],
-                                                        widths=[1.0]), static=True)
+            for kind in ("ref", "meas", "true"):
+                rec.log(f"state/{dof}/{kind}",
+                        rr.SeriesLines(names=[SERIES_SHORT_LABEL[kind]], colors=[SERIES_RGB[kind]],
+                                       widths=[SERIES_WIDTH[kind]]), static=True)
         for i in range(1, N_THRUSTERS + 1):
-            c = [THRUSTER_COLORS[i - 1]]
-            rec.log(f"thrusters/cmd/{i}", rr.SeriesLines(names=[f"T{i} cmd"], colors=c), static=True)
-            rec.log(f"thrusters/rpm/{i}", rr.SeriesLines(names=[f"T{i} rpm"], colors=c), static=True)
-        rec.log("status/locked", rr.SeriesLines(names=["locked"]), static=True)
+            c = [THRUSTER_RGB[i - 1]]
+            rec.log(f"thrusters/cmd/{i}", rr.SeriesLines(names=[f"T{i}"], colors=c), static=True)
+            rec.log(f"thrusters/rpm/{i}", rr.SeriesLines(names=[f"T{i}"], colors=c), static=True)
+        rec.log("status/locked", rr.SeriesLines(names=["locked"], colors=[LOCK_RGB]), static=True)
+
+    def _log_target(self, target_corners_world) -> None:
+        """The squares as outlines, their names on points just above them (world +Z)."""
+        names, strips, colors, tops = [], [], [], []
+        for name in sorted(target_corners_world):
+            c = _vec(target_corners_world[name], (4, 3), f"target_corners_world[{name!r}]")
+            strips.append(np.vstack([c, c[:1]]))
+            names.append(str(name))
+            colors.append(SQUARE_RGB.get(str(name), (255, 255, 255)))
+            tops.append([c[:, 0].mean(), c[:, 1].mean(), c[:, 2].max() + 0.05])
+        self.rec.log("world/target", rr.LineStrips3D(strips, colors=colors, radii=0.012), static=True)
+        self.rec.log("world/target/labels", rr.Points3D(tops, labels=names, colors=colors, radii=0.004),
+                     static=True)
+
+    def _log_vehicles(self) -> None:
+        """The true and estimated hulls; "true" labelled above the hull, "estimated" under it."""
+        hz = HULL_HALF_SIZE_M[2] + _LABEL_GAP_M
+        # body frame: Z_b down, so -Z_b is above the hull
+        for who, series, z in (("true", "true", -hz), ("estimated", "meas", hz)):
+            color = SERIES_RGB[series]
+            self.rec.log(f"world/vehicle/{who}/body",
+                         rr.Boxes3D(half_sizes=[HULL_HALF_SIZE_M], colors=[color], radii=0.006,
+                                    fill_mode=rr.components.FillMode.MajorWireframe), static=True)
+            self.rec.log(f"world/vehicle/{who}/label",
+                         rr.Points3D([[0.0, 0.0, z]], labels=[who], colors=[color], radii=0.01),
+                         static=True)
 
     # ------------------------------------------------------------------ helpers
     def _time(self, t: float) -> None:
@@ -298,7 +267,9 @@ class RunRecorder:
             img = np.asarray(image)
             if img.ndim != 2 or img.dtype != np.uint8:
                 raise ValueError(f"image: expected a 2-D uint8 array, got {img.dtype} {img.shape}")
-            self.rec.log("camera/image", rr.Image(img, color_model=rr.ColorModel.L))
+            raw = rr.Image(img, color_model=rr.ColorModel.L)
+            self.rec.log("camera/image", raw if self.jpeg_quality is None
+                         else raw.compress(jpeg_quality=self.jpeg_quality))
         self._n_camera += 1
         pts = np.asarray(scan_points_px, float).reshape(-1, 2)
         ok = np.asarray(found, bool).reshape(-1)
@@ -306,12 +277,12 @@ class RunRecorder:
             raise ValueError(f"found: expected shape ({pts.shape[0]},), got {ok.shape}")
         keep = np.all(np.isfinite(pts), axis=1)
         pts, ok = pts[keep], ok[keep]
-        colors = np.where(ok[:, None], np.array([_GREEN]), np.array([_RED])).astype(np.uint8)
+        colors = np.where(ok[:, None], np.array([EDGE_FOUND_RGBA]), np.array([EDGE_LOST_RGBA])).astype(np.uint8)
         self.rec.log("camera/image/edges", rr.Points2D(pts, colors=colors, radii=3.0))
         if scan_segments_px is not None:
             seg = np.asarray(scan_segments_px, float).reshape(-1, 2, 2)
             seg = seg[np.all(np.isfinite(seg), axis=(1, 2))]
-            self.rec.log("camera/image/scans", rr.LineStrips2D(seg, colors=[_SCAN], radii=0.75))
+            self.rec.log("camera/image/scans", rr.LineStrips2D(seg, colors=[SCAN_RGBA], radii=0.75))
         self._maybe_flush()
 
     def log_state(self, t: float, ref, meas, true, thrust_cmd, rpm, locked: bool) -> None:
@@ -322,7 +293,8 @@ class RunRecorder:
         t : float
             Sim time, s.
         ref : np.ndarray
-            Reference body state [x, y, z, roll, pitch, yaw], shape (6,), m and rad.
+            Reference body state [x, y, z, roll, pitch, yaw], shape (6,), m and rad
+            (recorded in mm and mrad, :mod:`star_twin.recording.display`).
         meas : np.ndarray
             Measured (estimated) body state, shape (6,), m and rad; NaN entries
             (target lost) are not logged.
@@ -342,7 +314,7 @@ class RunRecorder:
         for kind, vals in series:
             for dof, v in zip(DOFS, vals):
                 if np.isfinite(v):
-                    self._scalar(f"state/{dof}/{kind}", v)
+                    self._scalar(f"state/{dof}/{kind}", to_display(dof, v))
         cmd = _vec(thrust_cmd, (N_THRUSTERS,), "thrust_cmd")
         spd = _vec(rpm, (N_THRUSTERS,), "rpm")
         for i in range(N_THRUSTERS):
@@ -390,7 +362,7 @@ class RunRecorder:
             origins = self._thruster_pos if self._thruster_pos is not None else np.zeros((N_THRUSTERS, 3))
             self.rec.log("world/vehicle/true/thrust",
                          rr.Arrows3D(origins=origins, vectors=np.nan_to_num(f) * self.thrust_arrow_scale,
-                                     colors=[(255, 80, 200, 255)]))
+                                     colors=[THRUST_ARROW_RGB]))
         self._maybe_flush()
 
     def log_event(self, t: float, text: str, level: str = "warn") -> None:

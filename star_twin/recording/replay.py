@@ -3,7 +3,11 @@
 With a display (``DISPLAY`` or ``WAYLAND_DISPLAY`` set) the native viewer from
 the same environment as this Python (``<venv>/bin/rerun``) is started on the
 file and :func:`replay` returns its exit code.  Without one, a few lines say
-how to view the file elsewhere and it returns 0; no server is started.
+how to view the file elsewhere (``star-twin replay --web``, or the native viewer
+on another machine) and it returns 0; no server is started. With ``web=True``
+:func:`replay` serves the file in rerun's web viewer on 127.0.0.1 only
+(:mod:`star_twin.recording.webview`), prints the URL and serves until Ctrl-C or
+SIGTERM, which stop the viewer it started.
 
 No telemetry: rerun's viewer sends usage analytics unless its analytics config
 says otherwise (``rerun analytics disable`` writes ``rerun/analytics.json`` in the
@@ -16,6 +20,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -124,13 +129,62 @@ def validate(path) -> tuple[Path, dict[str, int]]:
     return p.resolve(), counts
 
 
-def replay(path) -> int:
+def serve_web(p: Path, port: int, truncated: bool = False) -> int:
+    """Serve ``p`` in rerun's web viewer on 127.0.0.1, print its URL, serve until stopped.
+
+    Ctrl-C or SIGTERM stop the viewer and the file server and return 0; the viewer
+    exiting by itself returns its exit code.
+
+    Raises
+    ------
+    star_twin.core.errors.InputError
+        No ``rerun`` executable, a port in use, or the viewer did not come up.
+    """
+    from star_twin.recording.webview import HOST, WebViewer
+
+    exe = viewer_executable()
+    if exe is None:
+        raise InputError(f"{p}: no 'rerun' executable found; pip install rerun-sdk=={rr.__version__}")
+    env = viewer_env(exe)
+    stop = {"signal": None}
+
+    def on_term(signum, frame):
+        stop["signal"] = signum
+        raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGTERM, on_term)
+    try:
+        with WebViewer(p, exe, env, port) as viewer:
+            if truncated:
+                print(f"note: {p.name} ends in a partly written message (run killed?); "
+                      "the viewer may show only its first part", file=sys.stderr)
+            print(f"serving {p.name} in rerun's web viewer on {HOST} only (analytics off)\n"
+                  f"open: {viewer.url}\n"
+                  f"from another machine: ssh -L {viewer.port}:{HOST}:{viewer.port} "
+                  f"-L {viewer.port + 1}:{HOST}:{viewer.port + 1} THIS_HOST, then open the URL there\n"
+                  "Ctrl-C stops it", flush=True)
+            try:
+                return viewer.wait()
+            except KeyboardInterrupt:
+                print("stopped the web viewer", file=sys.stderr)
+                return 0
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+def replay(path, *, web: bool = False, port: int | None = None) -> int:
     """Open a recording in the rerun viewer, or print how to view it.
 
     Parameters
     ----------
     path : str or Path
         A ``.rrd`` file written by :class:`star_twin.recording.recorder.RunRecorder`.
+    web : bool
+        Serve it in rerun's web viewer on 127.0.0.1 instead (:func:`serve_web`),
+        display or not.
+    port : int, optional
+        The web viewer page's port (default 9090; the file goes on port + 1;
+        0 picks two free ports).
 
     Returns
     -------
@@ -147,6 +201,10 @@ def replay(path) -> int:
     p, counts = validate(path)
     n_prefix = complete_prefix_length(p)
     truncated = n_prefix is not None and n_prefix < p.stat().st_size
+    if web:
+        from star_twin.recording.webview import DEFAULT_PORT
+
+        return serve_web(p, DEFAULT_PORT if port is None else port, truncated)
     if _has_display():
         exe = viewer_executable()
         if exe is None:
@@ -160,12 +218,13 @@ def replay(path) -> int:
         f"no display (DISPLAY and WAYLAND_DISPLAY unset): not starting the viewer for {p.name}",
         f"recording: {p} ({len(counts)} entities, {rows} rows on sim_time"
         + (", truncated: run was killed while writing" if truncated else "") + ")",
-        f"on a machine with a display: rerun {p}",
+        f"serve it in the web viewer from here (127.0.0.1 only, analytics off): "
+        f"star-twin replay --web {p}  and open the URL it prints "
+        "(from another machine, forward its two ports over ssh)",
+        f"or on a machine with a display: rerun {p}",
         "rerun's viewer sends usage analytics unless told not to: run 'rerun analytics disable' "
         "once there first",
         f"viewer install there (same version as the recorder): pip install rerun-sdk=={rr.__version__}",
-        f"or serve the web viewer from here: rerun --web-viewer {p}  and open the URL it prints "
-        "(forward its ports over ssh if this machine is remote)",
     ]
     print("\n".join(lines))
     return 0

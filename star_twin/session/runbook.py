@@ -122,7 +122,7 @@ def recorder_geometry(cfg: FlightConfig, fc: FlightComputer) -> dict:
 
 
 def world_for_recorder(twin, cfg: FlightConfig, fc: FlightComputer) -> dict:
-    """:func:`recorder_geometry` plus the target's corners in the twin's world."""
+    """:func:`recorder_geometry` plus the target's corners and the vehicle's nominal origin in the twin's world."""
     from star_twin.core.frames import C_CB, mount_position
     from star_twin.vision.target import square_corners_nominal
 
@@ -131,4 +131,5 @@ def world_for_recorder(twin, cfg: FlightConfig, fc: FlightComputer) -> dict:
     R_wc = R_nom @ C_CB.T
     cop = p_nom + R_nom @ mount_position(cfg.camera_body_m)
     corners = {k: cop + v @ R_wc.T for k, v in square_corners_nominal(cfg).items()}
-    return {"target_corners_world": corners, **recorder_geometry(cfg, fc)}
+    return {"target_corners_world": corners, "vehicle_position_world": p_nom,
+            **recorder_geometry(cfg, fc)}

@@ -62,7 +62,9 @@ def test_no_display_prints_guidance(valid_rrd, no_display, monkeypatch, capsys):
     assert "my_run.rrd" in out
     assert f"rerun {valid_rrd.resolve()}" in out
     assert f"pip install rerun-sdk=={rr.__version__}" in out
-    assert "--web-viewer" in out
+    # finding 7: the hint is a command that exists here and serves on 127.0.0.1 only
+    assert f"star-twin replay --web {valid_rrd.resolve()}" in out and "127.0.0.1 only" in out
+    assert "--web-viewer" not in out
 
 
 def test_display_launches_viewer_from_venv(valid_rrd, monkeypatch):

@@ -1,0 +1,128 @@
+"""The rerun viewer's layout sent with every recording, and the 3-D view's eye.
+
+No panel shows more than four series, so every legend fits beside its data: one
+time-series panel per degree of freedom (command, measured, true) and one per group
+of four thrusters. Units are in the panel names (mm, mrad: :mod:`star_twin.recording.display`).
+
+Imports: recording.
+"""
+from __future__ import annotations
+
+import numpy as np
+import rerun.blueprint as rrb
+
+from star_twin.recording.colours import THRUSTER_GROUPS
+from star_twin.recording.display import axis_label
+from star_twin.recording.runlog import DOFS
+
+#: Half size of the STAR hull box in the body frame (x, y, z), m (drawn in the 3-D view).
+HULL_HALF_SIZE_M = (0.61, 0.57, 0.46)
+
+#: field of view that the eye distance assumes, rad
+_FOV_RAD = np.deg2rad(50.0)
+#: where the eye looks from, in the frame (along the line from the vehicle to the target,
+#: to its right, up): behind the vehicle, on the side of STAR's camera (its left seen
+#: from behind, -Y_w), and above, so the target's face shows and the camera frustum
+#: stands below the line of sight to the target's labels
+_EYE_DIR = np.array([-0.3, 1.0, 0.5])
+
+
+def _frame_axes(forward: np.ndarray) -> np.ndarray:
+    """Rows: along ``forward`` (horizontal part), beside it (to its right), world up (+Z_w)."""
+    f = np.array([forward[0], forward[1], 0.0])
+    f = f / np.linalg.norm(f) if np.linalg.norm(f) > 1e-9 else np.array([1.0, 0.0, 0.0])
+    up = np.array([0.0, 0.0, 1.0])
+    return np.vstack([f, np.cross(f, up), up])
+
+
+def world_eye(target_corners_world, vehicle_position_world=None,
+              vehicle_half_size_m=HULL_HALF_SIZE_M) -> rrb.EyeControls3D | None:
+    """A 3-D view eye that frames the vehicle and the target together.
+
+    Parameters
+    ----------
+    target_corners_world : dict of str to np.ndarray or None
+        Corners of the target squares, {name: shape (4, 3)}, m, MuJoCo world (Z up).
+    vehicle_position_world : np.ndarray, optional
+        The vehicle's nominal body origin in the world, shape (3,), m. Default: 1.5 m
+        in front of the target along -X_w (the camera's range plus the mount).
+    vehicle_half_size_m : tuple of float
+        Half size of the hull box, m: its corners are framed too.
+
+    Returns
+    -------
+    rerun.blueprint.EyeControls3D or None
+        Looking at the middle of the vehicle and the target from the side (behind and
+        above), far enough that both fit the view; None without target geometry
+        (rerun's own default then).
+    """
+    if not target_corners_world:
+        return None
+    target = np.vstack([np.asarray(v, float).reshape(-1, 3) for v in target_corners_world.values()])
+    c = target.mean(axis=0)
+    p = (c - np.array([1.5, 0.0, 0.0]) if vehicle_position_world is None
+         else np.asarray(vehicle_position_world, float).reshape(3))
+    h = np.asarray(vehicle_half_size_m, float)
+    corners = p + h * np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+    pts = np.vstack([target, corners])
+    look = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+    half_span = 0.5 * float(np.max(np.linalg.norm(pts[:, None] - pts[None], axis=2)))
+    dist = 1.2 * half_span / np.tan(0.5 * _FOV_RAD)
+    d = _EYE_DIR @ _frame_axes(c - p)
+    return rrb.EyeControls3D(position=look + dist * d / np.linalg.norm(d), look_target=look,
+                             eye_up=[0.0, 0.0, 1.0])
+
+
+def _series_view(origin: str, name: str, contents=None) -> rrb.TimeSeriesView:
+    kw = {} if contents is None else {"contents": contents}
+    return rrb.TimeSeriesView(origin=origin, name=name, plot_legend=rrb.PlotLegend("RightBottom"), **kw)
+
+
+def _thruster_views(kind: str, unit: str, what: str) -> list[rrb.TimeSeriesView]:
+    views = []
+    for g in THRUSTER_GROUPS:
+        views.append(_series_view(f"/thrusters/{kind}", f"{what} T{g[0]}-T{g[-1]} ({unit})",
+                                  [f"+ /thrusters/{kind}/{i}" for i in g]))
+    return views
+
+
+def default_blueprint(eye: rrb.EyeControls3D | None = None) -> rrb.Blueprint:
+    """The viewer layout sent with every recording.
+
+    Left: the camera image with its edge / scan overlays above a 3-D view of the
+    world (target squares, true and estimated vehicle, camera frustum, thrust
+    arrows). Right: one time-series panel per degree of freedom (x, y, z in mm;
+    roll, pitch, yaw in mrad; command, measured and true each), thrust commands (N)
+    and speeds (rev/min) in panels of four thrusters, lock status and the event log.
+
+    Parameters
+    ----------
+    eye : rerun.blueprint.EyeControls3D, optional
+        The 3-D view's eye (:func:`world_eye`).
+
+    Returns
+    -------
+    rerun.blueprint.Blueprint
+    """
+    translation = [_series_view(f"/state/{d}", axis_label(d)) for d in DOFS[:3]]
+    angles = [_series_view(f"/state/{d}", axis_label(d)) for d in DOFS[3:]]
+    thrust = _thruster_views("cmd", "N", "Thrust") + _thruster_views("rpm", "rev/min", "Speed")
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
+                rrb.Spatial2DView(origin="/camera", name="Camera"),
+                rrb.Spatial3DView(origin="/world", name="World", eye_controls=eye),
+            ),
+            rrb.Vertical(
+                rrb.Horizontal(rrb.Vertical(*translation), rrb.Vertical(*angles)),
+                rrb.Grid(*thrust, grid_columns=len(THRUSTER_GROUPS)),
+                rrb.Horizontal(
+                    _series_view("/status", "Target lock (1 locked, 0 lost)"),
+                    rrb.TextLogView(origin="/events", name="Events"),
+                ),
+                row_shares=[6, 4, 2],
+            ),
+            column_shares=[2, 3],
+        ),
+        collapse_panels=True,
+    )
