@@ -72,8 +72,10 @@ def _handler_for(path: Path, route: str, origin: str):
 
 
 def port_free(port: int, host: str = HOST) -> bool:
-    """Whether a TCP ``port`` can be bound on ``host`` now."""
+    """Whether a TCP ``port`` can be bound on ``host`` now (a closed connection's TIME_WAIT
+    does not count: the servers set SO_REUSEADDR too)."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             s.bind((host, int(port)))
         except OSError:
