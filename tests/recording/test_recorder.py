@@ -185,3 +185,95 @@ def test_read_back_errors(tmp_path):
     with pytest.raises(InputError, match="not a readable rerun recording") as err:
         read_back(bad)
     assert "\n" not in str(err.value)
+
+
+# ---------------------------------------------------------------- what people see (issue 25, item 4)
+def _column(path, entity: str, column: str, static: bool) -> list:
+    """Every value of one component column of one entity, read back with rerun's own reader."""
+    from rerun.chunk import RrdReader
+
+    out = []
+    for chunk in RrdReader(path).stream():
+        if chunk.entity_path == "/" + entity and chunk.is_static == static:
+            rb = chunk.to_record_batch()
+            i = rb.schema.get_field_index(column)
+            if i >= 0:
+                out += rb.column(i).to_pylist()
+    return out
+
+
+def _rgb(packed: int) -> tuple[int, int, int]:
+    return ((packed >> 24) & 255, (packed >> 16) & 255, (packed >> 8) & 255)
+
+
+def _target_like_frame(rng) -> np.ndarray:
+    """A frame like the twin's: three bright squares on a dark pool, a little sensor noise."""
+    img = np.full((480, 640), 20, np.uint8)
+    for u in (140, 290, 440):
+        img[190:290, u:u + 90] = 235
+    return np.clip(img + rng.normal(0, 2, img.shape), 0, 255).astype(np.uint8)
+
+
+def test_camera_images_are_jpeg_and_at_least_5x_smaller(tmp_path):
+    rng = np.random.default_rng(3)
+    frames = [_target_like_frame(rng) for _ in range(8)]
+    sizes = {}
+    for q in (None, 85):
+        path = tmp_path / f"q{q}.rrd"
+        with RunRecorder(path, jpeg_quality=q) as rec:
+            for k, img in enumerate(frames):
+                rec.log_camera(0.1 * k, img, np.zeros((1, 2)), np.array([True]))
+        sizes[q] = path.stat().st_size
+        assert read_back(path)["camera/image"] == len(frames)
+    assert _column(tmp_path / "q85.rrd", "camera/image", "EncodedImage:media_type", False) == \
+        [["image/jpeg"]] * len(frames)
+    assert sizes[None] >= 5 * sizes[85], sizes
+    with pytest.raises(ValueError, match="jpeg_quality"):
+        RunRecorder(tmp_path / "bad.rrd", jpeg_quality=0)
+
+
+def test_state_in_mm_and_mrad_and_colours_from_the_table(tmp_path):
+    from star_twin.recording.colours import SERIES_RGB, THRUSTER_RGB
+
+    path = tmp_path / "u.rrd"
+    with RunRecorder(path) as rec:
+        rec.log_state(0.0, np.array([0.02, 0, 0, 0.015, 0, 0]), np.zeros(6), np.zeros(6),
+                      np.zeros(8), np.zeros(8), True)
+    assert _column(path, "state/x/ref", "Scalars:scalars", False) == [[pytest.approx(20.0)]]
+    assert _column(path, "state/roll/ref", "Scalars:scalars", False) == [[pytest.approx(15.0)]]
+    for kind in ("ref", "meas", "true"):
+        assert [_rgb(c[0]) for c in _column(path, f"state/x/{kind}", "SeriesLines:colors", True)] \
+            == [SERIES_RGB[kind]]
+    for i in range(1, 9):
+        for kind in ("cmd", "rpm"):
+            (c,), = _column(path, f"thrusters/{kind}/{i}", "SeriesLines:colors", True)
+            assert _rgb(c) == THRUSTER_RGB[i - 1]
+
+
+def test_3d_labels_apart_and_eye_frames_vehicle_and_target(tmp_path):
+    from star_twin.recording.blueprint import HULL_HALF_SIZE_M, world_eye
+
+    vehicle = np.array([0.5, 0.45, -2.45])
+    corners = {k: np.array([[2, y, -1.925], [2, y - .15, -1.925], [2, y - .15, -2.075], [2, y, -2.075]])
+               for k, y in (("L", .375), ("C", .075), ("R", -.225))}
+    path = tmp_path / "w.rrd"
+    RunRecorder(path, target_corners_world=corners, vehicle_position_world=vehicle).close()
+    (true_pos,), = _column(path, "world/vehicle/true/label", "Points3D:positions", True)
+    (est_pos,), = _column(path, "world/vehicle/estimated/label", "Points3D:positions", True)
+    assert abs(true_pos[2] - est_pos[2]) > 2 * HULL_HALF_SIZE_M[2]     # above and under the hull
+    (labels,) = _column(path, "world/target/labels", "Points3D:labels", True)
+    assert labels == ["C", "L", "R"]
+    assert _column(path, "world/target", "LineStrips3D:labels", True) == []  # no labels on the outlines
+
+    eye = world_eye(corners, vehicle)
+    pos = np.array(eye.position.as_arrow_array().to_pylist()[0])
+    look = np.array(eye.look_target.as_arrow_array().to_pylist()[0])
+    target = np.vstack(list(corners.values()))
+    hull = vehicle + np.array(HULL_HALF_SIZE_M) * np.array(
+        [[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+    axis = (look - pos) / np.linalg.norm(look - pos)
+    angles = [np.degrees(np.arccos(np.clip((p - pos) @ axis / np.linalg.norm(p - pos), -1, 1)))
+              for p in np.vstack([target, hull])]
+    assert max(angles) < 30.0                     # all of both inside a 60-degree view
+    assert max(angles) > 12.0                     # and not lost in empty space
+    assert pos[2] > look[2]                       # from above
