@@ -18,13 +18,64 @@ from star_twin.recording.runlog import DOFS
 #: Half size of the STAR hull box in the body frame (x, y, z), m (drawn in the 3-D view).
 HULL_HALF_SIZE_M = (0.61, 0.57, 0.46)
 
-#: field of view that the eye distance assumes, rad
-_FOV_RAD = np.deg2rad(50.0)
+#: rerun's 3-D view: tan of its half field of view, vertically (measured in its web
+#: viewer: about 0.62, a 63-degree view) and what the framing fills of it: the
+#: vehicle and the target span +-0.5 vertically and at most +-0.8 across (wide panel)
+TAN_HALF_FOV_Y = 0.62
+_FILL_TAN = (0.8, 0.5)
 #: where the eye looks from, in the frame (along the line from the vehicle to the target,
-#: to its right, up): behind the vehicle, on the side of STAR's camera (its left seen
-#: from behind, -Y_w), and above, so the target's face shows and the camera frustum
-#: stands below the line of sight to the target's labels
-_EYE_DIR = np.array([-0.3, 1.0, 0.5])
+#: to its right, up): behind the vehicle and above it, a little to the side of STAR's
+#: camera (-Y_w), so the target's face shows, L, C and R side by side, and the camera
+#: frustum stands below the line of sight to their labels
+_EYE_DIR = np.array([-1.0, 0.35, 0.9])
+
+
+
+def view_tangents(points: np.ndarray, eye: np.ndarray, look: np.ndarray) -> np.ndarray:
+    """Where points appear in a pinhole view from ``eye`` towards ``look`` (world +Z up).
+
+    Returns shape (n, 2): tan of the angle right of and above the view axis, per point.
+    """
+    f = (look - eye) / np.linalg.norm(look - eye)
+    r = np.cross(f, [0.0, 0.0, 1.0])
+    r /= np.linalg.norm(r)
+    u = np.cross(r, f)
+    d = np.asarray(points, float) - eye
+    depth = d @ f
+    return np.stack([(d @ r) / depth, (d @ u) / depth], axis=1)
+
+
+def frame_points(points: np.ndarray, direction: np.ndarray, iterations: int = 30):
+    """An eye looking along ``-direction`` that centres ``points`` and fills :data:`_FILL_TAN`.
+
+    Parameters
+    ----------
+    points : np.ndarray
+        World points to frame, shape (n, 3), m.
+    direction : np.ndarray
+        From the look point towards the eye, shape (3,) (normalised here).
+
+    Returns
+    -------
+    tuple of np.ndarray
+        Eye position and look point, shape (3,) each, m.
+    """
+    pts = np.asarray(points, float)
+    d = np.asarray(direction, float) / np.linalg.norm(direction)
+    look = pts.mean(axis=0)
+    dist = 2.0 * float(np.max(np.linalg.norm(pts - look, axis=1))) / _FILL_TAN[1]
+    f = -d
+    r = np.cross(f, [0.0, 0.0, 1.0])
+    r /= np.linalg.norm(r)
+    u = np.cross(r, f)
+    for _ in range(iterations):                 # fixed point: centre the extents, then scale
+        tan = view_tangents(pts, look + dist * d, look)
+        centre = 0.5 * (tan.min(axis=0) + tan.max(axis=0))
+        depth = float(np.median((pts - (look + dist * d)) @ f))   # shift by the points' own depth
+        look = look + 0.5 * depth * (centre[0] * r + centre[1] * u)
+        half = 0.5 * (tan.max(axis=0) - tan.min(axis=0))
+        dist *= max(half[0] / _FILL_TAN[0], half[1] / _FILL_TAN[1]) ** 0.5
+    return look + dist * d, look
 
 
 def _frame_axes(forward: np.ndarray) -> np.ndarray:
@@ -52,8 +103,8 @@ def world_eye(target_corners_world, vehicle_position_world=None,
     Returns
     -------
     rerun.blueprint.EyeControls3D or None
-        Looking at the middle of the vehicle and the target from the side (behind and
-        above), far enough that both fit the view; None without target geometry
+        Looking at a point between the vehicle and the target from behind and above,
+        far enough that both fit the view; None without target geometry
         (rerun's own default then).
     """
     if not target_corners_world:
@@ -64,13 +115,9 @@ def world_eye(target_corners_world, vehicle_position_world=None,
          else np.asarray(vehicle_position_world, float).reshape(3))
     h = np.asarray(vehicle_half_size_m, float)
     corners = p + h * np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
-    pts = np.vstack([target, corners])
-    look = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
-    half_span = 0.5 * float(np.max(np.linalg.norm(pts[:, None] - pts[None], axis=2)))
-    dist = 1.2 * half_span / np.tan(0.5 * _FOV_RAD)
-    d = _EYE_DIR @ _frame_axes(c - p)
-    return rrb.EyeControls3D(position=look + dist * d / np.linalg.norm(d), look_target=look,
-                             eye_up=[0.0, 0.0, 1.0])
+    labels = target + np.array([0.0, 0.0, 0.1])          # the square names sit above the squares
+    pos, look = frame_points(np.vstack([target, labels, corners]), _EYE_DIR @ _frame_axes(c - p))
+    return rrb.EyeControls3D(position=pos, look_target=look, eye_up=[0.0, 0.0, 1.0])
 
 
 def _series_view(origin: str, name: str, contents=None) -> rrb.TimeSeriesView:

@@ -46,6 +46,8 @@ duration=t)``, ``rec.log(...)``, ``rr.EncodedImage(contents=..., media_type="ima
 """
 from __future__ import annotations
 
+import os
+import subprocess
 import time
 import uuid
 import warnings
@@ -78,6 +80,43 @@ _LEVELS = {"trace": rr.TextLogLevel.TRACE, "debug": rr.TextLogLevel.DEBUG,
            "info": rr.TextLogLevel.INFO, "warn": rr.TextLogLevel.WARN,
            "warning": rr.TextLogLevel.WARN, "error": rr.TextLogLevel.ERROR,
            "critical": rr.TextLogLevel.CRITICAL}
+
+
+def optimize_rrd(path, timeout_s: float = 300.0) -> bool:
+    """Merge a closed recording's chunks in place with ``rerun rrd optimize``; whether it did.
+
+    A run logs as it goes, so its file holds thousands of small chunks (the demo: about
+    6,000 for 45 s); rerun's web viewer ingests them within its frame budget and, on a
+    slow machine, showed 1 s of a 45 s run after three minutes. Merged (about 90 chunks,
+    the same rows and blueprint), it showed all of it within 80 s. The optimized copy is
+    written beside the file and replaces it only when rerun's reader counts the same rows
+    in both; on any failure the original stays as it was (a ``RuntimeWarning`` says so).
+    The rerun CLI runs with analytics off (:func:`star_twin.recording.replay.viewer_env`).
+    """
+    from star_twin.core.errors import InputError
+    from star_twin.recording.reader import read_back
+    from star_twin.recording.replay import viewer_env, viewer_executable
+
+    p = Path(path)
+    tmp = p.with_name(p.name + ".optimizing")
+    try:
+        exe = viewer_executable()
+        if exe is None:
+            raise InputError("no rerun executable")
+        done = subprocess.run([exe, "rrd", "optimize", str(p), "-o", str(tmp)], env=viewer_env(exe),
+                              stdin=subprocess.DEVNULL, capture_output=True, timeout=timeout_s, check=False)
+        if done.returncode != 0 or not tmp.is_file():
+            raise InputError(f"rerun rrd optimize exited {done.returncode}")
+        if read_back(tmp) != read_back(p) or read_back(tmp, static=True) != read_back(p, static=True):
+            raise InputError("the optimized copy holds other rows")
+        os.replace(tmp, p)
+        return True
+    except (InputError, OSError, subprocess.TimeoutExpired) as err:
+        warnings.warn(f"{p}: left as written, not optimized ({err})", RuntimeWarning, stacklevel=3)
+        return False
+    finally:
+        if tmp.exists():
+            tmp.unlink()
 
 
 def _camera_image(img: np.ndarray, jpeg_quality: int | None):
@@ -140,6 +179,10 @@ class RunRecorder:
     jpeg_quality : int or None
         Camera images are stored as JPEG of this quality (1-100); None stores
         them raw (8 bit, 300 kB a frame).
+    optimize : bool
+        On :meth:`close`, merge the file's small chunks (:func:`optimize_rrd`): the
+        web viewer ingests a file chunk by chunk within its frame budget, and a
+        run writes thousands of small ones as it goes.
     flush_every_s : float or None
         Force a blocking flush to the file at most this often (wall-clock
         seconds) so a killed run leaves data on disk; None: rely on rerun's
@@ -155,12 +198,13 @@ class RunRecorder:
                  resolution=(640, 480), camera_pose_body=None, thruster_positions_body=None,
                  thrust_arrow_scale: float = 0.02, recording_id: str | None = None,
                  flush_every_s: float | None = 1.0, vehicle_position_world=None,
-                 jpeg_quality: int | None = DEFAULT_JPEG_QUALITY) -> None:
+                 jpeg_quality: int | None = DEFAULT_JPEG_QUALITY, optimize: bool = True) -> None:
         if int(image_every) < 1:
             raise ValueError(f"image_every must be >= 1, got {image_every}")
         if jpeg_quality is not None and not 1 <= int(jpeg_quality) <= 100:
             raise ValueError(f"jpeg_quality must be 1..100 or None, got {jpeg_quality}")
         self.jpeg_quality = None if jpeg_quality is None else int(jpeg_quality)
+        self.optimize = bool(optimize)
         self.path = Path(path)
         self.image_every = int(image_every)
         self.thrust_arrow_scale = float(thrust_arrow_scale)
@@ -400,12 +444,14 @@ class RunRecorder:
             self._last_flush = time.monotonic()
 
     def close(self) -> None:
-        """Flush, write the footer and close the file.  Idempotent."""
+        """Flush, write the footer and close the file, then optimize it (``optimize``).  Idempotent."""
         if self._closed:
             return
         self.rec.flush()
         self.rec.disconnect()
         self._closed = True
+        if self.optimize and self.rec.is_enabled():
+            optimize_rrd(self.path)
 
     def __enter__(self) -> RunRecorder:
         return self

@@ -251,7 +251,7 @@ def test_state_in_mm_and_mrad_and_colours_from_the_table(tmp_path):
 
 
 def test_3d_labels_apart_and_eye_frames_vehicle_and_target(tmp_path):
-    from star_twin.recording.blueprint import HULL_HALF_SIZE_M, world_eye
+    from star_twin.recording.blueprint import HULL_HALF_SIZE_M, TAN_HALF_FOV_Y, view_tangents, world_eye
 
     vehicle = np.array([0.5, 0.45, -2.45])
     corners = {k: np.array([[2, y, -1.925], [2, y - .15, -1.925], [2, y - .15, -2.075], [2, y, -2.075]])
@@ -271,9 +271,30 @@ def test_3d_labels_apart_and_eye_frames_vehicle_and_target(tmp_path):
     target = np.vstack(list(corners.values()))
     hull = vehicle + np.array(HULL_HALF_SIZE_M) * np.array(
         [[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
-    axis = (look - pos) / np.linalg.norm(look - pos)
-    angles = [np.degrees(np.arccos(np.clip((p - pos) @ axis / np.linalg.norm(p - pos), -1, 1)))
-              for p in np.vstack([target, hull])]
-    assert max(angles) < 30.0                     # all of both inside a 60-degree view
-    assert max(angles) > 12.0                     # and not lost in empty space
+    tan = view_tangents(np.vstack([target, target + [0, 0, 0.1], hull]), pos, look)
+    assert np.all(np.abs(tan[:, 1]) <= 0.9 * TAN_HALF_FOV_Y) and np.all(np.abs(tan[:, 0]) <= 0.9)
+    assert np.ptp(tan[:, 1]) >= 0.6 * 2 * TAN_HALF_FOV_Y      # they fill the view: no empty space
+    ttan = view_tangents(target, pos, look)
+    assert np.ptp(ttan[:, 0]) > 0.15                        # the target not a speck at the edge
     assert pos[2] > look[2]                       # from above
+
+
+def test_close_merges_the_chunks_and_keeps_every_row(tmp_path):
+    """The web viewer ingests chunk by chunk: a closed recording holds few, with the same rows."""
+    from rerun.chunk import RrdReader
+
+    from star_twin.recording.reader import blueprint_views
+
+    files = {}
+    for optimize in (False, True):
+        path = files[optimize] = tmp_path / f"o{int(optimize)}.rrd"
+        rng = np.random.default_rng(0)
+        with RunRecorder(path, flush_every_s=0.0, optimize=optimize) as rec:   # a flush every call
+            for i in range(N_STEPS):
+                _step(rec, i, rng)
+    chunks = {k: sum(1 for _ in RrdReader(p).stream()) for k, p in files.items()}
+    assert chunks[True] * 5 <= chunks[False], chunks
+    assert read_back(files[True]) == read_back(files[False])
+    assert read_back(files[True], static=True) == read_back(files[False], static=True)
+    assert blueprint_views(files[True]) == blueprint_views(files[False])
+    assert not list(tmp_path.glob("*.optimizing"))
