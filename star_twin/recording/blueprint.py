@@ -30,7 +30,6 @@ _FILL_TAN = (0.8, 0.5)
 _EYE_DIR = np.array([-1.0, 0.35, 0.9])
 
 
-
 def view_tangents(points: np.ndarray, eye: np.ndarray, look: np.ndarray) -> np.ndarray:
     """Where points appear in a pinhole view from ``eye`` towards ``look`` (world +Z up).
 

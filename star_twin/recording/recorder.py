@@ -67,10 +67,8 @@ from star_twin.recording.display import to_display
 from star_twin.recording.reader import TIMELINE
 from star_twin.recording.runlog import DOFS
 
-__all__ = ["HULL_HALF_SIZE_M", "THRUSTER_COLORS", "RunRecorder", "default_blueprint", "world_eye"]
+__all__ = ["HULL_HALF_SIZE_M", "RunRecorder", "default_blueprint", "optimize_rrd", "world_eye"]
 
-#: kept for callers of the old name: the thruster colours of star_twin.recording.colours
-THRUSTER_COLORS = THRUSTER_RGB
 #: JPEG quality of the recorded camera images (rerun's default is 95; the frames are a
 #: few flat grey levels, so 85 keeps the edges crisp at a fraction of the size)
 DEFAULT_JPEG_QUALITY = 85
