@@ -212,7 +212,10 @@ def replay(path, *, web: bool = False, port: int | None = None) -> int:
         if truncated:
             print(f"note: {p.name} ends in a partly written message (run killed?); "
                   "the viewer may show only its first part", file=sys.stderr)
-        return subprocess.run([exe, str(p)], check=False, env=viewer_env(exe)).returncode
+        from star_twin.recording import procgroup
+
+        # in a group of its own, so that Ctrl-C or SIGTERM here stop the wrapper's viewer too
+        return procgroup.run([exe, str(p)], env=viewer_env(exe))
     rows = sum(counts.values())
     lines = [
         f"no display (DISPLAY and WAYLAND_DISPLAY unset): not starting the viewer for {p.name}",

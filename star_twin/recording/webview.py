@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import http.server
 import os
-import signal
 import socket
 import subprocess
 import tempfile
@@ -33,6 +32,7 @@ import urllib.request
 from pathlib import Path
 
 from star_twin.core.errors import InputError
+from star_twin.recording import procgroup
 
 HOST = "127.0.0.1"
 #: rerun's own default for its web viewer's port; the file is served on the next port
@@ -133,10 +133,9 @@ class WebViewer:
         self.proc: subprocess.Popen | None = None
         self._log = tempfile.TemporaryFile()          # rerun's own log lines: the last one on failure
         try:
-            self.proc = subprocess.Popen(
+            self.proc = procgroup.start(
                 [exe, "--serve-web", "--bind", HOST, "--web-viewer-port", str(self.port), self.file_url],
-                env=env, stdin=subprocess.DEVNULL, stdout=self._log, stderr=subprocess.STDOUT,
-                start_new_session=True)
+                env=env, stdin=subprocess.DEVNULL, stdout=self._log, stderr=subprocess.STDOUT)
             self._wait_up(timeout_s)
         except BaseException:
             self.stop()
@@ -167,48 +166,19 @@ class WebViewer:
     def stop(self, grace_s: float = 5.0) -> int | None:
         """Stop the viewer and the file server; idempotent.
 
-        The viewer runs in a process group of its own (``<venv>/bin/rerun`` is a Python
-        wrapper that starts the real binary as its child): the whole group gets SIGTERM,
-        then SIGKILL after ``grace_s``. Returns the viewer's exit code (None if it never
-        started).
+        The viewer runs in a process group of its own (:mod:`star_twin.recording.procgroup`):
+        the whole group gets SIGTERM, then SIGKILL after ``grace_s``. Returns the viewer's
+        exit code (None if it never started).
         """
         rc = None
         if self.proc is not None:
-            self._signal_group(signal.SIGTERM)
-            try:
-                self.proc.wait(timeout=grace_s)
-            except subprocess.TimeoutExpired:
-                self._signal_group(signal.SIGKILL)
-                self.proc.wait()
-            self._reap_group(grace_s)
-            rc = self.proc.returncode
+            rc = procgroup.stop(self.proc, grace_s)
         self._log.close()
         if self._thread.is_alive():
             self._files.shutdown()
             self._thread.join()
         self._files.server_close()
         return rc
-
-    def _signal_group(self, sig: int) -> None:
-        try:
-            os.killpg(self.proc.pid, sig)          # the group's id is the leader's pid
-        except ProcessLookupError:
-            pass
-
-    def _reap_group(self, grace_s: float) -> None:
-        """Wait until no process of the viewer's group is left: SIGKILL after ``grace_s``, and
-        give up after twice that (a zombie that nobody reaps still counts as in the group)."""
-        t0 = time.monotonic()
-        killed = False
-        while time.monotonic() - t0 < 2 * grace_s:
-            try:
-                os.killpg(self.proc.pid, 0)
-            except ProcessLookupError:
-                return
-            if not killed and time.monotonic() - t0 > grace_s:
-                self._signal_group(signal.SIGKILL)
-                killed = True
-            time.sleep(0.05)
 
     def __enter__(self) -> WebViewer:
         return self

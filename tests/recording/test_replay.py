@@ -71,11 +71,13 @@ def test_display_launches_viewer_from_venv(valid_rrd, monkeypatch):
     monkeypatch.setenv("DISPLAY", ":99")
     calls = []
 
-    def fake_run(argv, **kw):
+    def fake_run(argv, env=None):
         calls.append(argv)
-        return subprocess.CompletedProcess(argv, 3)
+        return 3
 
-    monkeypatch.setattr(replay_mod.subprocess, "run", fake_run)
+    from star_twin.recording import procgroup
+
+    monkeypatch.setattr(procgroup, "run", fake_run)
     monkeypatch.setattr(replay_mod, "viewer_executable", lambda: "/venv/bin/rerun")
     monkeypatch.setattr(replay_mod, "viewer_env", lambda exe=None: envs.append(exe) or {"X": "1"})
     envs = []
@@ -115,3 +117,51 @@ def test_folder_means_its_run_rrd(tmp_path, valid_rrd, no_display, monkeypatch, 
 def test_viewer_executable_is_next_to_python():
     exe = replay_mod.viewer_executable()
     assert exe is not None and exe.endswith("rerun")
+
+
+def test_a_signal_stops_the_whole_viewer_group(tmp_path):
+    """procgroup.run as replay() uses it with a display: a wrapper that starts a child and
+    does not pass SIGTERM on (like <venv>/bin/rerun) leaves no process behind."""
+    import os
+    import signal
+    import sys
+    import textwrap
+    import time
+
+    pidfile = tmp_path / "child.pid"
+    wrapper = tmp_path / "wrapper.py"
+    wrapper.write_text(textwrap.dedent(f"""
+        import subprocess, sys
+        child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+        open({str(pidfile)!r}, "w").write(str(child.pid))
+        sys.exit(subprocess.call([sys.executable, "-c", "import time; time.sleep(60)"]))
+    """))
+    runner = subprocess.Popen([sys.executable, "-c", textwrap.dedent(f"""
+        import sys
+        from star_twin.recording import procgroup
+        sys.exit(procgroup.run([sys.executable, {str(wrapper)!r}]))
+    """)])
+    deadline = time.monotonic() + 30
+    while not pidfile.exists() or not pidfile.read_text():
+        assert time.monotonic() < deadline and runner.poll() is None
+        time.sleep(0.05)
+    child = int(pidfile.read_text())
+    runner.send_signal(signal.SIGTERM)
+    assert runner.wait(timeout=30) == 0
+    time.sleep(0.3)
+    assert not _alive(child)
+
+
+def _alive(pid: int) -> bool:
+    """Whether ``pid`` runs (a zombie that init has not reaped yet does not)."""
+    import os
+
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False

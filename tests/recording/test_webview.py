@@ -53,14 +53,6 @@ def rrd(tmp_path_factory):
     return path
 
 
-def _group_alive(pgid: int) -> bool:
-    try:
-        os.killpg(pgid, 0)
-    except ProcessLookupError:
-        return False
-    return True
-
-
 def _viewer_pids(port: int) -> list[int]:
     """Processes whose command line serves the web viewer on ``port`` (this test's only)."""
     out = subprocess.run(["ps", "-ww", "-eo", "pid=,args="], capture_output=True, text=True, check=True).stdout
@@ -115,7 +107,7 @@ def test_serves_page_and_recording_on_loopback_and_stops_on_signal(rrd, tmp_path
     assert rc == 0, proc.stderr.read()
     assert "stopped the web viewer" in proc.stderr.read()
     time.sleep(0.2)
-    assert not _group_alive(proc.pid) and _viewer_pids(port) == []
+    assert _viewer_pids(port) == []                  # neither the wrapper nor the binary is left
     for p in (port, port + 1):                       # nothing listens any more
         with socket.socket() as s:
             s.settimeout(2)
