@@ -146,13 +146,12 @@ def serve_web(p: Path, port: int, truncated: bool = False) -> int:
     if exe is None:
         raise InputError(f"{p}: no 'rerun' executable found; pip install rerun-sdk=={rr.__version__}")
     env = viewer_env(exe)
-    stop = {"signal": None}
 
     def on_term(signum, frame):
-        stop["signal"] = signum
         raise KeyboardInterrupt
 
-    old = signal.signal(signal.SIGTERM, on_term)
+    # both, whatever this process inherited (a shell's background job ignores SIGINT)
+    old = {s: signal.signal(s, on_term) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         with WebViewer(p, exe, env, port) as viewer:
             if truncated:
@@ -169,7 +168,8 @@ def serve_web(p: Path, port: int, truncated: bool = False) -> int:
                 print("stopped the web viewer", file=sys.stderr)
                 return 0
     finally:
-        signal.signal(signal.SIGTERM, old)
+        for s, h in old.items():
+            signal.signal(s, h)
 
 
 def replay(path, *, web: bool = False, port: int | None = None) -> int:
