@@ -150,8 +150,8 @@ def default_blueprint(eye: rrb.EyeControls3D | None = None) -> rrb.Blueprint:
     -------
     rerun.blueprint.Blueprint
     """
-    translation = [_series_view(f"/state/{d}", axis_label(d)) for d in DOFS[:3]]
-    angles = [_series_view(f"/state/{d}", axis_label(d)) for d in DOFS[3:]]
+    translation = [_series_view(f"/plot/{d}", axis_label(d)) for d in DOFS[:3]]
+    angles = [_series_view(f"/plot/{d}", axis_label(d)) for d in DOFS[3:]]
     thrust = _thruster_views("cmd", "N", "Thrust") + _thruster_views("rpm", "rev/min", "Speed")
     return rrb.Blueprint(
         rrb.Horizontal(

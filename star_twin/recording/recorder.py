@@ -11,8 +11,9 @@ Entity layout (paths without the leading ``/``)::
                                  rr.Image, raw, with jpeg_quality=None)
     camera/image/edges           rr.Points2D, green found / red not found
     camera/image/scans           rr.LineStrips2D, the scan segments
-    state/<dof>/{ref,meas,true}  rr.Scalars, dof in x y z (mm) roll pitch yaw (mrad): the
-                                 display units of star_twin.recording.display (log.csv is SI)
+    state/<dof>/{ref,meas,true}  rr.Scalars, SI: x y z (m), roll pitch yaw (rad), as log.csv
+    plot/<dof>/{ref,meas,true}   rr.Scalars, the same in the display units of
+                                 star_twin.recording.display (mm, mrad): what the viewer draws
     thrusters/cmd/<i>            rr.Scalars, commanded thrust, N, i = 1..8
     thrusters/rpm/<i>            rr.Scalars, propeller speed, rev/min
     status/locked                rr.Scalars, 1.0 locked on target / 0.0 lost
@@ -247,7 +248,7 @@ class RunRecorder:
                     static=True)
         for dof in DOFS:
             for kind in ("ref", "meas", "true"):
-                rec.log(f"state/{dof}/{kind}",
+                rec.log(f"plot/{dof}/{kind}",
                         rr.SeriesLines(names=[SERIES_SHORT_LABEL[kind]], colors=[SERIES_RGB[kind]],
                                        widths=[SERIES_WIDTH[kind]]), static=True)
         for i in range(1, N_THRUSTERS + 1):
@@ -345,7 +346,8 @@ class RunRecorder:
             Sim time, s.
         ref : np.ndarray
             Reference body state [x, y, z, roll, pitch, yaw], shape (6,), m and rad
-            (recorded in mm and mrad, :mod:`star_twin.recording.display`).
+            (recorded in SI under ``state/`` and in mm and mrad under ``plot/``,
+            :mod:`star_twin.recording.display`).
         meas : np.ndarray
             Measured (estimated) body state, shape (6,), m and rad; NaN entries
             (target lost) are not logged.
@@ -365,7 +367,8 @@ class RunRecorder:
         for kind, vals in series:
             for dof, v in zip(DOFS, vals):
                 if np.isfinite(v):
-                    self._scalar(f"state/{dof}/{kind}", to_display(dof, v))
+                    self._scalar(f"state/{dof}/{kind}", v)
+                    self._scalar(f"plot/{dof}/{kind}", to_display(dof, v))
         cmd = _vec(thrust_cmd, (N_THRUSTERS,), "thrust_cmd")
         spd = _vec(rpm, (N_THRUSTERS,), "rpm")
         for i in range(N_THRUSTERS):

@@ -65,9 +65,10 @@ def test_counts_exact(recording):
                 "world/vehicle/true": N_STEPS, "world/vehicle/true/thrust": N_STEPS,
                 "world/vehicle/estimated": N_STEPS - len(NAN_STEPS)}
     for dof in DOFS:
-        expected[f"state/{dof}/ref"] = N_STEPS
-        expected[f"state/{dof}/true"] = N_STEPS - 1
-        expected[f"state/{dof}/meas"] = N_STEPS - len(NAN_STEPS) - (dof == "yaw")
+        for group in ("state", "plot"):      # SI, and the viewer's mm / mrad copy
+            expected[f"{group}/{dof}/ref"] = N_STEPS
+            expected[f"{group}/{dof}/true"] = N_STEPS - 1
+            expected[f"{group}/{dof}/meas"] = N_STEPS - len(NAN_STEPS) - (dof == "yaw")
     for i in range(1, 9):
         expected[f"thrusters/cmd/{i}"] = N_STEPS
         expected[f"thrusters/rpm/{i}"] = N_STEPS
@@ -232,17 +233,19 @@ def test_camera_images_are_jpeg_and_at_least_5x_smaller(tmp_path):
         RunRecorder(tmp_path / "bad.rrd", jpeg_quality=0)
 
 
-def test_state_in_mm_and_mrad_and_colours_from_the_table(tmp_path):
+def test_state_in_si_plotted_in_mm_and_mrad_and_colours_from_the_table(tmp_path):
     from star_twin.recording.colours import SERIES_RGB, THRUSTER_RGB
 
     path = tmp_path / "u.rrd"
     with RunRecorder(path) as rec:
         rec.log_state(0.0, np.array([0.02, 0, 0, 0.015, 0, 0]), np.zeros(6), np.zeros(6),
                       np.zeros(8), np.zeros(8), True)
-    assert _column(path, "state/x/ref", "Scalars:scalars", False) == [[pytest.approx(20.0)]]
-    assert _column(path, "state/roll/ref", "Scalars:scalars", False) == [[pytest.approx(15.0)]]
+    assert _column(path, "state/x/ref", "Scalars:scalars", False) == [[pytest.approx(0.02)]]
+    assert _column(path, "state/roll/ref", "Scalars:scalars", False) == [[pytest.approx(0.015)]]
+    assert _column(path, "plot/x/ref", "Scalars:scalars", False) == [[pytest.approx(20.0)]]
+    assert _column(path, "plot/roll/ref", "Scalars:scalars", False) == [[pytest.approx(15.0)]]
     for kind in ("ref", "meas", "true"):
-        assert [_rgb(c[0]) for c in _column(path, f"state/x/{kind}", "SeriesLines:colors", True)] \
+        assert [_rgb(c[0]) for c in _column(path, f"plot/x/{kind}", "SeriesLines:colors", True)] \
             == [SERIES_RGB[kind]]
     for i in range(1, 9):
         for kind in ("cmd", "rpm"):

@@ -137,7 +137,7 @@ def _matching(view: dict, entities) -> set[str]:
         q = q.lstrip("+ ").replace("$origin", "/" + origin).strip("/")
         for e in entities:
             if (q.endswith("/**") and (e == q[:-3] or e.startswith(q[:-3] + "/"))) or e == q:
-                if e.startswith("state/") or e.startswith("thrusters/") or e.startswith("status/"):
+                if e.startswith("plot/") or e.startswith("thrusters/") or e.startswith("status/"):
                     out.add(e)
     return out
 
