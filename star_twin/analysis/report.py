@@ -272,7 +272,12 @@ def suite_document(suite, mach: dict) -> list:
     out = suite.out_dir
     verdict = _verdict(suite.passed)
     n_pass = sum(r.passed for r in suite.results)
-    doc: list = [Heading(1, ("star-twin validate: ", Badge(verdict))), Facts((
+    why = getattr(suite, "interrupted", None)
+    n_done = sum(r.metrics is not None for r in suite.results)
+    partial = () if why is None else (
+        ("partial", f"PARTIAL: interrupted by {why}; {n_done} of {len(suite.results)} scenarios finished"),)
+    doc: list = [Heading(1, ("star-twin validate: ", Badge(verdict)) + ((" (partial)",) if why else ())), Facts((
+        *partial,
         ("result", f"{verdict}: {n_pass}/{len(suite.results)} scenarios passed"),
         ("date", suite.started.isoformat(timespec="seconds")),
         ("gain file", suite.gains_path), ("gain sha256", suite.gains_sha256),
@@ -330,7 +335,8 @@ def write_reports(suite) -> tuple[Path, Path]:
     md_path, html_path = out / "report.md", out / "report.html"
     md_path.write_text(to_markdown(doc))
     html_path.write_text(to_html(doc, f"star-twin validate: {_verdict(suite.passed)}"))
-    summ = {"passed": suite.passed, "exit_code": suite.exit_code,
+    why = getattr(suite, "interrupted", None)
+    summ = {"passed": suite.passed, "exit_code": suite.exit_code, "partial": why is not None, "interrupted": why,
             "date": suite.started.isoformat(timespec="seconds"),
             "gains": suite.gains_path, "gains_sha256": suite.gains_sha256,
             "config": suite.config_path, "config_sha256": suite.config_sha256,

@@ -11,7 +11,9 @@ file's sha256 and full text.
 
 Exit code (``star-twin validate``): 0 when every scenario passes, 1 when any fails (a
 worker error counts as a failure; the suite goes on), 2 on bad input, found before any
-run starts.
+run starts; 130 / 143 on SIGINT / SIGTERM: the workers are terminated (they ignore SIGINT,
+so a Ctrl-C to the process group reaches the suite only) and the report of what finished is
+written, marked partial.
 
 Imports: core, session (run folders, scenarios; run_sim in the workers), analysis.
 """
@@ -20,6 +22,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import multiprocessing as mp
 import os
+import signal
 import sys
 import time
 import traceback
@@ -29,7 +32,7 @@ from pathlib import Path
 
 from star_twin.analysis.acceptance import check_acceptance
 from star_twin.analysis.report import write_reports
-from star_twin.core.errors import ConfigError, UserError
+from star_twin.core.errors import ConfigError, UserError, signal_name
 from star_twin.core.jsonable import jsonable
 from star_twin.session.rundir import prepare_run_dir, safe_name, unfinished
 
@@ -136,6 +139,8 @@ class SuiteResult:
     params_path : str or None
         The --params plant file (None: each scenario's own plant).
     report_md, report_html : Path or None
+    interrupted : str or None
+        "SIGINT" or "SIGTERM" when the suite was stopped: the report is partial.
     """
 
     out_dir: Path
@@ -152,13 +157,16 @@ class SuiteResult:
     params_path: str | None = None
     report_md: Path | None = None
     report_html: Path | None = None
+    interrupted: str | None = None
 
     @property
     def passed(self) -> bool:
-        return all(r.passed for r in self.results)
+        return self.interrupted is None and all(r.passed for r in self.results)
 
     @property
     def exit_code(self) -> int:
+        if self.interrupted is not None:
+            return 128 + {"SIGINT": 2, "SIGTERM": 15}.get(self.interrupted, 2)
         return 0 if self.passed else 1
 
 
@@ -287,14 +295,29 @@ def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int |
               f"{'PASS' if res.passed else 'FAIL'}  {res.name}  {res.elapsed_s:.1f} s{why}",
               file=stream, flush=True)
 
-    broken = _run_pool(job_of, jobs, finish)
-    for i in broken:                               # a process died: retry each alone
-        _run_pool([job_of[i]], 1, lambda _j, r, i=i: finish(i, r), retry=False)
+    try:
+        broken = _run_pool(job_of, jobs, finish)
+        for i in broken:                           # a process died: retry each alone
+            _run_pool([job_of[i]], 1, lambda _j, r, i=i: finish(i, r), retry=False)
+    except KeyboardInterrupt as err:               # SIGINT / SIGTERM: workers gone; report what finished
+        _write_partial(suite, signal_name(err))
+        err.note = f"partial report in {suite.report_md}"
+        raise
     suite.finished = datetime.now()
     print(f"validate: {sum(r.passed for r in results)}/{len(results)} passed in "
           f"{time.monotonic() - t0:.1f} s", file=stream, flush=True)
     suite.report_md, suite.report_html = write_reports(suite)
     return suite
+
+
+def _write_partial(suite: SuiteResult, why: str) -> None:
+    """The report of an interrupted suite: the scenarios not finished say so (FAIL)."""
+    suite.interrupted, suite.finished = why, datetime.now()
+    for r in suite.results:
+        if r.metrics is None and r.error is None:
+            r.error = (f"not finished: interrupted by {why}"
+                       + (" (partial log.csv kept, run.json says finished false)" if unfinished(r.out_dir) else ""))
+    suite.report_md, suite.report_html = write_reports(suite)
 
 
 def _check_writable(out: Path) -> None:
@@ -307,11 +330,35 @@ def _check_writable(out: Path) -> None:
         raise UserError(f"--out {out}: cannot write there ({e.strerror})") from None
 
 
+def _worker_init() -> None:
+    """In each worker: ignore SIGINT (a Ctrl-C to the process group is the suite's to handle;
+    the suite terminates its workers)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _stop_workers(procs: list, grace_s: float = 1.0) -> None:
+    """SIGTERM every worker, then SIGKILL those still alive after ``grace_s``; reap them all."""
+    for proc in procs:
+        if proc.is_alive():
+            proc.terminate()
+    deadline = time.monotonic() + grace_s
+    for proc in procs:
+        proc.join(max(0.0, deadline - time.monotonic()))
+        if proc.is_alive():
+            proc.kill()
+            proc.join(1.0)
+
+
 def _run_pool(jobs_list: list, n: int, finish, retry: bool = True) -> list[int]:
-    """Run jobs in a spawn pool; call finish(i, result). Returns indices to retry."""
+    """Run jobs in a spawn pool; call finish(i, result). Returns indices to retry.
+
+    On any exception (SIGINT, SIGTERM) the workers are terminated before it propagates:
+    their handles are taken first, as ``shutdown()`` forgets them (Python 3.11 sets
+    ``_processes`` to None).
+    """
     ctx = mp.get_context("spawn")
     broken = []
-    ex = cf.ProcessPoolExecutor(max_workers=n, mp_context=ctx)
+    ex = cf.ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_worker_init)
     try:
         futs = {ex.submit(_run_one, j): i for i, j in enumerate(jobs_list)}
         for f in cf.as_completed(futs):
@@ -328,10 +375,33 @@ def _run_pool(jobs_list: list, n: int, finish, retry: bool = True) -> list[int]:
                 r = {"ok": False, "error": f"{type(e).__name__}: {e}",
                      "traceback": traceback.format_exc(), "elapsed_s": 0.0}
             finish(i, r)
-    except BaseException:                          # Ctrl-C: stop the workers we started
-        ex.shutdown(wait=False, cancel_futures=True)
-        for proc in list((getattr(ex, "_processes", None) or {}).values()):
-            proc.terminate()
+    except BaseException:                          # SIGINT / SIGTERM: stop the workers we started
+        procs = list((getattr(ex, "_processes", None) or {}).values())
+        _stop_workers(procs)
+        ex.shutdown(wait=True, cancel_futures=True)
+        del ex
+        _reap_tracker()
         raise
     ex.shutdown(wait=True)
+    del ex
+    _reap_tracker()
     return sorted(broken)
+
+
+def _reap_tracker() -> None:
+    """Stop and reap multiprocessing's resource tracker once the pool is gone.
+
+    Left to itself it outlives this process (it exits when the last holder of its pipe
+    does) and is left to init. The pool's semaphores are released first (garbage
+    collection), so it has nothing to warn about.
+    """
+    import gc
+    from multiprocessing import resource_tracker
+
+    gc.collect()
+    stop = getattr(resource_tracker._resource_tracker, "_stop", None)   # CPython 3.8+
+    if stop is not None:
+        try:
+            stop()
+        except (OSError, ChildProcessError):
+            pass

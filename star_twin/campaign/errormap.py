@@ -149,6 +149,17 @@ def heatmaps(rows: list[dict], estimator: str, pairs, path: Path) -> Path:
     return path
 
 
+def _write_csv(rows: list[dict], path: Path) -> None:
+    """The grid rows, sorted by estimator, pair and grid point, as CSV_COLUMNS."""
+    rows.sort(key=lambda r: (r["estimator"], r["pair"], r["a"], r["b"]))
+    with path.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=CSV_COLUMNS)
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: ("" if v is None else (int(v) if isinstance(v, bool) else v))
+                        for k, v in r.items()})
+
+
 def run_errormap(estimators, out: str | Path, *, points: int = 9, span_m: float = 0.06,
                  span_rad: float = 0.06, workers: int = 2, scheduler: str | None = None,
                  pairs: str = "x:y,x:z,y:z,roll:pitch,roll:yaw,pitch:yaw") -> ErrorMap:
@@ -171,15 +182,15 @@ def run_errormap(estimators, out: str | Path, *, points: int = 9, span_m: float 
     jobs = [{"estimator": n, "pair": p, "a": a, "b_values": _values(p[1], points, span_m, span_rad)}
             for n in names for p in pl for a in _values(p[0], points, span_m, span_rad)]
     rows: list[dict] = []
-    where = dask_map(grid_row, jobs, workers=workers, scheduler=scheduler, on_result=rows.extend,
-                     label="errormap")
-    rows.sort(key=lambda r: (r["estimator"], r["pair"], r["a"], r["b"]))
-    with (out / "errormap.csv").open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=CSV_COLUMNS)
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: ("" if v is None else (int(v) if isinstance(v, bool) else v))
-                        for k, v in r.items()})
+    try:
+        where = dask_map(grid_row, jobs, workers=workers, scheduler=scheduler, on_result=rows.extend,
+                         label="errormap")
+    except KeyboardInterrupt as err:       # SIGINT / SIGTERM: the grid rows so far, named partial
+        _write_csv(rows, out / "errormap.partial.csv")
+        n = sum(len(j["b_values"]) for j in jobs)
+        err.note = f"partial: {len(rows)} of {n} grid points in {out / 'errormap.partial.csv'} (no heat maps)"
+        raise
+    _write_csv(rows, out / "errormap.csv")
     em = ErrorMap(out, rows, where=where)
     em.pngs = [heatmaps(rows, n, pl, out / f"errormap-{n}.png") for n in names]
     return em

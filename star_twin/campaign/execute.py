@@ -240,12 +240,23 @@ def _client(workers: int, scheduler: str | None):
         except (OSError, TimeoutError, ValueError) as e:
             raise UserError(f"--scheduler {scheduler}: cannot connect ({str(e).splitlines()[0]}); "
                             "allowed: the address of a running Dask scheduler, tcp://host:port") from None
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=logging.ERROR)
+    cluster = None
     try:
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=logging.ERROR,
+                               preload=["star_twin.campaign.worker_setup"],   # workers ignore SIGINT
+                               # the scheduler's HTTP server (health routes) on a free loopback
+                               # port: with no address it takes :8787, and warns if that is taken
+                               scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
         client = Client(cluster)
-    except BaseException:
-        cluster.close()
+    except BaseException:                  # e.g. SIGINT while the cluster starts: nothing left
+        _silence_dask()
+        _kill_local(cluster)
+        if cluster is not None:
+            try:
+                cluster.close(timeout=1)
+            except Exception:  # noqa: BLE001 - its processes are gone already
+                pass
         raise
     return client, cluster, f"local cluster of {workers} worker process{'es' * (workers != 1)}"
 
@@ -283,13 +294,61 @@ def dask_map(fn, jobs: list, *, workers: int, scheduler: str | None, on_result, 
                     raise
                 res = on_error(job_of[fut.key], exc)
             on_result(res)
-    finally:
-        for f in futures:
-            f.cancel()
-        client.close()
-        if cluster is not None:
-            cluster.close()
+    except BaseException:                  # SIGINT / SIGTERM (or an error): stop now, quietly
+        _stop_local(client, cluster)
+        raise
+    for f in futures:
+        f.cancel()
+    client.close()
+    if cluster is not None:
+        cluster.close()
     return where
+
+
+def _silence_dask() -> None:
+    """No more log lines from Dask: what follows (workers killed) is expected. Its exit hook
+    that closes the clusters still open is dropped too: a cluster stopped half-built would
+    fail its close with a traceback, and this process has killed its workers itself."""
+    import atexit
+
+    from distributed.deploy import spec
+
+    for name in ("distributed", "tornado", "asyncio"):
+        logging.getLogger(name).setLevel(logging.CRITICAL + 1)
+    hook = getattr(spec, "close_clusters", None)
+    if hook is not None:
+        atexit.unregister(hook)
+
+
+def _kill_local(cluster) -> None:
+    """Kill the local cluster's worker processes (this process's multiprocessing children;
+    the nannies run in this process), after telling each nanny not to restart its worker."""
+    import multiprocessing as mp
+
+    for nanny in list(getattr(cluster, "workers", {}).values()):
+        close = getattr(nanny, "close_gracefully", None)
+        if close is not None:
+            close()
+    procs = mp.active_children()
+    for proc in procs:
+        proc.kill()
+    for proc in procs:
+        proc.join(1.0)
+
+
+def _stop_local(client, cluster) -> None:
+    """Stop a campaign at once: kill the local workers (their runs are lost anyway), then close.
+
+    A remote cluster keeps its workers; the client only cancels this campaign's tasks.
+    """
+    _silence_dask()
+    if cluster is not None:
+        _kill_local(cluster)
+    for close in (client.close, *(() if cluster is None else (cluster.close,))):
+        try:
+            close(timeout=1)
+        except Exception:  # noqa: BLE001 - the processes are gone already; nothing to report
+            pass
 
 
 def run_campaign(sweep: Sweep, out: str | Path, *, workers: int = 2, scheduler: str | None = None,
@@ -313,6 +372,12 @@ def run_campaign(sweep: Sweep, out: str | Path, *, workers: int = 2, scheduler: 
     Returns
     -------
     CampaignResult
+
+    Raises
+    ------
+    KeyboardInterrupt
+        SIGINT / SIGTERM: the workers are stopped, ``results.csv`` holds every row that
+        finished, and the exception's ``rows`` attribute lists them (for a partial report).
     """
     out = Path(out)
     if out.exists() and not out.is_dir():
@@ -342,6 +407,10 @@ def run_campaign(sweep: Sweep, out: str | Path, *, workers: int = 2, scheduler: 
                                  label="sweep", stream=stream, on_error=error_row)
             finally:
                 bar.close()
+    except KeyboardInterrupt as err:       # SIGINT / SIGTERM: the rows so far, for a partial report
+        table.close()
+        err.rows = table.rows
+        raise
     finally:
         table.close()
     return CampaignResult(out, table.rows, len(jobs), time.monotonic() - t0, where)

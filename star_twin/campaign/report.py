@@ -74,8 +74,9 @@ def refly_command(sweep_path: Path, row: dict, out: Path) -> str:
     return " ".join(shlex.quote(p) for p in parts)
 
 
-def summarise(sweep, rows: list[dict], out: Path) -> dict:
-    """The report's model: every figure the Markdown and HTML show."""
+def summarise(sweep, rows: list[dict], out: Path, sensitivity_too: bool = True) -> dict:
+    """The report's model: every figure the Markdown and HTML show (``sensitivity_too``
+    False: no rank correlations, which need scipy: a partial report is written at once)."""
     ok = lambda r: r.get("passed") in ("1", True)  # noqa: E731
     several = len(sweep.gains) > 1                 # then each gain file is its own population
     name = lambda r: (f"{r['scenario']} [{Path(str(r['gains'])).name}]" if several  # noqa: E731
@@ -110,7 +111,7 @@ def summarise(sweep, rows: list[dict], out: Path) -> dict:
                    "failed": [k[5:] for k in r if k.startswith("pass:") and r[k] in ("0", False)],
                    "params": {c: as_float(r.get(c)) for c in sweep.columns},
                    "command": refly_command(sweep.path, r, out)} for r in worst],
-        "sensitivity": sensitivity(rows, sweep.columns),
+        "sensitivity": sensitivity(rows, sweep.columns) if sensitivity_too else [],
     }
 
 
@@ -166,7 +167,10 @@ def histograms(sweep, rows: list[dict], path: Path) -> Path | None:
 
 
 def to_markdown(s: dict, hist: Path | None) -> str:
-    L = [f"# Campaign {s['sweep']}: {'PASS' if s['passed'] else 'FAIL'}", "",
+    L = [f"# Campaign {s['sweep']}: {'PASS' if s['passed'] else 'FAIL'}"
+         + (" (partial)" if s.get("partial") else ""), "",
+         *([f"PARTIAL: interrupted by {s['interrupted']}; {s['runs']} of {s['runs_expected']} runs "
+            "in the table (`--resume` flies the rest).", ""] if s.get("partial") else []),
          f"Sweep file `{s['sweep_file']}`: {s['samples']} samples, {s['runs']} of "
          f"{s['runs_expected']} runs in the table, {s['errors']} errors. Pass rule: every "
          f"envelope's pass probability >= {s['min_pass_probability']:.0%}.", "",
@@ -202,7 +206,9 @@ def to_html(s: dict, hist: Path | None) -> str:
          "margin:1em auto}td,th{border:1px solid #ccc;padding:2px 6px}table{border-collapse:collapse}"
          ".BELOW,.FAIL{color:#c0392b;font-weight:bold}.ok,.PASS{color:#1e8449}</style></head><body>",
          f"<h1>Campaign {e(s['sweep'])}: <span class='{'PASS' if s['passed'] else 'FAIL'}'>"
-         f"{'PASS' if s['passed'] else 'FAIL'}</span></h1>",
+         f"{'PASS' if s['passed'] else 'FAIL'}</span>{' (partial)' if s.get('partial') else ''}</h1>",
+         *([f"<p class='FAIL'>PARTIAL: interrupted by {e(str(s['interrupted']))}; {s['runs']} of "
+            f"{s['runs_expected']} runs in the table (--resume flies the rest).</p>"] if s.get("partial") else []),
          f"<p>Sweep file <code>{e(s['sweep_file'])}</code>: {s['samples']} samples, {s['runs']} of "
          f"{s['runs_expected']} runs, {s['errors']} errors. Pass rule: every envelope's pass "
          f"probability &ge; {s['min_pass_probability']:.0%}.</p>",
@@ -241,10 +247,16 @@ def _finite(o):
     return o
 
 
-def write_report(sweep, rows: list[dict], out: Path) -> dict:
-    """Write report.md, report.html, summary.json and histograms.png; return the model."""
-    s = summarise(sweep, rows, out)
-    hist = histograms(sweep, rows, out / "histograms.png")
+def write_report(sweep, rows: list[dict], out: Path, interrupted: str | None = None) -> dict:
+    """Write report.md, report.html, summary.json and histograms.png; return the model.
+
+    ``interrupted`` ("SIGINT", "SIGTERM"): the campaign was stopped; the report says it is
+    partial (and fails: not every run is in the table).
+    """
+    s = summarise(sweep, rows, out, sensitivity_too=interrupted is None)
+    s["partial"], s["interrupted"] = interrupted is not None, interrupted
+    # stopped: the report at once, with no plot (matplotlib takes seconds to load)
+    hist = None if interrupted is not None else histograms(sweep, rows, out / "histograms.png")
     (out / "report.md").write_text(to_markdown(s, hist), encoding="utf-8")
     (out / "report.html").write_text(to_html(s, hist), encoding="utf-8")
     (out / "summary.json").write_text(json.dumps(_finite(s), indent=2, allow_nan=False),

@@ -4,7 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from star_twin.cli.argtypes import positive_int
-from star_twin.core.errors import UserError
+from star_twin.core.errors import UserError, signal_name
 
 
 def cmd_sweep(args) -> int:
@@ -19,7 +19,14 @@ def cmd_sweep(args) -> int:
     if args.scenario or args.gains:
         raise UserError("--scenario, --gains: only with --sample (which run to re-fly)")
     out = Path(args.out) if args.out else Path("runs") / f"sweep-{sweep.name}"
-    res = run_campaign(sweep, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume)
+    try:
+        res = run_campaign(sweep, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume)
+    except KeyboardInterrupt as err:       # SIGINT / SIGTERM: a partial report of the rows that finished
+        if getattr(err, "rows", None) is not None:
+            s = write_report(sweep, err.rows, out, interrupted=signal_name(err))
+            err.note = (f"partial: {s['runs']} of {s['runs_expected']} runs in {out / 'results.csv'}, "
+                        f"report {out / 'report.md'} (--resume flies the rest)")
+        raise
     s = write_report(sweep, res.rows, out)
     print(f"{'PASS' if s['passed'] else 'FAIL'}: {sweep.name}, {len(res.rows)} runs "
           f"({res.ran} flown now on {res.where}, {res.wall_s:.0f} s); all scenarios of a sample pass "

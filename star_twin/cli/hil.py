@@ -18,7 +18,7 @@ import sys
 from pathlib import Path
 
 from star_twin.cli.argtypes import baud_arg, duration_arg, float_in
-from star_twin.cli.core import OneLineParser, dispatch, warn_if_never_engaged
+from star_twin.cli.core import OneLineParser, dispatch, never_engaged_exit
 from star_twin.core.errors import UserError
 
 
@@ -132,8 +132,9 @@ def cmd_hil(args) -> int:
             st = v["settling_time_s"]
             print(f"  {d:5s} settling {'-' if st is None else f'{st:5.1f} s'}  noise_pp {v['noise_pp'] or 0:.2e}")
     print(f"wrote {res.out_dir}/: log.csv metrics.json" + ("" if args.no_rrd else " run.rrd"))
-    warn_if_never_engaged("hil", m)
-    return 0
+    from star_twin.session.scenario import run_duration
+
+    return never_engaged_exit("hil", m, run_duration(sc, args.duration, cfg.period_s), gains.gyro_bias_s)
 
 
 def add_hil_parser(sub) -> argparse.ArgumentParser:

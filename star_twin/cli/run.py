@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from star_twin.cli.argtypes import duration_arg, positive_int
-from star_twin.cli.core import warn_if_never_engaged
+from star_twin.cli.core import never_engaged_exit
 
 
 def _load_common(config=None, gains=None):
@@ -31,8 +31,9 @@ def cmd_run(args) -> int:
               f"  rms_error {fmt(v['rms_error'])}")
     print(f"wrote {res.out_dir}/: log.csv metrics.json " + " ".join(p.name for p in res.plots)
           + ("" if args.no_rrd else " run.rrd"))
-    warn_if_never_engaged("run", m)
-    return 0
+    from star_twin.session.scenario import run_duration
+
+    return never_engaged_exit("run", m, run_duration(sc, args.duration, cfg.period_s), gains.gyro_bias_s)
 
 
 def cmd_replay(args) -> int:

@@ -14,3 +14,24 @@ class ConfigError(UserError):
 
 class InputError(UserError):
     """An input file (image, log, recording) is missing, unreadable or malformed."""
+
+
+class Interrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM, raised in the main thread by the CLI's handler.
+
+    Attributes
+    ----------
+    signum : int
+        The signal; the CLI exits with 128 + signum (130 SIGINT, 143 SIGTERM).
+    note : str or None
+        What was kept, for the one line the CLI prints (e.g. "partial report in DIR/").
+    """
+
+    def __init__(self, signum: int, note: str | None = None):
+        super().__init__(f"signal {signum}")
+        self.signum, self.note = int(signum), note
+
+
+def signal_name(err: BaseException) -> str:
+    """"SIGINT" or "SIGTERM" for an interrupt (a bare KeyboardInterrupt is Ctrl-C's SIGINT)."""
+    return {2: "SIGINT", 15: "SIGTERM"}.get(getattr(err, "signum", 2), f"signal {getattr(err, 'signum', 2)}")

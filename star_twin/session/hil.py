@@ -39,7 +39,7 @@ import numpy as np
 from star_twin.core.config import FlightConfig
 from star_twin.control.gains import Gains
 from star_twin.control.loop import ControlLoop
-from star_twin.core.errors import UserError
+from star_twin.core.errors import UserError, signal_name
 from star_twin.core.events import FaultKind
 from star_twin.hil.link import BITS_PER_BYTE, lowest_standard_baud, max_wire_size, wire_time_s
 from star_twin.hil.grabber_protocol import strips_frame_bytes
@@ -298,7 +298,8 @@ def _run(scenario, cfg, gains, fc, frame_grabber_port, bridge_port, gb, bb, out,
     except BaseException as err:
         loop.stop()
         tlog.close()
-        stopped = "interrupted (Ctrl-C)" if isinstance(err, KeyboardInterrupt) else f"error: {err!r}"
+        stopped = (f"interrupted ({signal_name(err)})" if isinstance(err, KeyboardInterrupt)
+                   else f"error: {err!r}")
         _close(bridge, camera, feed)
         try:
             finish(stopped)

@@ -63,6 +63,20 @@ def pose_logger(twin, cfg: FlightConfig, book: RunBook):
     return log_pose
 
 
+def _finish_partial(book: RunBook, scenario: Scenario, duration: float, err: BaseException) -> None:
+    """An interrupted run: metrics.json of the rows logged so far, marked ``"stopped"``
+    (run.json keeps ``finished: false``)."""
+    from star_twin.core.errors import signal_name
+
+    err.note = f"partial run in {book.out}/ (metrics.json of what was flown, finished false)"
+    try:
+        book.finish(scenario.name, scenario.reference, {"duration_s": duration, "partial": True,
+                                                         "stopped": f"interrupted ({signal_name(err)})"})
+    except Exception:  # noqa: BLE001 - too little logged for metrics: the log is what is kept
+        book.abort()
+        err.note = f"partial log in {book.out}/ (finished false)"
+
+
 def run_sim(scenario: Scenario, cfg: FlightConfig, gains: Gains, out_dir: Path | None = None,
             duration_s: float | None = None, rrd: bool = True, progress: bool = True,
             image_every: int = 1, force: bool = False, plots: bool = True) -> RunResult:
@@ -96,10 +110,13 @@ def run_sim(scenario: Scenario, cfg: FlightConfig, gains: Gains, out_dir: Path |
             truth=twin.true_body_state, after_step=pose_logger(twin, cfg, book) if book.rec else None,
             progress=Progress(scenario.name, duration, progress))
         wall = time.perf_counter() - wall0
-    except BaseException:
+    except BaseException as err:
         thrusters.stop()
-        book.abort()
         camera.close()
+        if isinstance(err, KeyboardInterrupt):    # SIGINT / SIGTERM: metrics.json of what was flown
+            _finish_partial(book, scenario, duration, err)
+        else:
+            book.abort()
         raise
     thrusters.stop()
     camera.close()

@@ -3,20 +3,35 @@
 The twin's devices (tests/contracts/test_sim_ports.py) and the HIL serial adapters run
 these same checks.
 """
+import time
+
 import numpy as np
 
 from star_twin.core.config import THRUSTER_RPM_LIMIT
 from star_twin.core.ports import Camera, Frame, Rates, RateSensor, ThrusterState, Thrusters
 
 
-def check_camera(cam, flat_index: np.ndarray) -> None:
+def check_camera(cam, flat_index: np.ndarray, deadline_s: float = 5.0) -> int:
+    """A camera gives a newer frame on a later grab: waited for with a deadline, never
+    the same frame passed off as new. Returns the stale frames seen while waiting (a
+    real-time device may have none ready when asked; the adapter must say so)."""
     assert isinstance(cam, Camera)
     cam.set_scan_table(flat_index)
     f = cam.grab()
     assert isinstance(f, Frame)
     assert f.strips is not None and f.strips.shape == flat_index.shape and f.strips.dtype == np.uint8
-    g = cam.grab()                                  # a newer frame, never the same one twice
-    assert g.strips.shape == flat_index.shape and g.counter > f.counter and g.t >= f.t
+    stale = 0
+    end = time.monotonic() + deadline_s
+    while True:
+        g = cam.grab()
+        assert g.strips.shape == flat_index.shape
+        if g.counter > f.counter:                   # a newer frame
+            assert g.t >= f.t
+            return stale
+        # a stale frame: the last counter and time stamp again, black strips
+        assert g.counter == f.counter and g.t == f.t and not g.strips.any(), (g.counter, f.counter)
+        stale += 1
+        assert time.monotonic() < end, f"no newer frame within {deadline_s} s ({stale} stale)"
 
 
 def check_rate_sensor(rs) -> None:

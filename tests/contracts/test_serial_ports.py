@@ -32,8 +32,12 @@ def rig():
 
 
 def test_serial_frame_grabber(rig):
+    """A newer frame within a deadline, whatever the machine's load; each stale one the
+    grabber gave while waiting is counted in its ``grab_timeouts``."""
     cfg, _, cam, _ = rig
-    check_camera(cam, build_scan_table(cfg).flat_index)
+    before = cam.stats.grab_timeouts
+    stale = check_camera(cam, build_scan_table(cfg).flat_index)
+    assert cam.stats.grab_timeouts - before >= stale
 
 
 def test_serial_rate_sensor(rig):

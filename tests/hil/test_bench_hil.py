@@ -399,7 +399,7 @@ def test_cli_bench_then_hil_then_sigterm(tmp_path):
         _, err = run.communicate(timeout=30)
         assert run.returncode == 130, err
         mi = json.loads((tmp_path / "int" / "metrics.json").read_text())
-        assert mi["stopped"] == "interrupted (Ctrl-C)"
+        assert mi["stopped"] == "interrupted (SIGINT)"
         assert len(read_log(tmp_path / "int" / "log.csv")["t"]) >= 3        # flushed as it went
     finally:
         bench.send_signal(signal.SIGTERM)

@@ -33,8 +33,8 @@ def test_run_writes_log_metrics_plots_and_a_recording(tmp_path, capsys):
 
 def test_a_run_that_never_engages_says_so(tmp_path, capsys):
     """Started 10 cm to the side, outside every scan's reach: vision never engages, the
-    thrusters stay off; metrics.json says so (``vision_engaged_at_s`` null) and so does
-    one warning line."""
+    thrusters stay off; metrics.json says so (``vision_engaged_at_s`` null), so does
+    one warning line, and the exit code is 3 (it flew nothing: not a success)."""
     from star_twin.session.scenario import SCENARIOS_DIR
 
     text = (SCENARIOS_DIR / "y_step.toml").read_text().replace(
@@ -42,7 +42,7 @@ def test_a_run_that_never_engages_says_so(tmp_path, capsys):
     sc = tmp_path / "far_off.toml"
     sc.write_text(text)
     out = tmp_path / "run"
-    assert main(["run", str(sc), "--duration", "3", "--out", str(out), "--no-rrd"]) == 0
+    assert main(["run", str(sc), "--duration", "3", "--out", str(out), "--no-rrd"]) == 3
     err = capsys.readouterr().err
     warnings = [ln for ln in err.splitlines() if "warning" in ln]
     assert warnings == ["star-twin run: warning: vision control never engaged: not every scan "
