@@ -47,7 +47,8 @@ LOOP_PRIORITY = 10
 #: ``--only`` choices -> emulated device.
 ONLY = {"camera": "frame_grabber", "bridge": "bridge"}
 #: A host silent this long on every link and the speed feed has gone, s (its links send
-#: heartbeats every 50 ms): the bench holds its twin again, where it is, until the next host.
+#: heartbeats every 50 ms): the bench puts its twin back at the scenario's start pose and
+#: holds it there until the next host (each session starts as the first did).
 HOST_GONE_S = 1.0
 
 
@@ -124,11 +125,13 @@ class Bench:
 
     ``scenario``: twin parameters, seed, initial offset and disturbances (timed on the
     bench clock, from the bench's start). The twin's pose is held (a diver's hand) until
-    a host is heard: its first bytes on either link, or its first speed feed; and again,
-    where it is, once the host has been silent for :data:`HOST_GONE_S` (it has gone), until
-    the next. So the pool's steady force (``residual_force_fixed_n``) does not push an
-    unflown vehicle out of view between sessions; physics, frames and the renderer run
-    all along. ``only``: ``"camera"`` (the bridge is real, the host feeds back its
+    a host is heard: its first bytes on either link, or its first speed feed; and once the
+    host has been silent for :data:`HOST_GONE_S` (it has gone) the twin is put back at its
+    start pose and held there until the next. So the pool's steady force
+    (``residual_force_fixed_n``) does not push an unflown vehicle out of view, and each
+    session starts where the first did (a session that started where the last one ended,
+    up to 22 mm off with y_step, lost the target while it calibrated its gyros: issue 22);
+    physics, frames and the renderer run all along. ``only``: ``"camera"`` (the bridge is real, the host feeds back its
     speeds) or ``"bridge"``;
     ``grabber_baud``, ``bridge_baud``: line rates the output is paced at (when
     ``throttle``); ``ports_file``: where to write :attr:`ports`;
@@ -278,7 +281,7 @@ class Bench:
             twin = Twin(self.cfg, None, seed=0)
             twin.reset(None)
         self.twin = twin
-        self._x_hold = twin.true_body_state()
+        self._x_start = self._x_hold = twin.true_body_state()   # the scenario's start pose
         k = twin.thrust_coefficient
         cols, rows = self.cfg.resolution_px
         if "frame_grabber" in self.emulate:
@@ -356,8 +359,8 @@ class Bench:
         self._read_feed(now)
         twin = self.twin
         heard = self._t_heard is not None and now - self._t_heard <= HOST_GONE_S
-        if self._released and not heard:       # the host has gone: a diver takes the vehicle where it is
-            self._x_hold = twin.true_body_state()
+        if self._released and not heard:       # the host has gone: a diver puts the vehicle back
+            self._x_hold = self._x_start       # at its start pose, as for the first session
         self._released = heard
         dt = twin.params.physics_dt
         target = now - self.t0

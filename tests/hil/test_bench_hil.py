@@ -429,3 +429,50 @@ def test_cli_bad_input_is_one_line_exit_2(args, match):
     r = _cli(*args)
     assert r.returncode == 2, (r.stdout, r.stderr)
     assert match in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def _session(bench, sc, out, tries: int = 3):
+    """One `hil` session; flown again (up to ``tries``) only if the link was lost, which on
+    this shared machine is a platform stall longer than the 250 ms link timeout."""
+    for k in range(tries):
+        try:
+            return _run(bench, sc, out / f"try{k}", rrd=False)
+        except LinkLostError as err:
+            last = err
+            time.sleep(1.5)                       # the bench puts its twin back meanwhile
+    raise last
+
+
+def test_a_second_session_on_one_bench_locks(tmp_path):
+    """Issue 22, finding 9: a session that starts after another on one bench engages and
+    keeps the target. The first ends 20-30 mm to the side (a 2 cm step under the pool's
+    20 N); before the fix the second started there, lost lock while it calibrated its
+    gyros and never engaged (exit 0, "lock lost 0x"). Now the bench puts its twin back at
+    the start pose once the host has gone (HOST_GONE_S), so both start alike."""
+    from star_twin.hil.bench import HOST_GONE_S
+
+    src = (SCENARIOS_DIR / "y_step.toml").read_text()
+    far = src.replace('steps = [{ dof = "y", t = 5.0, value = 0.01 }]',
+                      'steps = [{ dof = "y", t = 2.0, value = 0.02 }]')
+    assert far != src
+    (tmp_path / "far.toml").write_text(far)
+    first_sc = replace_duration(load_scenario(tmp_path / "far.toml"), 8.0)
+    with BenchProcess(CFG, load_scenario("y_step")) as bench:
+        first = _session(bench, first_sc, tmp_path / "first")
+        y_end = read_log(first.out_dir / "log.csv")["true_y"][-1]
+        assert y_end > 0.015                       # the first session ends far to the side
+        time.sleep(HOST_GONE_S + 0.5)
+        second = _session(bench, replace_duration(load_scenario("y_step"), 5.0), tmp_path / "second")
+    m = second.metrics
+    print(f"first session ended at y = {y_end * 1e3:.1f} mm; second engaged at "
+          f"{m['vision_engaged_at_s']} s, lock lost {m['lock_lost']}x")
+    assert m["vision_engaged_at_s"] is not None and m["lock_lost"] == 0
+    log0, log1 = (read_log(r.out_dir / "log.csv") for r in (first, second))
+    assert abs(log1["true_y"][0] - log0["true_y"][0]) < 0.003   # both start at the start pose
+    assert np.isfinite(log1["meas_y"][-10:]).all()              # and it is still locked at the end
+
+
+def replace_duration(sc, duration_s: float):
+    from dataclasses import replace
+
+    return replace(sc, duration_s=duration_s)

@@ -101,21 +101,23 @@ def test_an_idle_bench_holds_its_twin_until_a_host_is_heard(fresh_bench):
         cam.close()
 
 
-def test_a_bench_holds_its_twin_again_once_its_host_has_gone(fresh_bench):
+def test_a_bench_puts_its_twin_back_once_its_host_has_gone(fresh_bench):
     """Between two sessions on one bench (two `star-twin hil` runs): once the host has
-    been silent for HOST_GONE_S the bench holds the vehicle where it is, so the pool's
-    force does not carry it out of view before the next host; that host lets it go."""
+    been silent for HOST_GONE_S the bench puts the vehicle back at its start pose and
+    holds it there, so the next session starts as the first did; that host lets it go."""
     from star_twin.hil.bench import HOST_GONE_S
 
+    start = fresh_bench.true_body_state()
     cam = _grabber(fresh_bench)
     try:
         cam.set_scan_table(LinearEstimator(CFG).scans.flat_index)
         time.sleep(0.5)
+        assert fresh_bench.true_body_state()[1] > start[1] + 5e-4   # it moves while the host is there
     finally:
         cam.close()                                   # the first host goes
     time.sleep(HOST_GONE_S + 0.3)
     held = fresh_bench.true_body_state()
-    assert held[1] > 5e-4                             # it moved while the host was there
+    assert np.abs(held - start).max() < 1e-9          # back at the start pose
     time.sleep(1.0)                                   # 2.6 mm/s if it were free
     assert np.abs(fresh_bench.true_body_state() - held).max() < 1e-9
     cam = _grabber(fresh_bench)
