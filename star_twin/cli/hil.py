@@ -118,7 +118,8 @@ def cmd_hil(args) -> int:
     try:
         res = run_hil(sc, cfg, gains, args.frame_grabber, args.bridge, args.baud, args.out, args.duration,
                       truth=truth, rrd=not args.no_rrd, grabber_baud=args.grabber_baud, bridge_baud=args.bridge_baud,
-                      rpm_feed=args.rpm_feed, lm629_clock_hz=args.lm629_clock, force=args.force)
+                      rpm_feed=args.rpm_feed, lm629_clock_hz=args.lm629_clock, force=args.force,
+                      preflight_s=args.timing_check)
     except HilAbort as err:
         where = f"; partial run in {err.out_dir}/" if err.out_dir is not None else ""
         print(f"star-twin hil: stopped: {err}; thrusters commanded to zero{where}", file=sys.stderr)
@@ -159,6 +160,9 @@ def add_hil_parser(sub) -> argparse.ArgumentParser:
     h.add_argument("--truth", metavar="FILE",
                    help="the bench's truth file (its ports file's \"truth\"): logs true_* columns "
                         "and per-axis metrics; ground truth for the log only, never for the flight code")
+    h.add_argument("--timing-check", type=float_in(0.0, 60.0), default=1.0, metavar="S",
+                   help="pre-flight timing check before the run, s (default 1; 0: none): can this "
+                        "machine hold the period now? One line: ok, marginal or CANNOT HOLD")
     _clock_arg(h)
     h.set_defaults(func=cmd_hil)
     return h

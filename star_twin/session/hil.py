@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import socket
 import struct
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -46,6 +47,7 @@ from star_twin.hil.grabber_protocol import strips_frame_bytes
 from star_twin.hil.lm629 import CLOCK_HZ
 from star_twin.hil.host_bridge import SerialBridge
 from star_twin.hil.host_grabber import SerialFrameGrabber
+from star_twin.hil.preflight import timing_check
 from star_twin.hil.host_link import (DEFAULT_BRIDGE_BAUD, DEFAULT_GRABBER_BAUD, DEFAULT_STRIPS_PER_MESSAGE,
                                      LINK_LOST, check_baud, realtime_priority, restore_priority)
 from star_twin.core.ports import N_THRUSTERS
@@ -156,7 +158,8 @@ def run_hil(scenario: Scenario, cfg: FlightConfig, gains: Gains, frame_grabber_p
             rrd: bool = True, progress: bool = True, grabber_baud: int | None = None,
             bridge_baud: int | None = None, rpm_feed: str | None = None, image_every: int = 1,
             on_step: Callable[[int, float], None] | None = None, realtime: bool = True,
-            lm629_clock_hz: float = CLOCK_HZ, force: bool = False) -> HilResult:
+            lm629_clock_hz: float = CLOCK_HZ, force: bool = False, preflight_s: float = 0.0,
+            stream=None) -> HilResult:
     """Fly a scenario on the serial devices in real time and write the run folder.
 
     Parameters
@@ -194,6 +197,10 @@ def run_hil(scenario: Scenario, cfg: FlightConfig, gains: Gains, frame_grabber_p
         (``SCHED_RR``, else nice -10; ``metrics["timing"]["priority"]`` says which).
     lm629_clock_hz : float
         The LM629s' clock, Hz (velocity scaling; ``lm629.CLOCK_HZ``: 8 MHz, assumed).
+    preflight_s : float
+        Length of the pre-flight timing check (:mod:`star_twin.hil.preflight`), s: run
+        at the loop's priority before the ports are opened; its verdict is one line on
+        ``stream`` (default stderr) and ``metrics["timing"]["preflight"]``. 0: none.
 
     Returns
     -------
@@ -226,15 +233,20 @@ def run_hil(scenario: Scenario, cfg: FlightConfig, gains: Gains, frame_grabber_p
 
     priority, token = realtime_priority() if realtime else ("normal", None)
     try:
+        pre = None
+        if preflight_s > 0:                  # at the loop's own priority, before any port is opened
+            pre = timing_check(P, preflight_s, priority)
+            print(f"{scenario.name} (hil): {pre.line()}", file=stream or sys.stderr, flush=True)
         return _run(scenario, cfg, gains, fc, frame_grabber_port, bridge_port, gb, bb, out, duration,
                     truth, rrd, progress, rpm_feed, image_every, on_step, realtime, priority,
-                    lm629_clock_hz)
+                    lm629_clock_hz, pre)
     finally:
         restore_priority(token)
 
 
 def _run(scenario, cfg, gains, fc, frame_grabber_port, bridge_port, gb, bb, out, duration, truth,
-         rrd, progress, rpm_feed, image_every, on_step, realtime, priority, clock_hz) -> HilResult:
+         rrd, progress, rpm_feed, image_every, on_step, realtime, priority, clock_hz,
+         preflight=None) -> HilResult:
     P = float(cfg.period_s)
     bridge = SerialBridge(bridge_port, bb, cfg, realtime=realtime, clock_hz=clock_hz)
     camera = None
@@ -290,7 +302,7 @@ def _run(scenario, cfg, gains, fc, frame_grabber_port, bridge_port, gb, bb, out,
 
     def finish(stopped: str | None) -> dict:
         return _finish(book, scenario, duration, clock.starts, step_s, clock.misses, bridge, camera, stopped,
-                       grab_timeouts0, priority)
+                       grab_timeouts0, priority, preflight)
 
     try:
         stopped = fly(loop, book, clock, int(round(duration / P)), P, truth=truth, after_step=after_step,
@@ -348,7 +360,7 @@ def _phase_lock(camera: SerialFrameGrabber, period_s: float, frames: int = 5) ->
 
 def _finish(book: RunBook, scenario: Scenario, duration: float, starts, step_s, misses,
             bridge: SerialBridge, camera: SerialFrameGrabber, stopped,
-            grab_timeouts0: int = 0, priority: str = "normal") -> dict:
+            grab_timeouts0: int = 0, priority: str = "normal", preflight=None) -> dict:
     periods = np.diff(starts) if len(starts) > 1 else np.zeros(0)
     cg, cb = camera.counters(), bridge.counters()
     timing = {"period_p50_s": _percentile(periods, 50), "period_p99_s": _percentile(periods, 99),
@@ -356,7 +368,8 @@ def _finish(book: RunBook, scenario: Scenario, duration: float, starts, step_s, 
               "retries": cg.retries + cb.retries, "step_p99_s": _percentile(step_s, 99),
               "step_max_s": float(max(step_s)) if step_s else None,
               "grab_timeouts": cg.grab_timeouts - grab_timeouts0, "rate_timeouts": cb.rate_timeouts,
-              "priority": priority, "frame_grabber": cg.as_dict(), "bridge": cb.as_dict()}
+              "priority": priority, "frame_grabber": cg.as_dict(), "bridge": cb.as_dict(),
+              "preflight": None if preflight is None else preflight.as_dict()}
     span = starts[-1] - starts[0] if len(starts) > 1 else 0.0
     extra = {"timing": timing, "duration_s": duration, "backend": "hil",
              "real_time_factor": float((len(starts) - 1) * book.fc.period / span) if span > 0 else None,
