@@ -12,16 +12,21 @@ from star_twin.core.ports import Camera, Frame, Rates, RateSensor, ThrusterState
 
 
 def check_camera(cam, flat_index: np.ndarray, deadline_s: float = 5.0) -> int:
-    """A camera gives a newer frame on a later grab: waited for with a deadline, never
-    the same frame passed off as new. Returns the stale frames seen while waiting (a
-    real-time device may have none ready when asked; the adapter must say so)."""
+    """A camera gives a frame of the target, then a newer one on a later grab: each waited
+    for with a deadline, never the same frame passed off as new. Returns the stale frames
+    seen while waiting (a real-time device may have none ready when asked; the adapter
+    must say so). The camera must be looking at the target (its strips not all black)."""
     assert isinstance(cam, Camera)
     cam.set_scan_table(flat_index)
+    end = time.monotonic() + deadline_s
     f = cam.grab()
     assert isinstance(f, Frame)
     assert f.strips is not None and f.strips.shape == flat_index.shape and f.strips.dtype == np.uint8
     stale = 0
-    end = time.monotonic() + deadline_s
+    while not f.strips.any():                       # none yet (a stale frame: black strips, time now)
+        stale += 1
+        assert time.monotonic() < end, f"no frame within {deadline_s} s ({stale} stale)"
+        f = cam.grab()
     while True:
         g = cam.grab()
         assert g.strips.shape == flat_index.shape
