@@ -295,19 +295,25 @@ def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int |
               f"{'PASS' if res.passed else 'FAIL'}  {res.name}  {res.elapsed_s:.1f} s{why}",
               file=stream, flush=True)
 
-    try:
-        broken = _run_pool(job_of, jobs, finish)
-        for i in broken:                           # a process died: retry each alone
-            _run_pool([job_of[i]], 1, lambda _j, r, i=i: finish(i, r), retry=False)
-    except KeyboardInterrupt as err:               # SIGINT / SIGTERM: workers gone; report what finished
-        _write_partial(suite, signal_name(err))
-        err.note = f"partial report in {suite.report_md}"
-        raise
+    _fly_all(suite, job_of, jobs, finish)
     suite.finished = datetime.now()
     print(f"validate: {sum(r.passed for r in results)}/{len(results)} passed in "
           f"{time.monotonic() - t0:.1f} s", file=stream, flush=True)
     suite.report_md, suite.report_html = write_reports(suite)
     return suite
+
+
+def _fly_all(suite: SuiteResult, job_of: list, jobs: int, finish) -> None:
+    """Every job on ``jobs`` workers, each whose process died once more alone. On SIGINT /
+    SIGTERM the workers are stopped and the partial report is written before it propagates."""
+    try:
+        broken = _run_pool(job_of, jobs, finish)
+        for i in broken:                           # a process died: retry each alone
+            _run_pool([job_of[i]], 1, lambda _j, r, i=i: finish(i, r), retry=False)
+    except KeyboardInterrupt as err:               # workers gone: report what finished
+        _write_partial(suite, signal_name(err))
+        err.note = f"partial report in {suite.report_md}"
+        raise
 
 
 def _write_partial(suite: SuiteResult, why: str) -> None:

@@ -6,6 +6,7 @@
 - host: ``host_link`` (ports, I/O threads, real-time scheduling), ``host_grabber``,
   ``host_bridge`` (the Serial* adapters of the flight ports). The HIL run itself is
   :mod:`star_twin.session.hil`; the subcommands are :mod:`star_twin.cli.hil`.
+  ``preflight``: the pre-flight timing check (can this machine hold the period now?).
 - emulator: ``emu_lm629``, ``emu_bridge``, ``emu_grabber`` (chip and firmwares),
   ``emu_pty`` (pty transport, fault injection), ``emu_render``, ``emu_ports`` (ports
   file, truth side channel), ``bench`` and ``emu_process`` (``star-twin bench``).

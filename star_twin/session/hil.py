@@ -233,15 +233,22 @@ def run_hil(scenario: Scenario, cfg: FlightConfig, gains: Gains, frame_grabber_p
 
     priority, token = realtime_priority() if realtime else ("normal", None)
     try:
-        pre = None
-        if preflight_s > 0:                  # at the loop's own priority, before any port is opened
-            pre = timing_check(P, preflight_s, priority)
-            print(f"{scenario.name} (hil): {pre.line()}", file=stream or sys.stderr, flush=True)
+        pre = _preflight(scenario.name, P, preflight_s, priority, stream)
         return _run(scenario, cfg, gains, fc, frame_grabber_port, bridge_port, gb, bb, out, duration,
                     truth, rrd, progress, rpm_feed, image_every, on_step, realtime, priority,
                     lm629_clock_hz, pre)
     finally:
         restore_priority(token)
+
+
+def _preflight(name: str, period_s: float, duration_s: float, priority: str, stream):
+    """The pre-flight timing check at the loop's own priority, before any port is opened
+    (None when ``duration_s`` is 0); its verdict, one line on ``stream``."""
+    if duration_s <= 0:
+        return None
+    pre = timing_check(period_s, duration_s, priority)
+    print(f"{name} (hil): {pre.line()}", file=stream or sys.stderr, flush=True)
+    return pre
 
 
 def _run(scenario, cfg, gains, fc, frame_grabber_port, bridge_port, gb, bb, out, duration, truth,
