@@ -476,3 +476,20 @@ def replace_duration(sc, duration_s: float):
     from dataclasses import replace
 
     return replace(sc, duration_s=duration_s)
+
+
+def test_a_hil_session_that_never_engages_exits_3(tmp_path):
+    """Issue 22, finding 9: the bench's vehicle 10 cm to the side, outside every scan's
+    reach: the session flies to its end without engaging, and `hil` says so and exits 3
+    (it used to exit 0 with "lock lost 0x")."""
+    text = (SCENARIOS_DIR / "y_step.toml").read_text().replace(
+        "[reference]", "initial_body_offset = [0.0, 0.1, 0.0, 0.0, 0.0, 0.0]\n\n[reference]", 1)
+    (tmp_path / "far_off.toml").write_text(text)
+    sc = load_scenario(tmp_path / "far_off.toml")
+    with BenchProcess(CFG, sc) as bench:
+        r = _cli("hil", str(tmp_path / "far_off.toml"), "--frame-grabber", bench.ports["frame_grabber"],
+                 "--bridge", bench.ports["bridge"], "--out", str(tmp_path / "run"), "--duration", "3",
+                 "--no-rrd", "--timing-check", "0")
+    assert r.returncode == 3, r.stderr
+    assert "star-twin hil: warning: vision control never engaged" in r.stderr
+    assert json.loads((tmp_path / "run" / "metrics.json").read_text())["vision_engaged_at_s"] is None
