@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 
 from star_twin.cli.argtypes import positive_int
-from star_twin.core.errors import UserError
+from star_twin.core.errors import UserError, signal_name
 
 
 #: exit code of a sweep whose verdict is INCONCLUSIVE (too few samples to decide)
@@ -34,9 +34,13 @@ def cmd_sweep(args) -> int:
     out = Path(args.out) if args.out else Path("runs") / f"sweep-{sweep.name}"
     try:
         res = run_campaign(sweep, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume)
-    except KeyboardInterrupt:
-        print(f"star-twin sweep: the finished runs are kept in {out / 'results.csv'}; continue with: "
-              f"{resume_command(args, out)}", file=sys.stderr)
+    except KeyboardInterrupt as err:       # SIGINT / SIGTERM: a partial report of the rows that finished
+        if getattr(err, "rows", None) is not None:
+            s = write_report(sweep, err.rows, out, interrupted=signal_name(err))
+            err.note = (f"partial: {s['runs']} of {s['runs_expected']} runs in {out / 'results.csv'}, "
+                        f"report {out / 'report.md'}; continue with: {resume_command(args, out)}")
+        else:
+            err.note = f"continue with: {resume_command(args, out)}"
         raise
     rows = [r for r in res.rows if int(r["index"]) < sweep.n_samples]   # a larger earlier --samples
     s = write_report(sweep, rows, out)

@@ -18,7 +18,7 @@ import sys
 from pathlib import Path
 
 from star_twin.cli.argtypes import baud_arg, duration_arg, float_in
-from star_twin.cli.core import OneLineParser, dispatch, warn_if_never_engaged
+from star_twin.cli.core import OneLineParser, dispatch, never_engaged_exit
 from star_twin.core.errors import UserError
 
 
@@ -119,7 +119,8 @@ def cmd_hil(args) -> int:
     try:
         res = run_hil(sc, cfg, gains, args.frame_grabber, args.bridge, args.baud, args.out, args.duration,
                       truth=truth, rrd=not args.no_rrd, grabber_baud=args.grabber_baud, bridge_baud=args.bridge_baud,
-                      rpm_feed=args.rpm_feed, lm629_clock_hz=args.lm629_clock, force=args.force)
+                      rpm_feed=args.rpm_feed, lm629_clock_hz=args.lm629_clock, force=args.force,
+                      preflight_s=args.timing_check)
     except HilAbort as err:
         where = f"; partial run in {err.out_dir}/" if err.out_dir is not None else ""
         print(f"star-twin hil: stopped: {err}; thrusters commanded to zero{where}", file=sys.stderr)
@@ -133,8 +134,9 @@ def cmd_hil(args) -> int:
             st = v["settling_time_s"]
             print(f"  {d:5s} settling {'-' if st is None else f'{st:5.1f} s'}  noise_pp {v['noise_pp'] or 0:.2e}")
     print(f"wrote {res.out_dir}/: log.csv metrics.json" + ("" if args.no_rrd else " run.rrd"))
-    warn_if_never_engaged("hil", m)
-    return 0
+    from star_twin.session.scenario import run_duration
+
+    return never_engaged_exit("hil", m, run_duration(sc, args.duration, cfg.period_s), gains.gyro_bias_s)
 
 
 def add_hil_parser(sub) -> argparse.ArgumentParser:
@@ -160,6 +162,9 @@ def add_hil_parser(sub) -> argparse.ArgumentParser:
     h.add_argument("--truth", metavar="FILE",
                    help="the bench's truth file (its ports file's \"truth\"): logs true_* columns "
                         "and per-axis metrics; ground truth for the log only, never for the flight code")
+    h.add_argument("--timing-check", type=float_in(0.0, 60.0), default=1.0, metavar="S",
+                   help="pre-flight timing check before the run, s (default 1; 0: none): can this "
+                        "machine hold the period now? One line: ok, marginal or CANNOT HOLD")
     _clock_arg(h)
     h.set_defaults(func=cmd_hil)
     return h
