@@ -1,4 +1,10 @@
-"""Reading camera images from files (PNG or .npy) with clear errors."""
+"""Reading camera images from files (PNG, JPEG, PGM/PPM, BMP or .npy) with clear errors.
+
+The size is read from the file's header before anything is decoded
+(:func:`header_size`): a small file that claims a huge image (a 30000 x 30000 PNG
+is under 1 MB) is refused from its header alone, without the gigabytes a decode
+would take.
+"""
 from __future__ import annotations
 
 import io
@@ -45,6 +51,96 @@ def png_problem(data: bytes) -> str | None:
             return None
 
 
+_JPEG_SOF = {0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF}
+#: Formats whose header :func:`header_size` reads (the ones ``estimate`` accepts).
+FORMATS = "PNG, JPEG, PGM/PPM/PBM, BMP or .npy"
+
+
+def _jpeg_size(data: bytes) -> tuple[int, int] | None:
+    """(width, height) from a JPEG's first SOF marker, walking the marker segments."""
+    off = 2
+    while off + 4 <= len(data):
+        if data[off] != 0xFF:
+            return None
+        marker = data[off + 1]
+        if marker == 0xFF:                          # fill byte
+            off += 1
+            continue
+        if marker in (0x01, *range(0xD0, 0xD8)):    # stand-alone markers
+            off += 2
+            continue
+        n = int.from_bytes(data[off + 2:off + 4], "big")
+        if marker in _JPEG_SOF:
+            if off + 9 > len(data):
+                return None
+            return (int.from_bytes(data[off + 7:off + 9], "big"),
+                    int.from_bytes(data[off + 5:off + 7], "big"))
+        if marker == 0xDA or n < 2:                 # scan data before any frame header
+            return None
+        off += 2 + n
+    return None
+
+
+def _pnm_size(data: bytes) -> tuple[int, int] | None:
+    """(width, height) from a P1..P6 header (comments skipped)."""
+    tokens: list[bytes] = []
+    for line in data[:4096].split(b"\n"):
+        tokens += line.split(b"#", 1)[0].split()
+        if len(tokens) >= 3:
+            break
+    try:
+        return int(tokens[1]), int(tokens[2])
+    except (IndexError, ValueError):
+        return None
+
+
+def header_size(data: bytes) -> tuple[int, int] | None:
+    """An image file's (width, height) from its header alone, or None when not one of :data:`FORMATS`.
+
+    PNG: IHDR; JPEG: the first SOF segment; PNM (P1-P6): the header tokens; BMP: the
+    info header (a negative height means top-down). Nothing is decoded.
+    """
+    if data[:8] == _PNG_SIGNATURE and data[12:16] == b"IHDR" and len(data) >= 24:
+        return int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+    if data[:2] == b"\xff\xd8":
+        return _jpeg_size(data)
+    if len(data) > 2 and data[:1] == b"P" and data[1:2] in b"123456" and data[2:3].isspace():
+        return _pnm_size(data)
+    if data[:2] == b"BM" and len(data) >= 26:
+        return (abs(int.from_bytes(data[18:22], "little", signed=True)),
+                abs(int.from_bytes(data[22:26], "little", signed=True)))
+    return None
+
+
+def check_header(p: Path, data: bytes, resolution_px: tuple[int, int]) -> None:
+    """Refuse, before decoding, a file whose header is not an accepted format or the camera's size.
+
+    Raises
+    ------
+    InputError
+        Not one of :data:`FORMATS`, or a size other than ``resolution_px`` (cols, rows).
+    """
+    size = header_size(data)
+    if size is None:
+        raise InputError(f"{p}: not a readable image (its header is not {FORMATS})")
+    cols, rows = resolution_px
+    if size != (cols, rows):
+        raise InputError(f"{p}: image is {size[0]}x{size[1]} (from its header, not decoded); the "
+                         f"configured camera is {cols}x{rows}")
+
+
+def _npy_shape(p: Path, raw: bytes) -> tuple:
+    """A .npy file's shape from its header (nothing loaded)."""
+    try:
+        f = io.BytesIO(raw)
+        version = np.lib.format.read_magic(f)
+        shape, _, _ = (np.lib.format.read_array_header_1_0(f) if version == (1, 0)
+                       else np.lib.format.read_array_header_2_0(f))
+    except (ValueError, OSError, EOFError) as e:
+        raise InputError(f"{p}: not a readable .npy array ({e})") from None
+    return shape
+
+
 def _decode_quietly(data: np.ndarray) -> tuple[np.ndarray | None, str]:
     """``cv2.imdecode`` with OpenCV's and libpng's own stderr lines caught.
 
@@ -79,7 +175,8 @@ def load_gray8(path: str | Path, resolution_px: tuple[int, int]) -> np.ndarray:
     Parameters
     ----------
     path : str or Path
-        A PNG (any format OpenCV reads) or a uint8 ``.npy`` array.
+        A PNG, JPEG, PGM/PPM/PBM or BMP image (header checked first:
+        :func:`check_header`), or a uint8 ``.npy`` array.
     resolution_px : (int, int)
         Required (columns, rows).
 
@@ -95,7 +192,12 @@ def load_gray8(path: str | Path, resolution_px: tuple[int, int]) -> np.ndarray:
     """
     p = Path(path)
     raw = read_bounded(p, MAX_IMAGE_BYTES, "an image file (PNG or .npy)", InputError)
+    cols, rows = resolution_px
     if p.suffix.lower() == ".npy":
+        shape = _npy_shape(p, raw)
+        if len(shape) in (2, 3) and tuple(shape[:2]) != (rows, cols):
+            raise InputError(f"{p}: image is {shape[1]}x{shape[0]} (from its header, not loaded); "
+                             f"the configured camera is {cols}x{rows}")
         try:
             img = np.load(io.BytesIO(raw), allow_pickle=False)
         except (ValueError, OSError, EOFError) as e:
@@ -108,9 +210,10 @@ def load_gray8(path: str | Path, resolution_px: tuple[int, int]) -> np.ndarray:
             why = png_problem(data.tobytes())
             if why:
                 raise InputError(f"{p}: {why}")
+        check_header(p, raw, resolution_px)
         img, said = _decode_quietly(data)
         if img is None:
-            raise InputError(f"{p}: not a readable image (PNG or .npy expected)"
+            raise InputError(f"{p}: not a readable image ({FORMATS} expected)"
                              + (f" ({said})" if said else ""))
         if img.dtype != np.uint8:
             raise InputError(f"{p}: image is {img.dtype.itemsize * 8}-bit; allowed: 8-bit grayscale")
@@ -121,7 +224,6 @@ def load_gray8(path: str | Path, resolution_px: tuple[int, int]) -> np.ndarray:
         img = img[:, :, 0]
     if img.ndim != 2:
         raise InputError(f"{p}: array shape {img.shape}; allowed: (rows, cols) grayscale or colour")
-    cols, rows = resolution_px
     if img.shape != (rows, cols):
         raise InputError(f"{p}: image is {img.shape[1]}x{img.shape[0]}; the configured camera "
                          f"is {cols}x{rows}")
