@@ -29,6 +29,7 @@ combination of the grid values (sample ``i`` is at combination ``i % n_grid``).
 from __future__ import annotations
 
 import itertools
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -66,6 +67,9 @@ _VARY = {
     "min": Field("float", None), "max": Field("float", None),
     "values": Field("floats", None),
 }
+#: The keys of the laws, and the optional ones of each law (the rest are required).
+_LAW_KEYS = ("low", "high", "mean", "std", "min", "max", "values")
+_OPTIONAL = {"normal": ("min", "max")}
 _NUMERIC = {k for k, f in PARAM_SCHEMA.items() if f.kind in ("float", "int", "floats")}
 
 
@@ -159,8 +163,20 @@ def _check_vary(v: dict, where: str) -> None:
     for k in need:
         if v[k] is None:
             raise ConfigError(f"{where}.{k}: required for dist = {d!r}")
+    unused = sorted(k for k in _LAW_KEYS if v[k] is not None and k not in need + _OPTIONAL.get(d, ()))
+    if unused:
+        raise ConfigError(f"{where}.{unused[0]}: not a key of dist = {d!r}; allowed: "
+                          + ", ".join(need + _OPTIONAL.get(d, ())))
     if d == "uniform" and not v["low"] <= v["high"]:
         raise ConfigError(f"{where}: low {v['low']:g} is above high {v['high']:g}")
+    if d == "normal":
+        lo = -math.inf if v["min"] is None else v["min"]
+        hi = math.inf if v["max"] is None else v["max"]
+        if not lo <= hi:
+            raise ConfigError(f"{where}: min {lo:g} is above max {hi:g}")
+        if not lo <= v["mean"] <= hi:
+            raise ConfigError(f"{where}: mean {v['mean']:g} is outside min..max ({lo:g}..{hi:g}); "
+                              "allowed: min <= mean <= max")
     if d in ("choice", "grid") and not v["values"]:
         raise ConfigError(f"{where}.values: give at least one value")
     if v["field"] not in _NUMERIC:

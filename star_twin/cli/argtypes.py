@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 
 from star_twin.core.schema import MAX_DURATION_S
 
@@ -26,6 +27,25 @@ def positive_int(text: str) -> int:
     v = _int(text)
     if v < 1:
         raise argparse.ArgumentTypeError(f"{text} must be >= 1")
+    return v
+
+
+#: Ceiling on --workers (sweep, errormap): never more than this many worker processes.
+WORKERS_CAP = 64
+
+
+def max_workers() -> int:
+    """The largest --workers allowed: 4 x this machine's CPU count, at most :data:`WORKERS_CAP`."""
+    return min(WORKERS_CAP, 4 * (os.cpu_count() or 1))
+
+
+def workers_arg(text: str) -> int:
+    """A worker count: 1 .. :func:`max_workers` (more only queues processes on the cores)."""
+    v = _int(text)
+    hi = max_workers()
+    if not 1 <= v <= hi:
+        raise argparse.ArgumentTypeError(f"{text}: allowed 1..{hi} (4 x the {os.cpu_count() or 1} CPUs "
+                                         f"here, at most {WORKERS_CAP})")
     return v
 
 

@@ -92,6 +92,11 @@ values = [0.03, 0.05, 0.08]
     (("index = 5", "index = 6"), "has no element 6"),
     (("low = 0.7", "low = -5.0"), "drag_diag"),          # a drawn value outside the field's range
     (("mean = 1.0", 'mean = "x"'), "vary[1].mean"),
+    # issue 22: every law is checked for order (min > max used to fly every sample at a bound)
+    (("max = 1.2", "max = 0.7"), "vary[1]: min 0.8 is above max 0.7"),
+    (("mean = 1.0", "mean = 1.5"), "mean 1.5 is outside min..max"),
+    (("min = 0.8", "low = 0.8"), "vary[1].low: not a key of dist = 'normal'"),
+    (("values = [500.0, 900.0]", "values = [500.0, 900.0]\nhigh = 2.0"), "vary[2].high: not a key"),
 ])
 def test_bad_sweep_files_are_one_line_errors(tmp_path, change, words):
     old, new = change
