@@ -180,7 +180,7 @@ def compare_run(log_path, scenario: str | Path, config: str | Path | None = None
     """
     from star_twin.core.config import load_config
     from star_twin.control.gains import load_gains
-    from star_twin.session.rundir import prepare_run_dir
+    from star_twin.session.rundir import add_sub_runs, mark_finished, prepare_run_dir, run_file
     from star_twin.session.runner import run_sim
     from star_twin.session.scenario import load_scenario
     from star_twin.twin.params import PlantParams, load_overrides
@@ -199,7 +199,11 @@ def compare_run(log_path, scenario: str | Path, config: str | Path | None = None
     sc = load_scenario(scenario, base_params=base)
     if window_s is not None and not (window_s > 0 and math.isfinite(window_s)):
         raise UserError(f"--fit-window {window_s}: allowed: a window length > 0 s")
+    mode = "thrust_gain" if fit_thrust_gain else ("drag" if fit_drag_only else "joint")
+    # the fit first: one it refuses (too few rows, no excitation) leaves nothing behind
+    fr = fit_plant(logs, cfg, sc.params, mode, window_s, [str(q) for q in paths]) if fit else None
     out = prepare_run_dir(out_dir, f"compare-{sc.name}", force=force)      # one comparison per folder
+    add_sub_runs(out, ["twin"])
     t = log["t"]
     notes = []
     for q in paths:
@@ -219,8 +223,8 @@ def compare_run(log_path, scenario: str | Path, config: str | Path | None = None
         notes.append(f"the log starts at t = {t[0]:g} s; the twin starts at 0 and is compared "
                      "at the log's times")
     duration = log_duration(log, cfg.period_s)
-    # out/ was checked (and, with force, cleared) above, twin/ included
-    run_sim(sc, cfg, g, out / "twin", duration, rrd=False, progress=progress, force=True)
+    # out/ was claimed above (with force, its old run and twin/ cleared): twin/ is its own
+    run_sim(sc, cfg, g, out / "twin", duration, rrd=False, progress=progress)
     twin = read_log(out / "twin" / "log.csv")
     X, source = recorded_state(log)
     X = np.where(usable[:, None], X, np.nan)
@@ -244,17 +248,14 @@ def compare_run(log_path, scenario: str | Path, config: str | Path | None = None
                "duration_s": duration, "rows": int(len(t)), "rows_skipped": skipped,
                "unfinished": [str(q) for q in paths if run_unfinished(q)],
                "twin_dir": str(out / "twin"), "axes": axes, "notes": notes, "fit": None}
-    fr = None
     pred = None
     if fit:
-        mode = "thrust_gain" if fit_thrust_gain else ("drag" if fit_drag_only else "joint")
-        fr = fit_plant(logs, cfg, sc.params, mode, window_s, [str(q) for q in paths])
         note = (f"against scenario {sc.name} ({sc.path}), "
                 f"{datetime.now().isoformat(timespec='seconds')}\n"
                 f"use: star-twin validate --params fit.toml, or star-twin compare LOG "
                 f"{sc.name} --params fit.toml")
         try:
-            path = write_overrides(out / "fit.toml", fr, sc.params, note)
+            path = write_overrides(run_file(out, "fit.toml"), fr, sc.params, note)
         except OSError as e:
             raise UserError(f"{out / 'fit.toml'}: cannot write ({e.strerror})") from None
         summary["fit"] = {**fr.as_dict(), "override_file": str(path)}
@@ -264,13 +265,14 @@ def compare_run(log_path, scenario: str | Path, config: str | Path | None = None
         disp, _ = predict(rp, fr.thrust_gain, np.array(fr.drag_diag), m)
         off = np.nanmean(X - disp, 0)
         pred = disp + np.where(np.isfinite(off), off, 0.0)
-    _plot_compare(t, X, source, twin, pred, out / "compare.png",
+    _plot_compare(t, X, source, twin, pred, run_file(out, "compare.png"),
                   f"{paths[0].name} vs twin ({sc.name})")
     summary["plot"] = str(out / "compare.png")
     try:
-        (out / "compare.json").write_text(json.dumps(jsonable(summary), indent=2, allow_nan=False))
+        run_file(out, "compare.json").write_text(json.dumps(jsonable(summary), indent=2, allow_nan=False))
     except OSError as e:
         raise UserError(f"{out / 'compare.json'}: cannot write ({e.strerror})") from None
+    mark_finished(out)
     return CompareResult(out, summary, fr)
 
 

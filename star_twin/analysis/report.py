@@ -22,7 +22,7 @@ from pathlib import Path
 
 from star_twin.analysis.acceptance import format_value
 from star_twin.core.jsonable import jsonable
-from star_twin.session.rundir import safe_name
+from star_twin.session.rundir import run_file, safe_name
 
 _REPO = Path(__file__).resolve().parents[2]
 
@@ -327,7 +327,7 @@ def write_reports(suite) -> tuple[Path, Path]:
     out = suite.out_dir
     mach = machine()
     doc = suite_document(suite, mach)
-    md_path, html_path = out / "report.md", out / "report.html"
+    md_path, html_path = run_file(out, "report.md"), run_file(out, "report.html")
     md_path.write_text(to_markdown(doc))
     html_path.write_text(to_html(doc, f"star-twin validate: {_verdict(suite.passed)}"))
     summ = {"passed": suite.passed, "exit_code": suite.exit_code,
@@ -341,5 +341,5 @@ def write_reports(suite) -> tuple[Path, Path]:
                            "checks": [{"key": c.key, "measured": c.measured, "min": c.min,
                                        "max": c.max, "passed": c.passed, "note": c.note}
                                       for c in r.checks]} for r in suite.results]}
-    (out / "summary.json").write_text(json.dumps(jsonable(summ), indent=2, allow_nan=False))
+    run_file(out, "summary.json").write_text(json.dumps(jsonable(summ), indent=2, allow_nan=False))
     return md_path, html_path

@@ -31,7 +31,8 @@ from star_twin.analysis.acceptance import check_acceptance
 from star_twin.analysis.report import write_reports
 from star_twin.core.errors import ConfigError, UserError
 from star_twin.core.jsonable import jsonable
-from star_twin.session.rundir import prepare_run_dir, safe_name, unfinished
+from star_twin.session.rundir import (MARKER, add_sub_runs, claim, mark_finished, mark_started, prepare_run_dir,
+                                     run_file, safe_name, unfinished)
 
 DEFAULT_JOBS = max(1, min(2, os.cpu_count() or 1))
 
@@ -66,15 +67,19 @@ def _run_one(job: dict) -> dict:
 
         base = load_overrides(job["params"]) if job.get("params") else None
         sc = load_scenario(job["scenario"], base_params=base)
-        res = run_sim(sc, cfg, gains, out, job["duration"], rrd=False, progress=False)
+        # the suite claimed its folder and lists this sub-run: force replaces only a
+        # retried run of its own (a worker that died)
+        res = run_sim(sc, cfg, gains, out, job["duration"], rrd=False, progress=False, force=True)
         return {"ok": True, "metrics": jsonable(res.metrics), "plots": [str(p) for p in res.plots],
                 "elapsed_s": time.monotonic() - t0}
     except BaseException as e:  # noqa: BLE001 - everything goes into the report
         tb = traceback.format_exc()
         try:
-            out.mkdir(parents=True, exist_ok=True)
-            (out / "error.txt").write_text(tb)
-        except OSError:
+            if not (out / MARKER).is_file():
+                out.mkdir(parents=True, exist_ok=True)
+                claim(out)
+            run_file(out, "error.txt").write_text(tb)
+        except (OSError, UserError):
             pass
         text = str(e).strip().splitlines()[0] if str(e).strip() else ""
         return {"ok": False, "error": f"{type(e).__name__}: {text}" if text else type(e).__name__,
@@ -242,6 +247,7 @@ def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int |
         run_duration(sc, duration_s, cfg.period_s)
     out = prepare_run_dir(out_dir, "validate", force=force)
     _check_writable(out)
+    mark_started(out, kind="suite", gains=g.source, config=cpath)
     jobs = min(jobs or DEFAULT_JOBS, len(loaded))
     results, used = [], set()
     for sc in loaded:
@@ -251,6 +257,7 @@ def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int |
             d, k = f"{safe_name(sc.name)}-{k}", k + 1
         used.add(d)
         results.append(ScenarioResult(sc.name, sc.path, out / d))
+    add_sub_runs(out, sorted(used))
     suite = SuiteResult(out, results, g.source, g.sha256, g.text, cpath, csha, datetime.now(),
                         jobs=jobs, duration_s=duration_s,
                         params_path=None if params is None else str(params))
@@ -294,6 +301,7 @@ def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int |
     print(f"validate: {sum(r.passed for r in results)}/{len(results)} passed in "
           f"{time.monotonic() - t0:.1f} s", file=stream, flush=True)
     suite.report_md, suite.report_html = write_reports(suite)
+    mark_finished(out)
     return suite
 
 

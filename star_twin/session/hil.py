@@ -49,7 +49,7 @@ from star_twin.hil.host_grabber import SerialFrameGrabber
 from star_twin.hil.host_link import (DEFAULT_BRIDGE_BAUD, DEFAULT_GRABBER_BAUD, DEFAULT_STRIPS_PER_MESSAGE,
                                      LINK_LOST, check_baud, realtime_priority, restore_priority)
 from star_twin.core.ports import N_THRUSTERS
-from star_twin.session.rundir import mark_finished, mark_started, prepare_run_dir
+from star_twin.session.rundir import mark_finished, mark_started, prepare_run_dir, run_file
 from star_twin.session.loop import Progress, WallClock, fly
 from star_twin.session.runbook import RunBook, recorder_geometry
 from star_twin.session.runner import make_flight_computer
@@ -251,7 +251,7 @@ def _run(scenario, cfg, gains, fc, frame_grabber_port, bridge_port, gb, bb, out,
     out.mkdir(parents=True, exist_ok=True)
     book = RunBook(out, fc, rrd, image_every, world=recorder_geometry(cfg, fc) if rrd else None)
     feed = socket.socket(socket.AF_INET, socket.SOCK_DGRAM) if rpm_feed else None
-    tlog = (out / "timing.csv").open("w", buffering=1)
+    tlog = run_file(out, "timing.csv").open("w", buffering=1)
     tlog.write("k,t,start_monotonic_s,start_late_s,grab_wait_s,rates_wait_s,step_s\n")
     step_s: list[float] = []
     grab_timeouts0 = 0

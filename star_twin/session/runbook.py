@@ -20,6 +20,7 @@ from star_twin.core.config import FlightConfig
 from star_twin.core.events import EventKind, Mode
 from star_twin.core.frames import R_nb_from_angles, quat_wxyz_from_R
 from star_twin.recording.runlog import DOFS, CsvLog, read_log
+from star_twin.session.rundir import run_file
 
 
 class RunBook:
@@ -28,7 +29,7 @@ class RunBook:
     def __init__(self, out_dir: Path, fc: FlightComputer, rrd: bool, image_every: int = 1,
                  world=None):
         self.out = out_dir
-        self.log = CsvLog(out_dir / "log.csv")
+        self.log = CsvLog(run_file(out_dir, "log.csv"))
         self.fc = fc
         self.t_engage = None
         self.lock_lost = 0
@@ -40,7 +41,7 @@ class RunBook:
         self._scans_logged = False
         if rrd:
             from star_twin.recording.recorder import RunRecorder
-            self.rec = RunRecorder(out_dir / "run.rrd", image_every=image_every, **(world or {}))
+            self.rec = RunRecorder(run_file(out_dir, "run.rrd"), image_every=image_every, **(world or {}))
 
     def add_fault(self, t: float, f) -> None:
         """A thruster fault (:class:`~star_twin.core.events.ThrusterFault`) at ``t`` (s): events and recording."""
@@ -87,7 +88,7 @@ class RunBook:
         if end_effector_body_m is not None:
             m["end_effector_std_m"] = end_effector_std(log, end_effector_body_m, (self.t_engage or 0.0) + 5.0)
         m["events"] = [{"t": t, "text": e} for t, e in self.events][:200]
-        (self.out / "metrics.json").write_text(json.dumps(m, indent=2))
+        run_file(self.out, "metrics.json").write_text(json.dumps(m, indent=2))
         return m
 
     def abort(self) -> None:

@@ -20,7 +20,7 @@ from star_twin.control.mixer import Mixer
 from star_twin.core.config import FlightConfig
 from star_twin.core.frames import R_nb_from_angles, quat_wxyz_from_R
 from star_twin.session.loop import LockstepClock, Progress, fly
-from star_twin.session.rundir import mark_finished, mark_started, prepare_run_dir
+from star_twin.session.rundir import mark_finished, mark_started, prepare_run_dir, run_file
 from star_twin.session.runbook import RunBook, world_for_recorder
 from star_twin.session.scenario import Scenario, run_duration
 from star_twin.vision.estimator import ESTIMATORS
@@ -107,7 +107,7 @@ def run_sim(scenario: Scenario, cfg: FlightConfig, gains: Gains, out_dir: Path |
              "duration_s": duration, "warnings": twin.warnings()}
     metrics = book.finish(scenario.name, scenario.reference, extra, scenario.end_effector_body_m)
     log = book.final_log
-    pngs = [plot_response(log, out / "response.png", f"{scenario.name}: state and command"),
-            plot_thrust(log, out / "thrust.png", f"{scenario.name}: thrusters")] if plots else []
+    pngs = [plot_response(log, run_file(out, "response.png"), f"{scenario.name}: state and command"),
+            plot_thrust(log, run_file(out, "thrust.png"), f"{scenario.name}: thrusters")] if plots else []
     mark_finished(out)
     return RunResult(out, metrics, pngs)

@@ -85,11 +85,13 @@ def _setup(case: str, tmp: Path) -> tuple[list[str], list[str]]:
     if case == "run-folder-holds-a-run":
         (tmp / "r").mkdir()
         (tmp / "r" / "log.csv").write_text("t\n")
-        return ["run", "y_step", "--out", str(tmp / "r")], [str(tmp / "r"), "already holds a run", "--force"]
+        # a log.csv that no run.json lists is the user's: refused, --force or not
+        return (["run", "y_step", "--out", str(tmp / "r"), "--force"],
+                [str(tmp / "r"), "log.csv", "no run.json there lists", "never replaced or removed"])
     if case == "validate-folder-holds-a-run":
         (tmp / "v" / "y_step").mkdir(parents=True)
         (tmp / "v" / "report.md").write_text("# old\n")
-        return ["validate", "y_step", "--out", str(tmp / "v")], [str(tmp / "v"), "already holds a run"]
+        return ["validate", "y_step", "--out", str(tmp / "v")], [str(tmp / "v"), "report.md", "no run.json"]
     raise AssertionError(case)
 
 
