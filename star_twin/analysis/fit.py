@@ -46,6 +46,8 @@ from star_twin.recording.runlog import DOFS
 
 #: Smallest axis excitation (modelled motion RMS / residual RMS) to fit an axis's drag.
 EXCITATION_MIN = 10.0
+#: Fewest usable rows (all logs together) a fit is tried on: 10 s at the 0.1 s period.
+MIN_FIT_ROWS = 100
 #: Largest relative 95 % half-interval for a parameter to count as identified.
 REL_CI_MAX = 0.05
 #: Default length of the offset windows, s.

@@ -12,10 +12,11 @@ from pathlib import Path
 
 import numpy as np
 
-from star_twin.analysis.fit import (CORR_SEPARABLE, _demean, DRAG_NAMES, EXCITATION_MIN, LATENCY_MAX_S,
+from star_twin.analysis.fit import (CORR_SEPARABLE, _demean, DRAG_NAMES, EXCITATION_MIN, LATENCY_MAX_S, MIN_FIT_ROWS,
                            REL_CI_MAX, WINDOW_S, Z95, FitResult, ParamFit, _UNITS,
                            channel_errors, latency_grid, nuisance_columns, nuisance_design, predict,
                            prepare_replay, replay_thrusters, steady_response, usable_rows)
+from star_twin.core.errors import UserError
 from star_twin.recording.runlog import DOFS
 
 _DRAG_UNITS = ("N s/m",) * 3 + ("N m s/rad",) * 3
@@ -203,6 +204,7 @@ def fit_plant(logs: list[dict], cfg, params, mode: str = "joint",
         Log names for the report.
     """
     names = names or [f"log{i + 1}" for i in range(len(logs))]
+    check_rows(logs, cfg, names)
     lat = fit_latency(logs, cfg, params)
     replays = [prepare_replay(lg, cfg, params, lat.value, window_s, nm)
                for lg, nm in zip(logs, names)]
@@ -216,6 +218,7 @@ def fit_plant(logs: list[dict], cfg, params, mode: str = "joint",
                  and D0[j] > 0]
     D_pre = prob.values(_solve(prob)[0])[1] if prob.free else D0
     axes, exc = _axis_excitation(prob, D_pre, g0, m)
+    check_excited(exc, names)
     prob.free = []
     e_base = prob.errors(np.zeros(0))                   # residuals with the base plant
     for j, d in enumerate(DOFS):
@@ -361,6 +364,34 @@ def _gain_consistency(prob: _Problem, free: list[str]) -> str:
     return (f"not separable from the drag in these logs: the time constants give "
             f"thrust_gain {math.exp(a):.3g} from {la} and {math.exp(b):.3g} from {lb}; held "
             f"(only thrust_gain / drag is identified)")
+
+
+def check_rows(logs: list[dict], cfg, names: list[str]) -> None:
+    """Refuse a fit on fewer than :data:`MIN_FIT_ROWS` usable rows (all logs together).
+
+    Raises
+    ------
+    UserError
+        With the count and the floor; nothing is fitted or written.
+    """
+    n = int(sum(usable_rows(lg, cfg).sum() for lg in logs))
+    if n < MIN_FIT_ROWS:
+        raise UserError(f"{', '.join(names)}: --fit: {n} usable rows; allowed: at least {MIN_FIT_ROWS} "
+                        f"({MIN_FIT_ROWS * cfg.period_s:g} s of a run with the target locked); nothing fitted")
+
+
+def check_excited(exc: np.ndarray, names: list[str]) -> None:
+    """Refuse a fit when no axis is excited: best excitation below :data:`EXCITATION_MIN`.
+
+    ``exc`` (6,): each axis's thrust-driven motion RMS / residual RMS (dimensionless).
+    With none at the floor, no parameter (thrust gain included) is identifiable.
+    """
+    best = float(np.max(exc)) if len(exc) else 0.0
+    if not best >= EXCITATION_MIN:
+        j = int(np.argmax(exc)) if len(exc) else 0
+        raise UserError(f"{', '.join(names)}: --fit: no axis is excited enough to identify the plant "
+                        f"(best {DOFS[j]}: excitation {best:.2g}; floor {EXCITATION_MIN:g}: motion RMS / "
+                        "residual RMS); fly a step or a thrust sequence first; nothing fitted")
 
 
 def _rms(a) -> float | None:

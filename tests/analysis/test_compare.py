@@ -20,6 +20,7 @@ from star_twin.cli import main
 from star_twin.cli.compare import add_compare_parser
 from star_twin.analysis.compare import (compare_run, fit_plant, max_duration_s,
                                read_recorded, recorded_state, run_unfinished)
+from star_twin.analysis.fit import EXCITATION_MIN, MIN_FIT_ROWS
 from star_twin.analysis.identify import FORCE_NAMES
 from star_twin.core.config import REPO_ROOT, load_config
 from star_twin.control.gains import load_gains
@@ -307,3 +308,35 @@ def test_unfinished_run_is_said(content, unfinished, short_log, tmp_path, capsys
     assert bool(s["unfinished"]) is unfinished
     assert any("did not finish" in n for n in s["notes"]) is unfinished
     assert ("did not finish" in cap.out) is unfinished
+
+
+# ------------------------------------------------- what --fit cannot identify (issue 22)
+def test_fit_refuses_too_few_rows_and_writes_nothing(short_log, tmp_path, capsys):
+    """3 rows once gave thrust_gain = 1, 95 % [1, 1], excitation 1e+300, written to fit.toml."""
+    three = tmp_path / "three.csv"
+    three.write_text("\n".join(short_log.read_text().splitlines()[:4]) + "\n")   # header + 3 rows
+    out = tmp_path / "o"
+    assert main(["compare", str(three), "y_step", "--fit", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(three) in err[0], err
+    assert f"3 usable rows; allowed: at least {MIN_FIT_ROWS}" in err[0], err[0]
+    assert not out.exists()
+
+
+def test_fit_refuses_a_log_without_excitation_and_writes_nothing(short_log, tmp_path, capsys):
+    """12 s of a vehicle held still, locked, thrusters at zero: nothing moves the plant."""
+    rows = list(csv.DictReader(short_log.read_text().splitlines()))
+    still = tmp_path / "still.csv"
+    with still.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(COLUMNS))
+        w.writeheader()
+        for k in range(120):
+            r = dict(rows[-1], t=repr(round(k * 0.1, 1)))
+            r.update({c: "0.0" for c in COLUMNS if c.startswith(("thrust_cmd_", "rpm_"))})
+            w.writerow(r)
+    out = tmp_path / "o"
+    assert main(["compare", str(still), "y_step", "--fit", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(still) in err[0], err
+    assert "no axis is excited" in err[0] and f"floor {EXCITATION_MIN:g}" in err[0], err[0]
+    assert not out.exists()
