@@ -9,6 +9,10 @@ Holds:
 - :mod:`.report`: pass probabilities (Wilson intervals), worst samples, histograms and
   the sensitivity ranking, as report.md and report.html;
 - :mod:`.errormap`: the estimators' error and lock region over a workspace grid;
+- :mod:`.fingerprint`: what a campaign is (its files' hashes and keys, the code version),
+  and what changed between two;
+- :mod:`.folder`: the campaign folder, claimed like a run folder; ``--resume`` only into
+  the same campaign.
 The ``sweep`` and ``errormap`` subcommands are in :mod:`star_twin.cli.campaign`.
 
 May import: session (runner, scenario), analysis (the acceptance check),

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import csv
 import functools
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -151,9 +152,14 @@ def heatmaps(rows: list[dict], estimator: str, pairs, path: Path) -> Path:
 
 def run_errormap(estimators, out: str | Path, *, points: int = 9, span_m: float = 0.06,
                  span_rad: float = 0.06, workers: int = 2, scheduler: str | None = None,
-                 pairs: str = "x:y,x:z,y:z,roll:pitch,roll:yaw,pitch:yaw") -> ErrorMap:
-    """Build the error map of each estimator (default: every one in ESTIMATORS)."""
-    from star_twin.campaign.execute import dask_map
+                 pairs: str = "x:y,x:z,y:z,roll:pitch,roll:yaw,pitch:yaw", force: bool = False) -> ErrorMap:
+    """Build the error map of each estimator (default: every one in ESTIMATORS).
+
+    ``out`` is claimed like a run folder (``force``: replace the error map there);
+    a scheduler that cannot be reached leaves nothing behind.
+    """
+    from star_twin.campaign.execute import dask_map, probe_scheduler
+    from star_twin.session.rundir import mark_finished, mark_started, prepare_run_dir, release, run_file
     from star_twin.vision.estimator import ESTIMATORS
 
     names = list(estimators or ESTIMATORS)
@@ -164,24 +170,29 @@ def run_errormap(estimators, out: str | Path, *, points: int = 9, span_m: float 
     if points < 2 or points > 101:
         raise UserError(f"--points {points}: allowed: 2..101")
     out = Path(out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise UserError(f"--out {out}: cannot create the folder ({e.strerror})") from None
+    probe_scheduler(scheduler)
+    created = not os.path.lexists(out)
+    prepare_run_dir(out, "errormap", force=force)
+    mark_started(out, kind="errormap", estimators=names, points=points)
     jobs = [{"estimator": n, "pair": p, "a": a, "b_values": _values(p[1], points, span_m, span_rad)}
             for n in names for p in pl for a in _values(p[0], points, span_m, span_rad)]
     rows: list[dict] = []
-    where = dask_map(grid_row, jobs, workers=workers, scheduler=scheduler, on_result=rows.extend,
-                     label="errormap")
+    try:
+        where = dask_map(grid_row, jobs, workers=workers, scheduler=scheduler, on_result=rows.extend,
+                         label="errormap")
+    except UserError:                               # e.g. no scheduler there: leave nothing behind
+        release(out, created)
+        raise
     rows.sort(key=lambda r: (r["estimator"], r["pair"], r["a"], r["b"]))
-    with (out / "errormap.csv").open("w", newline="") as fh:
+    with run_file(out, "errormap.csv").open("w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=CSV_COLUMNS)
         w.writeheader()
         for r in rows:
             w.writerow({k: ("" if v is None else (int(v) if isinstance(v, bool) else v))
                         for k, v in r.items()})
     em = ErrorMap(out, rows, where=where)
-    em.pngs = [heatmaps(rows, n, pl, out / f"errormap-{n}.png") for n in names]
+    em.pngs = [heatmaps(rows, n, pl, run_file(out, f"errormap-{n}.png")) for n in names]
+    mark_finished(out)
     return em
 
 

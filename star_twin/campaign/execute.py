@@ -16,6 +16,7 @@ from __future__ import annotations
 import functools
 import logging
 import math
+import socket
 import sys
 import time
 import uuid
@@ -231,6 +232,24 @@ class CampaignResult:
     where: str
 
 
+def probe_scheduler(scheduler: str | None, timeout_s: float = 5.0) -> None:
+    """Refuse at once a ``tcp://host:port`` where nothing listens (before any folder is made).
+
+    A plain TCP connect, ``timeout_s`` s at most: Dask's own client would retry for its
+    20 s timeout. Other schemes (tls://, ...) are left to Dask.
+    """
+    if not scheduler or not scheduler.startswith("tcp://"):
+        return
+    host, _, port = scheduler[len("tcp://"):].rstrip("/").rpartition(":")
+    try:
+        with socket.create_connection((host.strip("[]") or "127.0.0.1", int(port)), timeout=timeout_s):
+            pass
+    except (OSError, ValueError) as e:
+        why = e.strerror if isinstance(e, OSError) and e.strerror else str(e) or type(e).__name__
+        raise UserError(f"--scheduler {scheduler}: cannot connect ({why}); allowed: the address of "
+                        "a running Dask scheduler, tcp://host:port") from None
+
+
 def _client(workers: int, scheduler: str | None):
     from distributed import Client, LocalCluster
 
@@ -314,14 +333,18 @@ def run_campaign(sweep: Sweep, out: str | Path, *, workers: int = 2, scheduler: 
     -------
     CampaignResult
     """
+    from star_twin.campaign.folder import open_campaign
+    from star_twin.session.rundir import release, run_file
+
     out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise UserError(f"--out {out}: exists and is not a folder")
+    probe_scheduler(scheduler)
+    created = open_campaign(out, sweep, resume)      # claimed; --resume: the same campaign only
     try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise UserError(f"--out {out}: cannot create the folder ({e.strerror})") from None
-    table = ResultTable.open(out / "results.csv", header(sweep), resume)
+        table = ResultTable.open(run_file(out, "results.csv"), header(sweep), resume)
+    except UserError:
+        if not resume:
+            release(out, created)
+        raise
     done = {run_key(r) for r in table.rows}
     jobs = jobs_of(sweep, out, done)
     stream = stream or sys.stderr
@@ -340,6 +363,11 @@ def run_campaign(sweep: Sweep, out: str | Path, *, workers: int = 2, scheduler: 
             try:
                 where = dask_map(fly_run, jobs, workers=workers, scheduler=scheduler, on_result=keep,
                                  label="sweep", stream=stream, on_error=error_row)
+            except UserError:                       # e.g. no scheduler there: leave nothing behind
+                if not resume and not table.rows:
+                    table.close()
+                    release(out, created)
+                raise
             finally:
                 bar.close()
     finally:

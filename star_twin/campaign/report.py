@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from star_twin.campaign.table import as_float
+from star_twin.session.rundir import run_file
 
 Z95 = 1.959963984540054          # two-sided 95 % normal quantile
 
@@ -244,10 +245,10 @@ def _finite(o):
 def write_report(sweep, rows: list[dict], out: Path) -> dict:
     """Write report.md, report.html, summary.json and histograms.png; return the model."""
     s = summarise(sweep, rows, out)
-    hist = histograms(sweep, rows, out / "histograms.png")
-    (out / "report.md").write_text(to_markdown(s, hist), encoding="utf-8")
-    (out / "report.html").write_text(to_html(s, hist), encoding="utf-8")
-    (out / "summary.json").write_text(json.dumps(_finite(s), indent=2, allow_nan=False),
+    hist = histograms(sweep, rows, run_file(out, "histograms.png"))
+    run_file(out, "report.md").write_text(to_markdown(s, hist), encoding="utf-8")
+    run_file(out, "report.html").write_text(to_html(s, hist), encoding="utf-8")
+    run_file(out, "summary.json").write_text(json.dumps(_finite(s), indent=2, allow_nan=False),
                                       encoding="utf-8")
     return s
 

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from star_twin.cli.argtypes import positive_int
+from star_twin.cli.argtypes import positive_int, workers_arg
 from star_twin.core.errors import UserError
 
 
@@ -12,6 +12,7 @@ def cmd_sweep(args) -> int:
     from star_twin.campaign.execute import run_campaign
     from star_twin.campaign.report import write_report
     from star_twin.campaign.spec import load_sweep
+    from star_twin.session.rundir import mark_finished
 
     sweep = load_sweep(args.file)
     if args.sample is not None:
@@ -21,6 +22,7 @@ def cmd_sweep(args) -> int:
     out = Path(args.out) if args.out else Path("runs") / f"sweep-{sweep.name}"
     res = run_campaign(sweep, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume)
     s = write_report(sweep, res.rows, out)
+    mark_finished(out)
     print(f"{'PASS' if s['passed'] else 'FAIL'}: {sweep.name}, {len(res.rows)} runs "
           f"({res.ran} flown now on {res.where}, {res.wall_s:.0f} s); all scenarios of a sample pass "
           f"{s['overall']['passed']}/{s['overall']['n']}")
@@ -65,8 +67,9 @@ def _refly(sweep, args) -> int:
 def add_sweep_parser(sub) -> None:
     s = sub.add_parser("sweep", help="fly a campaign over parameter uncertainty on Dask, with a report")
     s.add_argument("file", metavar="FILE", help="sweep file (sweeps/<name>.toml, or a name in sweeps/)")
-    s.add_argument("--workers", type=positive_int, default=2, metavar="N",
-                   help="worker processes of the local Dask cluster (default 2)")
+    s.add_argument("--workers", type=workers_arg, default=2, metavar="N",
+                   help="worker processes of the local Dask cluster (default 2; at most 4 x the CPU "
+                        "count, and 64)")
     s.add_argument("--scheduler", metavar="ADDRESS",
                    help="run on this Dask scheduler instead (tcp://host:8786)")
     s.add_argument("--out", help="campaign folder (default runs/sweep-<name>/)")
@@ -81,10 +84,12 @@ def add_sweep_parser(sub) -> None:
 def cmd_errormap(args) -> int:
     from star_twin.campaign.errormap import run_errormap
 
-    out = Path(args.out) if args.out else Path("runs") / "errormap"
+    from star_twin.session.rundir import default_run_dir
+
+    out = Path(args.out) if args.out else default_run_dir("errormap")
     res = run_errormap(args.estimator or None, out, points=args.points, span_m=args.span_m,
                        span_rad=args.span_rad, workers=args.workers, scheduler=args.scheduler,
-                       pairs=args.pairs)
+                       pairs=args.pairs, force=args.force)
     for line in res.summary_lines():
         print(line)
     print(f"wrote {out}/: errormap.csv " + " ".join(p.name for p in res.pngs))
@@ -97,7 +102,8 @@ def add_errormap_parser(sub) -> None:
     e = sub.add_parser("errormap", help="the estimators' error and lock region over a workspace grid")
     e.add_argument("--estimator", action="append", metavar="E",
                    help="an estimator (repeat for several; default: every one)")
-    e.add_argument("--out", help="output folder (default runs/errormap/)")
+    e.add_argument("--out", help="output folder (default runs/errormap-<timestamp>/)")
+    e.add_argument("--force", action="store_true", help="replace the error map already in --out")
     e.add_argument("--points", type=positive_int, default=9, metavar="N", help="grid points per axis")
     e.add_argument("--span-m", type=float_in(0.001, 0.3, " m"), default=0.06, metavar="M",
                    help="translation half-range, m (default 0.06)")
@@ -105,6 +111,7 @@ def add_errormap_parser(sub) -> None:
                    help="angle half-range, rad (default 0.06)")
     e.add_argument("--pairs", default="x:y,x:z,y:z,roll:pitch,roll:yaw,pitch:yaw",
                    help="axis pairs, comma-separated (default: the six shown)")
-    e.add_argument("--workers", type=positive_int, default=2, metavar="N")
+    e.add_argument("--workers", type=workers_arg, default=2, metavar="N",
+                   help="worker processes (default 2; at most 4 x the CPU count, and 64)")
     e.add_argument("--scheduler", metavar="ADDRESS")
     e.set_defaults(func=cmd_errormap)
