@@ -185,7 +185,7 @@ def _check_free(out: Path, option: str, force: bool) -> None:
     plan: list[Path] = []
     if doc is not None:
         if not force:
-            raise UserError(f"{option} {out}: already holds a run ({MARKER}: {doc.get('kind', 'run')} "
+            raise FolderTaken(f"{option} {out}: already holds a run ({MARKER}: {doc.get('kind', 'run')} "
                             f"{doc.get('scenario', '')}".rstrip() + "); use another folder, or --force "
                             "to remove the files its run.json lists")
         refuse_live(out, doc, option)
@@ -244,7 +244,20 @@ def prepare_run_dir(out_dir, name: str, *, force: bool = False, option: str = "-
         False, holds other runs or the user's files of a run's name, or another run
         claimed it first.
     """
-    out = Path(out_dir) if out_dir else default_run_dir(name)
+    if not out_dir:                       # the default folder: the next free name when a run
+        for _ in range(100):              # started in the same second claimed this one first
+            try:
+                return _prepare(default_run_dir(name), False, option)
+            except FolderTaken:
+                continue
+    return _prepare(Path(out_dir or default_run_dir(name)), force, option)
+
+
+class FolderTaken(UserError):
+    """Another run claimed the folder first (exit 2, like any refusal)."""
+
+
+def _prepare(out: Path, force: bool, option: str) -> Path:
     if os.path.lexists(out) and (out.is_symlink() or not out.is_dir()):
         raise UserError(f"{option} {out}: exists and is not a folder (or is a link); allowed: a new "
                         "or empty folder")
@@ -287,14 +300,14 @@ def claim(out: Path, option: str = "--out") -> None:
         try:
             os.link(tmp, out / MARKER, follow_symlinks=False)
         except FileExistsError:
-            raise UserError(f"{option} {out}: another run claimed this folder first; use another "
-                            "folder") from None
+            raise FolderTaken(f"{option} {out}: another run claimed this folder first; use another "
+                              "folder") from None
         except OSError:                               # no hard links here: an exclusive create
             try:
                 _write_new(out / MARKER, text)
             except FileExistsError:
-                raise UserError(f"{option} {out}: another run claimed this folder first; use "
-                                "another folder") from None
+                raise FolderTaken(f"{option} {out}: another run claimed this folder first; use "
+                                  "another folder") from None
         finally:
             tmp.unlink(missing_ok=True)
     except OSError as e:

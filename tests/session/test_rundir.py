@@ -215,3 +215,20 @@ def test_two_runs_started_into_one_folder_one_runs_one_is_refused(tmp_path, home
     assert doc["finished"] is True
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["scenario"] == doc["scenario"]            # run.json and metrics.json: one run
+
+
+def test_default_folders_of_runs_started_in_one_second_do_not_collide(tmp_path, home, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    got, gate = [], threading.Barrier(4)
+
+    def claim():
+        gate.wait()
+        got.append(prepare_run_dir(None, "same"))
+
+    threads = [threading.Thread(target=claim) for _ in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(got) == 4 and len(set(got)) == 4, got           # each its own runs/same-<time>[-k]
+    assert all(p.parent == Path("runs") and (p / MARKER).is_file() for p in got)
