@@ -67,9 +67,9 @@ def default_run_dir(name: str) -> Path:
 
 
 def _plain(rel: str) -> bool:
-    """A manifest entry names a path inside the folder: relative, no ``..``, no empty part."""
-    parts = str(rel).split("/")
-    return bool(rel) and not str(rel).startswith("/") and all(q not in ("", ".", "..") for q in parts)
+    """A manifest entry names one entry of the folder itself: no separator, not ``.`` or ``..``
+    (so removing it never goes through another folder, or a link to one)."""
+    return bool(rel) and "/" not in rel and "\\" not in rel and rel not in (".", "..")
 
 
 def _manifest(folder: Path, option: str) -> dict | None:
@@ -142,7 +142,7 @@ def _removal_plan(folder: Path, option: str, depth: int = 0) -> list[Path]:
     if doc is None:
         return []
     files, subs = _listed(doc, "files"), _listed(doc, "runs") if depth < 2 else []
-    others = _other_runs(folder, {s.split("/")[0] for s in subs})
+    others = _other_runs(folder, set(subs))
     if others:
         raise UserError(f"{option} {folder}: holds other runs ({_names(others)}); --force removes one "
                         "run only: use another folder, or remove them yourself")
@@ -196,7 +196,8 @@ def _check_free(out: Path, option: str, force: bool) -> None:
             raise UserError(f"{option} {out}: holds other runs ({_names(others)}); use another folder")
     # every check before anything is removed: the user's files of a run's name stay, and so
     # does the old run when the folder is refused
-    theirs = [f for f in RUN_FILES if os.path.lexists(out / f) and out / f not in plan]
+    # (run.json itself is the claim: one that appeared since is met by claim())
+    theirs = [f for f in RUN_FILES if f != MARKER and os.path.lexists(out / f) and out / f not in plan]
     if theirs:
         raise UserError(f"{option} {out}: holds {_names(theirs)}, which no {MARKER} there lists "
                         "(not a run's: never replaced or removed, --force included); use another folder")

@@ -232,3 +232,18 @@ def test_default_folders_of_runs_started_in_one_second_do_not_collide(tmp_path, 
         t.join()
     assert len(got) == 4 and len(set(got)) == 4, got           # each its own runs/same-<time>[-k]
     assert all(p.parent == Path("runs") and (p / MARKER).is_file() for p in got)
+
+
+def test_a_manifest_never_reaches_outside_its_folder(tmp_path, home):
+    """run.json edited to list ../victim.txt and sub/log.csv: --force removes neither."""
+    (tmp_path / "victim.txt").write_text("keep")
+    r = tmp_path / "r"
+    _fake_run(r, files=("metrics.json",))
+    (r / "sub").mkdir()
+    (r / "sub" / "log.csv").write_text("keep")
+    doc = run_status(r)
+    doc["files"] += ["../victim.txt", "sub/log.csv", "..", "/etc/hostname"]
+    (r / MARKER).write_text(json.dumps(doc))
+    prepare_run_dir(r, "x", force=True)
+    assert (tmp_path / "victim.txt").read_text() == "keep"
+    assert (r / "sub" / "log.csv").read_text() == "keep" and not (r / "metrics.json").exists()
