@@ -180,7 +180,8 @@ def compare_run(log_path, scenario: str | Path, config: str | Path | None = None
     """
     from star_twin.core.config import load_config
     from star_twin.control.gains import load_gains
-    from star_twin.session.rundir import add_sub_runs, mark_finished, prepare_run_dir, run_file
+    from star_twin.session.rundir import (add_sub_runs, mark_finished, mark_started, prepare_run_dir,
+                                         run_file)
     from star_twin.session.runner import run_sim
     from star_twin.session.scenario import load_scenario
     from star_twin.twin.params import PlantParams, load_overrides
@@ -203,6 +204,7 @@ def compare_run(log_path, scenario: str | Path, config: str | Path | None = None
     # the fit first: one it refuses (too few rows, no excitation) leaves nothing behind
     fr = fit_plant(logs, cfg, sc.params, mode, window_s, [str(q) for q in paths]) if fit else None
     out = prepare_run_dir(out_dir, f"compare-{sc.name}", force=force)      # one comparison per folder
+    mark_started(out, kind="compare", scenario=sc.name, logs=[str(q) for q in paths])
     add_sub_runs(out, ["twin"])
     t = log["t"]
     notes = []
