@@ -16,6 +16,7 @@ import numpy as np
 
 from star_twin.campaign.table import as_float
 from star_twin.campaign.verdict import INCONCLUSIVE, PASS, Z95, combine, samples_to_decide, verdict, wilson  # noqa: F401 (Z95, wilson: re-exported)
+from star_twin.session.rundir import run_file
 
 #: the histogram figure's width, in: it fits the HTML page (max-width 70em) at its dpi
 HIST_WIDTH_IN, HIST_DPI = 11.0, 90
@@ -294,10 +295,10 @@ def write_report(sweep, rows: list[dict], out: Path, interrupted: str | None = N
     s = summarise(sweep, rows, out, sensitivity_too=interrupted is None)
     s["partial"], s["interrupted"] = interrupted is not None, interrupted
     # stopped: the report at once, with no plot (matplotlib takes seconds to load)
-    hist = None if interrupted is not None else histograms(sweep, rows, out / "histograms.png")
-    (out / "report.md").write_text(to_markdown(s, hist), encoding="utf-8")
-    (out / "report.html").write_text(to_html(s, hist), encoding="utf-8")
-    (out / "summary.json").write_text(json.dumps(_finite(s), indent=2, allow_nan=False),
+    hist = None if interrupted is not None else histograms(sweep, rows, run_file(out, "histograms.png"))
+    run_file(out, "report.md").write_text(to_markdown(s, hist), encoding="utf-8")
+    run_file(out, "report.html").write_text(to_html(s, hist), encoding="utf-8")
+    run_file(out, "summary.json").write_text(json.dumps(_finite(s), indent=2, allow_nan=False),
                                       encoding="utf-8")
     return s
 
