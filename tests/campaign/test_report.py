@@ -73,9 +73,11 @@ def test_a_four_sample_campaign_that_always_passed_is_inconclusive_and_says_how_
     from star_twin.campaign.execute import _scenario
     from star_twin.campaign.report import HIST_DPI, HIST_WIDTH_IN, histogram_panels, write_report
     from star_twin.campaign.spec import load_sweep
+    from star_twin.session.rundir import claim
 
     sweep = replace(load_sweep("pre_pool"), samples=4)
     rows = _all_pass_rows(sweep, 4)
+    claim(tmp_path)                      # a campaign folder, as run_campaign claims it
     s = write_report(sweep, rows, tmp_path)
     assert s["verdict"] == "INCONCLUSIVE" and not s["passed"] and s["samples_to_decide"] == 16
     env = s["envelopes"]["x_step/x.settling_time_s"]
