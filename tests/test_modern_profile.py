@@ -17,3 +17,11 @@ def test_modern_profile_nulls_the_12lb_drift_the_thesis_profile_keeps(tmp_path):
     drift = {k: max(abs(m["dof"][d]["steady_state_error"]) for d in "xyz") for k, m in runs.items()}
     assert drift["modern"] < 1e-3                         # close to zero under 12 lb
     assert drift["modern"] < 0.2 * drift["thesis"], drift
+    # judged by requirements only: the modern set meets every [acceptance] envelope, and
+    # misses the thesis's [character] (R8: "drifts a few cm") for being better
+    from star_twin.analysis.acceptance import check_acceptance
+    acc = check_acceptance(runs["modern"], sc.acceptance, sc.reference)
+    assert all(c.passed for c in acc), [c for c in acc if not c.passed]
+    (ch,) = check_acceptance(runs["modern"], sc.character, sc.reference, "character")
+    assert ch.key == "z.max_abs_error" and not ch.passed and ch.measured < ch.min
+    assert all(c.passed for c in check_acceptance(runs["thesis"], sc.character, sc.reference))

@@ -18,8 +18,7 @@ from star_twin.core.config import load_config
 from star_twin.control.gains import load_gains
 from star_twin.recording.runlog import read_log
 from star_twin.session.runner import run_sim
-from star_twin.session.scenario import load_scenario
-from star_twin.twin.params import PlantParams
+from star_twin.session.scenario import all_scenarios, load_scenario
 
 _CACHE: dict = {}
 
@@ -137,7 +136,8 @@ def test_r4_y_or_z_drifts_5_to_50_mm_during_the_x_step(tmp_path_factory):
     m = fly("x_step", tmp_path_factory).metrics["dof"]
     drift = max(m["y"]["max_abs_error"], m["z"]["max_abs_error"])
     assert 0.005 <= drift <= 0.05, drift
-    f_y = PlantParams().residual_force_fixed_n[1]
+    f_y = load_scenario("x_step").params.residual_force_fixed_n[1]   # that day's pool condition
+    assert f_y != 0.0
     assert m["y"]["steady_state_error"] == pytest.approx(abs(f_y) / load_gains().Kp_t[1], rel=0.25)
 
 
@@ -288,6 +288,25 @@ def test_ten_times_stiffer_gains_fail_validate_on_propeller_stress(tmp_path_fact
     assert all(c.passed for c in check_acceptance(m, sk.acceptance, sk.reference))
 
 
+# --------------------------------------------------------------------------- [character]
+#: Scenarios flown with the thesis's own gains of the day (the scenario file says which).
+_CHARACTER_GAINS = {"open_loop_limit_cycle": "p_only"}
+
+
+@pytest.mark.parametrize("name", [p.stem for p in all_scenarios() if load_scenario(p).character])
+def test_character_bands_hold_on_the_thesis_profile(tmp_path_factory, p_only_gains, name):
+    """Every scenario's [character] table (the bands `validate --character` checks) holds on
+    the default set, and its [acceptance] too: the thesis profile is STAR as flown."""
+    from star_twin.analysis.acceptance import check_acceptance
+    sc = load_scenario(name)
+    p_only = _CHARACTER_GAINS.get(name) == "p_only"
+    res = fly(name, tmp_path_factory, p_only_gains if p_only else None, "-p_only" if p_only else "")
+    checks = (check_acceptance(res.metrics, sc.acceptance, sc.reference)
+              + check_acceptance(res.metrics, sc.character, sc.reference, "character"))
+    bad = [(c.table, c.key, c.measured, c.bound_text()) for c in checks if not c.passed]
+    assert not bad, bad
+
+
 # --------------------------------------------------------------------------- engaging (sec. 4.1)
 def test_engage_flown_in_by_hand_engages_when_every_edge_is_found(tmp_path_factory):
     sc = load_scenario("engage")
@@ -305,5 +324,5 @@ def test_engage_flown_in_by_hand_engages_when_every_edge_is_found(tmp_path_facto
     assert log["true_y"][t <= t_eng][-1] < 0.5 * sc.initial_body_offset[1]
     # engaged only on locked frames (every edge found), then vision holds the nominal pose
     assert np.all(log["locked"][(t >= t_eng - 0.25) & (t <= t_eng)] > 0.5)
-    held = PlantParams().residual_force_fixed_n[1] / load_gains().Kp_t[1]   # F / Kp: no integral
+    held = sc.params.residual_force_fixed_n[1] / load_gains().Kp_t[1]   # F / Kp: no integral
     assert abs(np.mean(log["true_y"][t > t[-1] - 5.0]) - held) < 0.002

@@ -1,4 +1,6 @@
-"""Acceptance checks: a run's metrics against a scenario's ``[acceptance]`` envelopes.
+"""Acceptance checks: a run's metrics against a scenario's ``[acceptance]`` envelopes
+(what a pool test needs of a gain file) or its ``[character]`` bands (what the thesis
+measured, for the thesis profile).
 
 Pure functions on the ``metrics.json`` dict. Imports: the standard library only.
 """
@@ -23,6 +25,8 @@ class Check:
     passed : bool
     note : str
         Why a check failed ("above max", "null: did not settle", ...).
+    table : str
+        The scenario table the bound comes from: ``"acceptance"`` or ``"character"``.
     """
 
     key: str
@@ -31,6 +35,7 @@ class Check:
     max: float | None
     passed: bool
     note: str = ""
+    table: str = "acceptance"
 
     def bound_text(self) -> str:
         return format_bound(self.min, self.max)
@@ -58,7 +63,8 @@ def _null_note(key: str) -> str:
 _STEP_METRICS = ("settling_time_s", "overshoot_frac")
 
 
-def check_acceptance(metrics: dict, acceptance: dict, reference=None) -> list[Check]:
+def check_acceptance(metrics: dict, acceptance: dict, reference=None,
+                     table: str = "acceptance") -> list[Check]:
     """Check a run's metrics against a scenario's envelopes.
 
     Parameters
@@ -71,6 +77,9 @@ def check_acceptance(metrics: dict, acceptance: dict, reference=None) -> list[Ch
         The scenario's reference: a step metric (settling time, overshoot) of a step
         at or after the end of the run (``metrics["duration_s"]``, e.g. a short
         ``--duration``) counts as not measured.
+    table : str
+        Which table ``acceptance`` is (``"acceptance"`` or ``"character"``), kept on
+        each Check.
 
     Returns
     -------
@@ -89,18 +98,18 @@ def check_acceptance(metrics: dict, acceptance: dict, reference=None) -> list[Ch
             if st is not None and st[0] >= dur:
                 out.append(Check(key, None, lo, hi, False,
                                  f"not measured: the run ({dur:g} s) ends before the {d} step "
-                                 f"at {st[0]:g} s"))
+                                 f"at {st[0]:g} s", table))
                 continue
         if v is None or isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
             note = _null_note(key) if v is None else f"not a finite number: {v!r}"
-            out.append(Check(key, None, lo, hi, False, note))
+            out.append(Check(key, None, lo, hi, False, note, table))
             continue
         notes = []
         if lo is not None and v < lo:
             notes.append(f"below min by {lo - v:.4g}")
         if hi is not None and v > hi:
             notes.append(f"above max by {v - hi:.4g}")
-        out.append(Check(key, v, lo, hi, not notes, "; ".join(notes)))
+        out.append(Check(key, v, lo, hi, not notes, "; ".join(notes), table))
     return out
 
 

@@ -267,6 +267,28 @@ def _verdict(passed: bool) -> str:
     return "PASS" if passed else "FAIL"
 
 
+def _check_table(checks: list) -> Table:
+    """One row per check: name in backticks, measured, bound, PASS or FAIL, note."""
+    return Table(("metric", "measured", "bound", "result", "note"), tuple(
+        ((Code(c.key),), (format_value(c.measured),), (c.bound_text(),), (Badge(_verdict(c.passed)),),
+         (c.note,)) for c in checks))
+
+
+def _check_tables(checks: list, character: bool) -> list:
+    """The [acceptance] table, then (--character) the [character] one under its own heading."""
+    acc = [c for c in checks if c.table == "acceptance"]
+    out = [_check_table(acc)] if acc else [
+        Para(("No [acceptance] envelopes in this scenario: passes when the run completes.",))]
+    if character:
+        ch = [c for c in checks if c.table == "character"]
+        out.append(Para((Bold("Thesis character"), " ([character], DESIGN.md R1-R11): ",
+                         "the twin flies STAR as the thesis measured it." if ch else
+                         "no [character] bands in this scenario.")))
+        if ch:
+            out.append(_check_table(ch))
+    return out
+
+
 def suite_document(suite, mach: dict) -> list:
     """The report of a :class:`~star_twin.analysis.suite.SuiteResult` as blocks."""
     out = suite.out_dir
@@ -281,6 +303,8 @@ def suite_document(suite, mach: dict) -> list:
          else f"{suite.duration_s:g} s for every scenario (--duration)"),
         ("plant", "each scenario's own" if suite.params_path is None
          else f"{suite.params_path} under each scenario's [twin] (--params)"),
+        ("checks", "[acceptance] and the thesis [character] bands (--character)"
+         if suite.character else "[acceptance] (what a pool test needs)"),
         ("processes", str(suite.jobs)),
         ("machine", ", ".join(f"{k} {v}" for k, v in mach.items()))))]
     rows = []
@@ -300,12 +324,7 @@ def suite_document(suite, mach: dict) -> list:
                 doc.append(Pre(r.traceback))
             doc.append(Para(("Reproduce: ", Code(rerun_command(suite, r)))))
             continue
-        if r.checks:
-            doc.append(Table(("metric", "measured", "bound", "result", "note"), tuple(
-                ((Code(c.key),), (format_value(c.measured),), (c.bound_text(),), (Badge(_verdict(c.passed)),),
-                 (c.note,)) for c in r.checks)))
-        else:
-            doc.append(Para(("No [acceptance] envelopes in this scenario: passes when the run completes.",)))
+        doc += _check_tables(r.checks, suite.character)
         notes = run_notes(r, suite)
         if notes:
             doc.append(Bullets(tuple(notes)))
@@ -335,11 +354,12 @@ def write_reports(suite) -> tuple[Path, Path]:
             "gains": suite.gains_path, "gains_sha256": suite.gains_sha256,
             "config": suite.config_path, "config_sha256": suite.config_sha256,
             "duration_s": suite.duration_s, "jobs": suite.jobs, "machine": mach,
-            "params": suite.params_path,
+            "params": suite.params_path, "character": suite.character,
             "scenarios": [{"name": r.name, "path": str(r.path), "out_dir": str(r.out_dir),
                            "passed": r.passed, "error": r.error, "elapsed_s": r.elapsed_s,
                            "checks": [{"key": c.key, "measured": c.measured, "min": c.min,
-                                       "max": c.max, "passed": c.passed, "note": c.note}
+                                       "max": c.max, "passed": c.passed, "note": c.note,
+                                       "table": c.table}
                                       for c in r.checks]} for r in suite.results]}
     (out / "summary.json").write_text(json.dumps(jsonable(summ), indent=2, allow_nan=False))
     return md_path, html_path

@@ -5,7 +5,9 @@ parallel worker processes (``spawn`` context: MuJoCo and the EGL renderer live o
 in the workers), each into DIR/<scenario>/ (log.csv, metrics.json, response.png,
 thrust.png; no run.rrd) through :func:`star_twin.session.runner.run_sim`. Each run's
 metrics are checked against the scenario's ``[acceptance]`` envelopes
-(:mod:`star_twin.analysis.acceptance`); DIR/report.md, DIR/report.html and
+(:mod:`star_twin.analysis.acceptance`): what a pool test needs of the gain file; with
+``character=True`` (``validate --character``) also against its ``[character]`` bands,
+the thesis's measurements, which only the thesis profile is meant to show; DIR/report.md, DIR/report.html and
 DIR/summary.json (:mod:`star_twin.analysis.report`) say what passed, with the gain
 file's sha256 and full text.
 
@@ -135,6 +137,8 @@ class SuiteResult:
         The --duration override.
     params_path : str or None
         The --params plant file (None: each scenario's own plant).
+    character : bool
+        Whether the scenarios' ``[character]`` bands were checked too (--character).
     report_md, report_html : Path or None
     """
 
@@ -150,6 +154,7 @@ class SuiteResult:
     jobs: int = 1
     duration_s: float | None = None
     params_path: str | None = None
+    character: bool = False
     report_md: Path | None = None
     report_html: Path | None = None
 
@@ -199,7 +204,7 @@ def _prepare(scenarios, gains, config, params=None):
 
 def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int | None = None,
               duration_s: float | None = None, stream=None, force: bool = False,
-              params=None) -> SuiteResult:
+              params=None, character: bool = False) -> SuiteResult:
     """Fly the acceptance suite and write the reports.
 
     Parameters
@@ -221,6 +226,9 @@ def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int |
     params : str or Path, optional
         Parameter override file (``[twin]``, e.g. compare --fit's fit.toml): the base
         plant of every scenario (a scenario's own [twin] keys still apply on top).
+    character : bool
+        Also check each scenario's ``[character]`` bands (the thesis profile's
+        character, DESIGN.md R1-R11), after its ``[acceptance]`` envelopes.
 
     Returns
     -------
@@ -253,7 +261,7 @@ def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int |
         results.append(ScenarioResult(sc.name, sc.path, out / d))
     suite = SuiteResult(out, results, g.source, g.sha256, g.text, cpath, csha, datetime.now(),
                         jobs=jobs, duration_s=duration_s,
-                        params_path=None if params is None else str(params))
+                        params_path=None if params is None else str(params), character=character)
     job_of = [{"scenario": str(sc.path), "config": None if config is None else str(config),
                "gains": None if gains is None else str(gains), "out": str(r.out_dir),
                "duration": duration_s, "params": None if params is None else str(params)}
@@ -261,7 +269,8 @@ def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int |
     print(f"validate: {len(loaded)} scenario{'s' * (len(loaded) != 1)} on {jobs} process"
           f"{'es' * (jobs != 1)}, gains {g.source} (sha256 {g.sha256[:12]}), "
           f"{'duration ' + format(duration_s, 'g') + ' s, ' if duration_s else ''}"
-          f"{'plant ' + str(params) + ', ' if params is not None else ''}-> {out}/",
+          f"{'plant ' + str(params) + ', ' if params is not None else ''}"
+          f"{'with the [character] bands, ' if character else ''}-> {out}/",
           file=stream, flush=True)
     t0 = time.monotonic()
     done = [0]
@@ -272,7 +281,10 @@ def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int |
         if r.get("ok"):
             res.metrics = r["metrics"]
             res.plots = [Path(p) for p in r["plots"]]
-            res.checks = check_acceptance(res.metrics, loaded[i].acceptance, loaded[i].reference)
+            sc = loaded[i]
+            res.checks = check_acceptance(res.metrics, sc.acceptance, sc.reference)
+            if character:
+                res.checks += check_acceptance(res.metrics, sc.character, sc.reference, "character")
         else:
             res.error = r.get("error") or "unknown error"
             if unfinished(res.out_dir):

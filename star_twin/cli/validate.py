@@ -1,4 +1,9 @@
-"""``star-twin validate``: the acceptance suite from the command line."""
+"""``star-twin validate``: the acceptance suite from the command line.
+
+Plain ``validate`` judges a gain file by the scenarios' ``[acceptance]`` envelopes (what a
+pool test needs); ``--character`` adds their ``[character]`` bands (the thesis profile's
+character), so a better controller than the thesis's passes plain ``validate``.
+"""
 from __future__ import annotations
 
 import argparse
@@ -11,7 +16,7 @@ from star_twin.cli.argtypes import duration_arg, positive_int
 def cmd_validate(args) -> int:
     """``star-twin validate``: 0 all pass, 1 any fail (UserError -> 2 through the CLI)."""
     suite = run_suite(args.scenarios or None, args.gains, args.config, args.out, args.jobs,
-                      args.duration, force=args.force, params=args.params)
+                      args.duration, force=args.force, params=args.params, character=args.character)
     print(f"{'PASS' if suite.passed else 'FAIL'}: {sum(r.passed for r in suite.results)}/"
           f"{len(suite.results)} scenarios passed; report {suite.report_md} and {suite.report_html}")
     for r in suite.results:
@@ -38,5 +43,8 @@ def add_validate_parser(sub) -> argparse.ArgumentParser:
                    help="replace the suite already in --out (its reports and run files)")
     v.add_argument("--params", metavar="FILE", help="parameter override file ([twin]) for the "
                    "twin, e.g. compare --fit's fit.toml: fly the identified vehicle")
+    v.add_argument("--character", action="store_true",
+                   help="also check each scenario's [character] bands: the thesis profile still "
+                   "flies STAR as the thesis measured it (DESIGN.md R1-R11)")
     v.set_defaults(func=cmd_validate)
     return v

@@ -78,7 +78,13 @@ class Scenario:
         body wrench [N, N m] the pilot holds over [t_start, t_end).
     end_effector_body_m : np.ndarray or None, shape (3,)
     acceptance : dict
-        Metric key (``"x.settling_time_s"``, ``"lock_lost"``...) -> {"min": .., "max": ..}.
+        What a pool test needs of any gain file (lock, errors, settling, propeller
+        stress): metric key (``"x.settling_time_s"``, ``"lock_lost"``...) ->
+        {"min": .., "max": ..}. Checked by ``star-twin validate``.
+    character : dict
+        The thesis-character bands, same form: "the twin still flies STAR as the thesis
+        measured it" (DESIGN.md R1-R11), two-sided, for the thesis profile only. Checked
+        by tests/test_thesis_results.py and ``star-twin validate --character``.
     """
 
     path: Path
@@ -94,6 +100,7 @@ class Scenario:
     disturbances: list = field(default_factory=list)
     end_effector_body_m: np.ndarray | None = None
     acceptance: dict = field(default_factory=dict)
+    character: dict = field(default_factory=dict)
     pilot: list = field(default_factory=list)
     occluder: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
@@ -149,13 +156,34 @@ def resolve(name_or_path: str | Path) -> Path:
     return p
 
 
+def _bounds(raw: dict, table: str, w: str) -> dict:
+    """A scenario's ``[acceptance]`` or ``[character]`` table: metric key -> {"min", "max"}."""
+    out = {}
+    tab = raw.get(table, {})
+    if not isinstance(tab, dict):
+        raise ConfigError(f"{w}: {table}: expected a table")
+    valid = {f"{d}.{m}" for d in DOF_INDEX for m in DOF_METRICS} | set(RUN_METRICS)
+    for key, bound in tab.items():
+        if key not in valid:
+            raise ConfigError(f"{w}: {table}.{key}: unknown metric; allowed: <dof>.<metric> with "
+                              f"dof in {', '.join(DOF_INDEX)} and metric in {', '.join(DOF_METRICS)}, "
+                              f"or {', '.join(RUN_METRICS)}")
+        b = parse_table(_BOUND, bound, f"{w}: {table}.{key}")
+        if b["min"] is None and b["max"] is None:
+            raise ConfigError(f"{w}: {table}.{key}: give min, max or both")
+        if b["min"] is not None and b["max"] is not None and b["min"] > b["max"]:
+            raise ConfigError(f"{w}: {table}.{key}: min {b['min']:g} is above max {b['max']:g}")
+        out[key] = b
+    return out
+
+
 def load_scenario(name_or_path: str | Path, base_params: PlantParams | None = None) -> Scenario:
     """Read and validate a scenario file."""
     p = resolve(name_or_path)
     raw = read_toml(p)
     w = str(p)
-    allowed = {"scenario", "reference", "twin", "disturbance", "end_effector", "acceptance", "pilot",
-               "occluder"}
+    allowed = {"scenario", "reference", "twin", "disturbance", "end_effector", "acceptance", "character",
+               "pilot", "occluder"}
     for key in raw:
         if key not in allowed:
             raise ConfigError(f"{w}: unknown section [{key}]; allowed: {', '.join(sorted(allowed))}")
@@ -193,27 +221,14 @@ def load_scenario(name_or_path: str | Path, base_params: PlantParams | None = No
     ee = None
     if "end_effector" in raw:
         ee = np.array(parse_table(_END_EFFECTOR, raw["end_effector"], f"{w}: end_effector")["point_body_m"])
-    acc = {}
-    acc_raw = raw.get("acceptance", {})
-    if not isinstance(acc_raw, dict):
-        raise ConfigError(f"{w}: acceptance: expected a table")
-    valid = {f"{d}.{m}" for d in DOF_INDEX for m in DOF_METRICS} | set(RUN_METRICS)
-    for key, bound in acc_raw.items():
-        if key not in valid:
-            raise ConfigError(f"{w}: acceptance.{key}: unknown metric; allowed: <dof>.<metric> with "
-                              f"dof in {', '.join(DOF_INDEX)} and metric in {', '.join(DOF_METRICS)}, "
-                              f"or {', '.join(RUN_METRICS)}")
-        b = parse_table(_BOUND, bound, f"{w}: acceptance.{key}")
-        if b["min"] is None and b["max"] is None:
-            raise ConfigError(f"{w}: acceptance.{key}: give min, max or both")
-        if b["min"] is not None and b["max"] is not None and b["min"] > b["max"]:
-            raise ConfigError(f"{w}: acceptance.{key}: min {b['min']:g} is above max {b['max']:g}")
-        acc[key] = b
+    acc = _bounds(raw, "acceptance", w)
+    character = _bounds(raw, "character", w)
     return Scenario(path=p, name=sc["name"], description=sc["description"],
                     duration_s=sc["duration_s"], seed=sc["seed"], estimator=sc["estimator"],
                     subpixel=sc["subpixel"], initial_body_offset=np.array(sc["initial_body_offset"]),
                     reference=reference, params=params, disturbances=dist,
-                    end_effector_body_m=ee, acceptance=acc, pilot=pilot, occluder=occluder)
+                    end_effector_body_m=ee, acceptance=acc, character=character, pilot=pilot,
+                    occluder=occluder)
 
 
 def run_duration(scenario: Scenario, override_s: float | None, period_s: float,

@@ -121,14 +121,35 @@ def test_failing_envelope_and_worker_error(tmp_path, capsys):
 
 
 def test_possible_envelopes_pass(tmp_path):
+    """Plain validate judges [acceptance] only: a [character] band the run misses is not checked."""
     good = _copy(tmp_path, "y_step_ok",
                  '"lock_lost" = { max = 0 }\n"x.max_abs_error" = { max = 0.05 }\n'
-                 '"thrust_saturation_frac" = { min = 0.0, max = 1.0 }\n')
+                 '"thrust_saturation_frac" = { min = 0.0, max = 1.0 }\n'
+                 '[character]\n"lock_lost" = { min = 5 }\n')
+    assert load_scenario(good).character == {"lock_lost": {"min": 5.0, "max": None}}
     suite = run_suite([good], out_dir=tmp_path / "report", duration_s=3.0)
     assert suite.exit_code == 0 and suite.passed
     (r,) = suite.results
     assert r.error is None and len(r.checks) == 3 and all(c.passed for c in r.checks)
+    assert {c.table for c in r.checks} == {"acceptance"}
     assert r.metrics["duration_s"] == pytest.approx(3.0)
     md = suite.report_md.read_text()
     assert md.startswith("# star-twin validate: PASS")
     assert "| `lock_lost` | 0 | <= 0 | PASS |" in md
+
+
+def test_character_bands_are_checked_with_character(tmp_path, capsys):
+    """validate --character adds the [character] bands, in their own table, same row format."""
+    sc = _copy(tmp_path, "y_step_char",
+               '"lock_lost" = { max = 0 }\n[character]\n"lock_lost" = { min = 1, max = 2 }\n'
+               '"y.max_abs_error" = { max = 1.0 }\n')
+    out = tmp_path / "report"
+    assert cmd_validate(_args(str(sc), "--out", str(out), "--duration", "3", "--character")) == 1
+    assert "FAIL y_step_char: lock_lost = 0 (bound 1 .. 2)" in capsys.readouterr().out
+    md = (out / "report.md").read_text()
+    acc, char = md.split("Thesis character")
+    assert "| `lock_lost` | 0 | <= 0 | PASS |" in acc
+    assert "| `lock_lost` | 0 | 1 .. 2 | FAIL |" in char and "| `y.max_abs_error` |" in char
+    s = json.loads((out / "summary.json").read_text())
+    assert s["character"] is True
+    assert [c["table"] for c in s["scenarios"][0]["checks"]] == ["acceptance", "character", "character"]

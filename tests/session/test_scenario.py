@@ -26,6 +26,8 @@ def test_every_shipped_scenario_loads_and_steps_carry_the_roll_offset():
     (("dof = \"y\"", "dof = \"w\""), r"reference.steps\[0\].dof"),
     (("video_noise_std = 2.0", "video_noise_std = 2.0\nwarp = 9"), "twin.warp: unknown key"),
     (('"y.settling_time_s"', '"y.speed"'), "acceptance.y.speed: unknown metric"),
+    (('"y.settling_time_s" = { min = 3.0', '"y.settling_time_s" = { min = 30.0'),
+     "character.y.settling_time_s: min 30 is above max 20"),
 ])
 def test_bad_scenarios_name_file_key_and_range(tmp_path, capsys, edit, match):
     text = (SCENARIOS_DIR / "y_step.toml").read_text()
