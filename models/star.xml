@@ -5,7 +5,10 @@
   star_twin/frames.py R_WF. Numbers agree with config/flight.toml (tested); the twin
   rewrites camera, mount and thrusters from the configuration on load.
   Mass and inertia: neutrally buoyant sealed body of 3 ft x 2 ft x 2.25 ft = 0.382 m^3
-  of fresh water, 382 kg, uniform box inertia (docs/twin.md).
+  of fresh water, 382 kg, uniform box inertia. Linear damping D_L: laminar skin
+  friction. Added mass, quadratic damping and the current are the twin's own
+  (star_twin/twin/hydro.py); every number is derived in docs/twin.md and agrees with
+  star_twin/twin/params.py (tested).
 -->
 <mujoco model="star">
   <compiler angle="radian"/>
@@ -41,7 +44,7 @@
   <worldbody>
     <body name="star" childclass="star" pos="0.5 0.45 -2.45" quat="0 1 0 0" gravcomp="1">
       <freejoint name="star_free"/>
-      <inertial pos="0 0 0" mass="382" diaginertia="26.8 41.6 38.5"/>
+      <inertial pos="0 0 0" mass="381.5" diaginertia="26.8 41.5 38.4"/>
       <geom name="hull" class="star_hull" size="0.457 0.305 0.343"/>
       <geom name="cage" class="star_cage" size="0.61 0.57 0.457"/>
       <site name="com" class="star_sensor_site" pos="0 0 0"/>
@@ -72,14 +75,14 @@
     <general name="thrust_6" class="star_thruster" site="thruster_6"/>
     <general name="thrust_7" class="star_thruster" site="thruster_7"/>
     <general name="thrust_8" class="star_thruster" site="thruster_8"/>
-    <!-- Linear drag in the body frame, F = -D v (sec. 3.3.1): one actuator per
-         eigenvector of D, force = biasprm[2] * (gear . body twist). Diagonal default. -->
-    <general name="drag_1" class="star_drag" site="com" gear="1 0 0 0 0 0" biasprm="0 0 -7640"/>
-    <general name="drag_2" class="star_drag" site="com" gear="0 1 0 0 0 0" biasprm="0 0 -7640"/>
-    <general name="drag_3" class="star_drag" site="com" gear="0 0 1 0 0 0" biasprm="0 0 -7640"/>
-    <general name="drag_4" class="star_drag" site="com" gear="0 0 0 1 0 0" biasprm="0 0 -536"/>
-    <general name="drag_5" class="star_drag" site="com" gear="0 0 0 0 1 0" biasprm="0 0 -832"/>
-    <general name="drag_6" class="star_drag" site="com" gear="0 0 0 0 0 1" biasprm="0 0 -770"/>
+    <!-- Linear damping in the body frame, F = -D_L nu: one actuator per eigenvector of
+         D_L, force = biasprm[2] * (gear . body twist). Diagonal default. -->
+    <general name="drag_1" class="star_drag" site="com" gear="1 0 0 0 0 0" biasprm="0 0 -0.519"/>
+    <general name="drag_2" class="star_drag" site="com" gear="0 1 0 0 0 0" biasprm="0 0 -0.524"/>
+    <general name="drag_3" class="star_drag" site="com" gear="0 0 1 0 0 0" biasprm="0 0 -0.529"/>
+    <general name="drag_4" class="star_drag" site="com" gear="0 0 0 1 0 0" biasprm="0 0 -0.0369"/>
+    <general name="drag_5" class="star_drag" site="com" gear="0 0 0 0 1 0" biasprm="0 0 -0.0571"/>
+    <general name="drag_6" class="star_drag" site="com" gear="0 0 0 0 0 1" biasprm="0 0 -0.0525"/>
   </actuator>
 
   <sensor>

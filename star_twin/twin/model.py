@@ -191,7 +191,13 @@ def apply_config(model: mujoco.MjModel, cfg: FlightConfig, ids: dict) -> None:
 
 
 def apply_params(model: mujoco.MjModel, params: PlantParams, ids: dict, dt: float) -> None:
-    """Write mass, inertia, drag and time step (in place)."""
+    """Write mass, inertia, linear drag, time step and integrator (in place).
+
+    MuJoCo's rigid body is M_RB plus the isotropic ``added_mass_kg`` and the diagonal
+    ``added_inertia_kgm2`` (exact inside MuJoCo: their C_A is its own rigid-body
+    Coriolis); the general M_A, D_Q and the current are the twin's own solve
+    (star_twin.twin.plant.Twin.hydro_qfrc).
+    """
     b = ids["body"]
     model.body_mass[b] = params.mass_kg + params.added_mass_kg
     model.body_inertia[b] = np.add(params.inertia_kgm2, params.added_inertia_kgm2)
@@ -208,6 +214,12 @@ def apply_params(model: mujoco.MjModel, params: PlantParams, ids: dict, dt: floa
         model.actuator_gear[aid] = vec[:, i]
         model.actuator_biasprm[aid, :3] = (0.0, 0.0, -max(lam[i], 0.0))
     model.opt.timestep = dt
+    if params.has_hydro():
+        # The twin's per-step solve (star_twin.twin.hydro.added_mass_qfrc) treats D_L
+        # implicitly itself and needs the step M qacc = f + F: MuJoCo 4's implicitfast
+        # also takes the gyroscopic term implicitly, Euler does not. A plant without
+        # these terms keeps the file's implicitfast (the pre-#23 plant, bit for bit).
+        model.opt.integrator = mujoco.mjtIntegrator.mjINT_EULER
 
 
 def load_model(cfg: FlightConfig, params: PlantParams | None = None,

@@ -12,11 +12,14 @@ from pathlib import Path
 import numpy as np
 
 from star_twin.core.errors import ConfigError
+from star_twin.core.config import REPO_ROOT
 from star_twin.core.schema import Field, parse_table, read_toml
+from star_twin.twin.hull import RHO as WATER_DENSITY, SEALED_M
 
-#: Fresh water, kg/m^3, and the sealed body 3 ft x 2 ft x 2.25 ft (sec. 3.1.1).
-WATER_DENSITY = 998.0
-SEALED_VOLUME_M3 = 0.9144 * 0.6096 * 0.6858
+#: The sealed body 3 ft x 2 ft x 2.25 ft (sec. 3.1.1), m^3.
+SEALED_VOLUME_M3 = float(SEALED_M[0] * SEALED_M[1] * SEALED_M[2])
+#: Named plant files (``--params config/plants/<name>.toml``), docs/twin.md.
+PLANTS = REPO_ROOT / "config" / "plants"
 
 
 @dataclass(frozen=True)
@@ -26,23 +29,37 @@ class PlantParams:
     Attributes
     ----------
     mass_kg, inertia_kgm2 : float, list of 3
-        Rigid body (about the CoM, body axes).
+        Rigid body M_RB (about the CoM, body axes), kg and kg m^2.
+    added_mass_diag : list of 6
+        Added mass M_A = diag(...) in the body frame (magnitudes of X_u, Y_v, Z_w in kg;
+        K_p, M_q, N_r in kg m^2), with its Coriolis C_A (the Munk moment); applied by
+        the twin's coupled solve (star_twin.twin.hydro).
+    added_mass_matrix : list of 6 lists of 6, optional
+        Full symmetric positive definite 6x6 M_A (kg, kg m, kg m^2); overrides
+        ``added_mass_diag``.
     added_mass_kg, added_inertia_kgm2 : float, list of 3
-        Optional hydrodynamic added mass (translation isotropic) and inertia.
+        An extra isotropic added mass (kg) and diagonal added inertia (kg m^2), folded
+        into MuJoCo's rigid body (exact for these shapes: their C_A is MuJoCo's own
+        rigid-body Coriolis). 0 by default; what ``compare --fit`` reports.
     drag_diag : list of 6
-        Linear drag D = diag(...) in the body frame: N s/m (x, y, z), N m s/rad
+        Linear damping D_L = diag(...) in the body frame: N s/m (x, y, z), N m s/rad
         (roll, pitch, yaw).
     drag_matrix : list of 6 lists of 6, optional
-        Full symmetric positive semi-definite 6x6 D; overrides ``drag_diag``.
+        Full symmetric positive semi-definite 6x6 D_L; overrides ``drag_diag``.
+    drag_quadratic_diag : list of 6
+        Quadratic damping D_Q per body axis, force -D_Q abs(nu_r) nu_r: N s^2/m^2
+        (x, y, z), N m s^2/rad^2 (roll, pitch, yaw).
+    current_fixed_mps : list of 3
+        Water current, constant in the fixed (pool) frame, Z down, m/s; the damping acts
+        on the velocity relative to it.
     buoyancy_offset_n : float
         Buoyancy minus weight, N (positive: the vehicle rises).
     cob_offset_body_m : list of 3
         Centre of buoyancy relative to the CoM, body frame, m.
     residual_force_fixed_n : list of 3
         A steady force through the CoM, fixed (pool) frame, Z down, N: what trimming
-        leaves and the umbilical's pull. Without integral action it holds the vehicle
-        off its command by F / Kp (R4's "drift by a few centimeters"); calibrated,
-        docs/thesis.md.
+        leaves and the umbilical's pull. 0 by default (a still pool); a scenario that
+        needs that day's pool condition carries it.
     thruster_mode : str
         ``"closed_loop"`` (LM629 velocity loop) or ``"open_loop"`` (PWM), every motor.
     open_loop_thrusters : list of int, optional
@@ -75,15 +92,20 @@ class PlantParams:
         Motor-model updates per control period.
     """
 
+    # The physical STAR, derived from its dimensions (star_twin.twin.hull, docs/twin.md).
     mass_kg: float = WATER_DENSITY * SEALED_VOLUME_M3
-    inertia_kgm2: tuple = (26.8, 41.6, 38.5)
+    inertia_kgm2: tuple = (26.8, 41.5, 38.4)
+    added_mass_diag: tuple = (125.0, 257.0, 207.0, 0.263, 1.81, 3.59)
+    added_mass_matrix: tuple | None = None
     added_mass_kg: float = 0.0
     added_inertia_kgm2: tuple = (0.0, 0.0, 0.0)
-    drag_diag: tuple = (7640.0, 7640.0, 7640.0, 536.0, 832.0, 770.0)
+    drag_diag: tuple = (0.519, 0.524, 0.529, 0.0369, 0.0571, 0.0525)
     drag_matrix: tuple | None = None
+    drag_quadratic_diag: tuple = (287.0, 374.0, 382.0, 15.3, 19.5, 20.7)
+    current_fixed_mps: tuple = (0.0, 0.0, 0.0)
     buoyancy_offset_n: float = 0.0
     cob_offset_body_m: tuple = (0.0, 0.0, 0.0)
-    residual_force_fixed_n: tuple = (0.0, 20.0, 0.0)
+    residual_force_fixed_n: tuple = (0.0, 0.0, 0.0)
     thruster_mode: str = "closed_loop"
     open_loop_thrusters: tuple | None = None
     motor_tau_s: float = 0.03
@@ -115,32 +137,65 @@ class PlantParams:
         return bool(self.buoyancy_offset_n or any(self.cob_offset_body_m) or any(self.residual_force_fixed_n))
 
     def drag(self) -> np.ndarray:
-        """D, shape (6, 6)."""
+        """D_L, shape (6, 6)."""
         if self.drag_matrix is not None:
             return np.array(self.drag_matrix, float)
         return np.diag(np.array(self.drag_diag, float))
+
+    def added_mass(self) -> np.ndarray:
+        """M_A the twin's solve applies (not the isotropic ``added_mass_kg``), shape (6, 6)."""
+        if self.added_mass_matrix is not None:
+            return np.array(self.added_mass_matrix, float)
+        return np.diag(np.array(self.added_mass_diag, float))
+
+    def has_hydro(self) -> bool:
+        """Whether any term beyond MuJoCo's rigid body and linear drag acts (M_A, D_Q, current)."""
+        return bool(np.any(self.added_mass()) or any(self.drag_quadratic_diag)
+                    or any(self.current_fixed_mps))
+
+    def inertia_diag(self) -> np.ndarray:
+        """Diagonal of M_RB + M_A (every added-mass field), shape (6,), kg and kg m^2."""
+        return (np.array([self.mass_kg + self.added_mass_kg] * 3
+                         + list(np.add(self.inertia_kgm2, self.added_inertia_kgm2)))
+                + np.diag(self.added_mass()))
 
     def as_dict(self) -> dict:
         d = asdict(self)
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items() if v is not None}
 
 
-def _psd(m) -> str | None:
-    a = np.array(m)
-    if not np.allclose(a, a.T, atol=1e-9 * max(1.0, np.abs(a).max())):
-        return "the drag matrix must be symmetric"
-    if np.linalg.eigvalsh(a).min() < -1e-9:
-        return "the drag matrix must be positive semi-definite"
-    return None
+def _symmetric_check(what: str, definite: bool):
+    """A schema check: the matrix is symmetric and positive semi-definite (or definite)."""
+    def check(m) -> str | None:
+        a = np.array(m)
+        scale = max(1.0, np.abs(a).max())
+        if not np.allclose(a, a.T, atol=1e-9 * scale):
+            return f"the {what} matrix must be symmetric"
+        lo = np.linalg.eigvalsh(a).min()
+        if definite and lo <= 1e-12 * scale:
+            return f"the {what} matrix must be positive definite"
+        if lo < -1e-9:
+            return f"the {what} matrix must be positive semi-definite"
+        return None
+    return check
+
+
+_psd = _symmetric_check("drag", definite=False)
+_MATRICES = ("drag_matrix", "added_mass_matrix")
 
 
 SCHEMA: dict[str, Field] = {
     "mass_kg": Field("float", lo=1.0, hi=1e5),
     "inertia_kgm2": Field("floats", length=3, lo=0.0, hi=1e5, lo_open=True),
+    "added_mass_diag": Field("floats", length=6, lo=0.0, hi=1e5),
+    "added_mass_matrix": Field("matrix", length=6, width=6, lo=-1e5, hi=1e5,
+                               check=_symmetric_check("added mass", definite=True)),
     "added_mass_kg": Field("float", lo=0.0, hi=1e5),
     "added_inertia_kgm2": Field("floats", length=3, lo=0.0, hi=1e5),
     "drag_diag": Field("floats", length=6, lo=0.0, hi=1e7),
     "drag_matrix": Field("matrix", length=6, width=6, lo=-1e7, hi=1e7, check=_psd),
+    "drag_quadratic_diag": Field("floats", length=6, lo=0.0, hi=1e6),
+    "current_fixed_mps": Field("floats", length=3, lo=-5.0, hi=5.0),
     "buoyancy_offset_n": Field("float", lo=-1e4, hi=1e4),
     "cob_offset_body_m": Field("floats", length=3, lo=-2.0, hi=2.0),
     "residual_force_fixed_n": Field("floats", length=3, lo=-1e4, hi=1e4),
@@ -171,8 +226,8 @@ _OPTIONAL = {k: Field(f.kind, None, f.lo, f.hi, f.length, f.choices, f.check, f.
 def apply_overrides(base: PlantParams, table: dict, where: str) -> PlantParams:
     """Validate an override table and return ``base`` with those fields replaced."""
     parsed = parse_table(_OPTIONAL, table, where)
-    changes = {k: (tuple(v) if isinstance(v, list) and k != "drag_matrix" else
-                   (tuple(map(tuple, v)) if k == "drag_matrix" else v))
+    changes = {k: (tuple(map(tuple, v)) if k in _MATRICES else
+                   (tuple(v) if isinstance(v, list) else v))
                for k, v in parsed.items() if v is not None}
     return replace(base, **changes)
 

@@ -1,9 +1,11 @@
 """The twin's plant: STAR in the pool, stepped in lockstep with the control period.
 
-Physics by MuJoCo (rigid body, gravity cancelled by buoyancy through ``gravcomp``,
-linear body-frame drag as affine actuators, thrust on the thruster sites). Between
-physics steps the twin adds the motor model, balance errors and disturbances as
-wrenches. Ground truth (:meth:`Twin.true_body_state`) is for logging and metrics
+Physics in Fossen's form (star_twin.twin.hydro, docs/twin.md). MuJoCo integrates the
+rigid body (M_RB, C_RB), gravity cancelled by buoyancy through ``gravcomp``, the linear
+body-frame damping D_L as affine actuators and the thrust on the thruster sites. The
+twin adds the added mass M_A with its Coriolis C_A, the quadratic damping and the
+current as a generalised force solved with each physics step's acceleration, and the
+motor model, balance errors and disturbances as wrenches. Ground truth (:meth:`Twin.true_body_state`) is for logging and metrics
 only; it never enters the flight code.
 """
 from __future__ import annotations
@@ -16,6 +18,7 @@ import numpy as np
 from star_twin.core.config import FlightConfig
 from star_twin.core.frames import R_WF, R_nb_from_angles, angles_from_R_nb
 from star_twin.core.ports import N_THRUSTERS
+from star_twin.twin import hydro
 from star_twin.twin.model import SCENE, LoadedModel, load_model
 from star_twin.twin.motor import MotorBank
 from star_twin.twin.params import PlantParams
@@ -145,6 +148,12 @@ class Twin:
         self._last_thrust = np.zeros(N_THRUSTERS)
         self.pending_rpm: list[tuple[float, np.ndarray]] = []   # (time of effect, rpm) in order
         self._balance_error = self.params.has_steady_wrench()
+        self._hydro = self.params.has_hydro()
+        self._M_A = p.added_mass()
+        self._D_L = p.drag()
+        self._D_Q = np.array(p.drag_quadratic_diag, float)
+        self._current_w = R_WF @ np.asarray(p.current_fixed_mps, float)
+        self._M = np.zeros((self.model.nv, self.model.nv))
         self.reset()
 
     @classmethod
@@ -294,7 +303,45 @@ class Twin:
             self.data.ctrl[self._thrust_adr] = thrust
             if self.disturbances or self._balance_error:
                 self.data.xfrc_applied[b] = self._external_wrench()
-            mujoco.mj_step(self.model, self.data, nstep=k)
+            if self._hydro:
+                for _ in range(k):
+                    self._hydro_step()
+            else:
+                mujoco.mj_step(self.model, self.data, nstep=k)
+
+    def hydro_qfrc(self) -> tuple[np.ndarray, np.ndarray]:
+        """The hydrodynamic generalised force for the next physics step, and its qacc.
+
+        Evaluates MuJoCo's own forces at this state (thrust, D_L, bias, applied wrenches,
+        nothing of the twin's previous solve), then :func:`hydro.added_mass_qfrc`. A plant
+        with these terms steps with MuJoCo's Euler integrator
+        (:func:`star_twin.twin.model.apply_params`), whose step is M qacc = f + F.
+
+        Returns
+        -------
+        F, qacc : np.ndarray
+            Free-joint generalised force (6,) and the acceleration it gives (6,).
+        """
+        m, d = self.model, self.data
+        v = self._ids["qvel"]
+        d.qfrc_applied[v:v + 6] = 0.0
+        mujoco.mj_forward(m, d)
+        mujoco.mj_fullM(m, d, self._M)
+        _, R = self.pose_world()
+        J = hydro.qvel_jacobian(R)
+        f = d.qfrc_smooth[v:v + 6] + d.qfrc_constraint[v:v + 6]
+        nu = J @ d.qvel[v:v + 6]
+        e = hydro.explicit_wrench(self._M_A, self._D_L, self._D_Q, nu,
+                                  hydro.current_twist_body(R, self._current_w))
+        return hydro.added_mass_qfrc(self._M[v:v + 6, v:v + 6], self._D_L, m.opt.timestep,
+                                     f, J, self._M_A, e)
+
+    def _hydro_step(self) -> None:
+        """One physics step of the full Fossen model."""
+        F, _ = self.hydro_qfrc()
+        v = self._ids["qvel"]
+        self.data.qfrc_applied[v:v + 6] = F
+        mujoco.mj_step(self.model, self.data)
 
     #: where the occluder waits when the scenario has none, world frame, m (far out of view)
     OCCLUDER_PARKED_W = np.array([0.0, 0.0, 20.0])

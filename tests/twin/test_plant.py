@@ -5,8 +5,11 @@ import numpy as np
 import pytest
 
 from star_twin.core.config import load_config
-from star_twin.twin.params import PlantParams
+from star_twin.twin.params import PLANTS, PlantParams, load_overrides
 from star_twin.twin.plant import Disturbance, Twin
+
+#: the drag-dominated plant, the default before issue #23 (config/plants/drag_dominated.toml)
+DRAG = load_overrides(PLANTS / "drag_dominated.toml")
 
 
 @pytest.fixture(scope="module")
@@ -14,8 +17,8 @@ def cfg():
     return load_config()
 
 
-#: the default plant without its residual trim and tether force: a still pool
-STILL = PlantParams(residual_force_fixed_n=(0.0, 0.0, 0.0))
+#: a still pool (the default)
+STILL = PlantParams()
 
 
 def test_neutrally_buoyant_vehicle_stays_put(cfg):
@@ -25,9 +28,10 @@ def test_neutrally_buoyant_vehicle_stays_put(cfg):
 
 
 def test_residual_force_drifts_the_uncontrolled_vehicle_at_f_over_d(cfg):
-    """The default plant's steady trim and tether force, fixed frame, through the CoM:
-    with the thrusters off the vehicle creeps at F / D and does not turn."""
-    p = PlantParams()
+    """The drag-dominated plant's steady trim and tether force, fixed frame, through the
+    CoM: with the thrusters off the vehicle creeps at F / D and does not turn."""
+    assert not any(PlantParams().residual_force_fixed_n)       # the default is a still pool
+    p = DRAG
     f = np.asarray(p.residual_force_fixed_n)
     assert np.linalg.norm(f) > 0
     tw = Twin(cfg, p)
@@ -37,19 +41,34 @@ def test_residual_force_drifts_the_uncontrolled_vehicle_at_f_over_d(cfg):
     assert np.abs(tw.true_body_state()[3:]).max() < 1e-9
 
 
-def test_half_thrust_reaches_terminal_velocity_within_about_0_2_s(cfg):
-    tw = Twin(cfg)
-    tw.motors.command([cfg.rpm_limit / np.sqrt(2)] * 4 + [0.0] * 4)   # half thrust on the X thrusters
+def _surge_from_rest(cfg, params, duration, dt):
+    """Body X velocity (m/s) every ``dt`` s from rest at half thrust along X (4 x 50 N)."""
+    tw = Twin(cfg, params)
+    tw.motors.command([cfg.rpm_limit / np.sqrt(2)] * 4 + [0.0] * 4)
     v = []
-    for _ in range(100):
-        tw.advance(0.01)
+    for _ in range(round(duration / dt)):
+        tw.advance(dt)
         v.append(tw.body_twist()[0])
-    v = np.array(v)
-    assert v[-1] > 0
+    assert np.allclose(tw.last_thrust[:4], cfg.max_thrust_n / 2)
+    return np.array(v)
+
+
+def test_physical_star_at_half_thrust_terminal_velocity_and_rise_time(cfg):
+    """The default plant's bounds (DESIGN.md, plant row): from rest at half thrust along X,
+    terminal velocity 0.3-1.5 m/s, 63 % of it reached in 0.5-5 s."""
+    v = _surge_from_rest(cfg, PlantParams(), 20.0, 0.1)
+    assert abs(v[-1] - v[-11]) < 1e-3 * v[-1]              # terminal: flat over the last second
+    assert 0.3 <= v[-1] <= 1.5, v[-1]
+    t63 = (np.argmax(v >= 0.632 * v[-1]) + 1) * 0.1
+    assert 0.5 <= t63 <= 5.0, t63
+
+
+def test_drag_dominated_plant_reaches_terminal_velocity_within_about_0_2_s(cfg):
+    v = _surge_from_rest(cfg, DRAG, 1.0, 0.01)
     t95 = (np.argmax(v > 0.95 * v[-1]) + 1) * 0.01
     assert 0.15 <= t95 <= 0.25, t95
     # terminal velocity = half thrust of four thrusters over the drag
-    assert v[-1] == pytest.approx(4 * cfg.max_thrust_n / 2 / PlantParams().drag_diag[0], rel=0.02)
+    assert v[-1] == pytest.approx(4 * cfg.max_thrust_n / 2 / DRAG.drag_diag[0], rel=0.02)
 
 
 def test_same_seed_same_trajectory(cfg):
@@ -159,15 +178,16 @@ def test_balance_errors_and_added_mass(cfg):
             v.append(tw.body_twist()[0])
         v = np.array(v)
         return (np.argmax(v > 0.95 * v[-1]) + 1) * 0.01
-    assert t95(PlantParams(added_mass_kg=380.0)) > t95(PlantParams()) + 0.05
+    assert t95(replace(DRAG, added_mass_kg=380.0)) > t95(DRAG) + 0.05
 
 
 def test_added_mass_has_no_weight(cfg):
     """Entrained water adds inertia, not weight: a neutrally buoyant vehicle with added
     mass stays where it is."""
-    tw = Twin(cfg, replace(STILL, added_mass_kg=190.0))
-    tw.advance(2.0)
-    assert np.abs(tw.true_body_state()).max() < 1e-6
+    for p in (replace(STILL, added_mass_kg=190.0), STILL):        # folded into MuJoCo; M_A solved
+        tw = Twin(cfg, p)
+        tw.advance(2.0)
+        assert np.abs(tw.true_body_state()).max() < 1e-6
 
 
 def test_thruster_mode_per_motor(cfg):

@@ -1,0 +1,138 @@
+"""Hydrodynamics in Fossen's form, as pure functions on arrays.
+
+Fossen, *Handbook of Marine Craft Hydrodynamics and Motion Control* (2011), ch. 6-8:
+
+    M_RB nu_dot + C_RB(nu) nu + M_A nu_r_dot + C_A(nu_r) nu_r + D(nu_r) nu_r + g(eta) = tau
+
+with nu = (u, v, w, p, q, r) the body-frame twist about the CoM, nu_r = nu - nu_c the twist
+relative to a current that is constant in the pool frame (nu_c = (R^T v_c, 0)), and
+D(nu_r) = D_L + D_Q diag(abs(nu_r)). MuJoCo integrates the rigid body (M_RB, C_RB), the
+linear damping D_L (affine actuators) and the restoring forces (gravcomp plus the twin's
+balance wrench); :func:`added_mass_qfrc` gives the generalised force MuJoCo must add so
+that its (Euler) step solves the coupled equation with M_A exactly and D_L implicitly
+(docs/twin.md).
+
+MuJoCo's free joint: qvel = (linear velocity of the body origin, world frame; angular
+velocity, body frame), so nu = J qvel with J = blockdiag(R^T, I) and a body wrench w acts
+as the generalised force J^T w.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def skew(a: np.ndarray) -> np.ndarray:
+    """S(a), shape (3, 3), with S(a) b = a x b."""
+    return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+
+
+def added_mass_coriolis(M_A: np.ndarray, nu_r: np.ndarray) -> np.ndarray:
+    """C_A(nu_r), shape (6, 6): the added mass's Coriolis and centripetal matrix.
+
+    Its force part -omega x (A11 v + A12 omega) and the Munk moment -(A11 v + A12 omega) x v
+    (a slender body turns broadside-unstable) come out of this one matrix.
+
+    Parameters
+    ----------
+    M_A : np.ndarray
+        Added mass, symmetric, shape (6, 6), kg, kg m, kg m^2.
+    nu_r : np.ndarray
+        Body twist relative to the water, shape (6,), m/s and rad/s.
+    """
+    a = M_A @ nu_r
+    S1, S2 = skew(a[:3]), skew(a[3:])
+    Z = np.zeros((3, 3))
+    # Fossen (2011) ch. 6, C_A from M_A (Coriolis matrix of a symmetric inertia)
+    return np.block([[Z, -S1], [-S1, -S2]])
+
+
+def damping(D_L: np.ndarray, D_Q: np.ndarray, nu_r: np.ndarray) -> np.ndarray:
+    """D(nu_r) = D_L + D_Q diag(abs(nu_r)), shape (6, 6).
+
+    Parameters
+    ----------
+    D_L : np.ndarray
+        Linear damping, shape (6, 6), N s/m, N m s/rad.
+    D_Q : np.ndarray
+        Quadratic damping coefficients per axis, shape (6,), N s^2/m^2, N m s^2/rad^2.
+    nu_r : np.ndarray
+        Relative twist, shape (6,).
+    """
+    # Fossen (2011) ch. 6, linear plus diagonal quadratic damping
+    return D_L + np.diag(D_Q * np.abs(nu_r))
+
+
+def current_twist_body(R_wb: np.ndarray, current_w: np.ndarray) -> np.ndarray:
+    """nu_c = (R^T v_c, 0), shape (6,): a current constant in the pool, in body axes.
+
+    Parameters
+    ----------
+    R_wb : np.ndarray
+        Body orientation in the MuJoCo world, shape (3, 3).
+    current_w : np.ndarray
+        Current velocity, world frame, shape (3,), m/s.
+    """
+    return np.concatenate([R_wb.T @ current_w, np.zeros(3)])
+
+
+def explicit_wrench(M_A: np.ndarray, D_L: np.ndarray, D_Q: np.ndarray, nu: np.ndarray,
+                    nu_c: np.ndarray) -> np.ndarray:
+    """The hydrodynamic body wrench MuJoCo does not apply, less the term -M_A J qacc.
+
+    MuJoCo applies -D_L nu; Fossen's damping is -D(nu_r) nu_r. With nu_dot = J qacc -
+    (omega x v, 0) and nu_c_dot = -(omega x v_c, 0), nu_r_dot = J qacc - (omega x v_r, 0),
+    so the rest of -M_A nu_r_dot is +M_A (omega x v_r, 0).
+
+    Returns
+    -------
+    np.ndarray
+        (force N, torque N m), body axes, about the CoM, shape (6,).
+    """
+    nu_r = nu - nu_c
+    w_x_vr = np.concatenate([np.cross(nu[3:], nu_r[:3]), np.zeros(3)])
+    return (M_A @ w_x_vr - added_mass_coriolis(M_A, nu_r) @ nu_r
+            - D_Q * np.abs(nu_r) * nu_r + D_L @ nu_c)
+
+
+def qvel_jacobian(R_wb: np.ndarray) -> np.ndarray:
+    """J with nu = J qvel for MuJoCo's free joint, blockdiag(R^T, I), shape (6, 6)."""
+    J = np.eye(6)
+    J[:3, :3] = R_wb.T
+    return J
+
+
+def added_mass_qfrc(M: np.ndarray, D_L: np.ndarray, dt: float, f: np.ndarray, J: np.ndarray,
+                    M_A: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The generalised force that makes MuJoCo's Euler step solve the equation with added mass.
+
+    MuJoCo's Euler step solves M qacc = f + F, then qvel += dt qacc. Fossen's
+    hydrodynamic force J^T (e - M_A J qacc) depends on this step's acceleration, and the
+    linear damping is stiff in the drag-dominated plant. One solve
+    (M + J^T (M_A + dt D_L) J) qacc = f + J^T e gives the acceleration with M_A exact and
+    D_L implicit (as MuJoCo's implicitfast treats it); F = M qacc - f makes MuJoCo take
+    it. As stable as a heavier rigid body; no previous-step acceleration is used.
+
+    Parameters
+    ----------
+    M : np.ndarray
+        MuJoCo's mass matrix of the free joint (M_RB in qvel coordinates), (6, 6).
+    D_L : np.ndarray
+        Linear damping, body axes, (6, 6) (MuJoCo's actuators apply -J^T D_L nu in f).
+    dt : float
+        Physics step, s.
+    f : np.ndarray
+        MuJoCo's own generalised force this step (thrust, D_L, bias, applied wrenches), (6,).
+    J : np.ndarray
+        :func:`qvel_jacobian`, (6, 6).
+    M_A : np.ndarray
+        Added mass, body axes, (6, 6).
+    e : np.ndarray
+        :func:`explicit_wrench`, (6,).
+
+    Returns
+    -------
+    F, qacc : np.ndarray
+        The generalised force to apply (6,) and the acceleration it gives (6,).
+    """
+    qacc = np.linalg.solve(M + J.T @ (M_A + dt * D_L) @ J, f + J.T @ e)
+    return M @ qacc - f, qacc
