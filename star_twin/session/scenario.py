@@ -50,7 +50,37 @@ _PILOT = {"wrench_body": Field("floats", length=6, lo=-1e3, hi=1e3),
 _OCCLUDER = {"t": Field("float", lo=0.0, hi=MAX_DURATION_S), "y": Field("float", lo=-2.0, hi=2.0),
              "z": Field("float", lo=-2.0, hi=2.0)}
 _END_EFFECTOR = {"point_body_m": Field("floats", length=3, lo=-5.0, hi=5.0)}
-_BOUND = {"min": Field("float", None, lo=-1e12, hi=1e12), "max": Field("float", None, lo=-1e12, hi=1e12)}
+_BOUND = {"min": Field("float", None, lo=-1e12, hi=1e12), "max": Field("float", None, lo=-1e12, hi=1e12),
+          "reason": Field("str", "")}
+
+
+def comment_reasons(text: str, table: str = "acceptance") -> dict[str, str]:
+    """Reasons stated as comments in a scenario's ``[acceptance]`` (or ``table``) table: key -> text.
+
+    An envelope's reason is its ``reason`` key; a file may instead give it as the
+    comment that ends the envelope's line, or as a comment block right above a run
+    of envelope lines (no blank line between). Shown beside the bound in the report.
+    """
+    out: dict[str, str] = {}
+    inside, block = False, ""
+    for raw in text.splitlines():
+        line = raw.strip()
+        if line.startswith("["):
+            inside, block = line.startswith(f"[{table}]"), ""
+            continue
+        if not inside:
+            continue
+        if not line:
+            block = ""
+        elif line.startswith("#"):
+            block = (block + " " + line.lstrip("#").strip()).strip()
+        elif line.startswith('"') and '"' in line[1:]:
+            key = line[1:line.index('"', 1)]
+            tail = line.split("}", 1)[1] if "}" in line else ""
+            said = tail.strip().lstrip("#").strip() if tail.strip().startswith("#") else ""
+            if said or block:
+                out[key] = said or block
+    return out
 
 
 @dataclass(frozen=True)
@@ -79,8 +109,10 @@ class Scenario:
     end_effector_body_m : np.ndarray or None, shape (3,)
     acceptance : dict
         What a pool test needs of any gain file (lock, errors, settling, propeller
-        stress): metric key (``"x.settling_time_s"``, ``"lock_lost"``...) ->
-        {"min": .., "max": ..}. Checked by ``star-twin validate``.
+        stress): metric key (``"x.settling_time_s"``, ``"lock_lost"``...) -> {"min": ..,
+        "max": .., "reason": ..} (the reason: its ``reason`` key or its comment,
+        :func:`comment_reasons`; "" when the file states none). Checked by
+        ``star-twin validate``.
     character : dict
         The thesis-character bands, same form: "the twin still flies STAR as the thesis
         measured it" (DESIGN.md R1-R11), two-sided, for the thesis profile only. Checked
@@ -103,6 +135,19 @@ class Scenario:
     character: dict = field(default_factory=dict)
     pilot: list = field(default_factory=list)
     occluder: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+
+    def near_command(self) -> dict:
+        """dof -> how close to the command (m or rad) a step must settle to count as settled.
+
+        Where the scenario bounds a stepped DOF's ``steady_state_error`` (its "settles
+        close to the command"), that bound; other DOFs are absent (not checked).
+        """
+        out = {}
+        for key, b in self.acceptance.items():
+            d, _, m = key.partition(".")
+            if m == "steady_state_error" and b["max"] is not None and self.reference.step_of(d):
+                out[d] = b["max"]
+        return out
 
     def pilot_wrench(self, t: float):
         """The pilot's body wrench at time t, shape (6,), or None when there is none."""
@@ -156,8 +201,9 @@ def resolve(name_or_path: str | Path) -> Path:
     return p
 
 
-def _bounds(raw: dict, table: str, w: str) -> dict:
-    """A scenario's ``[acceptance]`` or ``[character]`` table: metric key -> {"min", "max"}."""
+def _bounds(raw: dict, table: str, w: str, said: dict) -> dict:
+    """A scenario's ``[acceptance]`` or ``[character]`` table: metric key -> {"min", "max",
+    "reason"}; ``said``: the reasons its comments give (:func:`comment_reasons`)."""
     out = {}
     tab = raw.get(table, {})
     if not isinstance(tab, dict):
@@ -173,6 +219,7 @@ def _bounds(raw: dict, table: str, w: str) -> dict:
             raise ConfigError(f"{w}: {table}.{key}: give min, max or both")
         if b["min"] is not None and b["max"] is not None and b["min"] > b["max"]:
             raise ConfigError(f"{w}: {table}.{key}: min {b['min']:g} is above max {b['max']:g}")
+        b["reason"] = b["reason"] or said.get(key, "")
         out[key] = b
     return out
 
@@ -221,8 +268,9 @@ def load_scenario(name_or_path: str | Path, base_params: PlantParams | None = No
     ee = None
     if "end_effector" in raw:
         ee = np.array(parse_table(_END_EFFECTOR, raw["end_effector"], f"{w}: end_effector")["point_body_m"])
-    acc = _bounds(raw, "acceptance", w)
-    character = _bounds(raw, "character", w)
+    text = p.read_text(encoding="utf-8", errors="replace")
+    acc = _bounds(raw, "acceptance", w, comment_reasons(text))
+    character = _bounds(raw, "character", w, comment_reasons(text, "character"))
     return Scenario(path=p, name=sc["name"], description=sc["description"],
                     duration_s=sc["duration_s"], seed=sc["seed"], estimator=sc["estimator"],
                     subpixel=sc["subpixel"], initial_body_offset=np.array(sc["initial_body_offset"]),
