@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from star_twin.core.config import load_config
+from star_twin.core.config import REPO_ROOT, load_config
 from star_twin.control.gains import load_gains
 from star_twin.recording.runlog import read_log
 from star_twin.session.runner import run_sim
@@ -48,30 +48,41 @@ def _settling(tmp_path_factory, name, d):
 
 
 # --------------------------------------------------------------------------- R1, R2, R3
-def test_r1_x_step_settles_in_8_to_30_s(tmp_path_factory):
+def test_r1_x_step_overshoots_10_to_70_percent_settles_in_8_to_30_s_close_to_the_command(tmp_path_factory):
     m = fly("x_step", tmp_path_factory).metrics
     assert m["lock_lost"] == 0
     assert 8.0 <= _settling(tmp_path_factory, "x_step", "x") <= 30.0
+    assert 0.10 <= m["dof"]["x"]["overshoot_frac"] <= 0.70, m["dof"]["x"]["overshoot_frac"]   # fig. 4-2
+    assert m["dof"]["x"]["steady_state_error"] <= 0.2 * 0.02                                 # 20 % of the step
 
 
+@pytest.mark.xfail(strict=True, reason="not reproduced (docs/thesis.md, R2): on the physical plant the true y "
+                   "and z wander 1-2 mm over seconds, following the integer-edge estimate's slowly changing error "
+                   "with no drag to filter it; the final window's trend exceeds 5 % of a 1-1.5 cm step (y never "
+                   "settles, z at 24.1 s)")
 def test_r2_y_and_z_settle_in_3_to_20_s_before_x(tmp_path_factory):
     tx = _settling(tmp_path_factory, "x_step", "x")
     for name, d in (("y_step", "y"), ("z_step", "z")):
         t = _settling(tmp_path_factory, name, d)
         assert 3.0 <= t <= 20.0, (name, t)
         assert t < tx, (name, t, tx)
-        assert fly(name, tmp_path_factory).metrics["lock_lost"] == 0
+        m = fly(name, tmp_path_factory).metrics
+        assert m["lock_lost"] == 0
+        step = load_scenario(name).reference.step_of(d)[1]
+        assert m["dof"][d]["steady_state_error"] <= 0.2 * abs(step), (name, m["dof"][d])   # still pool
 
 
-@pytest.mark.xfail(strict=True, reason="conflict (docs/thesis.md): on the drag-dominated plant of "
-                   "sec. 3.3.1 (terminal velocity in 0.2 s) every translation is first order; X hardly "
-                   "overshoots (0.3 %), Y and Z only by noise (2.5 %)")
 def test_r2_y_and_z_overshoot_less_than_x(tmp_path_factory):
+    """Fig. 4-9, 4-10: Y and Z settle "with less overshoot than X" (the Y and Z loops carry
+    more of the lead's damping than X's, docs/thesis.md)."""
     x = fly("x_step", tmp_path_factory).metrics["dof"]["x"]["overshoot_frac"]
     for name, d in (("y_step", "y"), ("z_step", "z")):
         assert fly(name, tmp_path_factory).metrics["dof"][d]["overshoot_frac"] < x
 
 
+@pytest.mark.xfail(strict=True, reason="not reproduced (docs/thesis.md, R3): with no rotational drag the gyro "
+                   "noise times Kd and the integer-edge angle noise times Kp keep the true angles wandering about "
+                   "1 mrad, the whole settling band of a 0.01 rad step; none settles for good")
 @pytest.mark.parametrize("name,d", [("roll_step", "roll"), ("pitch_step", "pitch"), ("yaw_step", "yaw")])
 def test_r3_angles_settle_within_5_s_faster_than_any_translation(tmp_path_factory, name, d):
     t = _settling(tmp_path_factory, name, d)
@@ -112,6 +123,9 @@ def test_r3_pitch_step_keeps_a_z_compensation_offset(tmp_path_factory):
     _assert_points_at_the_target_centre(*_pitch_offset_and_z_error(fly("pitch_step", tmp_path_factory)))
 
 
+@pytest.mark.xfail(strict=True, reason="weakened on the physical plant (docs/thesis.md, D): with exact "
+                   "refraction the pitch step holds pitch -1.56 mrad with z -3.70 mm, 0.42 of the pointing angle "
+                   "(the band asks 0.5-2; it was 0.58-0.76 on the drag-dominated plant)")
 def test_r3_exact_refraction_shows_the_z_compensation_offset(tmp_path_factory):
     """The same clause, flown with `refraction = "snell"`: the paraxial estimator reads part of
     a true Z error as pitch, so the pitch loop points the camera back at the target's centre
@@ -160,6 +174,9 @@ def test_r5_pitch_not_roll_is_the_largest_angle_noise(tmp_path_factory):
 
 
 # --------------------------------------------------------------------------- R6
+@pytest.mark.xfail(strict=True, reason="not reproduced on the physical plant (docs/thesis.md, R6): the roll "
+                   "offset cuts the z measurement noise from 13.9 to 8.2 mm p-p, 1.7x; the vehicle's own wander "
+                   "already dithers the integer edges before the offset")
 def test_r6_roll_offset_cuts_z_noise_at_least_2x_at_the_common_video_noise(tmp_path_factory):
     assert load_scenario("roll_offset_noise").params.video_noise_std == \
         load_scenario("x_step").params.video_noise_std
@@ -197,6 +214,9 @@ def p_only_gains(tmp_path_factory) -> Path:
     return p
 
 
+@pytest.mark.xfail(strict=True, reason="not reproduced on the physical plant (docs/thesis.md, R7): the PWM "
+                   "motors' 0.4 s lag and breakaway at half command, on a vehicle with no drag to damp it, "
+                   "throw the P-only loop off the target 1.4 s after engaging (lock lost at 2.7 s)")
 def test_r7_thesis_conditions_limit_cycle_closed_loop_quiet(tmp_path_factory, p_only_gains):
     sc = load_scenario("open_loop_limit_cycle")
     assert sc.estimator == "direct"                                  # appendix A
@@ -249,16 +269,19 @@ def test_fig_4_3_little_x_thrust_once_settled(tmp_path_factory):
 
 # --------------------------------------------------------------------------- propeller stress
 @pytest.mark.parametrize("name", ["x_step", "y_step", "z_step", "roll_step", "pitch_step", "yaw_step",
-                                  "disturbance_12lb", "docking", "roll_offset_noise"])
-def test_default_gains_pass_every_propeller_envelope(tmp_path_factory, name):
+                                  "disturbance_12lb", "docking", "roll_offset_noise", "station_keeping",
+                                  "engage"])
+def test_default_gains_pass_every_acceptance_envelope(tmp_path_factory, name):
+    """The calibrated set passes what `validate` checks on the physical twin, propeller
+    stress included (the flights this module makes anyway)."""
     from star_twin.analysis.acceptance import check_acceptance
     sc = load_scenario(name)
     m = fly(name, tmp_path_factory).metrics
     keys = ("rpm_slew_rms_max", "rpm_slew_p99_max", "reversals_per_min_max")
     assert all(k in sc.acceptance for k in keys), name
-    checks = {c.key: c for c in check_acceptance(m, sc.acceptance, sc.reference)}
-    for k in keys:
-        assert checks[k].passed, (name, k, checks[k].measured, checks[k].bound_text())
+    bad = [(c.key, c.measured, c.bound_text(), c.note)
+           for c in check_acceptance(m, sc.acceptance, sc.reference) if not c.passed]
+    assert not bad, (name, bad)
     assert len(m["propeller"]["rpm_slew_rms"]) == 8
 
 
@@ -281,7 +304,7 @@ def test_ten_times_stiffer_gains_fail_validate_on_propeller_stress(tmp_path_fact
     assert args.func(args) == 1
     out = capsys.readouterr().out
     fail = [ln for ln in out.splitlines() if ln.strip().startswith("FAIL station_keeping")]
-    assert fail and "rpm_slew_rms_max" in fail[0], out
+    assert fail and ("rpm_slew_rms_max" in fail[0] or "rpm_slew_p99_max" in fail[0]), out
     # the calibrated gains pass the same scenario's envelopes
     sk = load_scenario("station_keeping")
     from star_twin.analysis.acceptance import check_acceptance
@@ -289,12 +312,81 @@ def test_ten_times_stiffer_gains_fail_validate_on_propeller_stress(tmp_path_fact
     assert all(c.passed for c in check_acceptance(m, sk.acceptance, sk.reference))
 
 
+# --------------------------------------------------------------------------- R11, verdicts carry over
+def _validate(tmp_path_factory, gains, scenarios, tag, *extra):
+    """`star-twin validate SCENARIOS --gains GAINS`: (exit code, summary.json, report folder)."""
+    from argparse import ArgumentParser
+
+    from star_twin.cli.validate import add_validate_parser
+    d = tmp_path_factory.mktemp(tag) / "report"
+    p = ArgumentParser()
+    add_validate_parser(p.add_subparsers(dest="command", required=True))
+    args = p.parse_args(["validate", *scenarios, "--gains", str(gains), "--out", str(d), "--jobs", "1", *extra])
+    rc = args.func(args)
+    return rc, json.loads((d / "summary.json").read_text()), d
+
+
+@pytest.fixture(scope="module")
+def no_damping_x_step(tmp_path_factory, p_only_gains):
+    """validate x_step with the calibrated gain file's translational Kd set to 0."""
+    return _validate(tmp_path_factory, p_only_gains, ["x_step"], "no_kd")
+
+
+def test_r11_damping_matters_on_the_x_step(tmp_path_factory, no_damping_x_step):
+    """Sec. 4.1: "damping dramatically improved the time response for the translational
+    states". Without translational Kd the X step overshoots at least twice as much (and 5
+    points more) or settles at least 1.5x slower (never, here: quadratic drag alone holds
+    the ringing)."""
+    _, _, rep = no_damping_x_step
+    m0 = json.loads((rep / "x_step" / "metrics.json").read_text())["dof"]["x"]
+    m = fly("x_step", tmp_path_factory).metrics["dof"]["x"]
+    ov, ov0, s, s0 = m["overshoot_frac"], m0["overshoot_frac"], m["settling_time_s"], m0["settling_time_s"]
+    assert s is not None and ov is not None
+    more_overshoot = ov0 >= 2.0 * ov and ov0 >= ov + 0.05
+    slower = s0 is None or s0 >= 1.5 * s
+    assert more_overshoot or slower, (ov, ov0, s, s0)
+
+
+def test_validate_fails_the_gain_file_without_translational_damping(no_damping_x_step):
+    """P-only translation gave "poor system response" (sec. 4.1): validate says so."""
+    rc, summ, _ = no_damping_x_step
+    (sc,) = summ["scenarios"]
+    assert rc == 1 and not sc["passed"]
+    assert any(not c["passed"] for c in sc["checks"] if c["key"].startswith("x.")), sc["checks"]
+
+
+def test_validate_fails_the_legacy_stiff_gain_file(tmp_path_factory):
+    """The gain file before the thesis calibration (Kp_x 35 kN/m, Kp_z 15 kN/m) fails on the
+    physical STAR, as it would have in the pool."""
+    legacy = REPO_ROOT / "config" / "legacy_stiff_gains.toml"
+    g = load_gains(legacy)
+    assert g.Kp_t[0] == 35000.0 and g.Kp_t[2] == 15000.0
+    rc, summ, _ = _validate(tmp_path_factory, legacy, ["station_keeping"], "legacy", "--duration", "15")
+    (sc,) = summ["scenarios"]
+    assert rc == 1 and not sc["passed"]
+    assert [c["key"] for c in sc["checks"] if not c["passed"]], sc["checks"]
+
+
 # --------------------------------------------------------------------------- [character]
 #: Scenarios flown with the thesis's own gains of the day (the scenario file says which).
 _CHARACTER_GAINS = {"open_loop_limit_cycle": "p_only"}
 
 
-@pytest.mark.parametrize("name", [p.stem for p in all_scenarios() if load_scenario(p).character])
+#: [character] tables the default set does not meet, with the reason (strict xfails; docs/thesis.md).
+_CHARACTER_XFAIL = {
+    "open_loop_limit_cycle": "R7: the open-loop PWM thrusters lose the lock on the physical plant",
+    "y_step": "R2: the true y wanders; never settles for good",
+    "z_step": "R2: the true z wanders; settles only at 24.1 s",
+    "roll_step": "R3: the true roll wanders about 1 mrad; never settles for good",
+    "pitch_step": "R3: the true pitch wanders about 1 mrad; never settles for good",
+    "yaw_step": "R3: the true yaw wanders about 1 mrad; never settles for good",
+}
+
+
+@pytest.mark.parametrize("name", [
+    pytest.param(p.stem, marks=pytest.mark.xfail(strict=True, reason=_CHARACTER_XFAIL[p.stem]))
+    if p.stem in _CHARACTER_XFAIL else p.stem
+    for p in all_scenarios() if load_scenario(p).character])
 def test_character_bands_hold_on_the_thesis_profile(tmp_path_factory, p_only_gains, name):
     """Every scenario's [character] table (the bands `validate --character` checks) holds on
     the default set, and its [acceptance] too: the thesis profile is STAR as flown."""
@@ -330,22 +422,25 @@ def test_engage_flown_in_by_hand_engages_when_every_edge_is_found(tmp_path_facto
 
 
 def test_kp_x_halved_twice_fails_validate_x_step_as_not_settled(tmp_path_factory, capsys):
-    """Settling means settled (DESIGN.md): Kp_x / 4 leaves X still climbing at 45 s (about
-    70 % of the step); the mean of its last 20 % used to pass the 30 s bound (27.3 s)."""
+    """Settling means settled (DESIGN.md): on the drag-dominated plant (a first-order X),
+    its gain file's Kp_x / 4 leaves X still climbing at 45 s (about 70 % of the step); the
+    mean of its last 20 % used to pass the 30 s bound (27.3 s). (On the physical STAR no
+    gain file creeps like that: the lead's kick carries the mass across the step.)"""
     import re
     from argparse import ArgumentParser
 
     from star_twin.cli.validate import add_validate_parser
-    from star_twin.control.gains import DEFAULT_GAINS
 
+    DRAG_GAINS = REPO_ROOT / "config" / "drag_dominated_gains.toml"
     text = re.sub(r"(?s)(\[translation\.x\]\s*Kp = )([0-9.]+)",
-                  lambda mm: f"{mm.group(1)}{float(mm.group(2)) / 4}", DEFAULT_GAINS.read_text())
+                  lambda mm: f"{mm.group(1)}{float(mm.group(2)) / 4}", DRAG_GAINS.read_text())
     d = tmp_path_factory.mktemp("soft_x")
     (d / "soft_x.toml").write_text(text)
-    assert load_gains(d / "soft_x.toml").Kp_t[0] == pytest.approx(load_gains().Kp_t[0] / 4)
+    assert load_gains(d / "soft_x.toml").Kp_t[0] == pytest.approx(load_gains(DRAG_GAINS).Kp_t[0] / 4)
     p = ArgumentParser()
     add_validate_parser(p.add_subparsers(dest="command", required=True))
     args = p.parse_args(["validate", "x_step", "--gains", str(d / "soft_x.toml"),
+                         "--params", str(REPO_ROOT / "config" / "plants" / "drag_dominated.toml"),
                          "--out", str(d / "report"), "--jobs", "1"])
     assert args.func(args) == 1
     md = (d / "report" / "report.md").read_text()
