@@ -25,7 +25,7 @@ def test_every_shipped_scenario_loads_and_steps_carry_the_roll_offset():
     (("value = 0.01", "value = 'big'"), r"reference.steps\[0\].value"),
     (("dof = \"y\"", "dof = \"w\""), r"reference.steps\[0\].dof"),
     (("video_noise_std = 2.0", "video_noise_std = 2.0\nwarp = 9"), "twin.warp: unknown key"),
-    (('"y.settling_time_s"', '"y.speed"'), "acceptance.y.speed: unknown metric"),
+    (('"y.late_pp"', '"y.speed"'), "acceptance.y.speed: unknown metric"),
     (('"y.settling_time_s" = { min = 3.0', '"y.settling_time_s" = { min = 30.0'),
      "character.y.settling_time_s: min 30 is above max 20"),
 ])
