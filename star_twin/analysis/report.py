@@ -263,30 +263,59 @@ def run_notes(r, suite=None) -> list[tuple]:
     return notes
 
 
-def _verdict(passed: bool) -> str:
-    return "PASS" if passed else "FAIL"
+def change_text(now, before) -> str:
+    """A metric's change against the baseline: ``"+0.12 (+3.4 %)"``, ``"was null"``, ``"now null"``."""
+    if before is None and now is None:
+        return "0 (null)"
+    if before is None:
+        return "was null"
+    if now is None:
+        return "now null"
+    d = now - before
+    rel = f" ({100 * d / abs(before):+.1f} %)" if before else ""
+    return f"{d:+.4g}{rel}" if d else "0"
 
 
-def _check_table(checks: list) -> Table:
-    """One row per check: name in backticks, measured, bound, PASS or FAIL, note."""
-    return Table(("metric", "measured", "bound", "result", "note"), tuple(
-        ((Code(c.key),), (format_value(c.measured),), (c.bound_text(),), (Badge(_verdict(c.passed)),),
-         (c.note,)) for c in checks))
+def check_table(r, baseline: dict | None = None, checks: list | None = None) -> Table:
+    """The envelopes of one scenario: metric, measured, bound, result (DESIGN.md's row), then
+    the metric's unit, the scenario's reason for the bound, the note; with a baseline
+    (:func:`star_twin.analysis.suite.load_baseline`), its value there and the change.
+    ``checks``: the rows to show (default all of ``r.checks``)."""
+    header = ("metric", "measured", "bound", "result", "unit", "reason", "note")
+    base = None if baseline is None else baseline.get(r.name)
+    if baseline is not None:
+        header += ("baseline", "change")
+    rows = []
+    for c in (r.checks if checks is None else checks):
+        row = ((Code(c.key),), (format_value(c.measured),), (c.bound_text(),), (Badge(_verdict(c.passed)),),
+               (c.unit or "-",), (c.reason or "-",), (c.note,))
+        if baseline is not None:
+            if base is None or c.key not in base:
+                row += (("-",), ("new: not in the baseline",))
+            else:
+                row += ((format_value(base[c.key]),), (change_text(c.measured, base[c.key]),))
+        rows.append(row)
+    return Table(header, tuple(rows))
 
 
-def _check_tables(checks: list, character: bool) -> list:
+def _check_tables(r, suite) -> list:
     """The [acceptance] table, then (--character) the [character] one under its own heading."""
-    acc = [c for c in checks if c.table == "acceptance"]
-    out = [_check_table(acc)] if acc else [
+    base = getattr(suite, "baseline", None)
+    acc = [c for c in r.checks if c.table == "acceptance"]
+    out = [check_table(r, base, acc)] if acc else [
         Para(("No [acceptance] envelopes in this scenario: passes when the run completes.",))]
-    if character:
-        ch = [c for c in checks if c.table == "character"]
+    if getattr(suite, "character", False):
+        ch = [c for c in r.checks if c.table == "character"]
         out.append(Para((Bold("Thesis character"), " ([character], DESIGN.md R1-R11): ",
                          "the twin flies STAR as the thesis measured it." if ch else
                          "no [character] bands in this scenario.")))
         if ch:
-            out.append(_check_table(ch))
+            out.append(check_table(r, base, ch))
     return out
+
+
+def _verdict(passed: bool) -> str:
+    return "PASS" if passed else "FAIL"
 
 
 def suite_document(suite, mach: dict) -> list:
@@ -304,8 +333,10 @@ def suite_document(suite, mach: dict) -> list:
         ("plant", "each scenario's own" if suite.params_path is None
          else f"{suite.params_path} under each scenario's [twin] (--params)"),
         ("checks", "[acceptance] and the thesis [character] bands (--character)"
-         if suite.character else "[acceptance] (what a pool test needs)"),
+         if getattr(suite, "character", False) else "[acceptance] (what a pool test needs)"),
         ("processes", str(suite.jobs)),
+        *((("baseline", f"{suite.baseline_path} (each metric's change against that report)"),)
+          if getattr(suite, "baseline_path", None) else ()),
         ("machine", ", ".join(f"{k} {v}" for k, v in mach.items()))))]
     rows = []
     for r in suite.results:
@@ -324,7 +355,7 @@ def suite_document(suite, mach: dict) -> list:
                 doc.append(Pre(r.traceback))
             doc.append(Para(("Reproduce: ", Code(rerun_command(suite, r)))))
             continue
-        doc += _check_tables(r.checks, suite.character)
+        doc += _check_tables(r, suite)
         notes = run_notes(r, suite)
         if notes:
             doc.append(Bullets(tuple(notes)))
@@ -354,12 +385,12 @@ def write_reports(suite) -> tuple[Path, Path]:
             "gains": suite.gains_path, "gains_sha256": suite.gains_sha256,
             "config": suite.config_path, "config_sha256": suite.config_sha256,
             "duration_s": suite.duration_s, "jobs": suite.jobs, "machine": mach,
-            "params": suite.params_path, "character": suite.character,
+            "params": suite.params_path, "character": getattr(suite, "character", False),
             "scenarios": [{"name": r.name, "path": str(r.path), "out_dir": str(r.out_dir),
                            "passed": r.passed, "error": r.error, "elapsed_s": r.elapsed_s,
                            "checks": [{"key": c.key, "measured": c.measured, "min": c.min,
                                        "max": c.max, "passed": c.passed, "note": c.note,
-                                       "table": c.table}
+                                       "unit": c.unit, "reason": c.reason, "table": c.table}
                                       for c in r.checks]} for r in suite.results]}
     (out / "summary.json").write_text(json.dumps(jsonable(summ), indent=2, allow_nan=False))
     return md_path, html_path
