@@ -21,16 +21,17 @@ from __future__ import annotations
 import numpy as np
 
 
-def skew(a: np.ndarray) -> np.ndarray:
-    """S(a), shape (3, 3), with S(a) b = a x b."""
-    return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b for two 3-vectors, shape (3,) (np.cross costs ten times more on one pair)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
-def added_mass_coriolis(M_A: np.ndarray, nu_r: np.ndarray) -> np.ndarray:
-    """C_A(nu_r), shape (6, 6): the added mass's Coriolis and centripetal matrix.
+def added_mass_coriolis_force(M_A: np.ndarray, nu_r: np.ndarray) -> np.ndarray:
+    """C_A(nu_r) nu_r, shape (6,): the added mass's Coriolis and centripetal force.
 
-    Its force part -omega x (A11 v + A12 omega) and the Munk moment -(A11 v + A12 omega) x v
-    (a slender body turns broadside-unstable) come out of this one matrix.
+    With a = M_A nu_r = (a1, a2), C_A = [[0, -S(a1)], [-S(a1), -S(a2)]], so
+    C_A nu_r = (omega x a1, v x a1 + omega x a2). The moment v x a1 is the Munk moment
+    (a slender body turns broadside).
 
     Parameters
     ----------
@@ -38,12 +39,16 @@ def added_mass_coriolis(M_A: np.ndarray, nu_r: np.ndarray) -> np.ndarray:
         Added mass, symmetric, shape (6, 6), kg, kg m, kg m^2.
     nu_r : np.ndarray
         Body twist relative to the water, shape (6,), m/s and rad/s.
+
+    Returns
+    -------
+    np.ndarray
+        (force N, moment N m), body axes, shape (6,).
     """
     a = M_A @ nu_r
-    S1, S2 = skew(a[:3]), skew(a[3:])
-    Z = np.zeros((3, 3))
+    v, w = nu_r[:3], nu_r[3:]
     # Fossen (2011) ch. 6, C_A from M_A (Coriolis matrix of a symmetric inertia)
-    return np.block([[Z, -S1], [-S1, -S2]])
+    return np.concatenate([cross(w, a[:3]), cross(v, a[:3]) + cross(w, a[3:])])
 
 
 def damping(D_L: np.ndarray, D_Q: np.ndarray, nu_r: np.ndarray) -> np.ndarray:
@@ -89,15 +94,16 @@ def explicit_wrench(M_A: np.ndarray, D_L: np.ndarray, D_Q: np.ndarray, nu: np.nd
         (force N, torque N m), body axes, about the CoM, shape (6,).
     """
     nu_r = nu - nu_c
-    w_x_vr = np.concatenate([np.cross(nu[3:], nu_r[:3]), np.zeros(3)])
-    return (M_A @ w_x_vr - added_mass_coriolis(M_A, nu_r) @ nu_r
+    w_x_vr = np.concatenate([cross(nu[3:], nu_r[:3]), np.zeros(3)])
+    return (M_A @ w_x_vr - added_mass_coriolis_force(M_A, nu_r)
             - D_Q * np.abs(nu_r) * nu_r + D_L @ nu_c)
 
 
 def qvel_jacobian(R_wb: np.ndarray) -> np.ndarray:
     """J with nu = J qvel for MuJoCo's free joint, blockdiag(R^T, I), shape (6, 6)."""
-    J = np.eye(6)
+    J = np.zeros((6, 6))
     J[:3, :3] = R_wb.T
+    J[3, 3] = J[4, 4] = J[5, 5] = 1.0
     return J
 
 

@@ -117,7 +117,7 @@ def test_gyros_are_true_rates_plus_seeded_noise_and_drifting_bias(cfg):
     from star_twin.twin.devices import SimRateSensor
 
     def readings(seed, walk):
-        tw = Twin(cfg, PlantParams(gyro_bias_walk=walk), seed=seed)
+        tw = Twin(cfg, replace(DRAG, gyro_bias_walk=walk), seed=seed)   # at rest: any plant; the cheaper
         rs = SimRateSensor(tw)
         out = []
         for _ in range(600):                      # 60 s at rest
