@@ -259,8 +259,7 @@ def compare_run(log_path, scenario: str | Path, config: str | Path | None = None
             raise UserError(f"{out / 'fit.toml'}: cannot write ({e.strerror})") from None
         summary["fit"] = {**fr.as_dict(), "override_file": str(path)}
         rp = prepare_replay(log, cfg, sc.params, fr.command_latency_s, window_s, str(paths[0]))
-        m = np.array([sc.params.mass_kg + sc.params.added_mass_kg] * 3
-                     + list(np.add(sc.params.inertia_kgm2, sc.params.added_inertia_kgm2)))
+        m = sc.params.inertia_diag()
         disp, _ = predict(rp, fr.thrust_gain, np.array(fr.drag_diag), m)
         off = np.nanmean(X - disp, 0)
         pred = disp + np.where(np.isfinite(off), off, 0.0)

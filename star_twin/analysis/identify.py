@@ -75,8 +75,8 @@ def fit_latency(logs: list[dict], cfg, params) -> ParamFit:
 
 
 def _masses(params) -> np.ndarray:
-    return np.array([params.mass_kg + params.added_mass_kg] * 3
-                    + list(np.add(params.inertia_kgm2, params.added_inertia_kgm2)), float)
+    """Diagonal of M_RB + M_A per axis, (6,), kg and kg m^2 (the fit holds it)."""
+    return params.inertia_diag()
 
 
 class _Problem:

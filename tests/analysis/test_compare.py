@@ -2,7 +2,9 @@
 
 The fit tests make their "recorded" run with the twin itself, on a copy of y_step whose
 [twin] drag is 1.3x the default, and fit it against the unmodified y_step (the fit
-starts from the default drag). The full identification (sysid, every axis) is in
+starts from the default drag). The fit models linear drag with the mass held, so these
+tests fly the drag-dominated plant (config/plants/drag_dominated.toml; issue #24 refits
+the physical one). The full identification (sysid, every axis) is in
 tests/analysis/test_fit.py; the bad inputs of issue 10 are parametrised at the end.
 """
 from __future__ import annotations
@@ -27,10 +29,13 @@ from star_twin.core.errors import InputError, UserError
 from star_twin.recording.runlog import COLUMNS, DOFS
 from star_twin.session.runner import run_sim
 from star_twin.session.scenario import SCENARIOS_DIR, load_scenario
-from star_twin.twin.params import PlantParams, load_overrides
+from star_twin.twin.params import PLANTS, load_overrides
 
 CFG = load_config()
-DEFAULT_DRAG = np.array(PlantParams().drag_diag)
+#: the plant the linear-drag fit is for (--params of compare)
+PLANT_FILE = PLANTS / "drag_dominated.toml"
+BASE = load_overrides(PLANT_FILE)
+DEFAULT_DRAG = np.array(BASE.drag_diag)
 TRUE_DRAG = 1.3 * DEFAULT_DRAG
 
 
@@ -54,7 +59,7 @@ def drag_log(tmp_path_factory) -> Path:
     d = tmp_path_factory.mktemp("drag13")
     drag = ", ".join(f"{v:.6g}" for v in TRUE_DRAG)
     sc = load_scenario(_scenario_copy(d / "y_step_drag13.toml", "y_step_drag13", 15.0,
-                                      f"drag_diag = [{drag}]\n"))
+                                      f"drag_diag = [{drag}]\n"), base_params=BASE)
     assert np.allclose(sc.params.drag_diag, TRUE_DRAG)
     res = run_sim(sc, CFG, load_gains(ID_GAINS), d / "run", rrd=False, progress=False)
     return res.out_dir / "log.csv"
@@ -67,7 +72,7 @@ def drag_log_subpixel(tmp_path_factory) -> Path:
     d = tmp_path_factory.mktemp("drag13sub")
     drag = ", ".join(f"{v:.6g}" for v in TRUE_DRAG)
     sc = load_scenario(_scenario_copy(d / "y_step_drag13.toml", "y_step_drag13", 15.0,
-                                      f"drag_diag = [{drag}]\n"))
+                                      f"drag_diag = [{drag}]\n"), base_params=BASE)
     res = run_sim(sc, CFG.with_changes(subpixel=True), load_gains(ID_GAINS), d / "run", rrd=False,
                   progress=False)
     return res.out_dir / "log.csv"
@@ -84,7 +89,8 @@ def test_fit_of_one_y_step(drag_log, tmp_path):
     identify any drag (the fit says so for each axis and writes none of them; sysid does,
     tests/analysis/test_fit.py); the latency is identified; fit.toml holds it alone."""
     pool = _edit_log(drag_log, tmp_path / "pool.csv", _set([f"true_{d}" for d in DOFS], ""))
-    res = compare_run(pool, "y_step", gains=ID_GAINS, out_dir=tmp_path / "cmp", fit=True, progress=False)
+    res = compare_run(pool, "y_step", gains=ID_GAINS, out_dir=tmp_path / "cmp", fit=True,
+                      params_file=PLANT_FILE, progress=False)
     fit = res.fit
     assert [a["source"] for a in fit.axes.values()] == ["meas"] * 6
     y = fit.params["drag_y"]
@@ -95,13 +101,13 @@ def test_fit_of_one_y_step(drag_log, tmp_path):
     for d in quiet:
         assert fit.params[f"drag_{d}"].reason
     lat = fit.params["command_latency_s"]
-    assert lat.identified and lat.ci[0] < PlantParams().command_latency_s <= lat.ci[1] + 1e-12
+    assert lat.identified and lat.ci[0] < BASE.command_latency_s <= lat.ci[1] + 1e-12
     text = (tmp_path / "cmp" / "fit.toml").read_text()
     body = text.split("[twin]", 1)[1]
     assert "command_latency_s" in body and "drag_diag" not in body and "thrust_gain" not in body
     assert "drag" not in body
-    fitted = load_overrides(tmp_path / "cmp" / "fit.toml")
-    assert fitted.drag_diag == PlantParams().drag_diag         # nothing written
+    fitted = load_overrides(tmp_path / "cmp" / "fit.toml", BASE)
+    assert fitted.drag_diag == BASE.drag_diag         # nothing written
     summary = json.loads((tmp_path / "cmp" / "compare.json").read_text())
     assert summary["fit"]["identified"] == fit.identified
     assert summary["fit"]["params"]["drag_y"]["ci95"] is None          # not identified: no interval
@@ -111,10 +117,10 @@ def test_fit_of_one_y_step(drag_log, tmp_path):
 def test_true_states_of_one_y_step_identify_what_they_can(drag_log):
     """With the twin's true states even one y step (and the roll offset's engagement)
     fixes the time constants: whatever is identified is right within 3 %."""
-    fit = fit_plant([read_recorded(drag_log)], CFG, PlantParams())
-    truth = {"thrust_gain": 1.0, "command_latency_s": PlantParams().command_latency_s,
+    fit = fit_plant([read_recorded(drag_log)], CFG, BASE)
+    truth = {"thrust_gain": 1.0, "command_latency_s": BASE.command_latency_s,
              **{f"drag_{d}": v for d, v in zip(DOFS, TRUE_DRAG)}}
-    force = dict(zip(FORCE_NAMES, PlantParams().residual_force_fixed_n))     # the default pool's
+    force = dict(zip(FORCE_NAMES, BASE.residual_force_fixed_n))     # the default pool's
     assert {"drag_y", "drag_roll", "command_latency_s", *FORCE_NAMES} <= set(fit.identified)
     for n in fit.identified:
         if n in force:
@@ -125,7 +131,7 @@ def test_true_states_of_one_y_step_identify_what_they_can(drag_log):
 
 def test_fit_thrust_gain_sees_the_ratio(drag_log):
     """Drag held at the default: the gain comes out as default/true drag = 1/1.3."""
-    fit = fit_plant([read_recorded(drag_log)], CFG, PlantParams(), mode="thrust_gain")
+    fit = fit_plant([read_recorded(drag_log)], CFG, BASE, mode="thrust_gain")
     assert fit.mode == "thrust_gain" and fit.params["thrust_gain"].identified
     assert abs(fit.thrust_gain * 1.3 - 1) < 0.03
     assert not any(fit.params[f"drag_{d}"].identified for d in DOFS)
@@ -138,7 +144,7 @@ def test_fit_from_vision_only(drag_log_subpixel):
     for d in DOFS:
         log[f"true_{d}"] = np.full(len(log["t"]), np.nan)
     assert recorded_state(log)[1] == ["meas"] * 6
-    fit = fit_plant([log], CFG, PlantParams())
+    fit = fit_plant([log], CFG, BASE)
     for d in DOFS:
         p = fit.params[f"drag_{d}"]
         if p.identified:
@@ -148,10 +154,11 @@ def test_fit_from_vision_only(drag_log_subpixel):
 
 
 def test_cli_compare_short_run(tmp_path, capsys):
-    log = run_sim(load_scenario("y_step"), CFG, load_gains(), tmp_path / "rec", 3.0,
+    log = run_sim(load_scenario("y_step", base_params=BASE), CFG, load_gains(), tmp_path / "rec", 3.0,
                   rrd=False, progress=False).out_dir / "log.csv"
     out = tmp_path / "cmp"
-    args = _parser().parse_args(["compare", str(log), "y_step", "--out", str(out)])
+    args = _parser().parse_args(["compare", str(log), "y_step", "--out", str(out),
+                                 "--params", str(PLANT_FILE)])
     assert args.func(args) == 0
     text = capsys.readouterr().out
     assert "rms error" in text and "yaw" in text
@@ -203,7 +210,7 @@ def test_log_too_short_and_unknown_scenario(tmp_path, drag_log):
 def short_log(tmp_path_factory) -> Path:
     """A 3 s twin run of y_step (no run.json: like an old run or a pool log)."""
     d = tmp_path_factory.mktemp("short")
-    return run_sim(load_scenario("y_step"), CFG, load_gains(), d / "rec", 3.0,
+    return run_sim(load_scenario("y_step", base_params=BASE), CFG, load_gains(), d / "rec", 3.0,
                    rrd=False, progress=False).out_dir / "log.csv"
 
 
@@ -275,7 +282,7 @@ def test_some_bad_rows_are_skipped_counted_and_reported(short_log, tmp_path, cap
         if k == 11:
             r["rpm_1"] = "inf"
     log = _edit_log(short_log, tmp_path / "some.csv", edit)
-    res = compare_run(log, "y_step", out_dir=tmp_path / "cmp", progress=False)
+    res = compare_run(log, "y_step", out_dir=tmp_path / "cmp", params_file=PLANT_FILE, progress=False)
     s = res.summary
     assert s["rows_skipped"] == 4
     assert any("4 of 30 rows skipped" in n for n in s["notes"])
@@ -296,7 +303,7 @@ def test_unfinished_run_is_said(content, unfinished, short_log, tmp_path, capsys
     if content is not None:
         (d / "run.json").write_text(content)
     assert run_unfinished(log) is unfinished
-    rc = main(["compare", str(log), "y_step", "--out", str(tmp_path / "cmp")])
+    rc = main(["compare", str(log), "y_step", "--out", str(tmp_path / "cmp"), "--params", str(PLANT_FILE)])
     cap = capsys.readouterr()
     assert rc == 0 and "Traceback" not in cap.err
     warn = [ln for ln in cap.err.splitlines() if "did not finish" in ln]

@@ -21,10 +21,12 @@ from star_twin.analysis.identify import FORCE_CI_MAX_N, FORCE_NAMES, fit_plant, 
 from star_twin.recording.runlog import DOFS
 from star_twin.session.runner import run_sim
 from star_twin.session.scenario import load_scenario
-from star_twin.twin.params import load_overrides
+from star_twin.twin.params import PLANTS, load_overrides
 
 CFG = load_config()
-SYSID = load_scenario("sysid")
+#: the fit models linear drag with the mass held: the drag-dominated plant (issue #24
+#: refits the physical default)
+SYSID = load_scenario("sysid", base_params=load_overrides(PLANTS / "drag_dominated.toml"))
 #: the identification gain file sysid is flown with (docs/validation.md)
 SYSID_GAINS = REPO_ROOT / "config" / "sysid_gains.toml"
 BASE = SYSID.params
