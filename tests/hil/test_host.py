@@ -52,8 +52,13 @@ def bench():
 
 @pytest.fixture
 def fresh_bench():
-    """A bench of its own (for tests that cut its cables)."""
-    b = BenchProcess(CFG).start()
+    """A bench of its own, in a pool with a steady force: the drag-dominated plant's 20 N
+    to the right (config/plants/drag_dominated.toml; the default pool is still)."""
+    from star_twin.session.scenario import load_scenario
+    from star_twin.twin.params import PLANTS, load_overrides
+
+    sc = load_scenario("y_step", base_params=load_overrides(PLANTS / "drag_dominated.toml"))
+    b = BenchProcess(CFG, sc).start()
     yield b
     b.stop()
 
@@ -87,9 +92,6 @@ def test_streamed_strips_find_every_edge_and_the_pose(bench):
 def test_an_idle_bench_holds_its_twin_until_a_host_is_heard(fresh_bench):
     """No host yet: the pool's steady force must not push the vehicle out of view (a
     diver holds it); once a host talks, the twin moves (here: creeps, thrusters off)."""
-    from star_twin.twin.params import PlantParams
-
-    assert PlantParams().residual_force_fixed_n[1] > 0
     time.sleep(0.5)
     assert np.abs(fresh_bench.true_body_state()).max() < 1e-9       # 0.5 s at 2.6 mm/s: 1.3 mm
     cam = _grabber(fresh_bench)
