@@ -51,22 +51,6 @@ def added_mass_coriolis_force(M_A: np.ndarray, nu_r: np.ndarray) -> np.ndarray:
     return np.concatenate([cross(w, a[:3]), cross(v, a[:3]) + cross(w, a[3:])])
 
 
-def damping(D_L: np.ndarray, D_Q: np.ndarray, nu_r: np.ndarray) -> np.ndarray:
-    """D(nu_r) = D_L + D_Q diag(abs(nu_r)), shape (6, 6).
-
-    Parameters
-    ----------
-    D_L : np.ndarray
-        Linear damping, shape (6, 6), N s/m, N m s/rad.
-    D_Q : np.ndarray
-        Quadratic damping coefficients per axis, shape (6,), N s^2/m^2, N m s^2/rad^2.
-    nu_r : np.ndarray
-        Relative twist, shape (6,).
-    """
-    # Fossen (2011) ch. 6, linear plus diagonal quadratic damping
-    return D_L + np.diag(D_Q * np.abs(nu_r))
-
-
 def current_twist_body(R_wb: np.ndarray, current_w: np.ndarray) -> np.ndarray:
     """nu_c = (R^T v_c, 0), shape (6,): a current constant in the pool, in body axes.
 
@@ -88,12 +72,23 @@ def explicit_wrench(M_A: np.ndarray, D_L: np.ndarray, D_Q: np.ndarray, nu: np.nd
     (omega x v, 0) and nu_c_dot = -(omega x v_c, 0), nu_r_dot = J qacc - (omega x v_r, 0),
     so the rest of -M_A nu_r_dot is +M_A (omega x v_r, 0).
 
+    Parameters
+    ----------
+    M_A, D_L : np.ndarray
+        Added mass (kg, kg m, kg m^2) and linear damping (N s/m, N m s/rad), (6, 6).
+    D_Q : np.ndarray
+        Quadratic damping per axis, (6,), N s^2/m^2 and N m s^2/rad^2.
+    nu, nu_c : np.ndarray
+        Body twist and the current's twist in body axes (:func:`current_twist_body`),
+        (6,), m/s and rad/s.
+
     Returns
     -------
     np.ndarray
         (force N, torque N m), body axes, about the CoM, shape (6,).
     """
     nu_r = nu - nu_c
+    # Fossen (2011) ch. 6: D(nu_r) nu_r = D_L nu_r + D_Q diag(abs(nu_r)) nu_r
     w_x_vr = np.concatenate([cross(nu[3:], nu_r[:3]), np.zeros(3)])
     return (M_A @ w_x_vr - added_mass_coriolis_force(M_A, nu_r)
             - D_Q * np.abs(nu_r) * nu_r + D_L @ nu_c)

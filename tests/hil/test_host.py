@@ -5,6 +5,7 @@ link stops the thrusters on both sides (host adapter and bridge watchdog).
 """
 import os
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -348,12 +349,19 @@ def test_only_bridge_emulates_the_bridge_alone():
 
 def test_only_camera_moves_the_twin_with_the_fed_back_speeds():
     """Real thrusters on the bench, emulated camera: the plant follows the speeds the
-    host reads back from the real bridge and feeds to the bench (``--rpm-feed``)."""
+    host reads back from the real bridge and feeds to the bench (``--rpm-feed``). On the
+    drag-dominated plant, whose drag stops it at once when the feed goes stale (the
+    physical default would coast)."""
     import socket
 
     from star_twin.session.hil import send_rpm_feed
+    from star_twin.session.scenario import load_scenario
+    from star_twin.twin.params import PLANTS, load_overrides
 
-    with BenchProcess(CFG, only="camera") as b:
+    drag = load_overrides(PLANTS / "drag_dominated.toml")
+    sc = load_scenario("y_step", base_params=drag)
+    sc = replace(sc, params=replace(sc.params, residual_force_fixed_n=(0.0, 0.0, 0.0)))
+    with BenchProcess(CFG, sc, only="camera") as b:
         assert b.ports["bridge"] is None and os.path.exists(b.ports["frame_grabber"])
         x0 = b.true_body_state()
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

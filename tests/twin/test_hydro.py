@@ -84,7 +84,7 @@ def _S(a):
 
 
 def _coriolis(M, nu):
-    """C(nu) of a symmetric 6x6 inertia written out (Fossen 2011, Theorem 3.2 form)."""
+    """C(nu) of a symmetric 6x6 inertia written out (Fossen 2011: the Coriolis matrix of a symmetric inertia, ch. 3 and 6)."""
     a1 = M[:3, :3] @ nu[:3] + M[:3, 3:] @ nu[3:]
     a2 = M[3:, :3] @ nu[:3] + M[3:, 3:] @ nu[3:]
     return np.block([[np.zeros((3, 3)), -_S(a1)], [-_S(a1), -_S(a2)]])
