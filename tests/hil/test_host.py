@@ -5,6 +5,7 @@ link stops the thrusters on both sides (host adapter and bridge watchdog).
 """
 import os
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -58,8 +59,13 @@ def bench():
 
 @pytest.fixture
 def fresh_bench():
-    """A bench of its own (for tests that cut its cables)."""
-    b = BenchProcess(CFG).start()
+    """A bench of its own, in a pool with a steady force: the drag-dominated plant's 20 N
+    to the right (config/plants/drag_dominated.toml; the default pool is still)."""
+    from star_twin.session.scenario import load_scenario
+    from star_twin.twin.params import PLANTS, load_overrides
+
+    sc = load_scenario("y_step", base_params=load_overrides(PLANTS / "drag_dominated.toml"))
+    b = BenchProcess(CFG, sc).start()
     yield b
     b.stop()
 
@@ -102,9 +108,6 @@ def test_streamed_strips_find_every_edge_and_the_pose(bench, search):
 def test_an_idle_bench_holds_its_twin_until_a_host_is_heard(fresh_bench):
     """No host yet: the pool's steady force must not push the vehicle out of view (a
     diver holds it); once a host talks, the twin moves (here: creeps, thrusters off)."""
-    from star_twin.twin.params import PlantParams
-
-    assert PlantParams().residual_force_fixed_n[1] > 0
     time.sleep(0.5)
     assert np.abs(fresh_bench.true_body_state()).max() < 1e-9       # 0.5 s at 2.6 mm/s: 1.3 mm
     cam = _grabber(fresh_bench)
@@ -370,12 +373,19 @@ def test_only_bridge_emulates_the_bridge_alone():
 
 def test_only_camera_moves_the_twin_with_the_fed_back_speeds():
     """Real thrusters on the bench, emulated camera: the plant follows the speeds the
-    host reads back from the real bridge and feeds to the bench (``--rpm-feed``)."""
+    host reads back from the real bridge and feeds to the bench (``--rpm-feed``). On the
+    drag-dominated plant, whose drag stops it at once when the feed goes stale (the
+    physical default would coast)."""
     import socket
 
     from star_twin.session.hil import send_rpm_feed
+    from star_twin.session.scenario import load_scenario
+    from star_twin.twin.params import PLANTS, load_overrides
 
-    with BenchProcess(CFG, only="camera") as b:
+    drag = load_overrides(PLANTS / "drag_dominated.toml")
+    sc = load_scenario("y_step", base_params=drag)
+    sc = replace(sc, params=replace(sc.params, residual_force_fixed_n=(0.0, 0.0, 0.0)))
+    with BenchProcess(CFG, sc, only="camera") as b:
         assert b.ports["bridge"] is None and os.path.exists(b.ports["frame_grabber"])
         x0 = b.true_body_state()
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
