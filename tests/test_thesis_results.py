@@ -56,10 +56,9 @@ def test_r1_x_step_overshoots_10_to_70_percent_settles_in_8_to_30_s_close_to_the
     assert m["dof"]["x"]["steady_state_error"] <= 0.2 * 0.02                                 # 20 % of the step
 
 
-@pytest.mark.xfail(strict=True, reason="not reproduced (docs/thesis.md, R2): on the physical plant the true y "
-                   "and z wander 1-2 mm over seconds, following the integer-edge estimate's slowly changing error "
-                   "with no drag to filter it; the final window's trend exceeds 5 % of a 1-1.5 cm step (y never "
-                   "settles, z at 24.1 s)")
+@pytest.mark.xfail(strict=True, reason="not reproduced for z (docs/thesis.md, R2): on the physical plant the "
+                   "true z wanders 1-2 mm over seconds, following the integer-edge estimate's slowly changing error "
+                   "with no drag to filter it, so the 1.5 cm step's band is held for good only at 24.1 s (y settles)")
 def test_r2_y_and_z_settle_in_3_to_20_s_before_x(tmp_path_factory):
     tx = _settling(tmp_path_factory, "x_step", "x")
     for name, d in (("y_step", "y"), ("z_step", "z")):
@@ -80,10 +79,15 @@ def test_r2_y_and_z_overshoot_less_than_x(tmp_path_factory):
         assert fly(name, tmp_path_factory).metrics["dof"][d]["overshoot_frac"] < x
 
 
-@pytest.mark.xfail(strict=True, reason="not reproduced (docs/thesis.md, R3): with no rotational drag the gyro "
-                   "noise times Kd and the integer-edge angle noise times Kp keep the true angles wandering about "
-                   "1 mrad, the whole settling band of a 0.01 rad step; none settles for good")
-@pytest.mark.parametrize("name,d", [("roll_step", "roll"), ("pitch_step", "pitch"), ("yaw_step", "yaw")])
+_R3_WANDER = pytest.mark.xfail(strict=True, reason="not reproduced (docs/thesis.md, R3): with no rotational drag "
+                               "the gyro noise times Kd and the integer-edge angle noise times Kp keep the true "
+                               "pitch and yaw wandering about 1 mrad, the whole settling band of a 0.01 rad step; "
+                               "they settle for good only at 9.9 and 8.5 s (roll, the quietest angle, in 3.5 s)")
+
+
+@pytest.mark.parametrize("name,d", [("roll_step", "roll"),
+                                    pytest.param("pitch_step", "pitch", marks=_R3_WANDER),
+                                    pytest.param("yaw_step", "yaw", marks=_R3_WANDER)])
 def test_r3_angles_settle_within_5_s_faster_than_any_translation(tmp_path_factory, name, d):
     t = _settling(tmp_path_factory, name, d)
     assert 0.0 < t <= 5.0
@@ -375,11 +379,9 @@ _CHARACTER_GAINS = {"open_loop_limit_cycle": "p_only"}
 #: [character] tables the default set does not meet, with the reason (strict xfails; docs/thesis.md).
 _CHARACTER_XFAIL = {
     "open_loop_limit_cycle": "R7: the open-loop PWM thrusters lose the lock on the physical plant",
-    "y_step": "R2: the true y wanders; never settles for good",
     "z_step": "R2: the true z wanders; settles only at 24.1 s",
-    "roll_step": "R3: the true roll wanders about 1 mrad; never settles for good",
-    "pitch_step": "R3: the true pitch wanders about 1 mrad; never settles for good",
-    "yaw_step": "R3: the true yaw wanders about 1 mrad; never settles for good",
+    "pitch_step": "R3: the true pitch wanders about 1 mrad; settles for good only at 9.9 s",
+    "yaw_step": "R3: the true yaw wanders about 1 mrad; settles for good only at 8.5 s",
 }
 
 
