@@ -1,4 +1,6 @@
-"""Acceptance checks: a run's metrics against a scenario's ``[acceptance]`` envelopes.
+"""Acceptance checks: a run's metrics against a scenario's ``[acceptance]`` envelopes
+(what a pool test needs of a gain file) or its ``[character]`` bands (what the thesis
+measured, for the thesis profile).
 
 Pure functions on the ``metrics.json`` dict. Imports: the standard library only.
 """
@@ -25,6 +27,8 @@ class Check:
         Why a check failed ("above max", "null: did not settle", ...).
     reason : str
         Why the scenario sets this bound, as its file states it ("" if it does not).
+    table : str
+        The scenario table the bound comes from: ``"acceptance"`` or ``"character"``.
     """
 
     key: str
@@ -34,6 +38,7 @@ class Check:
     passed: bool
     note: str = ""
     reason: str = ""
+    table: str = "acceptance"
 
     @property
     def unit(self) -> str:
@@ -102,7 +107,8 @@ def _null_note(key: str, metrics: dict | None = None) -> str:
 _STEP_METRICS = ("settling_time_s", "overshoot_frac")
 
 
-def check_acceptance(metrics: dict, acceptance: dict, reference=None) -> list[Check]:
+def check_acceptance(metrics: dict, acceptance: dict, reference=None,
+                     table: str = "acceptance") -> list[Check]:
     """Check a run's metrics against a scenario's envelopes.
 
     Parameters
@@ -115,6 +121,9 @@ def check_acceptance(metrics: dict, acceptance: dict, reference=None) -> list[Ch
         The scenario's reference: a step metric (settling time, overshoot) of a step
         at or after the end of the run (``metrics["duration_s"]``, e.g. a short
         ``--duration``) counts as not measured.
+    table : str
+        Which table ``acceptance`` is (``"acceptance"`` or ``"character"``), kept on
+        each Check.
 
     Returns
     -------
@@ -133,18 +142,18 @@ def check_acceptance(metrics: dict, acceptance: dict, reference=None) -> list[Ch
             if st is not None and st[0] >= dur:
                 out.append(Check(key, None, lo, hi, False,
                                  f"not measured: the run ({dur:g} s) ends before the {d} step "
-                                 f"at {st[0]:g} s", why))
+                                 f"at {st[0]:g} s", why, table))
                 continue
         if v is None or isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
             note = _null_note(key, metrics) if v is None else f"not a finite number: {v!r}"
-            out.append(Check(key, None, lo, hi, False, note, why))
+            out.append(Check(key, None, lo, hi, False, note, why, table))
             continue
         notes = []
         if lo is not None and v < lo:
             notes.append(f"below min by {lo - v:.4g}")
         if hi is not None and v > hi:
             notes.append(f"above max by {v - hi:.4g}")
-        out.append(Check(key, v, lo, hi, not notes, "; ".join(notes), why))
+        out.append(Check(key, v, lo, hi, not notes, "; ".join(notes), why, table))
     return out
 
 

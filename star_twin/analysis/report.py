@@ -276,16 +276,17 @@ def change_text(now, before) -> str:
     return f"{d:+.4g}{rel}" if d else "0"
 
 
-def check_table(r, baseline: dict | None = None) -> Table:
+def check_table(r, baseline: dict | None = None, checks: list | None = None) -> Table:
     """The envelopes of one scenario: metric, measured, bound, result (DESIGN.md's row), then
     the metric's unit, the scenario's reason for the bound, the note; with a baseline
-    (:func:`star_twin.analysis.suite.load_baseline`), its value there and the change."""
+    (:func:`star_twin.analysis.suite.load_baseline`), its value there and the change.
+    ``checks``: the rows to show (default all of ``r.checks``)."""
     header = ("metric", "measured", "bound", "result", "unit", "reason", "note")
     base = None if baseline is None else baseline.get(r.name)
     if baseline is not None:
         header += ("baseline", "change")
     rows = []
-    for c in r.checks:
+    for c in (r.checks if checks is None else checks):
         row = ((Code(c.key),), (format_value(c.measured),), (c.bound_text(),), (Badge(_verdict(c.passed)),),
                (c.unit or "-",), (c.reason or "-",), (c.note,))
         if baseline is not None:
@@ -295,6 +296,22 @@ def check_table(r, baseline: dict | None = None) -> Table:
                 row += ((format_value(base[c.key]),), (change_text(c.measured, base[c.key]),))
         rows.append(row)
     return Table(header, tuple(rows))
+
+
+def _check_tables(r, suite) -> list:
+    """The [acceptance] table, then (--character) the [character] one under its own heading."""
+    base = getattr(suite, "baseline", None)
+    acc = [c for c in r.checks if c.table == "acceptance"]
+    out = [check_table(r, base, acc)] if acc else [
+        Para(("No [acceptance] envelopes in this scenario: passes when the run completes.",))]
+    if getattr(suite, "character", False):
+        ch = [c for c in r.checks if c.table == "character"]
+        out.append(Para((Bold("Thesis character"), " ([character], DESIGN.md R1-R11): ",
+                         "the twin flies STAR as the thesis measured it." if ch else
+                         "no [character] bands in this scenario.")))
+        if ch:
+            out.append(check_table(r, base, ch))
+    return out
 
 
 def _verdict(passed: bool) -> str:
@@ -320,6 +337,8 @@ def suite_document(suite, mach: dict) -> list:
          else f"{suite.duration_s:g} s for every scenario (--duration)"),
         ("plant", "each scenario's own" if suite.params_path is None
          else f"{suite.params_path} under each scenario's [twin] (--params)"),
+        ("checks", "[acceptance] and the thesis [character] bands (--character)"
+         if getattr(suite, "character", False) else "[acceptance] (what a pool test needs)"),
         ("processes", str(suite.jobs)),
         *((("baseline", f"{suite.baseline_path} (each metric's change against that report)"),)
           if getattr(suite, "baseline_path", None) else ()),
@@ -341,10 +360,7 @@ def suite_document(suite, mach: dict) -> list:
                 doc.append(Pre(r.traceback))
             doc.append(Para(("Reproduce: ", Code(rerun_command(suite, r)))))
             continue
-        if r.checks:
-            doc.append(check_table(r, getattr(suite, "baseline", None)))
-        else:
-            doc.append(Para(("No [acceptance] envelopes in this scenario: passes when the run completes.",)))
+        doc += _check_tables(r, suite)
         notes = run_notes(r, suite)
         if notes:
             doc.append(Bullets(tuple(notes)))
@@ -375,12 +391,12 @@ def write_reports(suite) -> tuple[Path, Path]:
             "gains": suite.gains_path, "gains_sha256": suite.gains_sha256,
             "config": suite.config_path, "config_sha256": suite.config_sha256,
             "duration_s": suite.duration_s, "jobs": suite.jobs, "machine": mach,
-            "params": suite.params_path,
+            "params": suite.params_path, "character": getattr(suite, "character", False),
             "scenarios": [{"name": r.name, "path": str(r.path), "out_dir": str(r.out_dir),
                            "passed": r.passed, "error": r.error, "elapsed_s": r.elapsed_s,
                            "checks": [{"key": c.key, "measured": c.measured, "min": c.min,
                                        "max": c.max, "passed": c.passed, "note": c.note,
-                                       "unit": c.unit, "reason": c.reason}
+                                       "unit": c.unit, "reason": c.reason, "table": c.table}
                                       for c in r.checks]} for r in suite.results]}
     run_file(out, "summary.json").write_text(json.dumps(jsonable(summ), indent=2, allow_nan=False))
     return md_path, html_path

@@ -5,7 +5,9 @@ parallel worker processes (``spawn`` context: MuJoCo and the EGL renderer live o
 in the workers), each into DIR/<scenario>/ (log.csv, metrics.json, response.png,
 thrust.png; no run.rrd) through :func:`star_twin.session.runner.run_sim`. Each run's
 metrics are checked against the scenario's ``[acceptance]`` envelopes
-(:mod:`star_twin.analysis.acceptance`); DIR/report.md, DIR/report.html and
+(:mod:`star_twin.analysis.acceptance`): what a pool test needs of the gain file; with
+``character=True`` (``validate --character``) also against its ``[character]`` bands,
+the thesis's measurements, which only the thesis profile is meant to show; DIR/report.md, DIR/report.html and
 DIR/summary.json (:mod:`star_twin.analysis.report`) say what passed, with the gain
 file's sha256 and full text.
 
@@ -143,6 +145,8 @@ class SuiteResult:
         The --duration override.
     params_path : str or None
         The --params plant file (None: each scenario's own plant).
+    character : bool
+        Whether the scenarios' ``[character]`` bands were checked too (--character).
     report_md, report_html : Path or None
     baseline_path : str or None
         The --baseline report folder; ``baseline`` its measured values,
@@ -163,6 +167,7 @@ class SuiteResult:
     jobs: int = 1
     duration_s: float | None = None
     params_path: str | None = None
+    character: bool = False
     report_md: Path | None = None
     report_html: Path | None = None
     baseline_path: str | None = None
@@ -260,7 +265,7 @@ def _prepare(scenarios, gains, config, params=None, patterns=None):
 def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int | None = None,
               duration_s: float | None = None, stream=None, force: bool = False,
               params=None, patterns: list[str] | None = None, baseline=None,
-              junit=None) -> SuiteResult:
+              junit=None, character: bool = False) -> SuiteResult:
     """Fly the acceptance suite and write the reports.
 
     Parameters
@@ -288,6 +293,9 @@ def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int |
         An earlier report folder: the report shows each metric's change against it.
     junit : str or Path, optional
         Also write a JUnit XML file there (:mod:`star_twin.analysis.junit`).
+    character : bool
+        Also check each scenario's ``[character]`` bands (the thesis profile's
+        character, DESIGN.md R1-R11), after its ``[acceptance]`` envelopes.
 
     Returns
     -------
@@ -319,14 +327,15 @@ def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int |
     suite = SuiteResult(out, results, g.source, g.sha256, g.text, cpath, csha, datetime.now(),
                         jobs=jobs, duration_s=duration_s,
                         params_path=None if params is None else str(params),
-                        baseline_path=None if baseline is None else str(baseline), baseline=base)
+                        baseline_path=None if baseline is None else str(baseline), baseline=base,
+                        character=character)
     job_of = [{"scenario": str(sc.path), "config": None if config is None else str(config),
                "gains": None if gains is None else str(gains), "out": str(r.out_dir),
                "duration": duration_s, "params": None if params is None else str(params)}
               for sc, r in zip(loaded, results)]
-    print(_start_line(len(loaded), jobs, g, duration_s, params, out), file=stream, flush=True)
+    print(_start_line(len(loaded), jobs, g, duration_s, params, out, character), file=stream, flush=True)
     t0 = time.monotonic()
-    finish = _finisher(results, loaded, stream)
+    finish = _finisher(results, loaded, stream, character)
     _fly_all(suite, job_of, jobs, finish)
     suite.finished = datetime.now()
     print(f"validate: {sum(r.passed for r in results)}/{len(results)} passed in "
@@ -339,11 +348,12 @@ def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int |
     return suite
 
 
-def _start_line(n: int, jobs: int, g, duration_s, params, out: Path) -> str:
+def _start_line(n: int, jobs: int, g, duration_s, params, out: Path, character: bool = False) -> str:
     return (f"validate: {n} scenario{'s' * (n != 1)} on {jobs} process"
             f"{'es' * (jobs != 1)}, gains {g.source} (sha256 {g.sha256[:12]}), "
             f"{'duration ' + format(duration_s, 'g') + ' s, ' if duration_s else ''}"
-            f"{'plant ' + str(params) + ', ' if params is not None else ''}-> {out}/")
+            f"{'plant ' + str(params) + ', ' if params is not None else ''}"
+            f"{'with the [character] bands, ' if character else ''}-> {out}/")
 
 
 def _results(loaded: list, out: Path) -> list[ScenarioResult]:
@@ -360,7 +370,7 @@ def _results(loaded: list, out: Path) -> list[ScenarioResult]:
     return results
 
 
-def _finisher(results: list, loaded: list, stream):
+def _finisher(results: list, loaded: list, stream, character: bool = False):
     """``finish(i, worker result)``: check scenario i's run and print its progress line."""
     done = [0]
 
@@ -370,7 +380,10 @@ def _finisher(results: list, loaded: list, stream):
         if r.get("ok"):
             res.metrics = r["metrics"]
             res.plots = [Path(p) for p in r["plots"]]
-            res.checks = check_acceptance(res.metrics, loaded[i].acceptance, loaded[i].reference)
+            sc = loaded[i]
+            res.checks = check_acceptance(res.metrics, sc.acceptance, sc.reference)
+            if character:
+                res.checks += check_acceptance(res.metrics, sc.character, sc.reference, "character")
         else:
             res.error = r.get("error") or "unknown error"
             if unfinished(res.out_dir):
