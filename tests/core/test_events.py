@@ -21,6 +21,7 @@ def test_the_run_book_counts_losses_by_kind_whatever_the_words():
 
     import numpy as np
 
+    from star_twin.session.rundir import claim
     from star_twin.session.runbook import RunBook
 
     class _FC:
@@ -30,6 +31,7 @@ def test_the_run_book_counts_losses_by_kind_whatever_the_words():
     from pathlib import Path
 
     with tempfile.TemporaryDirectory() as d:
+        claim(Path(d))                   # a run book writes only into a claimed run folder
         book = RunBook(Path(d), _FC(), rrd=False)
         out = SimpleNamespace(meas=np.zeros(6), rates=np.zeros(3), thrust=np.zeros(8), locked=False,
                               mode="lost", saturated=np.zeros(6, bool), rpm=np.zeros(8),
