@@ -3,14 +3,17 @@
 Both run in the same process on the same pre-rendered 640x480 analytic images
 (star_twin.twin.synth.render_target, area-sampled, in memory), cycling over several poses:
 
-- star-twin: ``LinearEstimator.from_image`` -- gather 84 strips of 33 pixels, threshold
-  search with sub-pixel interpolation, one 6x84 matrix product (eq. 2.20, 2.23).
+- star-twin, thesis default: ``LinearEstimator.from_image`` -- the binary threshold
+  search of sec. 3.4 on 84 fixed scans (table look-ups straight on the frame,
+  star_twin.vision.binsearch), one 6x84 matrix product (eq. 2.20, 2.23);
+- star-twin, sub-pixel: the same with the strips gathered and the crossing interpolated;
 - OpenCV: ``threshold`` + ``findContours`` + ``approxPolyDP`` (the quads) +
   ``cornerSubPix`` (12 corners) + ``solvePnP`` (ITERATIVE, from the nominal pose) on the
   target's 12 3-D corners (``square_corners_nominal``) with the CameraModel K; quads are
   matched to squares L, C, R by the x order of their centroids.
 
-Prints both medians per frame, the ratio and a markdown table; ``--write`` puts the table
+Prints the medians per frame, the ratios (OpenCV / thesis default; integer / sub-pixel,
+round by round) and a markdown table; ``--write`` puts the table
 in docs/performance.md between ``<!-- vision-bench -->`` and ``<!-- /vision-bench -->``.
 
     .venv/bin/python benchmarks/bench_vision.py [--frames 2000] [--poses 8] [--rounds 5] [--write]
@@ -118,15 +121,19 @@ def _max_err(fn, images, poses) -> tuple[float, float]:
     return float(e[:, :3].max()), float(e[:, 3:].max())
 
 
-def _one_round(frames, images, est, ocv, ocv_default, default_threads):
+INTEGER = "star-twin `LinearEstimator.from_image`, thesis default (84 fixed scans, integer binary search, M = T H+)"
+SUBPIXEL = "star-twin, same with sub-pixel edges (`--subpixel`)"
+
+
+def _one_round(frames, images, est, est_sub, ocv, ocv_default, default_threads):
     rows = []                                   # (label, times)
 
     def block(label, fn, threads=default_threads):
         cv2.setNumThreads(threads)
         rows.append((label, _time([fn], images, frames)[0]))
 
-    block("star-twin `LinearEstimator.from_image` (84 fixed scans, sub-pixel, M = T H+)",
-          est.from_image)
+    block(INTEGER, est.from_image)
+    block(SUBPIXEL, est_sub.from_image)
     for th in sorted({default_threads, 1}, reverse=True):
         block(f"OpenCV threshold + findContours + cornerSubPix + solvePnP (LM from nominal), "
               f"{th} thread{'s' if th > 1 else ''}", ocv.estimate, th)
@@ -136,7 +143,7 @@ def _one_round(frames, images, est, ocv, ocv_default, default_threads):
     # cold: alternate the two pipelines frame by frame (caches and predictors are cold
     # for each, as in a control loop that does other work between frames)
     t_cold, _ = _time([est.from_image, ocv.estimate], images, frames)
-    rows.insert(1, ("star-twin, same, interleaved frame by frame with the OpenCV pipeline "
+    rows.insert(2, ("star-twin thesis default, interleaved frame by frame with the OpenCV pipeline "
                     "(cold caches)", t_cold))
     return rows
 
@@ -148,11 +155,12 @@ def run(frames: int, n_poses: int, rounds: int) -> dict:
     cfg = load_config()
     poses = _poses(n_poses)
     images = [render_target(cfg, p) for p in poses]
-    est = LinearEstimator(cfg)
+    est = LinearEstimator(cfg, subpixel=False)
+    est_sub = LinearEstimator(cfg, subpixel=True)
     ocv = OpenCVPipeline(cfg, guess=True)
     ocv_default = OpenCVPipeline(cfg, guess=False)
     default_threads = cv2.getNumThreads()
-    all_rounds = [_one_round(frames, images, est, ocv, ocv_default, default_threads)
+    all_rounds = [_one_round(frames, images, est, est_sub, ocv, ocv_default, default_threads)
                   for _ in range(rounds)]
     labels = [l for l, _ in all_rounds[0]]
     meds = np.array([[np.median(t) * 1e6 for _, t in rr] for rr in all_rounds])   # (rounds, rows)
@@ -161,14 +169,19 @@ def run(frames: int, n_poses: int, rounds: int) -> dict:
     med = [float(meds[b, j]) for j, b in enumerate(best)]
     p90 = [float(p90s[b, j]) for j, b in enumerate(best)]
     worst = [float(v) for v in meds.max(axis=0)]
-    errs = [_max_err(lambda im: est.from_image(im).state_camera, images, poses)] * 2
-    for label in labels[2:]:
+    errs = [_max_err(lambda im: est.from_image(im).state_camera, images, poses),
+            _max_err(lambda im: est_sub.from_image(im).state_camera, images, poses)]
+    errs.append(errs[0])
+    for label in labels[3:]:
         errs.append(_max_err((ocv_default if "default solvePnP" in label else ocv).estimate,
                              images, poses))
-    best_ocv = min(med[2:])
+    best_ocv = min(med[3:])
+    # the same round for the two star-twin rows: integer / sub-pixel, each round
+    int_sub = meds[:, 0] / meds[:, 1]
     return dict(frames=frames, poses=n_poses, rounds=rounds, machine=machine(), labels=labels,
                 median_us=med, worst_median_us=worst, p90_us=p90, errors=errs,
-                star_us=med[0], best_ocv_us=best_ocv, ratio=best_ocv / med[0])
+                star_us=med[0], sub_us=med[1], best_ocv_us=best_ocv, ratio=best_ocv / med[0],
+                int_sub=[float(v) for v in int_sub])
 
 
 def table(r: dict) -> str:
@@ -190,12 +203,17 @@ def table(r: dict) -> str:
         lines.append(f"| {label} | {m:.1f} us | {p:.1f} us | {w:.1f} us "
                      f"| {e[0] * 1e3:.2f}, {e[1] * 1e3:.2f} |")
     ok = r["ratio"] >= 10 and r["star_us"] <= 30
+    sub_ok = r["star_us"] <= r["sub_us"]
     lines += [
         "",
-        f"Ratio, fastest OpenCV row / star-twin (warm): **{r['ratio']:.1f}x** "
+        f"Ratio, fastest OpenCV row / star-twin thesis default (warm): **{r['ratio']:.1f}x** "
         f"({r['best_ocv_us']:.1f} us / {r['star_us']:.1f} us). Goal: >= 10x and a median "
         f"<= 30 us: median {'met' if r['star_us'] <= 30 else 'NOT met'}, ratio "
         f"{'met' if r['ratio'] >= 10 else 'NOT met'}{'' if ok else ' (see docs/vision.md)'}.",
+        "",
+        f"Integer binary search / sub-pixel, lowest medians: **{r['star_us'] / r['sub_us']:.2f}** "
+        f"(goal <= 1: {'met' if sub_ok else 'NOT met'}); round by round: "
+        + ", ".join(f"{v:.2f}" for v in r["int_sub"]) + ".",
         "",
         f"Machine: {r['machine']}.",
     ]

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from star_twin.vision.binsearch import SearchTables
 from star_twin.vision.scans import ScanTable
 
 
@@ -90,6 +91,8 @@ class EdgeFinder:
         self._lo0 = R - reach[:, 0]
         self._hi0 = R + reach[:, 1]
         self._probes = int(np.ceil(np.log2(max(2, scans.length))))
+        self._tables = SearchTables.build(self._lo0, self._hi0, R, self._probes + 1, self._start,
+                                          self._step, scans.length, scans.flat_index)
 
     def strips(self, image: np.ndarray) -> np.ndarray:
         """Gather the strips from a full frame: shape (rows, cols) uint8 -> (N, L) uint8."""
@@ -98,7 +101,7 @@ class EdgeFinder:
     def find(self, strips: np.ndarray) -> EdgeResult:
         """Find the crossing on every strip, shape (N, L) uint8."""
         if not self.subpixel:
-            return self._binary(strips)
+            return self._binary(strips.reshape(-1))
         bright = strips >= self.threshold
         k = bright.argmax(axis=1)                     # first bright sample (0 if none)
         r = bright[:, ::-1].argmin(axis=1)            # samples after the last dark one
@@ -117,29 +120,19 @@ class EdgeFinder:
             pos = np.where(found, pos, np.nan)
         return EdgeResult(pos, found, all_found)
 
-    def _binary(self, strips: np.ndarray) -> EdgeResult:
-        """The thesis's binary search (sec. 3.4), every strip at once; shape (N, L) uint8."""
-        flat = strips.reshape(-1)
-        base, thr = self._row_base, self.threshold
-        lo, hi = self._lo0.copy(), self._hi0.copy()
-        found = (flat.take(base + lo) < thr) & (flat.take(base + hi) >= thr)
-        # first probe: the nominal edge position
-        mid = np.full_like(lo, self._nominal)
-        for _ in range(self._probes + 1):
-            open_ = hi - lo > 1
-            if not open_.any():
-                break
-            b = flat.take(base + mid) >= thr
-            hi = np.where(open_ & b, mid, hi)
-            lo = np.where(open_ & ~b, mid, lo)
-            mid = (lo + hi) // 2
-        # the edge lies on the boundary between the last dark and the first bright sample
-        pos = self._start + self._step * (hi - 0.5)
+    def _binary(self, flat: np.ndarray, image: bool = False) -> EdgeResult:
+        """The thesis's binary search (sec. 3.4) on every scan at once, by table look-ups
+        (:mod:`star_twin.vision.binsearch`); ``flat``: the strips (N, L) or, with
+        ``image``, the full frame, flattened uint8."""
+        pos, found = self._tables.walk(flat, self.threshold, image)
         all_found = bool(found.all())
         if not all_found:
             pos = np.where(found, pos, np.nan)
         return EdgeResult(pos, found, all_found)
 
     def find_in_image(self, image: np.ndarray) -> EdgeResult:
-        """:meth:`find` on the strips of a full frame."""
+        """:meth:`find` on the strips of a full frame, shape (rows, cols) uint8 (the
+        binary search reads its probes straight from the frame: the same pixels)."""
+        if not self.subpixel:
+            return self._binary(image.reshape(-1), image=True)
         return self.find(self.strips(image))

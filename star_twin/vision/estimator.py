@@ -109,7 +109,10 @@ class LinearEstimator:
         ``valid`` (bool, shape (N,)) marks the strips that arrived; the others are left
         out (module docstring). None: all arrived.
         """
-        edges = self.finder.find(strips)
+        return self._from_edges(self.finder.find(strips), valid)
+
+    def _from_edges(self, edges, valid: np.ndarray | None = None) -> Estimate:
+        """The estimate from the edges found on the strips (``valid``: as :meth:`from_strips`)."""
         nan = np.full(6, np.nan)
         if valid is None or bool(np.all(valid)):
             if not edges.all_found:
@@ -140,7 +143,7 @@ class LinearEstimator:
 
     def from_image(self, image: np.ndarray) -> Estimate:
         """Estimate from a full frame, shape (rows, cols) uint8."""
-        return self.from_strips(self.finder.strips(image))
+        return self._from_edges(self.finder.find_in_image(image))
 
 
 # Appendix A sums: for each body DOF, each edge's weight (fig. A-1 order, edges 0..11 =
