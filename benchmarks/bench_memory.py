@@ -1,0 +1,226 @@
+"""Memory benchmark: resident memory of a long `star-twin run` and of a campaign's workers.
+
+Both are real processes, sampled from outside (/proc/PID/status VmRSS every
+``--every`` seconds):
+
+- **run**: ``star-twin run SCENARIO --duration D --no-rrd`` (default x_step, 3600 s
+  simulated). Each sample is paired with the simulated time log.csv has reached (its
+  last row), so the table gives the resident memory at 600 s and at the end of the
+  flight, their difference (flat: the log is streamed, not held), and the process's
+  peak (``ru_maxrss`` from wait4: the end included, where metrics.json and the plots
+  read log.csv back). ``--rrd S`` adds a run of S s with run.rrd (images every 5th
+  frame), RSS at S/6 and at S.
+- **campaign**: ``star-twin sweep`` of ``--runs`` runs of ``--run-duration`` s on 2
+  workers; the resident memory of every worker process against the runs finished
+  (results.csv rows): after a quarter of the runs and after all of them.
+
+Prints the table; ``--write`` puts it in docs/performance.md (section ``memory-bench``).
+The machine is shared: the load average is in the machine line. A 3600 s run takes a few
+minutes; run this with ``nice -n 10``.
+
+    .venv/bin/python benchmarks/bench_memory.py [--duration 3600] [--runs 24] [--rrd 0] [--write]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import psutil
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _doc import REPO, machine, write_section  # noqa: E402
+
+SECTION = "memory-bench"
+STAR_TWIN = str(Path(sys.executable).with_name("star-twin"))
+SWEEP = """
+[sweep]
+name = "memory"
+scenarios = ["y_step"]
+samples = {runs}
+seed = 5
+duration_s = {duration}
+[[vary]]
+field = "drag_diag"
+dist = "uniform"
+low = 0.7
+high = 1.3
+mode = "scale"
+"""
+MB = 1024 * 1024
+
+
+def _last_t(log: Path) -> float:
+    """Simulated time of the last complete row of a log.csv being written, s (0 before any)."""
+    try:
+        with open(log, "rb") as f:
+            f.seek(max(0, os.path.getsize(log) - 4096))
+            lines = f.read().split(b"\n")[:-1]         # the last piece may be a partial row
+    except OSError:
+        return 0.0
+    for line in reversed(lines):
+        try:
+            return float(line.split(b",", 1)[0])
+        except ValueError:
+            continue
+    return 0.0
+
+
+def _rss(pid: int) -> int:
+    """Resident set size of a process, bytes (0 when it is gone)."""
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            for line in f:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return 0
+
+
+def _stop(p: subprocess.Popen) -> None:
+    """SIGINT to a child still running (it stops its own workers), then wait."""
+    if p.poll() is None:
+        p.send_signal(signal.SIGINT)
+        try:
+            p.wait(30)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
+def measure_run(scenario: str, duration: float, tmp: Path, every: float, rrd: bool) -> dict:
+    """One ``star-twin run``: [(t_sim, rss)], peak RSS and wall time."""
+    out = tmp / f"run-{'rrd' if rrd else 'nrrd'}-{int(duration)}"
+    cmd = [STAR_TWIN, "run", scenario, "--duration", f"{duration:g}", "--out", str(out)]
+    p = subprocess.Popen(cmd + ([] if rrd else ["--no-rrd"]), cwd=REPO, stdout=subprocess.DEVNULL,
+                         stderr=subprocess.DEVNULL)
+    samples, t0, peak = [], time.perf_counter(), 0
+    try:
+        while True:
+            pid, status, usage = os.wait4(p.pid, os.WNOHANG)
+            if pid:
+                p.returncode = os.waitstatus_to_exitcode(status)
+                peak = usage.ru_maxrss * 1024
+                break
+            samples.append((_last_t(out / "log.csv"), _rss(p.pid)))
+            time.sleep(every)
+    finally:
+        _stop(p)
+    if p.returncode != 0:
+        raise SystemExit(f"bench_memory: {' '.join(cmd)} exited {p.returncode}")
+    return {"samples": samples, "peak": peak, "wall_s": time.perf_counter() - t0, "duration": duration}
+
+
+def rss_at(samples: list[tuple[float, int]], t: float) -> tuple[float, int]:
+    """The first sample at or after simulated time t (the last one if none): (t_sim, rss)."""
+    for s in samples:
+        if s[0] >= t:
+            return s
+    return samples[-1]
+
+
+def measure_campaign(runs: int, duration: float, tmp: Path, every: float) -> dict:
+    """A ``star-twin sweep`` on 2 workers: per process, RSS after a quarter and after all runs."""
+    f = tmp / "memory.toml"
+    f.write_text(SWEEP.format(runs=runs, duration=duration))
+    out = tmp / "campaign"
+    p = subprocess.Popen([STAR_TWIN, "sweep", str(f), "--workers", "2", "--out", str(out)], cwd=REPO,
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    series: dict[int, list[tuple[int, int]]] = {}
+    t0 = time.perf_counter()
+    try:
+        proc = psutil.Process(p.pid)
+        while p.poll() is None:
+            try:
+                rows = max(0, len((out / "results.csv").read_text().splitlines()) - 1)
+            except OSError:
+                rows = 0
+            try:
+                kids = proc.children(recursive=True)
+            except psutil.Error:
+                kids = []
+            for k in [proc] + kids:
+                series.setdefault(k.pid, []).append((rows, _rss(k.pid)))
+            time.sleep(every)
+    finally:
+        _stop(p)
+    if p.returncode not in (0, 1):                     # 1: flown, the campaign's verdict is FAIL
+        raise SystemExit(f"bench_memory: star-twin sweep exited {p.returncode}")
+    procs = []
+    for pid, s in series.items():
+        quarter = next((r for n, r in s if n >= max(1, runs // 4) and r), 0)
+        done = next((r for n, r in s if n >= runs and r), 0)
+        procs.append({"pid": pid, "main": pid == p.pid, "quarter": quarter, "all": done,
+                      "peak": max(r for _, r in s)})
+    # the workers: the largest children (they import the twin); the rest are helpers
+    workers = sorted((q for q in procs if not q["main"]), key=lambda q: -q["peak"])[:2]
+    main = next(q for q in procs if q["main"])
+    return {"runs": runs, "duration": duration, "workers": workers, "main": main,
+            "wall_s": time.perf_counter() - t0}
+
+
+def _flat(a: int, b: int) -> bool:
+    """Growth under 5 MB or 3 %: flat (allocator noise)."""
+    return b - a <= max(5 * MB, 0.03 * a)
+
+
+def table(runs: list[dict], camp: dict, scenario: str) -> str:
+    lines = ["## Memory: resident set of a long run and of a campaign's workers (benchmarks/bench_memory.py)", "",
+             f"Machine: {machine()}.", "",
+             f"`star-twin run {scenario}` sampled every second from outside (VmRSS), against the simulated "
+             "time log.csv has reached; peak: the process's ru_maxrss, its end included (metrics.json "
+             "and the plots read log.csv back).", "",
+             "| run | RSS early | RSS at the end of the flight | growth | peak (whole process) | wall |",
+             "|---|---:|---:|---:|---:|---:|"]
+    for r in runs:
+        D = r["duration"]
+        t_a, a = rss_at(r["samples"], D / 6)
+        t_b, b = rss_at(r["samples"], D - 1.0)
+        kind = "--no-rrd" if not r.get("rrd") else "with run.rrd (image every 5th frame)"
+        lines.append(f"| {D:g} s, {kind} | {a / MB:.1f} MB at {t_a:.0f} s | {b / MB:.1f} MB at {t_b:.0f} s "
+                     f"| {(b - a) / MB:+.1f} MB ({'flat' if _flat(a, b) else 'GROWS'}) | {r['peak'] / MB:.1f} MB "
+                     f"| {r['wall_s']:.0f} s |")
+    lines += ["", f"Campaign: `star-twin sweep`, y_step, {camp['runs']} runs of {camp['duration']:g} s on 2 "
+              f"workers ({camp['wall_s']:.0f} s wall); RSS of each process after "
+              f"{max(1, camp['runs'] // 4)} and after {camp['runs']} finished runs.", "",
+              "| process | after a quarter | after all runs | growth | peak |", "|---|---:|---:|---:|---:|"]
+    for name, q in [(f"worker {i + 1}", w) for i, w in enumerate(camp["workers"])] + [("sweep (client, "
+                                                                                      "scheduler)", camp["main"])]:
+        lines.append(f"| {name} | {q['quarter'] / MB:.1f} MB | {q['all'] / MB:.1f} MB | "
+                     f"{(q['all'] - q['quarter']) / MB:+.1f} MB ({'flat' if _flat(q['quarter'], q['all']) else 'GROWS'})"
+                     f" | {q['peak'] / MB:.1f} MB |")
+    lines += ["", "Flat: growth under 5 MB or 3 % (allocator noise)."]
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", default="x_step")
+    ap.add_argument("--duration", type=float, default=3600.0, help="simulated s of the --no-rrd run")
+    ap.add_argument("--rrd", type=float, default=0.0, help="simulated s of a run with run.rrd (0: none)")
+    ap.add_argument("--runs", type=int, default=24)
+    ap.add_argument("--run-duration", type=float, default=30.0)
+    ap.add_argument("--every", type=float, default=1.0, help="sampling interval, s")
+    ap.add_argument("--write", action="store_true")
+    a = ap.parse_args(argv)
+    with tempfile.TemporaryDirectory(prefix="bench-memory-") as d:
+        tmp = Path(d)
+        camp = measure_campaign(a.runs, a.run_duration, tmp, min(a.every, 0.5))
+        runs = [measure_run(a.scenario, a.duration, tmp, a.every, rrd=False)]
+        if a.rrd > 0:
+            runs.append(dict(measure_run(a.scenario, a.rrd, tmp, a.every, rrd=True), rrd=True))
+    text = table(runs, camp, a.scenario)
+    print(text)
+    if a.write:
+        write_section(SECTION, text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
