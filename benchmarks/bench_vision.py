@@ -9,8 +9,11 @@ Both run in the same process on the same pre-rendered 640x480 analytic images
 - star-twin, sub-pixel: the same with the strips gathered and the crossing interpolated;
 - OpenCV: ``threshold`` + ``findContours`` + ``approxPolyDP`` (the quads) +
   ``cornerSubPix`` (12 corners) + ``solvePnP`` (ITERATIVE, from the nominal pose) on the
-  target's 12 3-D corners (``square_corners_nominal``) with the CameraModel K; quads are
-  matched to squares L, C, R by the x order of their centroids.
+  target's 12 3-D corners (``square_corners_nominal``, the raised centre square
+  included) with the CameraModel K; correspondence by geometry: quads are matched to
+  squares L, C, R by the x order of their centroids, corners by their angle about the
+  centroid; quad vertices on the frame's border (a square cut by the frame) are left
+  out (at least 6 corners needed).
 
 Prints the medians per frame, the ratios (OpenCV / thesis default; integer / sub-pixel,
 round by round) and a markdown table; ``--write`` puts the table
@@ -39,6 +42,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _doc import DOC, REPO, machine, write_section  # noqa: E402
 
 SECTION = "vision-bench"
+#: A quad vertex this close to the frame's border (px) is a cut, not a corner.
+BORDER_PX = 1.5
 
 
 class OpenCVPipeline:
@@ -66,19 +71,31 @@ class OpenCVPipeline:
                 quads.append(q.reshape(4, 2).astype(np.float32))
         if len(quads) != 3:
             return None
-        quads.sort(key=lambda q: float(q[:, 0].mean()))          # L, C, R by centroid x
+        # correspondence by geometry: squares L, C, R by the x order of their centroids;
+        # in each, the corners by their angle about the centroid (top-left first, then
+        # clockwise in the image, the order of square_corners_nominal)
+        quads.sort(key=lambda q: float(q[:, 0].mean()))
         pts = []
         for q in quads:
-            s, d = q.sum(axis=1), q[:, 0] - q[:, 1]
-            pts += [q[s.argmin()], q[d.argmax()], q[s.argmax()], q[d.argmin()]]   # TL TR BR BL
-        corners = np.array(pts, np.float32).reshape(-1, 1, 2)
+            c = q.mean(axis=0)
+            ang = np.mod(np.arctan2(q[:, 1] - c[1], q[:, 0] - c[0]) + np.pi, 2 * np.pi)
+            pts.append(q[np.argsort(ang)])
+        corners = np.concatenate(pts).astype(np.float32)
+        # a vertex on the frame's border is where the frame cut a square, not a corner
+        rows, cols = img.shape
+        keep = ((corners[:, 0] > BORDER_PX) & (corners[:, 0] < cols - 1 - BORDER_PX)
+                & (corners[:, 1] > BORDER_PX) & (corners[:, 1] < rows - 1 - BORDER_PX))
+        if keep.sum() < 6:
+            return None
+        corners = corners[keep].reshape(-1, 1, 2)
+        obj = self.obj[keep]
         cv2.cornerSubPix(img, corners, (5, 5), (-1, -1), self.criteria)
         if self.guess:                        # Levenberg-Marquardt from the nominal pose
-            ok, rvec, tvec = cv2.solvePnP(self.obj, corners, self.K, None, np.zeros((3, 1)),
+            ok, rvec, tvec = cv2.solvePnP(obj, corners, self.K, None, np.zeros((3, 1)),
                                           np.zeros((3, 1)), useExtrinsicGuess=True,
                                           flags=cv2.SOLVEPNP_ITERATIVE)
         else:                                 # OpenCV's default: DLT start, then LM
-            ok, rvec, tvec = cv2.solvePnP(self.obj, corners, self.K, None)
+            ok, rvec, tvec = cv2.solvePnP(obj, corners, self.K, None)
         if not ok:
             return None
         R, _ = cv2.Rodrigues(rvec)            # P_displaced = R P_nominal + t

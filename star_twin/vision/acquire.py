@@ -66,7 +66,11 @@ def pose_from_corners(cfg: FlightConfig, corners_px: np.ndarray, cam: CameraMode
         r = (corners_px - cam.project(P_c)).reshape(-1)
         # d(u, v)/d(displacement of the current camera): eq. 2.9-2.15 at the current points
         J = point_jacobian_px(P_c, cam).reshape(-1, 6)
-        delta, *_ = np.linalg.lstsq(J, r, rcond=None)
+        # least squares by the 6 x 6 normal equations (J has full rank: 12 corners, 3 depths)
+        try:
+            delta = np.linalg.solve(J.T @ J, J.T @ r)
+        except np.linalg.LinAlgError:
+            return None
         x = compose(x, delta)
         if np.abs(delta).max() < 1e-7:
             break

@@ -37,14 +37,20 @@ def point_jacobian_px(P_n: np.ndarray, cam: CameraModel) -> np.ndarray:
     """
     X, Y, Z = P_n[:, 0], P_n[:, 1], P_n[:, 2]
     x_f, y_f = X / Z, Y / Z                # x/f', y/f' (dimensionless)
-    one, zero = np.ones_like(Z), np.zeros_like(Z)
+    inv_Z = 1.0 / Z
+    J = np.empty((len(Z), 2, 6))
+    dx, dy = J[:, 0], J[:, 1]
     # image-plane metres divided by f': x = f' X / Z (eq. 2.1)
     # eq. 2.9, 2.10, 2.11, 2.12, 2.13 (d x/d beta), 2.14
-    dx = np.stack([-one / Z, zero, x_f / Z, y_f, x_f * y_f, -(one + x_f ** 2)], axis=1)
+    dx[:, 0], dx[:, 1], dx[:, 2], dx[:, 3], dx[:, 4], dx[:, 5] = (
+        -inv_Z, 0.0, x_f / Z, y_f, x_f * y_f, -(1.0 + x_f ** 2))
     # eq. 2.15
-    dy = np.stack([zero, -one / Z, y_f / Z, -x_f, one + y_f ** 2, -x_f * y_f], axis=1)
+    dy[:, 0], dy[:, 1], dy[:, 2], dy[:, 3], dy[:, 4], dy[:, 5] = (
+        0.0, -inv_Z, y_f / Z, -x_f, 1.0 + y_f ** 2, -x_f * y_f)
     # eq. 3.1, 3.2: pixels = metres / S = (f'/S) (metres / f')
-    return np.stack([cam.fu * dx, cam.fv * dy], axis=1)
+    dx *= cam.fu
+    dy *= cam.fv
+    return J
 
 
 def sensitivity_matrix(scans: ScanTable, cam: CameraModel) -> np.ndarray:

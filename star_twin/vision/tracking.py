@@ -132,6 +132,7 @@ class TrackingEstimator:
         #: sample points on the edges in the nominal camera frame, (N, 3), m
         self.P_n = np.array(pts)
         self._D_n = np.array(dirs) / np.linalg.norm(dirs, axis=1)[:, None] * 0.01
+        self._PD_n = np.vstack([self.P_n, self.P_n + self._D_n])          # (2N, 3)
         self._axis = np.array(axis)
         self._sign = np.array(rising)
         self._s = np.arange(-self.reach, self.reach + 1, dtype=float)     # samples along a scan
@@ -148,9 +149,11 @@ class TrackingEstimator:
     # --------------------------------------------------------------------- pieces
     def predict(self, x_c: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Predicted points (N, 2) px, unit normals (N, 2) dark->bright, camera-frame points (N, 3)."""
-        P_c = points_in_displaced_camera(self.P_n, x_c)
-        uv = self.cam.project(P_c)
-        t = self.cam.project(points_in_displaced_camera(self.P_n + self._D_n, x_c)) - uv
+        # the sample points and points a little along each edge, in one product
+        PD_c = points_in_displaced_camera(self._PD_n, x_c)
+        both = self.cam.project(PD_c)
+        P_c, uv = PD_c[:self.n], both[:self.n]
+        t = both[self.n:] - uv
         nrm = np.stack([-t[:, 1], t[:, 0]], axis=1)
         nrm /= np.linalg.norm(nrm, axis=1)[:, None]
         # orient: dark -> bright along +n (rising edges brighten along +u or +v)
@@ -171,8 +174,8 @@ class TrackingEstimator:
         fu, fv = u - u0, v - v0
         flat = image.reshape(-1)
         i00 = v0 * cols + u0                             # gather the four neighbours, then blend
-        a, b = flat.take(i00).astype(np.float32), flat.take(i00 + 1).astype(np.float32)
-        c, d = flat.take(i00 + cols).astype(np.float32), flat.take(i00 + cols + 1).astype(np.float32)
+        quad = flat.take(i00[..., None] + np.array([0, 1, cols, cols + 1])).astype(np.float32)
+        a, b, c, d = quad[..., 0], quad[..., 1], quad[..., 2], quad[..., 3]
         val = (a + (b - a) * fu) * (1 - fv) + (c + (d - c) * fu) * fv
         val = np.where(inside, val, np.nan)
         lo, hi = val[:, :-1], val[:, 1:]
