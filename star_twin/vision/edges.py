@@ -91,8 +91,16 @@ class EdgeFinder:
         self._lo0 = R - reach[:, 0]
         self._hi0 = R + reach[:, 1]
         self._probes = int(np.ceil(np.log2(max(2, scans.length))))
-        self._tables = SearchTables.build(self._lo0, self._hi0, R, self._probes + 1, self._start,
-                                          self._step, scans.length, scans.flat_index)
+        self._tables: SearchTables | None = None       # built on the first binary search
+
+    @property
+    def tables(self) -> SearchTables:
+        """The binary search's look-up tables (:mod:`star_twin.vision.binsearch`)."""
+        if self._tables is None:
+            sc = self.scans
+            self._tables = SearchTables.build(self._lo0, self._hi0, self._nominal, self._probes + 1,
+                                              self._start, self._step, sc.length, sc.flat_index)
+        return self._tables
 
     def strips(self, image: np.ndarray) -> np.ndarray:
         """Gather the strips from a full frame: shape (rows, cols) uint8 -> (N, L) uint8."""
@@ -124,7 +132,7 @@ class EdgeFinder:
         """The thesis's binary search (sec. 3.4) on every scan at once, by table look-ups
         (:mod:`star_twin.vision.binsearch`); ``flat``: the strips (N, L) or, with
         ``image``, the full frame, flattened uint8."""
-        pos, found = self._tables.walk(flat, self.threshold, image)
+        pos, found = self.tables.walk(flat, self.threshold, image)
         all_found = bool(found.all())
         if not all_found:
             pos = np.where(found, pos, np.nan)
