@@ -166,8 +166,8 @@ class TrackingEstimator:
         rows, cols = image.shape
         if not (np.all(np.isfinite(uv)) and np.all(np.isfinite(nrm))):
             return np.full(self.n, np.nan)
-        q = uv[:, None, :] + self._s[None, :, None] * nrm[:, None, :]        # (N, S, 2)
-        u, v = q[..., 0], q[..., 1]
+        u = uv[:, :1] + self._s[None, :] * nrm[:, :1]                         # (N, S)
+        v = uv[:, 1:] + self._s[None, :] * nrm[:, 1:]
         inside = (u >= 0) & (u <= cols - 1.001) & (v >= 0) & (v <= rows - 1.001)
         u, v = np.clip(u, 0, cols - 1.001), np.clip(v, 0, rows - 1.001)
         u0, v0 = u.astype(np.intp), v.astype(np.intp)
@@ -202,7 +202,7 @@ class TrackingEstimator:
             uv, nrm, P_c = self.predict(x)
             off = self.scan(image, uv, nrm)
             found = np.isfinite(off)
-            m = uv + np.nan_to_num(off)[:, None] * nrm                       # measured points
+            m = uv + np.where(found, off, 0.0)[:, None] * nrm                 # measured points
             used = found.copy()
             moved = 0.0
             for it in range(self.iterations):
