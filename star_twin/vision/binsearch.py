@@ -63,27 +63,29 @@ class Tree:
 
 def unroll(lo0: np.ndarray, hi0: np.ndarray, nominal: int, iterations: int) -> Tree:
     """The search tree of every scan: ends ``lo0``, ``hi0`` (N,) strip indices, first
-    probe ``nominal``, at most ``iterations`` probes."""
-    probe, child, hi_, scan, level, leaf, root = [], [], [], [], [], [], []
+    probe ``nominal``, at most ``iterations`` probes (the iterative search's own steps)."""
+    probe, child, hi_, scan, level, root = [], [], [], [], [], []
+
+    def node(s: int, hi: int, k: int) -> int:
+        """A new node of scan s with bright end hi after k probes (a leaf until it probes)."""
+        i = len(probe)
+        probe.append(0), child.append((i, i)), hi_.append(hi), scan.append(s), level.append(k)
+        return i
+
     for s in range(len(lo0)):
-        root.append(len(probe))
-        todo = [(len(probe), int(lo0[s]), int(hi0[s]), int(nominal), 0)]   # (node, lo, hi, mid, probes)
-        probe.append(0), child.append((0, 0)), hi_.append(0), scan.append(s), level.append(0), leaf.append(True)
+        root.append(node(s, int(hi0[s]), 0))
+        todo = [(root[-1], int(lo0[s]), int(hi0[s]), int(nominal))]       # (node, lo, hi, mid)
         while todo:
-            i, lo, hi, mid, k = todo.pop()
-            hi_[i], level[i] = hi, k
+            i, lo, hi, mid = todo.pop()
+            k = level[i]
             if k < iterations and hi - lo > 1:
-                dark = (len(probe), mid, hi, (mid + hi) // 2, k + 1)
-                bright = (len(probe) + 1, lo, mid, (lo + mid) // 2, k + 1)
-                probe[i], child[i], leaf[i] = mid, (dark[0], bright[0]), False
-                for _ in range(2):
-                    probe.append(0), child.append((0, 0)), hi_.append(0), scan.append(s)
-                    level.append(0), leaf.append(True)
-                todo += [dark, bright]
-            else:
-                child[i] = (i, i)
+                # a dark probe moves the dark end to it, a bright one the bright end
+                dark, bright = node(s, hi, k + 1), node(s, mid, k + 1)
+                probe[i], child[i] = mid, (dark, bright)
+                todo += [(dark, mid, hi, (mid + hi) // 2), (bright, lo, mid, (lo + mid) // 2)]
     a = lambda v: np.array(v, np.intp)  # noqa: E731
-    return Tree(a(root), a(probe), a(child).reshape(-1, 2), a(hi_), a(scan), a(level), np.array(leaf))
+    c = a(child).reshape(-1, 2)
+    return Tree(a(root), a(probe), c, a(hi_), a(scan), a(level), c[:, 0] == np.arange(len(c)))
 
 
 @dataclass(frozen=True)
