@@ -12,13 +12,14 @@ Both are real processes, sampled from outside (/proc/PID/status VmRSS every
   frame), RSS at S/6 and at S.
 - **campaign**: ``star-twin sweep`` of ``--runs`` runs of ``--run-duration`` s on 2
   workers; the resident memory of every worker process against the runs finished
-  (results.csv rows): after a quarter of the runs and after all of them.
+  (results.csv rows): its highest while the second quarter of the runs flew, and while
+  the last quarter did.
 
 Prints the table; ``--write`` puts it in docs/performance.md (section ``memory-bench``).
 The machine is shared: the load average is in the machine line. A 3600 s run takes a few
 minutes; run this with ``nice -n 10``.
 
-    .venv/bin/python benchmarks/bench_memory.py [--duration 3600] [--runs 24] [--rrd 0] [--write]
+    .venv/bin/python benchmarks/bench_memory.py [--duration 3600] [--runs 16] [--rrd 0] [--write]
 """
 from __future__ import annotations
 
@@ -154,8 +155,10 @@ def measure_campaign(runs: int, duration: float, tmp: Path, every: float) -> dic
         raise SystemExit(f"bench_memory: star-twin sweep exited {p.returncode}")
     procs = []
     for pid, s in series.items():
-        quarter = next((r for n, r in s if n >= max(1, runs // 4) and r), 0)
-        done = next((r for n, r in s if n >= runs and r), 0)
+        # the highest RSS while the second quarter of the runs flew, and while the last did
+        # (a worker's RSS swings within each run; one sample would catch a phase)
+        quarter = max((r for n, r in s if runs // 4 <= n < runs // 2), default=0)
+        done = max((r for n, r in s if 3 * runs // 4 <= n < runs), default=0)
         procs.append({"pid": pid, "main": pid == p.pid, "quarter": quarter, "all": done,
                       "peak": max(r for _, r in s)})
     # the workers: the largest children (they import the twin); the rest are helpers
@@ -187,9 +190,9 @@ def table(runs: list[dict], camp: dict, scenario: str) -> str:
                      f"| {(b - a) / MB:+.1f} MB ({'flat' if _flat(a, b) else 'GROWS'}) | {r['peak'] / MB:.1f} MB "
                      f"| {r['wall_s']:.0f} s |")
     lines += ["", f"Campaign: `star-twin sweep`, y_step, {camp['runs']} runs of {camp['duration']:g} s on 2 "
-              f"workers ({camp['wall_s']:.0f} s wall); RSS of each process after "
-              f"{max(1, camp['runs'] // 4)} and after {camp['runs']} finished runs.", "",
-              "| process | after a quarter | after all runs | growth | peak |", "|---|---:|---:|---:|---:|"]
+              f"workers ({camp['wall_s']:.0f} s wall); the highest RSS of each process while the second "
+              "quarter of the runs flew, and while the last quarter did.", "",
+              "| process | 2nd quarter of the runs | last quarter | growth | peak |", "|---|---:|---:|---:|---:|"]
     for name, q in [(f"worker {i + 1}", w) for i, w in enumerate(camp["workers"])] + [("sweep (client, "
                                                                                       "scheduler)", camp["main"])]:
         lines.append(f"| {name} | {q['quarter'] / MB:.1f} MB | {q['all'] / MB:.1f} MB | "
@@ -204,7 +207,7 @@ def main(argv=None) -> int:
     ap.add_argument("--scenario", default="x_step")
     ap.add_argument("--duration", type=float, default=3600.0, help="simulated s of the --no-rrd run")
     ap.add_argument("--rrd", type=float, default=0.0, help="simulated s of a run with run.rrd (0: none)")
-    ap.add_argument("--runs", type=int, default=24)
+    ap.add_argument("--runs", type=int, default=16)
     ap.add_argument("--run-duration", type=float, default=30.0)
     ap.add_argument("--every", type=float, default=1.0, help="sampling interval, s")
     ap.add_argument("--write", action="store_true")

@@ -41,31 +41,52 @@ class CsvLog:
             self._fh.close()
 
 
-def read_log(path: str | Path) -> dict[str, np.ndarray]:
-    """Read a log.csv back: column name -> float array (empty cells are NaN)."""
+def read_log(path: str | Path, block: int = 4096) -> dict[str, np.ndarray]:
+    """Read a log.csv back: column name -> float array (empty cells are NaN).
+
+    Streams the file row by row into float blocks of ``block`` rows: memory is the
+    arrays' own (8 bytes a cell), not the text and its cells as Python strings (an
+    hour's log is 36,000 rows).
+    """
     from star_twin.core.errors import InputError
 
     p = Path(path)
     if not p.is_file():
         raise InputError(f"{p}: file not found (or not a file)")
     try:
-        rows = list(csv.reader(p.read_text(encoding="utf-8").splitlines()))
+        with p.open(encoding="utf-8", newline="") as fh:
+            rows = csv.reader(fh)
+            header = next(rows, None)
+            if header is None:
+                raise InputError(f"{p}: empty file, expected a log.csv")
+            missing = [c for c in COLUMNS if c not in header]
+            if missing:
+                raise InputError(f"{p}: not a star-twin log.csv: missing column {missing[0]}")
+            idx = [header.index(c) for c in COLUMNS]
+            blocks = _parse_rows(p, rows, idx, max(1, int(block)))
     except (OSError, UnicodeDecodeError) as e:
         raise InputError(f"{p}: cannot read ({e.__class__.__name__}); expected a UTF-8 log.csv") from None
-    if not rows:
-        raise InputError(f"{p}: empty file, expected a log.csv")
-    header = rows[0]
-    missing = [c for c in COLUMNS if c not in header]
-    if missing:
-        raise InputError(f"{p}: not a star-twin log.csv: missing column {missing[0]}")
-    idx = [header.index(c) for c in COLUMNS]
-    data = np.full((len(rows) - 1, len(COLUMNS)), np.nan)
-    for n, row in enumerate(rows[1:]):
+    data = np.concatenate(blocks) if blocks else np.full((0, len(COLUMNS)), np.nan)
+    return {c: data[:, j] for j, c in enumerate(COLUMNS)}
+
+
+def _parse_rows(p: Path, rows, idx: list[int], block: int = 4096) -> list[np.ndarray]:
+    """The data rows of a log.csv as float blocks, shape (<= block, len(COLUMNS)) each."""
+    from star_twin.core.errors import InputError
+
+    blocks, data, k = [], None, block
+    for n, row in enumerate(rows):
+        if k == block:
+            data, k = np.full((block, len(COLUMNS)), np.nan), 0
+            blocks.append(data)
         for j, i in enumerate(idx):
             cell = row[i] if i < len(row) else ""
             if cell.strip():
                 try:
-                    data[n, j] = float(cell)
+                    data[k, j] = float(cell)
                 except ValueError:
                     raise InputError(f"{p}:{n + 2}: column {COLUMNS[j]}: not a number: {cell!r}") from None
-    return {c: data[:, j] for j, c in enumerate(COLUMNS)}
+        k += 1
+    if blocks:
+        blocks[-1] = blocks[-1][:k]
+    return blocks

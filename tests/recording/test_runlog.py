@@ -1,0 +1,62 @@
+"""star_twin.recording.runlog: log.csv written row by row and read back, streamed."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from star_twin.core.errors import InputError
+from star_twin.recording.runlog import COLUMNS, CsvLog, read_log
+
+
+def _write(path, n: int, seed: int = 0) -> np.ndarray:
+    """n rows of random values (every 7th row without a true state); the values, (n, C)."""
+    rng = np.random.default_rng(seed)
+    log = CsvLog(path)
+    rows = []
+    for k in range(n):
+        v = rng.normal(size=45)
+        true = None if k % 7 == 3 else v[12:18]
+        log.write(k * 0.1, v[:6], v[6:12], true, v[18:21], v[21:29], v[29:37], bool(k % 2))
+        rows.append(np.r_[k * 0.1, v[:12], np.full(6, np.nan) if true is None else true, v[18:37], k % 2])
+    log.close()
+    return np.array(rows)
+
+
+def test_round_trip_bit_for_bit_across_blocks(tmp_path):
+    """Several parse blocks and a part-filled last one: every value back exactly, NaN where empty."""
+    want = _write(tmp_path / "log.csv", 150)
+    log = read_log(tmp_path / "log.csv", block=64)
+    got = np.stack([log[c] for c in COLUMNS], axis=1)
+    assert got.shape == want.shape == (150, len(COLUMNS))
+    assert all(np.array_equal(log[c], v, equal_nan=True) for c, v in read_log(tmp_path / "log.csv").items())
+    assert np.array_equal(got.view(np.int64), want.view(np.int64))
+
+
+def test_header_only_and_a_row_cut_short(tmp_path):
+    p = tmp_path / "log.csv"
+    CsvLog(p).close()
+    assert read_log(p)["t"].shape == (0,)
+    _write(p, 3)
+    text = p.read_text()
+    p.write_text(text[: text.rindex("\n", 0, len(text) - 1) + 12])    # a crash mid-row
+    log = read_log(p)
+    assert log["t"].shape == (3,) and np.isnan(log["rpm_8"][-1]) and log["t"][-1] == pytest.approx(0.2)
+
+
+@pytest.mark.parametrize("text,what", [("", "empty file"), ("t,ref_x\n0,0\n", "missing column"),
+                                       (None, "column ref_y: not a number")])
+def test_bad_files_one_line(tmp_path, text, what):
+    p = tmp_path / "log.csv"
+    if text is None:
+        _write(p, 2)
+        lines = p.read_text().splitlines()
+        cells = lines[2].split(",")
+        cells[COLUMNS.index("ref_y")] = "abc"
+        p.write_text("\n".join(lines[:2] + [",".join(cells)]) + "\n")
+    else:
+        p.write_text(text)
+    with pytest.raises(InputError, match=what) as e:
+        read_log(p)
+    assert "\n" not in str(e.value)
+    if text is None:
+        assert ":3:" in str(e.value)
