@@ -19,6 +19,30 @@ _UNITS = {"x": ("m", 1.0), "y": ("m", 1.0), "z": ("m", 1.0),
           "roll": ("rad", 1.0), "pitch": ("rad", 1.0), "yaw": ("rad", 1.0)}
 
 
+#: Longest series drawn point for point; longer ones are drawn as their per-bucket
+#: minimum and maximum (an hour's run is 36,000 points for about 1,000 pixel columns).
+MAX_POINTS = 4000
+
+
+def envelope(t: np.ndarray, y: np.ndarray, max_points: int = MAX_POINTS) -> tuple[np.ndarray, np.ndarray]:
+    """What is drawn of a series: (t, y) unchanged up to ``max_points`` points, else the
+    minimum and the maximum of each of ``max_points // 2`` buckets, in time order (peaks
+    and spikes stay; a bucket that is all NaN stays a gap). Shapes (n,) -> (m,)."""
+    t, y = np.asarray(t, float), np.asarray(y, float)
+    n = y.size
+    if n <= max_points:
+        return t, y
+    k = -(-n // (max_points // 2))                         # points per bucket
+    pad = (-n) % k
+    yy = np.concatenate([y, np.full(pad, np.nan)]).reshape(-1, k)
+    lo = np.where(np.isnan(yy), np.inf, yy).argmin(axis=1)
+    hi = np.where(np.isnan(yy), -np.inf, yy).argmax(axis=1)
+    base = np.arange(yy.shape[0]) * k
+    idx = np.sort(np.stack([base + lo, base + hi], axis=1), axis=1).reshape(-1)
+    idx = idx[idx < n]
+    return t[idx], y[idx]
+
+
 def _save(fig, path, title: str) -> Path:
     """Title, layout, PNG at 90 dpi, figure closed; the path written."""
     fig.suptitle(title)
@@ -35,10 +59,10 @@ def plot_response(log: dict, path: str | Path, title: str) -> Path:
     fig, axes = plt.subplots(3, 2, figsize=(11, 8), sharex=True)
     for ax, d in zip(axes.T.ravel(), DOFS):
         unit, _ = _UNITS[d]
-        ax.plot(t, log[f"ref_{d}"], "k-", lw=1.5, label="command")
-        ax.plot(t, log[f"meas_{d}"], "-", color="tab:blue", lw=0.8, label="measured (vision)")
+        ax.plot(*envelope(t, log[f"ref_{d}"]), "k-", lw=1.5, label="command")
+        ax.plot(*envelope(t, log[f"meas_{d}"]), "-", color="tab:blue", lw=0.8, label="measured (vision)")
         if np.isfinite(log[f"true_{d}"]).any():
-            ax.plot(t, log[f"true_{d}"], "--", color="tab:orange", lw=1.0, label="true (twin)")
+            ax.plot(*envelope(t, log[f"true_{d}"]), "--", color="tab:orange", lw=1.0, label="true (twin)")
         ax.set_ylabel(f"{d} ({unit})")
         ax.grid(alpha=0.3)
     lost = log["locked"] < 0.5
@@ -64,12 +88,12 @@ def plot_thrust(log: dict, path: str | Path, title: str) -> Path:
     engaged = t[log["locked"] > 0.5]
     ps = propeller_stress(t, rpm, float(engaged[0]) if engaged.size else None)
     for i in range(1, 9):
-        a1.plot(t, log[f"thrust_cmd_{i}"], lw=0.8, label=f"T{i}")
-        a2.plot(t, log[f"rpm_{i}"], lw=0.8, label=f"T{i}")
+        a1.plot(*envelope(t, log[f"thrust_cmd_{i}"]), lw=0.8, label=f"T{i}")
+        a2.plot(*envelope(t, log[f"rpm_{i}"]), lw=0.8, label=f"T{i}")
         lab = f"T{i}"
         if ps["rpm_slew_rms"] is not None:
             lab += f" rms {ps['rpm_slew_rms'][i - 1]:.0f}, p99 {ps['rpm_slew_p99'][i - 1]:.0f}"
-        a3.plot(t[1:], np.abs(np.diff(log[f"rpm_{i}"])), lw=0.6, label=lab)
+        a3.plot(*envelope(t[1:], np.abs(np.diff(log[f"rpm_{i}"]))), lw=0.6, label=lab)
     a1.set_ylabel("thrust command (N)")
     a2.set_ylabel("speed reached (rev/min)")
     a3.set_ylabel("|dRPM| per step")
