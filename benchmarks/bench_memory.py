@@ -84,6 +84,21 @@ def _rss(pid: int) -> int:
     return 0
 
 
+def _child_sigint() -> None:
+    """In the child: SIGINT back to its default (a background shell starts us with it
+    ignored), so that Python turns it into KeyboardInterrupt there."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def _spawn(cmd: list[str]) -> subprocess.Popen:
+    return subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            preexec_fn=_child_sigint)
+
+
 def _stop(p: subprocess.Popen) -> None:
     """SIGINT to a child still running (it stops its own workers), then wait."""
     if p.poll() is None:
@@ -99,8 +114,7 @@ def measure_run(scenario: str, duration: float, tmp: Path, every: float, rrd: bo
     """One ``star-twin run``: [(t_sim, rss)], peak RSS and wall time."""
     out = tmp / f"run-{'rrd' if rrd else 'nrrd'}-{int(duration)}"
     cmd = [STAR_TWIN, "run", scenario, "--duration", f"{duration:g}", "--out", str(out)]
-    p = subprocess.Popen(cmd + ([] if rrd else ["--no-rrd"]), cwd=REPO, stdout=subprocess.DEVNULL,
-                         stderr=subprocess.DEVNULL)
+    p = _spawn(cmd + ([] if rrd else ["--no-rrd"]))
     samples, t0, peak = [], time.perf_counter(), 0
     try:
         while True:
@@ -131,8 +145,7 @@ def measure_campaign(runs: int, duration: float, tmp: Path, every: float) -> dic
     f = tmp / "memory.toml"
     f.write_text(SWEEP.format(runs=runs, duration=duration))
     out = tmp / "campaign"
-    p = subprocess.Popen([STAR_TWIN, "sweep", str(f), "--workers", "2", "--out", str(out)], cwd=REPO,
-                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    p = _spawn([STAR_TWIN, "sweep", str(f), "--workers", "2", "--out", str(out)])
     series: dict[int, list[tuple[int, int]]] = {}
     t0 = time.perf_counter()
     try:
@@ -212,6 +225,9 @@ def main(argv=None) -> int:
     ap.add_argument("--every", type=float, default=1.0, help="sampling interval, s")
     ap.add_argument("--write", action="store_true")
     a = ap.parse_args(argv)
+    # SIGINT and SIGTERM stop the child and remove the temporary folder (finally blocks)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, _interrupt)
     with tempfile.TemporaryDirectory(prefix="bench-memory-") as d:
         tmp = Path(d)
         camp = measure_campaign(a.runs, a.run_duration, tmp, min(a.every, 0.5))
@@ -226,4 +242,9 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    try:
+        sys.exit(main())
+    except KeyboardInterrupt as e:
+        print(f"bench_memory: stopped ({e or 'interrupted'}); children stopped, temporary folder removed",
+              file=sys.stderr)
+        sys.exit(130)
