@@ -25,6 +25,30 @@ _LEGEND_PT = 9          # legend text, points (the axis labels are 10)
 _LINESTYLE = {"ref": "-", "meas": "-", "true": "--"}
 
 
+#: Longest series drawn point for point; longer ones are drawn as their per-bucket
+#: minimum and maximum (an hour's run is 36,000 points for about 1,000 pixel columns).
+MAX_POINTS = 4000
+
+
+def envelope(t: np.ndarray, y: np.ndarray, max_points: int = MAX_POINTS) -> tuple[np.ndarray, np.ndarray]:
+    """What is drawn of a series: (t, y) unchanged up to ``max_points`` points, else the
+    minimum and the maximum of each of ``max_points // 2`` buckets, in time order (peaks
+    and spikes stay; a bucket that is all NaN stays a gap). Shapes (n,) -> (m,)."""
+    t, y = np.asarray(t, float), np.asarray(y, float)
+    n = y.size
+    if n <= max_points:
+        return t, y
+    k = -(-n // (max_points // 2))                         # points per bucket
+    pad = (-n) % k
+    yy = np.concatenate([y, np.full(pad, np.nan)]).reshape(-1, k)
+    lo = np.where(np.isnan(yy), np.inf, yy).argmin(axis=1)
+    hi = np.where(np.isnan(yy), -np.inf, yy).argmax(axis=1)
+    base = np.arange(yy.shape[0]) * k
+    idx = np.sort(np.stack([base + lo, base + hi], axis=1), axis=1).reshape(-1)
+    idx = idx[idx < n]
+    return t[idx], y[idx]
+
+
 def _save(fig, path) -> Path:
     """PNG at 90 dpi, figure closed; the path written."""
     p = Path(path)
@@ -66,7 +90,7 @@ def response_figure(log: dict, title: str):
             y = log[f"{kind}_{d}"]
             if kind == "true" and not np.isfinite(y).any():
                 continue                       # HIL: no truth
-            ax.plot(t, to_display(d, y), _LINESTYLE[kind], color=hex_rgb(SERIES_RGB[kind]),
+            ax.plot(*envelope(t, to_display(d, y)), _LINESTYLE[kind], color=hex_rgb(SERIES_RGB[kind]),
                     lw=SERIES_WIDTH[kind], label=SERIES_LABEL[kind])
         ax.set_ylabel(axis_label(d))
         ax.grid(alpha=0.3)
@@ -119,12 +143,12 @@ def thrust_figure(log: dict, title: str):
         a1, a2, a3 = axes[:, c]
         for i in group:
             style = dict(color=hex_rgb(thruster_rgb(i)), lw=1.0)
-            a1.plot(t, log[f"thrust_cmd_{i}"], label=f"T{i}", **style)
-            a2.plot(t, log[f"rpm_{i}"], **style)
+            a1.plot(*envelope(t, log[f"thrust_cmd_{i}"]), label=f"T{i}", **style)
+            a2.plot(*envelope(t, log[f"rpm_{i}"]), **style)
             lab = f"T{i}"
             if ps["rpm_slew_rms"] is not None:
                 lab += f": rms {ps['rpm_slew_rms'][i - 1]:.0f}, p99 {ps['rpm_slew_p99'][i - 1]:.0f} rev/min"
-            a3.plot(t[1:], _moving_rms(np.diff(log[f"rpm_{i}"]), window), label=lab, **style)
+            a3.plot(*envelope(t[1:], _moving_rms(np.diff(log[f"rpm_{i}"]), window)), label=lab, **style)
         a1.set_title(f"thrusters T{group[0]}-T{group[-1]}", fontsize=10)
         a3.set_xlabel("time (s)")
         a3.legend(loc="upper center", bbox_to_anchor=(0.5, -0.22), ncol=2, fontsize=_LEGEND_PT,
