@@ -153,14 +153,17 @@ def test_sweep_exit_codes_follow_the_wilson_verdict(tmp_path):
     strict = tmp_path / "strict.toml"
     strict.write_text(sweep_file.read_text().replace("duration_s = 2.0", "duration_s = 0.5"))
     p = _cli(["sweep", str(strict), "--out", str(tmp_path / "s"), "--workers", "1"], timeout=300)
-    # a 0.5 s run ends before the y step settles: that envelope fails in every sample; 0 of 2
-    # (95 % CI 0-66 %) cannot tell a 50 % minimum, 0 of 4 (0-49 %) can
+    # a 0.5 s run ends before the y step is flown (vision is still calibrating): y_step's
+    # final-error envelope fails in every sample; 0 of 2 (95 % CI 0-66 %) cannot tell a 50 %
+    # minimum, 0 of 4 (0-49 %) can
     assert p.returncode == 3 and p.stdout.startswith("INCONCLUSIVE: too few samples"), p.stdout + p.stderr
-    assert "--samples 4" in p.stdout and "INCONCLUSIVE y_step/y.settling_time_s" in p.stdout
+    assert "--samples 4" in p.stdout and "INCONCLUSIVE y_step/y.steady_state_error" in p.stdout, p.stdout
     p = _cli(["sweep", str(strict), "--out", str(tmp_path / "s"), "--workers", "1", "--samples", "4",
               "--resume"], timeout=300)
     assert p.returncode == 1 and p.stdout.startswith("FAIL"), p.stdout + p.stderr
-    assert "FAIL y_step/y.settling_time_s" in p.stdout and "2 runs to fly (2 already in" in p.stderr
+    assert "2 runs to fly (2 already in" in p.stderr
+    assert any(ln.startswith("  FAIL y_step/") and "pass probability 0/4" in ln for ln in p.stdout.splitlines()), \
+        p.stdout
     lax = tmp_path / "lax.toml"
     lax.write_text(strict.read_text().replace("min_pass_probability = 0.5", "min_pass_probability = 0.0"))
     p = _cli(["sweep", str(lax), "--out", str(tmp_path / "l"), "--workers", "1"], timeout=300)

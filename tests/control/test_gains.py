@@ -11,15 +11,19 @@ def test_default_gains_load():
 
 
 @pytest.mark.parametrize("old,new,match", [
-    ("a_prime = 0.5", "a_prime = 1.5", "translation.x.a_prime"),
-    ("[attitude.roll]\nKp = 2500.0", "[attitude.roll]\nKp = \"high\"", "attitude.roll.Kp"),
-    ("[engage]", "[engage]\nbogus = 1", "engage.bogus: unknown key"),
+    # patterns on the shipped file, whatever its calibrated numbers
+    (r"(\[translation\.x\][^\[]*?a_prime = )[-0-9.eE+]+", r"\g<1>1.5", "translation.x.a_prime"),
+    (r"(\[attitude\.roll\]\nKp = )[-0-9.eE+]+", r'\g<1>"high"', "attitude.roll.Kp"),
+    (r"\[engage\]", "[engage]\nbogus = 1", "engage.bogus: unknown key"),
 ])
 def test_bad_gain_files_name_file_and_key(tmp_path, old, new, match):
+    import re
+
     text = DEFAULT_GAINS.read_text()
-    assert old in text
+    bad, n = re.subn(old, new, text, count=1)
+    assert n == 1, old
     p = tmp_path / "g.toml"
-    p.write_text(text.replace(old, new, 1))
+    p.write_text(bad)
     with pytest.raises(ConfigError, match=match) as e:
         load_gains(p)
     assert str(p) in str(e.value) and "\n" not in str(e.value)
