@@ -11,8 +11,8 @@ def test_default_gains_load():
 
 
 @pytest.mark.parametrize("old,new,match", [
-    ("a_prime = 0.5", "a_prime = 1.5", "translation.x.a_prime"),
-    ("[attitude.roll]\nKp = 2500.0", "[attitude.roll]\nKp = \"high\"", "attitude.roll.Kp"),
+    ("a_prime = 0.4", "a_prime = 1.5", "translation.x.a_prime"),
+    ("[attitude.roll]\nKp = 500.0", "[attitude.roll]\nKp = \"high\"", "attitude.roll.Kp"),
     ("[engage]", "[engage]\nbogus = 1", "engage.bogus: unknown key"),
 ])
 def test_bad_gain_files_name_file_and_key(tmp_path, old, new, match):
