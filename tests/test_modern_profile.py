@@ -25,3 +25,17 @@ def test_modern_profile_nulls_the_12lb_drift_the_thesis_profile_keeps(tmp_path):
     (ch,) = check_acceptance(runs["modern"], sc.character, sc.reference, "character")
     assert ch.key == "z.max_abs_error" and not ch.passed and ch.measured < ch.min
     assert all(c.passed for c in check_acceptance(runs["thesis"], sc.character, sc.reference))
+
+
+def test_modern_translation_gains_are_the_triple_pole_design_of_the_observer_model():
+    """config/modern_gains.toml's Kp, Kd, Ki put m s^3 + (d + Kd) s^2 + Kp s + Ki at (s + 2)^3,
+    with m and d the gain file's own [observer] model (tools/modern_gain_design.py)."""
+    import numpy as np
+
+    g = load_gains(REPO_ROOT / "config" / "modern_gains.toml")
+    m, d = (np.array(g.modern.observer[k]) for k in ("mass_kg", "drag"))
+    w = 2.0
+    for i in range(3):
+        # characteristic polynomial / m against (s + w)^3 = s^3 + 3 w s^2 + 3 w^2 s + w^3
+        coeffs = np.array([d[i] + g.Kd_t[i], g.Kp_t[i], g.modern.Ki[i]]) / m[i]
+        assert np.allclose(coeffs, [3 * w, 3 * w * w, w ** 3], rtol=0.01), (i, coeffs)
