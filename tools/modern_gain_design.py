@@ -22,6 +22,7 @@ import numpy as np
 from star_twin.control.gains import load_gains
 from star_twin.control.observer import TranslationObserver
 from star_twin.core.config import REPO_ROOT
+from star_twin.core.errors import ConfigError
 from star_twin.twin.params import PlantParams, load_overrides
 
 sys.path.insert(0, str(REPO_ROOT / "tools"))
@@ -59,7 +60,13 @@ def main(argv):
     w = None
     if "--design" in argv:
         i = argv.index("--design")
-        w, argv = float(argv[i + 1]), argv[:i] + argv[i + 2:]
+        try:
+            w = float(argv[i + 1])
+        except (IndexError, ValueError):
+            raise ConfigError("--design: needs a pole speed W in rad/s (a number > 0)") from None
+        if not w > 0:
+            raise ConfigError(f"--design: {w}: W must be > 0 rad/s")
+        argv = argv[:i] + argv[i + 2:]
     args = argv[1:]
     g = load_gains(args[0] if args else REPO_ROOT / "config" / "modern_gains.toml")
     p = load_overrides(args[1]) if len(args) > 1 else PlantParams()
@@ -87,4 +94,8 @@ def main(argv):
 
 
 if __name__ == "__main__":
-    main(sys.argv)
+    try:
+        main(sys.argv)
+    except ConfigError as e:                         # bad input: one line, exit 2
+        print(f"modern_gain_design: {e}", file=sys.stderr)
+        sys.exit(2)
