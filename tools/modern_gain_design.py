@@ -69,6 +69,8 @@ def main(argv):
         argv = argv[:i] + argv[i + 2:]
     args = argv[1:]
     g = load_gains(args[0] if args else REPO_ROOT / "config" / "modern_gains.toml")
+    if g.modern is None:
+        raise ConfigError(f"{g.source}: not a modern gain file (profile.law = \"modern\" needed)")
     p = load_overrides(args[1]) if len(args) > 1 else PlantParams()
     M = p.inertia_diag()[:3]
     D_L, D_Q = np.diag(p.drag())[:3], np.array(p.drag_quadratic_diag[:3], float)
