@@ -30,9 +30,11 @@ CFG = load_config()
 GAINS = load_gains(None)
 REPO = Path(__file__).resolve().parents[2]
 
-# HIL vs sim on y_step (12 s), stated in docs/hil.md; measured spread over 16 runs on the
-# 2-core CI machine: settling within 0.3 s, steady-state error within 0.25 mm,
-# trajectory RMS difference <= 0.35 mm (max 1.4 mm).
+# HIL vs sim on y_step, stated in docs/hil.md; measured spread over 16 runs on the
+# 2-core CI machine on the drag-dominated plant (15 s, 1 cm): settling within 0.3 s,
+# steady-state error within 0.25 mm, trajectory RMS difference <= 0.35 mm (max 1.4 mm).
+# On the physical plant (2 cm, 20 s; 2 clean runs under load 10+): settling 3.9-4.3 s,
+# RMS difference 0.47 mm, max 1.06 mm (a 1 cm, 30 s run).
 SETTLING_TOL_S = 1.0
 FINAL_ERROR_TOL_M = 0.001
 TRAJECTORY_RMS_TOL_M = 0.001
@@ -322,7 +324,8 @@ def test_one_percent_of_bytes_corrupted_the_loop_goes_on(tmp_path):
     the loop goes on to the end. A strip arrives whole about half the time (one per
     STRIPS message) and the estimator uses those present; a bridge exchange succeeds
     about 30 % of the time per try, and failed commands are sent again."""
-    # 15 s: the calibrated y loop settles a 1 cm step in about 6.5 s (docs/thesis.md)
+    # 15 s: the y loop settles a 1 cm step in about 4 s (docs/thesis.md); this test needs
+    # it flown, not its settling judged against a sim
     sc = _scenario(tmp_path, 15.0)
     with BenchProcess(CFG, sc) as bench:
         def hook(k, t):
