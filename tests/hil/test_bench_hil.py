@@ -33,8 +33,8 @@ REPO = Path(__file__).resolve().parents[2]
 # HIL vs sim on y_step, stated in docs/hil.md; measured spread over 16 runs on the
 # 2-core CI machine on the drag-dominated plant (15 s, 1 cm): settling within 0.3 s,
 # steady-state error within 0.25 mm, trajectory RMS difference <= 0.35 mm (max 1.4 mm).
-# On the physical plant (2 cm, 20 s; 2 clean runs under load 10+): settling 3.9-4.3 s,
-# RMS difference 0.47 mm, max 1.06 mm (a 1 cm, 30 s run).
+# On the physical plant (2 cm, 20 s): HIL settling 3.9-4.3 s, sim 3.9-4.4 s; a clean run:
+# settling 4.2 vs 4.3 s, steady-state error 0.43 vs 0.31 mm, RMS 0.59 mm, max 1.30 mm.
 SETTLING_TOL_S = 1.0
 FINAL_ERROR_TOL_M = 0.001
 TRAJECTORY_RMS_TOL_M = 0.001
@@ -346,9 +346,9 @@ def test_one_percent_of_bytes_corrupted_the_loop_goes_on(tmp_path):
     after = log["t"] >= 2.0
     locked = log["locked"][after] == 1
     if locked.mean() < 0.5 and tm["bridge"]["rate_timeouts"] > 0.3 * len(log["t"]):
-        # Known defect, not the link's bookkeeping (asserted above): the bridge link is
-        # stop-and-wait, so a READ_ADC waits behind the SET_VELOCITIES being retried
-        # (about 70 % of exchanges at this rate) and times out; SerialRateSensor.read then
+        # Known defect, not the link's bookkeeping (asserted above): 55-67 % of the READ_ADC
+        # exchanges time out (likely: the bridge link is stop-and-wait, so a READ_ADC waits
+        # behind a SET_VELOCITIES being retried, about 70 % of them at this rate); SerialRateSensor.read then
         # hands the flight code the last rates as they were, 1-3 periods old. On the
         # physical plant the roll loop's damping is all Kd times those rates (no drag): it
         # overshoots the 0.015 rad roll offset at engagement and limit-cycles, growing,
