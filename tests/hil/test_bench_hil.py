@@ -346,15 +346,16 @@ def test_one_percent_of_bytes_corrupted_the_loop_goes_on(tmp_path):
     after = log["t"] >= 2.0
     locked = log["locked"][after] == 1
     if locked.mean() < 0.5 and tm["bridge"]["rate_timeouts"] > 0.3 * len(log["t"]):
-        # Known defect, not the link's bookkeeping (asserted above): 55-67 % of the READ_ADC
-        # exchanges time out (likely: the bridge link is stop-and-wait, so a READ_ADC waits
-        # behind a SET_VELOCITIES being retried, about 70 % of them at this rate); SerialRateSensor.read then
-        # hands the flight code the last rates as they were, 1-3 periods old. On the
-        # physical plant the roll loop's damping is all Kd times those rates (no drag): it
-        # overshoots the 0.015 rad roll offset at engagement and limit-cycles, growing,
-        # until an edge leaves its scan (measured: lock 31 % of the steps after 2 s, lost at
-        # 5.8 s; corrupting the grabber link alone: lock 100 %, y settles in 3.5 s). On the
-        # drag-dominated plant it held. Needs fresh rates in the host adapter (issue for the lead)
+        # Known defect, not the link's bookkeeping (asserted above): 55-67 % of the
+        # READ_ADC exchanges time out (likely: the bridge link is stop-and-wait, so a
+        # READ_ADC waits behind a SET_VELOCITIES being retried, about 70 % of them at this
+        # rate); SerialRateSensor.read then hands the flight code the last rates as they
+        # were, 1-3 periods old. On the physical plant the roll loop's damping is all Kd
+        # times those rates (no drag): it overshoots the 0.015 rad roll offset at engagement
+        # and limit-cycles, growing, until an edge leaves its scan (measured: lock 5-38 % of
+        # the steps after 2 s, lost at 5.8 s; corrupting the grabber link alone: lock 100 %,
+        # y settles in 3.5 s). On the drag-dominated plant this test passed. Needs fresh
+        # rates in the host adapter (star_twin/hil/host_bridge.py), not a weaker bound here
         pytest.xfail(f"stale gyro rates under bridge corruption: lock {locked.mean():.2f} of the steps, "
                      f"{tm['bridge']['rate_timeouts']} rate timeouts in {len(log['t'])} steps")
     assert locked.mean() >= 0.5, locked.mean()                       # pose measured most of the time
