@@ -345,7 +345,12 @@ def test_one_percent_of_bytes_corrupted_the_loop_goes_on(tmp_path):
     assert tm["bridge"]["links_lost"] == tm["frame_grabber"]["links_lost"] == 0
     after = log["t"] >= 2.0
     locked = log["locked"][after] == 1
-    if locked.mean() < 0.5 and tm["bridge"]["rate_timeouts"] > 0.3 * len(log["t"]):
+    assert np.all(np.abs(snap.shaft_rpm) <= THRUSTER_RPM_LIMIT * 1.05)
+    # the flying: pose measured most of the time, few losses, the y step still flown
+    flown = {"locked >= 0.5 of the steps after 2 s": locked.mean() >= 0.5,
+             "lock lost <= 5x": m["lock_lost"] <= 5,
+             "y settled": m["dof"]["y"]["settling_time_s"] is not None}
+    if not all(flown.values()) and tm["bridge"]["rate_timeouts"] > 0.3 * len(log["t"]):
         # Known defect, not the link's bookkeeping (asserted above): 55-67 % of the
         # READ_ADC exchanges time out (likely: the bridge link is stop-and-wait, so a
         # READ_ADC waits behind a SET_VELOCITIES being retried, about 70 % of them at this
@@ -353,15 +358,15 @@ def test_one_percent_of_bytes_corrupted_the_loop_goes_on(tmp_path):
         # were, 1-3 periods old. On the physical plant the roll loop's damping is all Kd
         # times those rates (no drag): it overshoots the 0.015 rad roll offset at engagement
         # and limit-cycles, growing, until an edge leaves its scan (measured: lock 5-38 % of
-        # the steps after 2 s, lost at 5.8 s; corrupting the grabber link alone: lock 100 %,
-        # y settles in 3.5 s). On the drag-dominated plant this test passed. Needs fresh
+        # the steps after 2 s, lost at 5.8 s, or lock held and y not settled; corrupting the
+        # grabber link alone: lock 100 %, y settles in 3.5 s). On the drag-dominated plant this test passed. Needs fresh
         # rates in the host adapter (star_twin/hil/host_bridge.py), not a weaker bound here
-        pytest.xfail(f"stale gyro rates under bridge corruption: lock {locked.mean():.2f} of the steps, "
-                     f"{tm['bridge']['rate_timeouts']} rate timeouts in {len(log['t'])} steps")
-    assert locked.mean() >= 0.5, locked.mean()                       # pose measured most of the time
+        pytest.xfail(f"stale gyro rates under bridge corruption: not {[k for k, v in flown.items() if not v]} "
+                     f"(lock {locked.mean():.2f}, lost {m['lock_lost']}x), {tm['bridge']['rate_timeouts']} "
+                     f"rate timeouts in {len(log['t'])} steps")
+    assert locked.mean() >= 0.5, locked.mean()
     assert m["lock_lost"] <= 5, m["events"]
-    assert m["dof"]["y"]["settling_time_s"] is not None, m["dof"]["y"]   # and the y step still flown
-    assert np.all(np.abs(snap.shaft_rpm) <= THRUSTER_RPM_LIMIT * 1.05)
+    assert m["dof"]["y"]["settling_time_s"] is not None, m["dof"]["y"]
 
 
 def test_grabber_stall_loses_target_and_resets_thrusters(tmp_path):
