@@ -239,7 +239,9 @@ def rerun_command(suite, r) -> str:
         parts += ["--config", suite.config_path]
     if suite.duration_s is not None:
         parts += ["--duration", f"{suite.duration_s:g}"]
-    rec = r.out_dir / "rerun"
+    # beside the suite's folder, not inside it: a run of its own there would make the
+    # suite a folder that holds other runs, which --force then refuses to clear
+    rec = suite.out_dir.parent / f"{suite.out_dir.name}-{r.out_dir.name}-rerun"
     parts += ["--out", str(rec)]
     replay = f"star-twin replay {shlex.quote(str(rec / 'run.rrd'))}"
     return " ".join(shlex.quote(x) for x in parts) + " && " + replay

@@ -320,7 +320,6 @@ def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int |
     for sc in loaded:                              # the same duration rule as `run`, before any run
         run_duration(sc, duration_s, cfg.period_s)
     out = prepare_run_dir(out_dir, "validate", force=force)
-    _check_writable(out)
     mark_started(out, kind="suite", gains=g.source, config=cpath)
     jobs = min(jobs or DEFAULT_JOBS, len(loaded))
     results = _results(loaded, out)
@@ -336,7 +335,7 @@ def run_suite(scenarios=None, gains=None, config=None, out_dir=None, jobs: int |
     print(_start_line(len(loaded), jobs, g, duration_s, params, out, character), file=stream, flush=True)
     t0 = time.monotonic()
     finish = _finisher(results, loaded, stream, character)
-    _fly_all(suite, job_of, jobs, finish)
+    _fly_all(suite, job_of, jobs, finish, junit)
     suite.finished = datetime.now()
     print(f"validate: {sum(r.passed for r in results)}/{len(results)} passed in "
           f"{time.monotonic() - t0:.1f} s", file=stream, flush=True)
@@ -400,20 +399,21 @@ def _finisher(results: list, loaded: list, stream, character: bool = False):
     return finish
 
 
-def _fly_all(suite: SuiteResult, job_of: list, jobs: int, finish) -> None:
+def _fly_all(suite: SuiteResult, job_of: list, jobs: int, finish, junit=None) -> None:
     """Every job on ``jobs`` workers, each whose process died once more alone. On SIGINT /
-    SIGTERM the workers are stopped and the partial report is written before it propagates."""
+    SIGTERM the workers are stopped and the partial report (and ``junit``, if asked) is
+    written before it propagates."""
     try:
         broken = _run_pool(job_of, jobs, finish)
         for i in broken:                           # a process died: retry each alone
             _run_pool([job_of[i]], 1, lambda _j, r, i=i: finish(i, r), retry=False)
     except KeyboardInterrupt as err:               # workers gone: report what finished
-        _write_partial(suite, signal_name(err))
+        _write_partial(suite, signal_name(err), junit)
         err.note = f"partial report in {suite.report_md}"
         raise
 
 
-def _write_partial(suite: SuiteResult, why: str) -> None:
+def _write_partial(suite: SuiteResult, why: str, junit=None) -> None:
     """The report of an interrupted suite: the scenarios not finished say so (FAIL)."""
     suite.interrupted, suite.finished = why, datetime.now()
     for r in suite.results:
@@ -421,16 +421,9 @@ def _write_partial(suite: SuiteResult, why: str) -> None:
             r.error = (f"not finished: interrupted by {why}"
                        + (" (partial log.csv kept, run.json says finished false)" if unfinished(r.out_dir) else ""))
     suite.report_md, suite.report_html = write_reports(suite)
-
-
-def _check_writable(out: Path) -> None:
-    """Refuse, before any run, a report folder that cannot be written to."""
-    probe = out / ".write-test"
-    try:
-        probe.write_text("")
-        probe.unlink()
-    except OSError as e:
-        raise UserError(f"--out {out}: cannot write there ({e.strerror})") from None
+    if junit is not None:                          # CI killed by its time-out still gets its XML
+        from star_twin.analysis.junit import write_junit
+        write_junit(suite, junit)
 
 
 def _worker_init() -> None:

@@ -37,7 +37,8 @@ def cmd_sweep(args) -> int:
         res = run_campaign(sweep, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume)
     except KeyboardInterrupt as err:       # SIGINT / SIGTERM: a partial report of the rows that finished
         if getattr(err, "rows", None) is not None:
-            s = write_report(sweep, err.rows, out, interrupted=signal_name(err))
+            kept = [r for r in err.rows if int(r["index"]) < sweep.n_samples]   # as below
+            s = write_report(sweep, kept, out, interrupted=signal_name(err))
             err.note = (f"partial: {s['runs']} of {s['runs_expected']} runs in {out / 'results.csv'}, "
                         f"report {out / 'report.md'}; continue with: {resume_command(args, out)}")
         else:

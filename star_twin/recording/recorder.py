@@ -68,7 +68,7 @@ from star_twin.recording.display import to_display
 from star_twin.recording.reader import TIMELINE
 from star_twin.recording.runlog import DOFS
 
-__all__ = ["HULL_HALF_SIZE_M", "RunRecorder", "default_blueprint", "optimize_rrd", "world_eye"]
+__all__ = ["HULL_HALF_SIZE_M", "RunRecorder", "default_blueprint", "optimize_rrd", "optimizing_path", "world_eye"]
 
 #: JPEG quality of the recorded camera images (rerun's default is 95; the frames are a
 #: few flat grey levels, so 85 keeps the edges crisp at a fraction of the size)
@@ -79,6 +79,12 @@ _LEVELS = {"trace": rr.TextLogLevel.TRACE, "debug": rr.TextLogLevel.DEBUG,
            "info": rr.TextLogLevel.INFO, "warn": rr.TextLogLevel.WARN,
            "warning": rr.TextLogLevel.WARN, "error": rr.TextLogLevel.ERROR,
            "critical": rr.TextLogLevel.CRITICAL}
+
+
+def optimizing_path(path) -> Path:
+    """Where :func:`optimize_rrd` writes its copy of ``path`` before replacing it."""
+    p = Path(path)
+    return p.with_name(p.name + ".optimizing")
 
 
 def optimize_rrd(path, timeout_s: float = 300.0) -> bool:
@@ -97,7 +103,7 @@ def optimize_rrd(path, timeout_s: float = 300.0) -> bool:
     from star_twin.recording.replay import viewer_env, viewer_executable
 
     p = Path(path)
-    tmp = p.with_name(p.name + ".optimizing")
+    tmp = optimizing_path(p)
     try:
         exe = viewer_executable()
         if exe is None:
@@ -444,14 +450,15 @@ class RunRecorder:
             self.rec.flush()
             self._last_flush = time.monotonic()
 
-    def close(self) -> None:
-        """Flush, write the footer and close the file, then optimize it (``optimize``).  Idempotent."""
+    def close(self, optimize: bool | None = None) -> None:
+        """Flush, write the footer and close the file, then optimize it (``optimize``, default
+        the recorder's own; an interrupted run passes False: it stops at once).  Idempotent."""
         if self._closed:
             return
         self.rec.flush()
         self.rec.disconnect()
         self._closed = True
-        if self.optimize and self.rec.is_enabled():
+        if (self.optimize if optimize is None else optimize) and self.rec.is_enabled():
             optimize_rrd(self.path)
 
     def __enter__(self) -> RunRecorder:

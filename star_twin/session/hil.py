@@ -27,6 +27,7 @@ A lost link raises :class:`LinkLostError` (exit code 1), Ctrl-C re-raises
 """
 from __future__ import annotations
 
+import os
 import socket
 import struct
 import sys
@@ -52,7 +53,7 @@ from star_twin.hil.host_link import (DEFAULT_BRIDGE_BAUD, DEFAULT_GRABBER_BAUD, 
                                      GRABBER_LOAD_LIMIT, GREY_GRABBER_BAUD,
                                      LINK_LOST, check_baud, realtime_priority, restore_priority)
 from star_twin.core.ports import N_THRUSTERS
-from star_twin.session.rundir import mark_finished, mark_started, prepare_run_dir, run_file
+from star_twin.session.rundir import mark_finished, mark_started, prepare_run_dir, release, run_file
 from star_twin.session.loop import Progress, WallClock, fly
 from star_twin.session.runbook import RunBook, recorder_geometry
 from star_twin.session.runner import make_flight_computer
@@ -234,6 +235,7 @@ def run_hil(scenario: Scenario, cfg: FlightConfig, gains: Gains, frame_grabber_p
     bb = check_baud(bridge_baud or baud or DEFAULT_BRIDGE_BAUD, "bridge baud")
     n_scan, l_scan = fc.scan_table.shape
     link_budget_check(P, gb, bb, n_scan, l_scan, fmt=fmt)
+    created = out_dir is None or not os.path.lexists(out_dir)
     out = prepare_run_dir(out_dir, scenario.name, force=force)
     mark_started(out, kind="hil", scenario=scenario.name, scenario_file=str(scenario.path),
                  duration_s=duration, config=cfg.source, gains=gains.source,
@@ -244,7 +246,7 @@ def run_hil(scenario: Scenario, cfg: FlightConfig, gains: Gains, frame_grabber_p
         pre = _preflight(scenario.name, P, preflight_s, priority, stream)
         return _run(scenario, cfg, gains, fc, frame_grabber_port, bridge_port, gb, bb, out, duration,
                     truth, rrd, progress, rpm_feed, image_every, on_step, realtime, priority,
-                    lm629_clock_hz, pre)
+                    lm629_clock_hz, pre, created=created)
     finally:
         restore_priority(token)
 
@@ -261,19 +263,21 @@ def _preflight(name: str, period_s: float, duration_s: float, priority: str, str
 
 def _run(scenario, cfg, gains, fc, frame_grabber_port, bridge_port, gb, bb, out, duration, truth,
          rrd, progress, rpm_feed, image_every, on_step, realtime, priority, clock_hz,
-         preflight=None) -> HilResult:
+         preflight=None, created: bool = False) -> HilResult:
     P = float(cfg.period_s)
-    bridge = SerialBridge(bridge_port, bb, cfg, realtime=realtime, clock_hz=clock_hz)
-    camera = None
+    bridge = camera = None
     try:
+        bridge = SerialBridge(bridge_port, bb, cfg, realtime=realtime, clock_hz=clock_hz)
         cols, rows = cfg.resolution_px
         camera = SerialFrameGrabber(frame_grabber_port, gb, image_shape=(rows, cols), period_s=P,
                                     threshold=fc.strips_threshold, realtime=realtime)
         loop = ControlLoop(fc, camera, bridge.rates, bridge.thrusters, scenario.reference)
     except BaseException:
-        bridge.close()
+        if bridge is not None:
+            bridge.close()
         if camera is not None:
             camera.close()
+        release(out, created)                        # nothing flown: the claim is undone
         raise
     out.mkdir(parents=True, exist_ok=True)
     book = RunBook(out, fc, rrd, image_every, world=recorder_geometry(cfg, fc) if rrd else None)

@@ -40,8 +40,9 @@ class RunBook:
         self.final_log: dict | None = None
         self._scans_logged = False
         if rrd:
-            from star_twin.recording.recorder import RunRecorder
+            from star_twin.recording.recorder import RunRecorder, optimizing_path
             self.rec = RunRecorder(run_file(out_dir, "run.rrd"), image_every=image_every, **(world or {}))
+            run_file(out_dir, optimizing_path("run.rrd").name)   # its merge copy, should a kill leave it
 
     def add_fault(self, t: float, f) -> None:
         """A thruster fault (:class:`~star_twin.core.events.ThrusterFault`) at ``t`` (s): events and recording."""
@@ -83,8 +84,9 @@ class RunBook:
         command (:meth:`Scenario.near_command`).
         """
         self.log.close()
-        if self.rec:
-            self.rec.close()
+        if self.rec:                                   # an interrupted run stops at once: no merge
+            interrupted = extra.get("partial") or str(extra.get("stopped", "")).startswith("interrupted")
+            self.rec.close(optimize=False if interrupted else None)
         log = self.final_log = read_log(self.out / "log.csv")
         m = {"scenario": name}
         m.update(run_metrics(log, reference, self.t_engage, self.lock_lost, self.saturated, self.engaged,
@@ -100,7 +102,7 @@ class RunBook:
     def abort(self) -> None:
         self.log.close()
         if self.rec:
-            self.rec.close()
+            self.rec.close(optimize=False)
 
 
 def end_effector_std(log: dict, point_body: np.ndarray, t_from: float) -> float | None:

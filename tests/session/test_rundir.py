@@ -79,7 +79,10 @@ def test_force_removes_only_what_the_runs_own_run_json_lists(tmp_path, home, cap
     assert main(["run", "y_step", "--duration", "0.5", "--out", str(out)]) == 0       # with run.rrd
     listed = run_status(out)["files"]
     assert set(listed) >= {MARKER, "log.csv", "metrics.json", "run.rrd", "response.png", "thrust.png"}
-    assert sorted(p.name for p in out.iterdir()) == sorted(listed)               # listed as written
+    # listed as written; the recording's merge copy is listed before it is made, and gone
+    # once it replaced run.rrd (a kill in between leaves it, and --force removes it)
+    assert sorted(p.name for p in out.iterdir()) == sorted(set(listed) - {"run.rrd.optimizing"})
+    assert "run.rrd.optimizing" in listed
     (out / "notes.txt").write_text("mine")
     (out / "sub").mkdir()
     (out / "sub" / "log.csv").write_text("a log of mine\n")                     # not a run: no run.json
