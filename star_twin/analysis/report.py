@@ -21,10 +21,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from star_twin.analysis.acceptance import format_value
+from star_twin.core.config import REPO_ROOT
 from star_twin.core.jsonable import jsonable
 from star_twin.session.rundir import run_file, safe_name
 
-_REPO = Path(__file__).resolve().parents[2]
 
 _CSS = ("body{font-family:sans-serif;margin:2em;max-width:1200px}"
         "table{border-collapse:collapse;margin:0.5em 0}"
@@ -214,10 +214,10 @@ def machine() -> dict:
     except Exception:  # noqa: BLE001
         pass
     try:
-        rev = subprocess.run(["git", "-C", str(_REPO), "rev-parse", "--short", "HEAD"],
+        rev = subprocess.run(["git", "-C", str(REPO_ROOT), "rev-parse", "--short", "HEAD"],
                              capture_output=True, text=True, timeout=5)
         if rev.returncode == 0:
-            dirty = subprocess.run(["git", "-C", str(_REPO), "status", "--porcelain"],
+            dirty = subprocess.run(["git", "-C", str(REPO_ROOT), "status", "--porcelain"],
                                    capture_output=True, text=True, timeout=5)
             info["git"] = rev.stdout.strip() + (" (uncommitted changes)" if dirty.stdout.strip() else "")
     except (OSError, subprocess.SubprocessError):
@@ -235,7 +235,7 @@ def _rel(p: Path, base: Path) -> str:
 def rerun_command(suite, r) -> str:
     """The ``star-twin run`` line that re-flies a scenario with a recording (run.rrd)."""
     parts = ["star-twin", "run", str(r.path), "--gains", suite.gains_path]
-    if suite.config_path != str(_REPO / "config" / "flight.toml"):
+    if suite.config_path != str(REPO_ROOT / "config" / "flight.toml"):
         parts += ["--config", suite.config_path]
     if suite.duration_s is not None:
         parts += ["--duration", f"{suite.duration_s:g}"]
