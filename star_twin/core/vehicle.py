@@ -14,6 +14,7 @@ docs/vehicles.md describes the file key by key.
 from __future__ import annotations
 
 from dataclasses import MISSING, dataclass, field, fields, replace
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -257,13 +258,19 @@ class Vehicle:
         """Thrust -> body wrench [F; tau] about the CoG, shape (6, N)."""
         return allocation_matrix(self.positions_body_m, self.axes_body)
 
-    def _k(self) -> tuple[np.ndarray, np.ndarray]:
-        """Quadratic coefficients forward and reverse, shape (N,) each, N/rpm^2 (NaN: a table)."""
+    @cached_property
+    def _curves(self) -> tuple[np.ndarray, np.ndarray, tuple[int, ...]]:
+        """Quadratic coefficients forward and reverse, shape (N,) each, N/rpm^2 (NaN: a
+        table), and the indices of the table thrusters (the file is frozen: computed once)."""
         kf = np.array([t.forward_n / t.rpm_limit ** 2 if t.curve == "quadratic" else np.nan
                        for t in self.thrusters])
         kr = np.array([t.reverse_n / t.rpm_limit ** 2 if t.curve == "quadratic" else np.nan
                        for t in self.thrusters])
-        return kf, kr
+        return kf, kr, tuple(i for i, t in enumerate(self.thrusters) if t.curve == "table")
+
+    def _k(self) -> tuple[np.ndarray, np.ndarray]:
+        """Quadratic coefficients forward and reverse, shape (N,) each, N/rpm^2 (NaN: a table)."""
+        return self._curves[:2]
 
     def thrust_of(self, rpm, gain: float = 1.0) -> np.ndarray:
         """Thrust of every thruster at speeds ``rpm``, shape (..., N) rev/min -> (..., N) N.
@@ -271,11 +278,10 @@ class Vehicle:
         ``gain`` scales every curve (a plant's ``thrust_gain``).
         """
         r = np.asarray(rpm, float)
-        kf, kr = self._k()
+        kf, kr, tables = self._curves
         out = np.where(r >= 0, kf * gain, kr * gain) * r * np.abs(r)
-        for i, t in enumerate(self.thrusters):
-            if t.curve == "table":
-                out[..., i] = gain * t.thrust(r[..., i])
+        for i in tables:
+            out[..., i] = gain * self.thrusters[i].thrust(r[..., i])
         return out
 
     def rpm_for(self, thrust) -> np.ndarray:

@@ -15,6 +15,10 @@ that its (Euler) step solves the coupled equation with M_A exactly and D_L impli
 MuJoCo's free joint: qvel = (linear velocity of the body origin, world frame; angular
 velocity, body frame), so nu = J qvel with J = blockdiag(R^T, I) and a body wrench w acts
 as the generalised force J^T w.
+
+:class:`FossenSolve` is :func:`added_mass_qfrc` of :func:`explicit_wrench` factorised once
+per plant (in body axes MuJoCo's mass matrix is a constant), the form the twin steps with;
+tests/twin/test_hydro.py holds the two equal.
 """
 from __future__ import annotations
 
@@ -137,3 +141,87 @@ def added_mass_qfrc(M: np.ndarray, D_L: np.ndarray, dt: float, f: np.ndarray, J:
     """
     qacc = np.linalg.solve(M + J.T @ (M_A + dt * D_L) @ J, f + J.T @ e)
     return M @ qacc - f, qacc
+
+
+class FossenSolve:
+    """:func:`added_mass_qfrc` of :func:`explicit_wrench`, factorised once for a plant.
+
+    In body axes MuJoCo's free-joint mass matrix is a constant, M = J^T M_b J (J
+    orthogonal, J^-1 = J^T), so the coupled solve's matrix is J^T K J with the constant
+    K = M_b + M_A + dt D_L, and
+
+        F = M qacc - f = J^T [(P - I) J f + P e],   P = M_b K^-1.
+
+    Everything constant is folded into one (6, 18) matrix ``H`` acting on
+    z = (J f, omega x v_r, C_A(nu_r) nu_r + D_Q |nu_r| nu_r, R^T v_c); a step is the
+    rotation into body axes, the products of :func:`explicit_wrench` on floats, one
+    matrix-vector product and the rotation back: about a tenth of the numpy form's calls.
+
+    Parameters
+    ----------
+    M_b : np.ndarray
+        MuJoCo's free-joint mass matrix in body axes, J M J^T, (6, 6).
+    M_A, D_L : np.ndarray
+        Added mass and linear damping, body axes, (6, 6).
+    D_Q : np.ndarray
+        Quadratic damping per axis, (6,).
+    dt : float
+        Physics step, s.
+    current_w : np.ndarray
+        Current, world frame, (3,), m/s.
+    """
+
+    def __init__(self, M_b, M_A, D_L, D_Q, dt: float, current_w):
+        M_A, D_L = np.asarray(M_A, float), np.asarray(D_L, float)
+        K = np.asarray(M_b, float) + M_A + dt * D_L
+        P = np.linalg.solve(K.T, np.asarray(M_b, float).T).T        # M_b K^-1
+        # z -> h: (P - I) J f + P [M_A (omega x v_r, 0) - (C_A + D_Q) + D_L (R^T v_c, 0)]
+        self.H = np.hstack([P - np.eye(6), P @ M_A[:, :3], -P, P @ D_L[:, :3]])
+        diag = np.diag(M_A)
+        self._M_A_diag = tuple(diag.tolist()) if np.array_equal(M_A, np.diag(diag)) else None
+        self._M_A = M_A
+        self._D_Q = tuple(np.asarray(D_Q, float).tolist())
+        self._current = tuple(np.asarray(current_w, float).tolist())
+
+    def qfrc(self, xmat, qvel, f) -> tuple:
+        """The generalised force of :func:`added_mass_qfrc` at this state, 6 floats.
+
+        Parameters
+        ----------
+        xmat : np.ndarray
+            Body orientation R in the world, row-major, (9,).
+        qvel : np.ndarray
+            Free-joint velocity (world linear m/s, body angular rad/s), (6,).
+        f : np.ndarray
+            MuJoCo's own generalised force this step, (6,).
+        """
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = xmat.tolist()
+        vx, vy, vz, p, q, r = qvel.tolist()
+        fx, fy, fz, f4, f5, f6 = f.tolist()
+        cx, cy, cz = self._current
+        ux, uy, uz = vx - cx, vy - cy, vz - cz
+        # nu_r = (R^T (v - v_c), omega), J f, R^T v_c
+        bx, by, bz = r00 * ux + r10 * uy + r20 * uz, r01 * ux + r11 * uy + r21 * uz, r02 * ux + r12 * uy + r22 * uz
+        gx, gy, gz = r00 * fx + r10 * fy + r20 * fz, r01 * fx + r11 * fy + r21 * fz, r02 * fx + r12 * fy + r22 * fz
+        kx, ky, kz = r00 * cx + r10 * cy + r20 * cz, r01 * cx + r11 * cy + r21 * cz, r02 * cx + r12 * cy + r22 * cz
+        d = self._M_A_diag
+        if d is not None:
+            a1x, a1y, a1z, a2x, a2y, a2z = d[0] * bx, d[1] * by, d[2] * bz, d[3] * p, d[4] * q, d[5] * r
+        else:
+            a1x, a1y, a1z, a2x, a2y, a2z = (self._M_A @ np.array([bx, by, bz, p, q, r])).tolist()
+        q0, q1, q2, q3, q4, q5 = self._D_Q
+        # Fossen (2011) ch. 6: C_A nu_r = (omega x a1, v_r x a1 + omega x a2), a = M_A nu_r;
+        # D_Q diag(abs(nu_r)) nu_r
+        z = [gx, gy, gz, f4, f5, f6,
+             q * bz - r * by, r * bx - p * bz, p * by - q * bx,
+             q * a1z - r * a1y + q0 * abs(bx) * bx,
+             r * a1x - p * a1z + q1 * abs(by) * by,
+             p * a1y - q * a1x + q2 * abs(bz) * bz,
+             by * a1z - bz * a1y + q * a2z - r * a2y + q3 * abs(p) * p,
+             bz * a1x - bx * a1z + r * a2x - p * a2z + q4 * abs(q) * q,
+             bx * a1y - by * a1x + p * a2y - q * a2x + q5 * abs(r) * r,
+             kx, ky, kz]
+        hx, hy, hz, h4, h5, h6 = self.H.dot(z).tolist()
+        # F = J^T h
+        return (r00 * hx + r01 * hy + r02 * hz, r10 * hx + r11 * hy + r12 * hz,
+                r20 * hx + r21 * hy + r22 * hz, h4, h5, h6)

@@ -54,6 +54,10 @@ class MotorBank:
         self.breakaway = pwm_breakaway
         self.rpm = np.zeros(n)
         self.cmd = np.zeros(n)
+        self._any_open = bool(self.open.any())
+        # the time constant each motor follows (fixed by its mode), and exp(-dt / tau) per dt
+        self._tau = np.where(self.open, self.pwm_tau, self.tau)
+        self._decay: dict[float, tuple[np.ndarray, np.ndarray]] = {}
 
     def command(self, rpm_cmd) -> None:
         """Set the commanded speed (closed loop) or duty x limit (open loop), rev/min."""
@@ -71,8 +75,7 @@ class MotorBank:
         engaged = np.where(running, a > self.deadband, a >= self.breakaway)
         pwm = np.where(engaged, np.sign(duty) * self.limit * (a - self.deadband) / (1 - self.deadband), 0.0)
         target = np.where(self.open, pwm, self.cmd)
-        tau = np.where(self.open, self.pwm_tau, self.tau)
-        return target, tau
+        return target, self._tau
 
     def advance(self, dt: float) -> np.ndarray:
         """Advance dt seconds; return the mean thrust over the interval, shape (n,), N.
@@ -80,10 +83,14 @@ class MotorBank:
         The thrust is evaluated at the interval's midpoint speed of the exact
         first-order response.
         """
-        target, tau = self._target()
-        mid = target + (self.rpm - target) * np.exp(-0.5 * dt / tau)
-        self.rpm = target + (self.rpm - target) * np.exp(-dt / tau)
-        # an open-loop motor without drive stops (stiction) once it is nearly still
-        stopped = self.open & (target == 0.0) & (np.abs(self.rpm) < 1.0)
-        self.rpm = np.where(stopped, 0.0, self.rpm)
+        target = self._target()[0] if self._any_open else self.cmd
+        decay = self._decay.get(dt)
+        if decay is None:
+            decay = self._decay[dt] = (np.exp(-0.5 * dt / self._tau), np.exp(-dt / self._tau))
+        mid = target + (self.rpm - target) * decay[0]
+        self.rpm = target + (self.rpm - target) * decay[1]
+        if self._any_open:
+            # an open-loop motor without drive stops (stiction) once it is nearly still
+            stopped = self.open & (target == 0.0) & (np.abs(self.rpm) < 1.0)
+            self.rpm = np.where(stopped, 0.0, self.rpm)
         return self.thrust_of(mid)

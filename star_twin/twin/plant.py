@@ -170,7 +170,13 @@ class Twin:
         self._D_Q = np.array(p.drag_quadratic_diag, float)
         self._current_w = R_WF @ np.asarray(p.current_fixed_mps, float)
         self._M = np.zeros((self.model.nv, self.model.nv))
+        # views into data for the per-step solve (MjData's arrays live as long as it does)
+        self._xmat, self._qvel = self._body.xmat, self._joint.qvel
+        self._qfrc_applied = self._joint.qfrc_applied
+        self._qfrc_smooth, self._qfrc_constraint = self._joint.qfrc_smooth, self._joint.qfrc_constraint
         self.reset()
+        self._fossen = hydro.FossenSolve(self._mass_matrix_body(), self._M_A, self._D_L, self._D_Q,
+                                         self.model.opt.timestep, self._current_w) if self._hydro else None
 
     @classmethod
     def for_scenario(cls, scenario, cfg: FlightConfig) -> Twin:
@@ -330,12 +336,33 @@ class Twin:
             else:
                 mujoco.mj_step(self.model, self.data, nstep=k)
 
+    def _mass_matrix_body(self) -> np.ndarray:
+        """MuJoCo's free-joint mass matrix in body axes, J M J^T, (6, 6) (a constant of the
+        rigid body: M_RB about the body origin)."""
+        mujoco.mj_fullM(self.model, self.data, self._M)
+        v = self._dof
+        _, R = self.pose_world()
+        J = hydro.qvel_jacobian(R)
+        return J @ self._M[v:v + 6, v:v + 6] @ J.T
+
+    def _own_forces(self) -> np.ndarray:
+        """MuJoCo's own generalised force on the free joint at this state (thrust, D_L,
+        bias, applied wrenches; no solve of the twin's), (6,), after :func:`mujoco.mj_step1`.
+        Leaves ``qfrc_applied`` zero."""
+        m, d = self.model, self.data
+        self._qfrc_applied[:] = 0.0
+        mujoco.mj_fwdActuation(m, d)
+        mujoco.mj_fwdAcceleration(m, d)
+        mujoco.mj_fwdConstraint(m, d)
+        return self._qfrc_smooth + self._qfrc_constraint
+
     def hydro_qfrc(self) -> tuple[np.ndarray, np.ndarray]:
         """The hydrodynamic generalised force for the next physics step, and its qacc.
 
         Evaluates MuJoCo's own forces at this state (thrust, D_L, bias, applied wrenches,
-        nothing of the twin's previous solve), then :func:`hydro.added_mass_qfrc`. A plant
-        with these terms steps with MuJoCo's Euler integrator
+        nothing of the twin's previous solve), then :func:`hydro.added_mass_qfrc` in its
+        factorised form (:class:`hydro.FossenSolve`, what each physics step applies). A
+        plant with these terms steps with MuJoCo's Euler integrator
         (:func:`star_twin.twin.model.apply_params`), whose step is M qacc = f + F.
 
         Returns
@@ -343,24 +370,21 @@ class Twin:
         F, qacc : np.ndarray
             Free-joint generalised force (6,) and the acceleration it gives (6,).
         """
-        m, d, j, v = self.model, self.data, self._joint, self._dof
-        j.qfrc_applied[:] = 0.0
-        mujoco.mj_forward(m, d)
-        mujoco.mj_fullM(m, d, self._M)
-        _, R = self.pose_world()
-        J = hydro.qvel_jacobian(R)
-        f = j.qfrc_smooth + j.qfrc_constraint
-        nu = J @ j.qvel
-        e = hydro.explicit_wrench(self._M_A, self._D_L, self._D_Q, nu,
-                                  hydro.current_twist_body(R, self._current_w))
-        return hydro.added_mass_qfrc(self._M[v:v + 6, v:v + 6], self._D_L, m.opt.timestep,
-                                     f, J, self._M_A, e)
+        mujoco.mj_step1(self.model, self.data)
+        f = self._own_forces()
+        F = np.array(self._fossen.qfrc(self._xmat, self._qvel, f))
+        mujoco.mj_fullM(self.model, self.data, self._M)
+        v = self._dof
+        return F, np.linalg.solve(self._M[v:v + 6, v:v + 6], f + F)
 
     def _hydro_step(self) -> None:
-        """One physics step of the full Fossen model."""
-        F, _ = self.hydro_qfrc()
-        self._joint.qfrc_applied[:] = F
-        mujoco.mj_step(self.model, self.data)
+        """One physics step of the full Fossen model: MuJoCo's step split around the solve
+        (mj_step1: positions and velocities; the twin's force; mj_step2: accelerations and
+        the Euler update), so the state is evaluated once."""
+        m, d = self.model, self.data
+        mujoco.mj_step1(m, d)
+        self._qfrc_applied[:] = self._fossen.qfrc(self._xmat, self._qvel, self._own_forces())
+        mujoco.mj_step2(m, d)
 
     #: where the occluder waits when the scenario has none, world frame, m (far out of view)
     OCCLUDER_PARKED_W = np.array([0.0, 0.0, 20.0])

@@ -17,6 +17,7 @@ from scipy.integrate import solve_ivp
 
 from star_twin.core.config import load_config
 from star_twin.core.frames import R_WF
+from star_twin.twin import hydro
 from star_twin.twin.params import PLANTS, PlantParams, load_overrides
 from star_twin.twin.plant import Disturbance, Twin
 
@@ -77,6 +78,55 @@ def test_each_physics_step_solves_the_coupled_acceleration():
     mujoco.mj_step(tw.model, tw.data)
     np.testing.assert_allclose((tw.data.qvel[:6] - v0) / tw.model.opt.timestep, qacc,
                                rtol=1e-9, atol=1e-12 * np.abs(qacc).max())
+
+
+def _random_rotation(rng) -> np.ndarray:
+    q = rng.normal(size=4)
+    R = np.empty(9)
+    mujoco.mju_quat2Mat(R, q / np.linalg.norm(q))
+    return R.reshape(3, 3)
+
+
+@pytest.mark.parametrize("full", [False, True], ids=["diagonal M_A and D_L", "full M_A and D_L, current"])
+def test_the_factorised_solve_equals_the_coupled_solve_it_stands_for(full):
+    """FossenSolve (what every physics step applies) gives added_mass_qfrc of
+    explicit_wrench, the numpy form of the equation, at 500 random states: any
+    orientation, body speeds to 1 m/s and 1 rad/s, MuJoCo forces to 500 N."""
+    rng = np.random.default_rng(5)
+    p = PlantParams()
+    M_A, D_L = p.added_mass(), p.drag()
+    current = np.zeros(3)
+    if full:
+        X = rng.normal(0, 15.0, (6, 6))
+        M_A, D_L = M_A + (X + X.T), D_L + 0.3 * (X + X.T)
+        current = np.array([0.1, -0.05, 0.02])
+    D_Q = np.array(p.drag_quadratic_diag) + rng.uniform(0, 50, 6)
+    tw = Twin(CFG)
+    M_b = tw._mass_matrix_body()
+    dt = tw.model.opt.timestep
+    solve = hydro.FossenSolve(M_b, M_A, D_L, D_Q, dt, current)
+    for _ in range(500):
+        R = _random_rotation(rng)
+        J = hydro.qvel_jacobian(R)
+        qvel = np.concatenate([rng.uniform(-1, 1, 3), rng.uniform(-1, 1, 3)])
+        f = rng.uniform(-500, 500, 6)
+        nu = J @ qvel
+        e = hydro.explicit_wrench(M_A, D_L, D_Q, nu, hydro.current_twist_body(R, current))
+        F_ref, _ = hydro.added_mass_qfrc(J.T @ M_b @ J, D_L, dt, f, J, M_A, e)
+        F = np.array(solve.qfrc(R.reshape(-1), qvel, f))
+        np.testing.assert_allclose(F, F_ref, rtol=0, atol=1e-10 * np.abs(F_ref).max())
+
+
+def test_mujocos_free_joint_mass_matrix_is_a_constant_in_body_axes():
+    """The factorisation's premise: J M J^T is the same at any orientation (M_RB about
+    the body origin), STAR and the BlueROV2 Heavy alike."""
+    rng = np.random.default_rng(2)
+    for cfg in (CFG, load_config(REPO / "config" / "bluerov2_flight.toml", REPO / "vehicles" / "bluerov2_heavy.toml")):
+        tw = Twin(cfg)
+        M0 = tw._mass_matrix_body()
+        for _ in range(5):
+            tw.set_body_state(np.concatenate([rng.uniform(-0.5, 0.5, 3), rng.uniform(-1, 1, 3)]))
+            np.testing.assert_allclose(tw._mass_matrix_body(), M0, rtol=0, atol=1e-10 * np.abs(M0).max())
 
 
 # ---------------------------------------------------------------- independent check
