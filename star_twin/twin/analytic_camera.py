@@ -21,6 +21,7 @@ refuses them.
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import fields
 
 import cv2
@@ -29,7 +30,7 @@ import numpy as np
 
 from star_twin.core.errors import UserError
 from star_twin.core.ports import Frame
-from star_twin.twin.coverage import polygon_edge_array, run_coverage
+from star_twin.twin.coverage import RunTable, crossed_cover, paint_spans, row_column_table, run_pieces
 from star_twin.twin.plant import Twin
 from star_twin.twin.video import blur, blur_margin, draw_noise, refract, snell_remap, video_levels
 from star_twin.vision.camera import CameraModel
@@ -89,23 +90,34 @@ def surface_level(model, data, geom: int, normal_w: np.ndarray) -> float:
     return float(255.0 * np.clip(lit, 0.0, 1.0) @ _GRAY)
 
 
-def square_faces_camera(twin: Twin) -> np.ndarray:
-    """The squares' front faces (toward the camera) in the camera frame, shape (3, 4, 3), m.
+def square_faces_local(twin: Twin) -> tuple[int, np.ndarray, np.ndarray]:
+    """What :func:`faces_camera` needs of the model: the camera's id, the squares' geom ids
+    (3,) and their front faces' corners in each geom's frame, shape (3, 4, 3), m."""
+    m = twin.model
+    local = np.empty((len(SQUARES), 4, 3))
+    for k, name in enumerate(SQUARES):
+        t, hy, hz = m.geom(name).size
+        local[k] = [[-t, -hy, hz], [-t, hy, hz], [-t, hy, -hz], [-t, -hy, -hz]]
+    ids = np.array([m.geom(name).id for name in SQUARES])
+    return m.camera(twin.lm.names.camera).id, ids, local
+
+
+def faces_camera(data, cam_id: int, ids: np.ndarray, local: np.ndarray) -> np.ndarray:
+    """The squares' front faces in the camera frame, shape (3, 4, 3), m, from MuJoCo's
+    kinematics in ``data`` (:func:`square_faces_local` gives ``cam_id``, ``ids``, ``local``).
 
     Camera frame: X_c right, Y_c down, Z_c along the optical axis (DESIGN.md); MuJoCo's
     camera looks along its -z with y up, so R_wc = cam_xmat diag(1, -1, -1).
     """
-    d, m = twin.data, twin.model
-    cam = d.camera(twin.lm.names.camera)
-    R_wc = cam.xmat.reshape(3, 3) * np.array([1.0, -1.0, -1.0])
-    out = np.empty((len(SQUARES), 4, 3))
-    for k, name in enumerate(SQUARES):
-        geom = d.geom(name)
-        t, hy, hz = m.geom(name).size
-        local = np.array([[-t, -hy, hz], [-t, hy, hz], [-t, hy, -hz], [-t, -hy, -hz]])
-        P_w = geom.xpos + local @ geom.xmat.reshape(3, 3).T
-        out[k] = (P_w - cam.xpos) @ R_wc
-    return out
+    R_wc = data.cam_xmat[cam_id].reshape(3, 3) * np.array([1.0, -1.0, -1.0])
+    P_w = data.geom_xpos[ids][:, None, :] + local @ data.geom_xmat[ids].reshape(-1, 3, 3).transpose(0, 2, 1)
+    return (P_w - data.cam_xpos[cam_id]) @ R_wc
+
+
+def square_faces_camera(twin: Twin) -> np.ndarray:
+    """The squares' front faces (toward the camera) in the camera frame, shape (3, 4, 3), m
+    (:func:`faces_camera` of the twin's current kinematics)."""
+    return faces_camera(twin.data, *square_faces_local(twin))
 
 
 def project_faces(cam: CameraModel, faces_c: np.ndarray, z_min: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
@@ -113,9 +125,20 @@ def project_faces(cam: CameraModel, faces_c: np.ndarray, z_min: float = 1e-3) ->
 
     A face with a corner closer than ``z_min`` (m) along the optical axis is not drawn.
     """
-    ok = np.all(faces_c[..., 2] > z_min, axis=-1)
-    safe = np.where(ok[:, None, None], faces_c, np.array([0.0, 0.0, 1.0]))
-    return cam.project(safe), ok
+    ok = (faces_c[..., 2] > z_min).all(axis=-1)
+    safe = faces_c if ok.all() else np.where(ok[:, None, None], faces_c, np.array([0.0, 0.0, 1.0]))
+    f, c = _intrinsics(cam)
+    # eq. 2.1, 2.2 with eq. 3.1, 3.2 (CameraModel.project): u = u0 + (f' X / Z) / S_x
+    return f * safe[..., :2] / safe[..., 2:] + c, ok
+
+
+@functools.lru_cache(maxsize=8)
+def _intrinsics(cam: CameraModel) -> tuple[np.ndarray, np.ndarray]:
+    """(f'/S_x, f'/S_y) and (u0, v0) of ``cam``, px, each (2,) (read-only)."""
+    out = np.array([cam.fu, cam.fv]), np.array([cam.u0, cam.v0])
+    for a in out:
+        a.setflags(write=False)
+    return out
 
 
 def scan_runs(flat: np.ndarray, cols: int, margin: int) -> list[dict]:
@@ -172,6 +195,26 @@ def scan_runs(flat: np.ndarray, cols: int, margin: int) -> list[dict]:
     return groups
 
 
+def band_runs(u: np.ndarray, v: np.ndarray, swap: np.ndarray, P: int) -> RunTable:
+    """The runs of bands of pixels, for :func:`~star_twin.twin.coverage.run_pieces`.
+
+    u, v (S, A, B) int: the bands' pixels, each band row a run along a row (along a column
+    where ``swap`` (S,)); each run meets the P squares of :meth:`AnalyticCamera._view`'s
+    table, the swapped ones for a column.
+    """
+    S, A, B = u.shape
+    pick = np.repeat(swap.astype(int), A)                                # (S * A,)
+    run_v = np.where(swap[:, None], u[:, :, 0], v[:, :, 0]).reshape(-1).astype(float)
+    first = np.where(swap[:, None], v[:, :, 0], u[:, :, 0]).reshape(-1)
+    return RunTable(pick[:, None] * P + np.arange(P), run_v, first, B)
+
+
+def rect_runs(c0: int, r0: int, c1: int, r1: int, P: int) -> RunTable:
+    """:func:`band_runs` of the rectangle of pixels columns c0..c1 - 1, rows r0..r1 - 1."""
+    vv, uu = np.mgrid[r0:r1, c0:c1]
+    return band_runs(uu[None], vv[None], np.zeros(1, bool), P)
+
+
 class AnalyticCamera:
     """The analytic strip camera behind the Camera port (same contract as SimCamera).
 
@@ -205,33 +248,35 @@ class AnalyticCamera:
         self.white = surface_level(twin.model, twin.data, centre, toward_camera)
         board = mujoco.mj_name2id(twin.model, mujoco.mjtObj.mjOBJ_GEOM, "board")
         self.black = surface_level(twin.model, twin.data, board, toward_camera) if board >= 0 else 0.0
+        self._faces = square_faces_local(twin)
+        # grey levels of coverage 0 and 1 (as _paraxial rounds any coverage)
+        self._levels = tuple(np.rint(self.black + (self.white - self.black) * np.array([0.0, 1.0]))
+                             .astype(np.uint8))
         cv2.setRNGSeed(int(twin.rng.integers(2**31)))
         self._refract = (snell_remap(twin.cfg, self.cam.cols, self.cam.rows)
                          if twin.params.refraction == "snell" else None)
         self._margin = blur_margin(twin.params.video_blur_px)
         self._flat: np.ndarray | None = None
         self._groups: list = []
+        self._whole: dict | None = None
         self._noise = np.empty(0, np.float32)
         self.counter = 0
         self._grabs = 0
 
     # ------------------------------------------------------------------ drawing
-    def _paraxial(self, u: np.ndarray, v: np.ndarray, swap: np.ndarray, polys: np.ndarray,
-                  ok: np.ndarray) -> np.ndarray:
-        """Paraxial grey levels (uint8) of bands of pixels: u, v (S, A, B) int; each band row a
-        run along a row (a column where ``swap``)."""
-        S, A, B = u.shape
-        E, sign = polygon_edge_array(np.stack([polys, polys[..., ::-1]]))   # (2, P, V, 4)
-        sign = sign * ok[None, :]
-        pick = np.repeat(swap.astype(int), A)                                # (S * A,)
-        run_v = np.where(swap[:, None], u[:, :, 0], v[:, :, 0]).reshape(-1).astype(float)
-        first = np.where(swap[:, None], v[:, :, 0], u[:, :, 0]).reshape(-1)
-        # each band row is a run of B consecutive pixels (scan_runs): the squares do not overlap
-        white = run_coverage(E[pick], sign[pick], run_v, first, B).reshape(S, A, B)
-        gray = self.black + (self.white - self.black) * white
-        return np.rint(gray).astype(np.uint8)
+    def _paraxial(self, runs: RunTable, view: np.ndarray) -> np.ndarray:
+        """Paraxial grey levels (uint8) of runs of pixels, shape (R, B): ``runs`` from
+        :func:`band_runs`, ``view`` the frame's polygon edge table (:meth:`_view`)."""
+        f0, f1, q, c = run_pieces(view, runs)
+        g0, g1 = self._levels
+        gray = paint_spans(f0, f1, runs.B, g0, g1, np.uint8)
+        if q.size:
+            # the pixels an edge crosses, where no square covers them wholly
+            level = np.rint(self.black + (self.white - self.black) * crossed_cover(q, c, gray.size))
+            gray[q] = np.where(gray.take(q) == g1, g1, level.astype(np.uint8))
+        return gray.reshape(runs.R, runs.B)
 
-    def _pixels_refracted(self, u, v, polys, ok) -> np.ndarray:
+    def _pixels_refracted(self, u, v, view) -> np.ndarray:
         """Grey levels (uint8) after flat-port refraction of pixels u, v (int, (S, A, B)).
 
         The paraxial image is drawn over the rectangle of render pixels these pixels'
@@ -243,23 +288,21 @@ class AnalyticCamera:
         su, sv = map_u[v, u], map_v[v, u]
         c0, r0 = max(int(np.floor(su.min())), 0), max(int(np.floor(sv.min())), 0)
         c1, r1 = min(int(np.floor(su.max())) + 2, cols), min(int(np.floor(sv.max())) + 2, rows)
-        vv, uu = np.mgrid[r0:r1, c0:c1]
-        box = self._paraxial(uu[None], vv[None], np.zeros(1, bool), polys, ok)[0]
+        box = self._paraxial(rect_runs(c0, r0, c1, r1, len(SQUARES)), view)
         S, A, B = u.shape
         out = refract(box, (su - c0).astype(np.float32).reshape(S * A, B),
                       (sv - r0).astype(np.float32).reshape(S * A, B))
         return out.reshape(S, A, B)
 
-    def _draw_group(self, grp: dict, polys: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    def _draw_group(self, grp: dict, view: np.ndarray) -> np.ndarray:
         """One group's scan pixels before the video chain, (S, L) uint8 (or (S,) pixel by pixel)."""
         m = self._margin
+        S, A, B = grp["u"].shape
         if self._refract is None:
-            band = self._paraxial(grp["u"], grp["v"], grp["swap"], polys, ok)
+            band = self._paraxial(grp["runs"], view)
         else:
             rows, cols = self._shape
-            band = self._pixels_refracted(np.clip(grp["u"], 0, cols - 1), np.clip(grp["v"], 0, rows - 1),
-                                          polys, ok)
-        S, A, B = band.shape
+            band = self._pixels_refracted(np.clip(grp["u"], 0, cols - 1), np.clip(grp["v"], 0, rows - 1), view)
         if m:
             # the shared blur on the bands stacked one under another: the kernel (radius
             # <= 3 sigma < margin) never reaches from one band's middle row into the next
@@ -267,15 +310,20 @@ class AnalyticCamera:
             band = band.reshape(S, A, B)
         return np.take(band.reshape(-1), grp["take"])
 
-    def _view(self) -> tuple[np.ndarray, np.ndarray]:
-        return project_faces(self.cam, square_faces_camera(self.twin))
+    def _view(self) -> np.ndarray:
+        """The frame's projected squares as an edge table of 2 P polygons
+        (:func:`~star_twin.twin.coverage.row_column_table`): the P squares in (u, v), then in
+        (v, u) (for runs along a column)."""
+        return row_column_table(*project_faces(self.cam, faces_camera(self.twin.data, *self._faces)))
 
     def _strips(self) -> np.ndarray:
         """The scan strips before the video chain, (N, L) uint8."""
-        polys, ok = self._view()
+        view = self._view()
+        if self._whole is not None:                  # one band group, every scan in order
+            return self._draw_group(self._whole, view)
         out = np.empty(self._flat.shape, np.uint8)
         for grp in self._groups:
-            vals = self._draw_group(grp, polys, ok)
+            vals = self._draw_group(grp, view)
             if grp["at"].shape[1] == 1 and out.shape[1] != 1:       # pixel by pixel
                 out.reshape(-1)[grp["scans"]] = vals[:, 0]
             else:
@@ -287,9 +335,7 @@ class AnalyticCamera:
         through the same video chain; ``noise``: that image's noise, None draws a fresh one."""
         rows, cols = self._shape
         c0, r0, c1, r1 = region or (0, 0, cols, rows)
-        vv, uu = np.mgrid[0:rows, 0:cols]
-        polys, ok = self._view()
-        gray = self._paraxial(uu[None], vv[None], np.zeros(1, bool), polys, ok)[0]
+        gray = self._paraxial(rect_runs(0, 0, cols, rows, len(SQUARES)), self._view())
         if self._refract is not None:           # as SimCamera: the whole image, then the region
             gray = refract(gray, *self._refract)
         gray = np.ascontiguousarray(blur(gray, self.twin.params.video_blur_px)[r0:r1, c0:c1])
@@ -311,6 +357,10 @@ class AnalyticCamera:
         for g in self._groups:   # where each strip pixel sits in its band (S, A, B), flat
             S, A, B = g["u"].shape
             g["take"] = (np.arange(S)[:, None] * A + self._margin) * B + g["at"]
+            g["runs"] = band_runs(g["u"], g["v"], g["swap"], len(SQUARES))
+        one = self._groups[0] if len(self._groups) == 1 else None
+        self._whole = one if (one is not None and one["at"].shape == flat.shape
+                              and np.array_equal(one["scans"], np.arange(flat.shape[0]))) else None
         self._noise = np.empty(flat.shape, np.float32)
 
     def grab(self) -> Frame:

@@ -13,6 +13,8 @@ the polygon's shape or orientation (any simple polygon, convex or not).
 """
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 
@@ -49,7 +51,8 @@ def polygon_edges(polygons) -> tuple[np.ndarray, np.ndarray]:
 
 def _G(t: np.ndarray) -> np.ndarray:
     """Antiderivative of g(y0 + t) = clip(t, 0, 1) in t, zero below 0."""
-    return np.where(t <= 0.0, 0.0, np.where(t < 1.0, 0.5 * t * t, t - 0.5))
+    tp = np.maximum(t, 0.0)
+    return np.where(t < 1.0, 0.5 * tp * tp, t - 0.5)
 
 
 def edge_terms(edges: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -149,25 +152,6 @@ def coverage(polygons, u, v) -> np.ndarray:
     return np.clip(out, 0.0, 1.0)
 
 
-def _terms(E: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """:func:`edge_terms` with each pixel's own edges: E (M, V, 4), u, v (M,) -> (M, V), px^2."""
-    xa, ya, xb, yb = E[..., 0], E[..., 1], E[..., 2], E[..., 3]
-    dxe = xb - xa
-    slope = np.divide(yb - ya, dxe, out=np.zeros_like(dxe), where=dxe != 0.0)
-    x0 = (u - 0.5)[:, None]
-    y0 = (v - 0.5)[:, None]
-    x1 = x0 + 1.0
-    xl = np.minimum(np.maximum(xa, x0), x1)
-    xr = np.minimum(np.maximum(xb, x0), x1)
-    tl = ya + (xl - xa) * slope - y0
-    tr = ya + (xr - xa) * slope - y0
-    dt = tr - tl
-    flat = np.abs(dt) < 1e-9
-    mean = np.where(flat, np.minimum(np.maximum(0.5 * (tl + tr), 0.0), 1.0),
-                    (_G(tr) - _G(tl)) / np.where(flat, 1.0, dt))
-    return mean * (xr - xl)
-
-
 def polygon_edge_array(polygons) -> tuple[np.ndarray, np.ndarray]:
     """Directed edges of same-size polygons as one array, and their orientations.
 
@@ -190,19 +174,6 @@ def polygon_edge_array(polygons) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate([a, b], axis=-1), sign
 
 
-def _extent(E: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """x-extent of convex polygons on horizontal lines: E (R, P, V, 4), y (R,) -> lo, hi (R, P).
-
-    lo > hi (empty) where a line misses a polygon.
-    """
-    xa, ya, xb, yb = E[..., 0], E[..., 1], E[..., 2], E[..., 3]
-    yy = y[:, None, None]
-    dy = yb - ya
-    hit = (np.minimum(ya, yb) <= yy) & (yy <= np.maximum(ya, yb)) & (dy != 0.0)
-    x = xa + (yy - ya) * np.divide(xb - xa, dy, out=np.zeros_like(dy), where=dy != 0.0)
-    return np.where(hit, x, np.inf).min(axis=2), np.where(hit, x, -np.inf).max(axis=2)
-
-
 def _spans(lo: np.ndarray, hi: np.ndarray, first: np.ndarray, B: int, inner: bool):
     """Pixel index range [b0, b1) along runs of pixels first + 0..B-1 whose unit boxes lie
     inside [lo, hi] (``inner``) or meet (lo, hi) at all; lo, hi (R, P), first (R,) -> int (R, P)."""
@@ -217,16 +188,264 @@ def _spans(lo: np.ndarray, hi: np.ndarray, first: np.ndarray, B: int, inner: boo
     return cap(b0, 0, B).astype(np.intp), cap(b1, 0, B).astype(np.intp)
 
 
+#: rows of an edge table (:func:`edge_table`)
+_XA, _YA, _XB, _YB, _DXDY, _YLO, _YHI, _SLOPE, _SIGN = range(9)
+
+
+def edge_table(E: np.ndarray, sign: np.ndarray) -> np.ndarray:
+    """Per-edge constants of K same-size convex polygons, for :func:`run_pieces`.
+
+    Parameters
+    ----------
+    E : np.ndarray
+        Edges, shape (..., V, 4), px (:func:`polygon_edge_array`); the leading axes are
+        the polygons, K in all.
+    sign : np.ndarray
+        Their orientations, shape (...); 0 leaves a polygon out.
+
+    Returns
+    -------
+    np.ndarray
+        Shape (9, V, K): xa, ya, xb, yb (px); dx/dy (0 where the edge is level); the
+        edge's lowest and highest y, px (+inf and -inf where it is level, or its polygon
+        is left out: it crosses no row); dy/dx (0 where it is vertical); the polygon's
+        orientation s (module docstring).
+    """
+    V = E.shape[-2]
+    xa, ya, xb, yb = np.moveaxis(np.asarray(E, float).reshape(-1, V, 4), 2, 0)    # (K, V) each
+    s = np.broadcast_to(np.asarray(sign, float).reshape(-1, 1), xa.shape)
+    dx, dy = xb - xa, yb - ya
+    level = (dy == 0.0) | (s == 0.0)
+    dxdy = np.divide(dx, dy, out=np.zeros_like(dy), where=dy != 0.0)
+    ylo = np.where(level, np.inf, np.minimum(ya, yb))
+    yhi = np.where(level, -np.inf, np.maximum(ya, yb))
+    slope = np.divide(dy, dx, out=np.zeros_like(dx), where=dx != 0.0)
+    return np.ascontiguousarray(np.stack([xa, ya, xb, yb, dxdy, ylo, yhi, slope, s]).transpose(0, 2, 1))
+
+
+#: (source, component) of every row of :func:`row_column_table` for runs along rows
+#: (the polygons as they are) and along columns (u and v swapped); sources: 0 a (the
+#: edge's start), 1 b (its end), 2 the ratios (dx/dy, dy/dx), 3 lowest, 4 highest
+#: coordinate, 5 the orientation
+_ROWS = ((0, 0), (0, 1), (1, 0), (1, 1), (2, 0), (3, 1), (4, 1), (2, 1), (5, 0))
+_COLUMNS = ((0, 1), (0, 0), (1, 1), (1, 0), (2, 1), (3, 0), (4, 0), (2, 0), (5, 1))
+
+
+@functools.lru_cache(maxsize=8)
+def _row_column_index(P: int, V: int) -> tuple[np.ndarray, np.ndarray]:
+    """Flat indices into the (6, P, V, 2) sources of :func:`row_column_table`, (9, V, 2 P),
+    and each vertex's next one, (V,)."""
+    src = np.arange(6 * P * V * 2).reshape(6, P, V, 2)
+    rows = [np.concatenate([src[a, :, :, c].T, src[b, :, :, d].T], axis=1)
+            for (a, c), (b, d) in zip(_ROWS, _COLUMNS)]
+    out = np.stack(rows), np.roll(np.arange(V), -1)
+    for a in out:
+        a.setflags(write=False)
+    return out
+
+
+def row_column_table(polys: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """:func:`edge_table` of P convex polygons (P, V, 2) px, twice: first as they are (for
+    runs along rows), then with u and v swapped (runs along columns); ``ok`` (P,) bool:
+    False leaves a polygon out. Returns (9, V, 2 P); the same numbers as
+    ``edge_table(*polygon_edge_array(np.stack([polys, polys[..., ::-1]])))`` with the
+    orientations times ``ok``.
+    """
+    P, V, _ = polys.shape
+    index, after = _row_column_index(P, V)
+    src = np.empty((6, P, V, 2))
+    a, b, ratio, low, high, s = src
+    a[...] = polys
+    a.take(after, axis=1, out=b)
+    d = b - a                                                    # (dx, dy) of every edge
+    # the orientation: the sign of the integral of y dx round each polygon; swapped, of x dy
+    np.multiply(np.sign((d * (a + b)[..., ::-1]).sum(axis=1)), ok[:, None], out=s[:, 0])
+    s[:, 1:] = s[:, :1]
+    zero = d == 0.0
+    ratio[...] = 0.0
+    np.divide(d, d[..., ::-1], out=ratio, where=~zero[..., ::-1])     # dx/dy and dy/dx
+    level = zero | (s[:, :1] == 0.0)[..., ::-1]                 # crosses no run (or left out)
+    np.minimum(a, b, out=low)
+    np.maximum(a, b, out=high)
+    low[level] = np.inf
+    high[level] = -np.inf
+    return src.reshape(-1).take(index)
+
+
+class RunTable:
+    """The fixed part of :func:`run_pieces` for a set of runs (a scan table's: built once).
+
+    Run r is the B pixels (first[r] + b, run_v[r]), b = 0..B-1, and meets the polygons
+    ``kk[r]`` of an edge table.
+
+    Parameters
+    ----------
+    kk : np.ndarray
+        Each run's P polygons, indices into an edge table's K, shape (R, P), int.
+    run_v : np.ndarray
+        Row (pixel centre v) of each run, shape (R,), px.
+    first : np.ndarray
+        Column (pixel centre u) of each run's first pixel, shape (R,), px, int.
+    B : int
+        Pixels per run.
+    """
+
+    def __init__(self, kk: np.ndarray, run_v: np.ndarray, first: np.ndarray, B: int):
+        kk = np.asarray(kk, np.intp)
+        R, P = kk.shape
+        self.R, self.P, self.B = R, P, int(B)
+        # every array runs over (run, polygon) pairs, flat (R P,): long inner loops
+        self.kk = kk.reshape(-1)
+        r = np.arange(R * P) // P
+        run_v = np.asarray(run_v, float).reshape(R)[r]
+        first = np.asarray(first, float).reshape(R)[r]
+        self.y = np.stack([run_v - 0.5, run_v + 0.5])[:, None, :]        # the band's edges (2, 1, R P)
+        self.first = first
+        # per piece of crossed pixels (the starts of [t0, f0), then of [f1, t1)): its
+        # polygon, run's flat offset, first pixel's u and v
+        self.pieces = np.tile(np.stack([self.kk, r * self.B, first, run_v]).astype(float), 2)
+
+
+#: the four extents' pixel bounds (:func:`run_pieces`): b = OFF + S ceil(S x + 1/2), rows
+#: t0 (first pixel the polygon touches), f1 (past its last whole one), f0 (its first
+#: whole one), t1 (past the last it touches)
+_S = np.array([-1.0, -1.0, 1.0, 1.0])[:, None]
+_OFF = np.array([1.0, 1.0, 0.0, 0.0])[:, None]
+
+
+def _extents(g: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """x-extents of each run's convex polygons in its row's band [v - 0.5, v + 0.5].
+
+    g (9, V, Q): edge-table rows of the Q (run, polygon) pairs' polygons; y (2, 1, Q) the
+    bands' edges, px. Returns (4, Q), px: the lowest x the polygon reaches in the band
+    (crossings of its two edges and its vertices inside), the highest x where it spans
+    the band's whole height, the lowest such x, and the highest x it reaches. Empty
+    (+inf, -inf) where the band misses it.
+    """
+    xa, ya = g[_XA], g[_YA]
+    x = xa + (y - ya) * g[_DXDY]                                       # (2, V, Q)
+    hit = (g[_YLO] <= y) & (y <= g[_YHI])
+    lo = np.where(hit, x, np.inf).min(axis=1)                          # (2, Q)
+    hi = np.where(hit, x, -np.inf).max(axis=1)
+    inband = (ya >= y[0]) & (ya <= y[1])                                # vertices in the band
+    out = np.empty((4,) + lo.shape[1:])
+    np.minimum(lo.min(axis=0), np.where(inband, xa, np.inf).min(axis=0), out=out[0])
+    hi.min(axis=0, out=out[1])
+    lo.max(axis=0, out=out[2])
+    np.maximum(hi.max(axis=0), np.where(inband, xa, -np.inf).max(axis=0), out=out[3])
+    return out
+
+
+def _terms(g: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """:func:`edge_terms` of each pixel's own polygon, summed over its edges.
+
+    g (9, V, M): the rows of :func:`edge_table` of each pixel's polygon; u, v (M,) pixel
+    centres, px -> (M,), px^2 (the edges' terms summed in edge order).
+    """
+    xa, ya, slope = g[_XA], g[_YA], g[_SLOPE]
+    x0 = u - 0.5
+    xlr = np.minimum(np.maximum(g[_XA:_XB + 1:2], x0), x0 + 1.0)     # (2, V, M): the clipped ends
+    tlr = ya + (xlr - xa) * slope - (v - 0.5)                          # the edge's height there
+    tl, tr = tlr
+    dt = tr - tl
+    flat = np.abs(dt) < 1e-9
+    G = _G(tlr)
+    # mean of g over the clipped edge: (G(tr) - G(tl)) / (tr - tl), or g itself when level
+    mean = np.where(flat, np.minimum(np.maximum(0.5 * (tl + tr), 0.0), 1.0),
+                    (G[1] - G[0]) / np.where(flat, 1.0, dt))
+    return (mean * (xlr[1] - xlr[0])).sum(axis=0)
+
+
+def run_pieces(tab: np.ndarray, runs: RunTable) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """White coverage of runs of pixels along rows, in pieces: wholly covered spans, and
+    the exact area of each pixel an edge crosses.
+
+    Per run and polygon, the polygon's x-extents on the run's upper and lower pixel
+    boundary give the pixels it covers wholly (a span) and those it misses; only the
+    pixels in between (about two per crossing edge) take the exact Green's-theorem terms.
+
+    Parameters
+    ----------
+    tab : np.ndarray
+        :func:`edge_table` (or :func:`row_column_table`) of K convex polygons, (9, V, K).
+    runs : RunTable
+        R runs of B pixels, P of the polygons each.
+
+    Returns
+    -------
+    f0, f1 : np.ndarray
+        The wholly covered span [f0, f1) of each run and polygon, shape (R, P), int.
+    q : np.ndarray
+        The crossed pixels, flat indices into (R, B), shape (M,), int (a pixel twice where
+        two polygons cross it).
+    c : np.ndarray
+        Their coverage by that polygon, 0..1, shape (M,).
+    """
+    B = runs.B
+    w = _extents(tab.take(runs.kk, axis=2), runs.y)
+    w -= runs.first
+    # the pixels whose unit boxes meet / lie inside the extents (pixel b is [b - 0.5, b + 0.5])
+    w *= _S
+    w += 0.5
+    np.ceil(w, out=w)
+    w *= _S
+    w += _OFF
+    np.minimum(np.maximum(w, 0.0, out=w), B, out=w)
+    T = w.astype(np.intp)
+    t0, f1, f0, t1 = T
+    np.maximum(t1, t0, out=t1)                                        # empty: the band misses it
+    np.minimum(np.maximum(f0, t0), t1, out=f0)
+    np.minimum(np.maximum(f1, f0), t1, out=f1)
+    # the pixels an edge crosses: [t0, f0) and [f1, t1) of each run and polygon
+    f0, f1 = f0.reshape(runs.R, runs.P), f1.reshape(runs.R, runs.P)
+    n = (T[2:] - T[:2]).reshape(-1)
+    M = int(n.sum())
+    if M == 0:
+        return f0, f1, np.zeros(0, np.intp), np.zeros(0)
+    pos = np.repeat(np.vstack([runs.pieces, T[:2].reshape(1, -1) - (np.cumsum(n) - n)]), n, axis=1)
+    b = pos[4] + np.arange(M)                                         # along the run, from its start
+    g = tab.take(pos[0].astype(np.intp), axis=2)
+    c = g[_SIGN, 0] * _terms(g, pos[2] + b, pos[3])
+    return f0, f1, (pos[1] + b).astype(np.intp), np.minimum(np.maximum(c, 0.0), 1.0)
+
+
+def paint_spans(f0: np.ndarray, f1: np.ndarray, B: int, lo, hi, dtype) -> np.ndarray:
+    """Runs of B values: ``hi`` on the union of each run's spans [f0, f1) (R, P), ``lo``
+    elsewhere. Returns shape (R * B,), ``dtype`` (run r at r * B ...)."""
+    R, P = f0.shape
+    # the spans in order along the run, each cut to what the ones before it leave uncovered
+    a, b = np.divmod(np.sort(f0 * (B + 1) + f1, axis=1), B + 1)
+    ends = np.zeros((R, 2 * P + 2), np.intp)                          # 0, s_0, e_0, s_1, e_1 ..., B
+    ends[:, -1] = B
+    np.maximum.accumulate(b, axis=1, out=ends[:, 2:-1:2])
+    np.maximum(a, ends[:, 0:-2:2], out=ends[:, 1:-1:2])
+    counts = ends[:, 1:] - ends[:, :-1]
+    return np.repeat(_alternating(lo, hi, np.dtype(dtype), R * (2 * P + 1), 2 * P + 1), counts.reshape(-1))
+
+
+@functools.lru_cache(maxsize=16)
+def _alternating(lo, hi, dtype: np.dtype, n: int, period: int) -> np.ndarray:
+    """lo, hi, lo, ... lo in periods of ``period`` (odd), n values in all (read-only)."""
+    out = np.tile(np.resize(np.array([lo, hi], dtype), period), n // period)
+    out.setflags(write=False)
+    return out
+
+
+def crossed_cover(q: np.ndarray, c: np.ndarray, size: int) -> np.ndarray:
+    """Coverage of the crossed pixels ``q`` (M,) of :func:`run_pieces`: the sum of the
+    polygons' ``c`` (M,) on each (in order), at most 1; shape (M,). ``size``: R * B."""
+    acc = np.zeros(size)
+    np.add.at(acc, q, c)
+    return np.minimum(acc.take(q), 1.0)
+
+
 def run_coverage(E: np.ndarray, sign: np.ndarray, run_v: np.ndarray, first: np.ndarray, B: int) -> np.ndarray:
     """White coverage of runs of pixels along rows: the sum over non-overlapping convex polygons.
 
-    Run r is the B pixels (first[r] + b, run_v[r]), b = 0..B-1. Per run and polygon, the
-    polygon's x-extents on the run's upper and lower pixel boundary give the pixels it
-    covers wholly (inside both: coverage 1, laid down as a span) and those it misses
-    (outside its extent within the row's band); only the pixels in between (about two
-    per crossing edge) take the exact Green's-theorem terms. Equals the sum of
-    :func:`coverage` over the polygons (tested). A strip along a column is a run along a
-    row with u and v swapped, in the polygons too; so each run carries its own polygons.
+    Run r is the B pixels (first[r] + b, run_v[r]), b = 0..B-1 (:func:`run_pieces`).
+    Equals the sum of :func:`coverage` over the polygons (tested). A strip along a column
+    is a run along a row with u and v swapped, in the polygons too; so each run carries
+    its own polygons.
 
     Parameters
     ----------
@@ -247,34 +466,9 @@ def run_coverage(E: np.ndarray, sign: np.ndarray, run_v: np.ndarray, first: np.n
     np.ndarray
         Shape (R, B), 0..1 (clipped where polygons would overlap).
     """
-    R, P = sign.shape
-    first = np.asarray(first, float)
-    lo0, hi0 = _extent(E, run_v - 0.5)
-    lo1, hi1 = _extent(E, run_v + 0.5)
-    vx, vy = E[..., 0], E[..., 1]
-    inband = (vy >= (run_v - 0.5)[:, None, None]) & (vy <= (run_v + 0.5)[:, None, None])
-    touch_lo = np.minimum(np.minimum(lo0, lo1), np.where(inband, vx, np.inf).min(axis=2))
-    touch_hi = np.maximum(np.maximum(hi0, hi1), np.where(inband, vx, -np.inf).max(axis=2))
-    t0, t1 = _spans(touch_lo, touch_hi, first, B, inner=False)
-    f0, f1 = _spans(np.maximum(lo0, lo1), np.minimum(hi0, hi1), first, B, inner=True)
-    off = sign == 0
-    t1 = np.where(off, t0, np.maximum(t1, t0))                        # empty: the line misses it
-    none = (f0 >= f1) | off
-    f0 = np.where(none, t1, np.minimum(np.maximum(f0, t0), t1))
-    f1 = np.where(none, t1, np.minimum(np.maximum(f1, f0), t1))
-    # the wholly covered spans, as +1 / -1 steps summed along each run
-    d = np.zeros((R, B + 1))
-    rr = np.broadcast_to(np.arange(R)[:, None], (R, P))
-    np.add.at(d, (rr, f0), 1.0)
-    np.add.at(d, (rr, f1), -1.0)
-    out = np.cumsum(d[:, :B], axis=1)
-    # the pixels an edge crosses: [t0, f0) and [f1, t1) of each run and polygon
-    starts = np.concatenate([t0.ravel(), f1.ravel()])
-    n = np.concatenate([(f0 - t0).ravel(), (t1 - f1).ravel()])
-    if n.sum():
-        which = np.repeat(np.arange(starts.size), n)
-        b = starts[which] + np.arange(which.size) - np.repeat(np.cumsum(n) - n, n)
-        r, p = np.divmod(which % (R * P), P)
-        c = sign[r, p] * _terms(E[r, p], first[r] + b, run_v[r]).sum(axis=1)
-        np.add.at(out, (r, b), np.minimum(np.maximum(c, 0.0), 1.0))
-    return np.minimum(out, 1.0)
+    R, P = np.shape(sign)
+    f0, f1, q, c = run_pieces(edge_table(E, sign), RunTable(np.arange(R * P).reshape(R, P), run_v, first, B))
+    out = paint_spans(f0, f1, B, 0.0, 1.0, float)
+    if q.size:
+        out[q] = np.maximum(out.take(q), crossed_cover(q, c, R * B))
+    return out.reshape(R, B)
