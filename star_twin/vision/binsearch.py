@@ -26,7 +26,29 @@ K = 3
 SUBTREE = (1 << K) - 1
 #: Codes of one fused step: every dark/bright pattern of its samples.
 CODES = 1 << SUBTREE
+#: Ends of a fused step: the sub-tree's 2^K paths.
+PATHS = 1 << K
 _BIT = (1 << np.arange(SUBTREE)).astype(np.uint8)
+
+
+def _paths() -> np.ndarray:
+    """The path a fused step takes on each code (bit j: the sample at heap place j reads
+    bright), as the place of its end among the sub-tree's 2^K ends, shape (CODES,). The
+    same for every sub-tree: a node's children sit at heap places 2 j + 1 (dark) and
+    2 j + 2 (bright), whatever the node."""
+    codes = np.arange(CODES)
+    j = np.zeros(CODES, np.intp)
+    for _ in range(K):
+        j = 2 * j + 1 + ((codes >> j) & 1)
+    out = (j - SUBTREE).astype(np.int32)
+    out.setflags(write=False)
+    return out
+
+
+#: Each code's path (:func:`_paths`).
+_PATH = _paths()
+#: How far an entry node's index is shifted in the walk (entry e travels as e * PATHS).
+_SHIFT = K
 
 
 @dataclass(frozen=True)
@@ -99,7 +121,7 @@ class SearchTables:
     Attributes
     ----------
     root : np.ndarray
-        Each scan's entry node times ``CODES``, shape (N,), int.
+        Each scan's entry node times ``PATHS``, shape (N,), int.
     probe_strip, probe_image : np.ndarray
         Flat index of the ``SUBTREE`` samples an entry node's sub-tree reads (heap
         order: node j reads dark -> child 2 j + 1, bright -> 2 j + 2), shape (S, SUBTREE),
@@ -109,8 +131,9 @@ class SearchTables:
     ends_strip, ends_image : np.ndarray
         Flat index of each scan's dark and bright end, shape (N, 2), int.
     next : np.ndarray
-        Entry node reached from entry node e on code c (bit j: sample j reads bright),
-        at index ``e * CODES + c``, shape (S CODES,), int.
+        Entry node reached from entry node e by the sub-tree's path p (0..PATHS - 1, the
+        code's ``_PATH``), times ``PATHS``, at index ``e * PATHS + p``, shape (S PATHS,),
+        int32 (small: it stays in the cache).
     position : np.ndarray
         At a leaf entry node: the edge, ``start + step (hi - 0.5)``, scan-axis px,
         shape (S,), float64 (other entries unused).
@@ -144,7 +167,7 @@ class SearchTables:
         ends_strip = np.arange(len(lo0))[:, None] * length + np.stack([lo0, hi0], 1)
         img = None if flat_index is None else np.asarray(flat_index).reshape(-1)
         probe_image = None if img is None else img[probe_strip]
-        return SearchTables(root * CODES, probe_strip, probe_image, probe_strip[root],
+        return SearchTables(root * PATHS, probe_strip, probe_image, probe_strip[root],
                             None if img is None else probe_image[root], ends_strip,
                             None if img is None else img[ends_strip], nxt, position, steps)
 
@@ -155,10 +178,11 @@ class SearchTables:
                              (self.probe_strip, self.root_strip, self.ends_strip))
         e = flat.take(ends) >= threshold
         found = e[:, 1] > e[:, 0]                       # dark end dark, bright end bright
-        node = self.next.take(self.root + ((flat.take(rows) >= threshold) @ _BIT))
+        node = self.next.take(self.root + _PATH.take((flat.take(rows) >= threshold) @ _BIT))
         for _ in range(self.steps - 1):
-            node = self.next.take(node + ((flat.take(probe.take(node >> SUBTREE, axis=0)) >= threshold) @ _BIT))
-        return self.position.take(node >> SUBTREE), found
+            code = (flat.take(probe.take(node >> _SHIFT, axis=0)) >= threshold) @ _BIT
+            node = self.next.take(node + _PATH.take(code))
+        return self.position.take(node >> _SHIFT), found
 
 
 @functools.lru_cache(maxsize=16)
@@ -173,7 +197,7 @@ def _fused(lo0: bytes, hi0: bytes, nominal: int, iterations: int):
     Returns
     -------
     root (N,), heap_probe (R, SUBTREE) strip samples, heap_scan (R, 1) scans, next
-    (R CODES,) entry index times CODES, hi (S,) bright end, scan (S,), steps.
+    (R PATHS,) entry index times PATHS, hi (S,) bright end, scan (S,), steps.
     """
     t = unroll(np.frombuffer(lo0, np.intp), np.frombuffer(hi0, np.intp), nominal, iterations)
     depth = int(t.level[t.leaf].max())
@@ -190,15 +214,12 @@ def _fused(lo0: bytes, hi0: bytes, nominal: int, iterations: int):
     heap[:, 0] = entry[:rows]
     for j in range((SUBTREE - 1) // 2):
         heap[:, 2 * j + 1], heap[:, 2 * j + 2] = t.child[heap[:, j], 0], t.child[heap[:, j], 1]
-    # every code from every starting node, walked K levels down (leaves stay)
-    codes = np.arange(CODES)[None, :]
-    node = np.repeat(heap[:, :1], CODES, axis=1)
-    inner = ~t.leaf[heap[:, 0]]
-    for lvl in range(K):
-        j = np.zeros(node.shape, np.intp) if lvl == 0 else j
-        b = (codes >> j) & 1
-        node, j = np.where(inner[:, None], t.child[node, b], node), 2 * j + 1 + b
-    nxt = index[node].reshape(-1) * CODES
+    # the 2^K ends of every starting node's sub-tree, K levels down (a leaf stays)
+    ends = heap[:, :1]
+    for _ in range(K):
+        ends = np.stack([t.child[ends, 0], t.child[ends, 1]], axis=2).reshape(rows, -1)
+    ends = np.where(~t.leaf[heap[:, :1]], ends, heap[:, :1])
+    nxt = (index[ends].reshape(-1) * PATHS).astype(np.int32)
     assert (nxt >= 0).all(), "a step must end on an entry node"
     out = (index[t.root], t.probe[heap], t.scan[heap[:, :1]], nxt, t.hi[entry], t.scan[entry], steps)
     for a in out[:-1]:
