@@ -21,7 +21,6 @@ refuses them.
 """
 from __future__ import annotations
 
-import functools
 from dataclasses import fields
 
 import cv2
@@ -30,7 +29,7 @@ import numpy as np
 
 from star_twin.core.errors import UserError
 from star_twin.core.ports import Frame
-from star_twin.twin.coverage import RunTable, crossed_cover, paint_spans, row_column_table, run_pieces
+from star_twin.twin.coverage import RunTable, crossed_cover, paint_spans, row_column_table, run_pieces, span_values
 from star_twin.twin.plant import Twin
 from star_twin.twin.video import blur, blur_margin, draw_noise, refract, snell_remap, video_levels
 from star_twin.vision.camera import CameraModel
@@ -120,25 +119,17 @@ def square_faces_camera(twin: Twin) -> np.ndarray:
     return faces_camera(twin.data, *square_faces_local(twin))
 
 
-def project_faces(cam: CameraModel, faces_c: np.ndarray, z_min: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
+def project_faces(f: np.ndarray, c: np.ndarray, faces_c: np.ndarray,
+                  z_min: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
     """Pixel polygons of camera-frame faces (P, V, 3) -> (P, V, 2) px, and which are drawn (P,).
 
-    A face with a corner closer than ``z_min`` (m) along the optical axis is not drawn.
+    ``f`` = (f'/S_x, f'/S_y), ``c`` = (u0, v0), px (the camera model's). A face with a
+    corner closer than ``z_min`` (m) along the optical axis is not drawn.
     """
     ok = (faces_c[..., 2] > z_min).all(axis=-1)
     safe = faces_c if ok.all() else np.where(ok[:, None, None], faces_c, np.array([0.0, 0.0, 1.0]))
-    f, c = _intrinsics(cam)
     # eq. 2.1, 2.2 with eq. 3.1, 3.2 (CameraModel.project): u = u0 + (f' X / Z) / S_x
     return f * safe[..., :2] / safe[..., 2:] + c, ok
-
-
-@functools.lru_cache(maxsize=8)
-def _intrinsics(cam: CameraModel) -> tuple[np.ndarray, np.ndarray]:
-    """(f'/S_x, f'/S_y) and (u0, v0) of ``cam``, px, each (2,) (read-only)."""
-    out = np.array([cam.fu, cam.fv]), np.array([cam.u0, cam.v0])
-    for a in out:
-        a.setflags(write=False)
-    return out
 
 
 def scan_runs(flat: np.ndarray, cols: int, margin: int) -> list[dict]:
@@ -249,9 +240,11 @@ class AnalyticCamera:
         board = mujoco.mj_name2id(twin.model, mujoco.mjtObj.mjOBJ_GEOM, "board")
         self.black = surface_level(twin.model, twin.data, board, toward_camera) if board >= 0 else 0.0
         self._faces = square_faces_local(twin)
+        self._intrinsics = np.array([self.cam.fu, self.cam.fv]), np.array([self.cam.u0, self.cam.v0])
         # grey levels of coverage 0 and 1 (as _paraxial rounds any coverage)
         self._levels = tuple(np.rint(self.black + (self.white - self.black) * np.array([0.0, 1.0]))
                              .astype(np.uint8))
+        self._span_values: dict = {}                 # paint_spans' values, per number of runs
         cv2.setRNGSeed(int(twin.rng.integers(2**31)))
         self._refract = (snell_remap(twin.cfg, self.cam.cols, self.cam.rows)
                          if twin.params.refraction == "snell" else None)
@@ -269,7 +262,10 @@ class AnalyticCamera:
         :func:`band_runs`, ``view`` the frame's polygon edge table (:meth:`_view`)."""
         f0, f1, q, c = run_pieces(view, runs)
         g0, g1 = self._levels
-        gray = paint_spans(f0, f1, runs.B, g0, g1, np.uint8)
+        vals = self._span_values.get(runs.R)
+        if vals is None:
+            vals = self._span_values.setdefault(runs.R, span_values(g0, g1, np.uint8, runs.P, runs.R))
+        gray = paint_spans(f0, f1, runs.B, vals)
         if q.size:
             # the pixels an edge crosses, where no square covers them wholly
             level = np.rint(self.black + (self.white - self.black) * crossed_cover(q, c, gray.size))
@@ -314,7 +310,7 @@ class AnalyticCamera:
         """The frame's projected squares as an edge table of 2 P polygons
         (:func:`~star_twin.twin.coverage.row_column_table`): the P squares in (u, v), then in
         (v, u) (for runs along a column)."""
-        return row_column_table(*project_faces(self.cam, faces_camera(self.twin.data, *self._faces)))
+        return row_column_table(*project_faces(*self._intrinsics, faces_camera(self.twin.data, *self._faces)))
 
     def _strips(self) -> np.ndarray:
         """The scan strips before the video chain, (N, L) uint8."""

@@ -174,20 +174,6 @@ def polygon_edge_array(polygons) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate([a, b], axis=-1), sign
 
 
-def _spans(lo: np.ndarray, hi: np.ndarray, first: np.ndarray, B: int, inner: bool):
-    """Pixel index range [b0, b1) along runs of pixels first + 0..B-1 whose unit boxes lie
-    inside [lo, hi] (``inner``) or meet (lo, hi) at all; lo, hi (R, P), first (R,) -> int (R, P)."""
-    x0 = lo - first[:, None]
-    x1 = hi - first[:, None]
-    cap = lambda x, a, b: np.minimum(np.maximum(x, a), b)          # noqa: E731  (np.clip is slower)
-    with np.errstate(invalid="ignore"):
-        if inner:   # b - 0.5 >= lo and b + 0.5 <= hi
-            b0, b1 = np.ceil(cap(x0 + 0.5, -1, B + 1)), np.floor(cap(x1 - 0.5, -2, B)) + 1
-        else:       # b + 0.5 > lo and b - 0.5 < hi
-            b0, b1 = np.floor(cap(x0 - 0.5, -2, B)) + 1, np.ceil(cap(x1 + 0.5, -1, B + 1))
-    return cap(b0, 0, B).astype(np.intp), cap(b1, 0, B).astype(np.intp)
-
-
 #: rows of an edge table (:func:`edge_table`)
 _XA, _YA, _XB, _YB, _DXDY, _YLO, _YHI, _SLOPE, _SIGN = range(9)
 
@@ -294,46 +280,51 @@ class RunTable:
         kk = np.asarray(kk, np.intp)
         R, P = kk.shape
         self.R, self.P, self.B = R, P, int(B)
-        # every array runs over (run, polygon) pairs, flat (R P,): long inner loops
-        self.kk = kk.reshape(-1)
-        r = np.arange(R * P) // P
+        # every array runs over the (polygon, run) pairs, flat (P R,): long inner loops
+        self.kk = kk.T.reshape(-1)
+        r = np.tile(np.arange(R), P)
         run_v = np.asarray(run_v, float).reshape(R)[r]
         first = np.asarray(first, float).reshape(R)[r]
-        self.y = np.stack([run_v - 0.5, run_v + 0.5])[:, None, :]        # the band's edges (2, 1, R P)
+        self.y = np.stack([run_v - 0.5, run_v + 0.5])[:, None, :]        # the band's edges (2, 1, P R)
         self.first = first
-        # per piece of crossed pixels (the starts of [t0, f0), then of [f1, t1)): its
+        # per piece of crossed pixels (the starts of [f1, t1), then of [t0, f0)): its
         # polygon, run's flat offset, first pixel's u and v
         self.pieces = np.tile(np.stack([self.kk, r * self.B, first, run_v]).astype(float), 2)
 
 
-#: the four extents' pixel bounds (:func:`run_pieces`): b = OFF + S ceil(S x + 1/2), rows
-#: t0 (first pixel the polygon touches), f1 (past its last whole one), f0 (its first
-#: whole one), t1 (past the last it touches)
-_S = np.array([-1.0, -1.0, 1.0, 1.0])[:, None]
-_OFF = np.array([1.0, 1.0, 0.0, 0.0])[:, None]
+#: where the four extents (:func:`_extents`) put their pixel bounds, relative to the
+#: run's first pixel x: b = ceil(x + 1/2) for f0 (the first pixel wholly inside) and t1
+#: (past the last one touched), b = floor(x - 1/2) + 1 for f1 (past the last one wholly
+#: inside) and t0 (the first one touched); pixel b is the box [b - 1/2, b + 1/2]
+_HALF = np.array([-0.5, -0.5, 0.5, 0.5])[:, None]
+#: far outside any run, px: an extent the band misses (finite, so that it casts to int)
+_FAR = 1e9
 
 
 def _extents(g: np.ndarray, y: np.ndarray) -> np.ndarray:
     """x-extents of each run's convex polygons in its row's band [v - 0.5, v + 0.5].
 
-    g (9, V, Q): edge-table rows of the Q (run, polygon) pairs' polygons; y (2, 1, Q) the
-    bands' edges, px. Returns (4, Q), px: the lowest x the polygon reaches in the band
-    (crossings of its two edges and its vertices inside), the highest x where it spans
-    the band's whole height, the lowest such x, and the highest x it reaches. Empty
-    (+inf, -inf) where the band misses it.
+    g (9, V, Q): edge-table rows of the Q (polygon, run) pairs' polygons; y (2, 1, Q) the
+    bands' edges, px. Returns (4, Q), px: the highest x where the polygon spans the band's
+    whole height, the lowest x it reaches in the band (crossings of the band's edges, and
+    its vertices inside), the highest x it reaches, the lowest x where it spans the whole
+    height. Where the band misses it: +-_FAR (far outside, empty).
     """
     xa, ya = g[_XA], g[_YA]
     x = xa + (y - ya) * g[_DXDY]                                       # (2, V, Q)
     hit = (g[_YLO] <= y) & (y <= g[_YHI])
-    lo = np.where(hit, x, np.inf).min(axis=1)                          # (2, Q)
-    hi = np.where(hit, x, -np.inf).max(axis=1)
+    lo = _min(np.where(hit, x, _FAR), axis=1)                          # (2, Q)
+    hi = _max(np.where(hit, x, -_FAR), axis=1)
     inband = (ya >= y[0]) & (ya <= y[1])                                # vertices in the band
     out = np.empty((4,) + lo.shape[1:])
-    np.minimum(lo.min(axis=0), np.where(inband, xa, np.inf).min(axis=0), out=out[0])
-    hi.min(axis=0, out=out[1])
-    lo.max(axis=0, out=out[2])
-    np.maximum(hi.max(axis=0), np.where(inband, xa, -np.inf).max(axis=0), out=out[3])
+    np.minimum(hi[0], hi[1], out=out[0])
+    np.minimum(np.minimum(lo[0], lo[1]), _min(np.where(inband, xa, _FAR), axis=0), out=out[1])
+    np.maximum(np.maximum(hi[0], hi[1]), _max(np.where(inband, xa, -_FAR), axis=0), out=out[2])
+    np.maximum(lo[0], lo[1], out=out[3])
     return out
+
+
+_min, _max = np.minimum.reduce, np.maximum.reduce
 
 
 def _terms(g: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -342,18 +333,17 @@ def _terms(g: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     g (9, V, M): the rows of :func:`edge_table` of each pixel's polygon; u, v (M,) pixel
     centres, px -> (M,), px^2 (the edges' terms summed in edge order).
     """
-    xa, ya, slope = g[_XA], g[_YA], g[_SLOPE]
     x0 = u - 0.5
     xlr = np.minimum(np.maximum(g[_XA:_XB + 1:2], x0), x0 + 1.0)     # (2, V, M): the clipped ends
-    tlr = ya + (xlr - xa) * slope - (v - 0.5)                          # the edge's height there
-    tl, tr = tlr
+    tlr = g[_YA] + (xlr - g[_XA]) * g[_SLOPE] - (v - 0.5)              # the edge's height there
+    tl, tr = tlr[0], tlr[1]
     dt = tr - tl
     flat = np.abs(dt) < 1e-9
     G = _G(tlr)
     # mean of g over the clipped edge: (G(tr) - G(tl)) / (tr - tl), or g itself when level
     mean = np.where(flat, np.minimum(np.maximum(0.5 * (tl + tr), 0.0), 1.0),
                     (G[1] - G[0]) / np.where(flat, 1.0, dt))
-    return (mean * (xlr[1] - xlr[0])).sum(axis=0)
+    return np.add.reduce(mean * (xlr[1] - xlr[0]), axis=0)
 
 
 def run_pieces(tab: np.ndarray, runs: RunTable) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -374,7 +364,7 @@ def run_pieces(tab: np.ndarray, runs: RunTable) -> tuple[np.ndarray, np.ndarray,
     Returns
     -------
     f0, f1 : np.ndarray
-        The wholly covered span [f0, f1) of each run and polygon, shape (R, P), int.
+        The wholly covered span [f0, f1) of each polygon and run, shape (P, R), int.
     q : np.ndarray
         The crossed pixels, flat indices into (R, B), shape (M,), int (a pixel twice where
         two polygons cross it).
@@ -384,51 +374,50 @@ def run_pieces(tab: np.ndarray, runs: RunTable) -> tuple[np.ndarray, np.ndarray,
     B = runs.B
     w = _extents(tab.take(runs.kk, axis=2), runs.y)
     w -= runs.first
-    # the pixels whose unit boxes meet / lie inside the extents (pixel b is [b - 0.5, b + 0.5])
-    w *= _S
-    w += 0.5
-    np.ceil(w, out=w)
-    w *= _S
-    w += _OFF
-    np.minimum(np.maximum(w, 0.0, out=w), B, out=w)
+    w += _HALF
+    np.floor(w[:2], out=w[:2])
+    w[:2] += 1.0
+    np.ceil(w[2:], out=w[2:])
+    np.minimum(np.maximum(w[1:3], 0.0, out=w[1:3]), B, out=w[1:3])   # t0, t1 within the run
     T = w.astype(np.intp)
-    t0, f1, f0, t1 = T
+    f1, t0, t1, f0 = T
     np.maximum(t1, t0, out=t1)                                        # empty: the band misses it
     np.minimum(np.maximum(f0, t0), t1, out=f0)
     np.minimum(np.maximum(f1, f0), t1, out=f1)
-    # the pixels an edge crosses: [t0, f0) and [f1, t1) of each run and polygon
-    f0, f1 = f0.reshape(runs.R, runs.P), f1.reshape(runs.R, runs.P)
+    # the pixels an edge crosses: [f1, t1) and [t0, f0) of each polygon and run
     n = (T[2:] - T[:2]).reshape(-1)
-    M = int(n.sum())
+    end = np.add.accumulate(n)
+    M = int(end[-1])
+    f0, f1 = f0.reshape(runs.P, runs.R), f1.reshape(runs.P, runs.R)
     if M == 0:
         return f0, f1, np.zeros(0, np.intp), np.zeros(0)
-    pos = np.repeat(np.vstack([runs.pieces, T[:2].reshape(1, -1) - (np.cumsum(n) - n)]), n, axis=1)
+    # each crossed pixel's piece (its polygon, run, first pixel), and its place in the piece
+    pos = np.concatenate([runs.pieces, T[:2].reshape(1, -1) - (end - n)]).repeat(n, axis=1)
     b = pos[4] + np.arange(M)                                         # along the run, from its start
     g = tab.take(pos[0].astype(np.intp), axis=2)
     c = g[_SIGN, 0] * _terms(g, pos[2] + b, pos[3])
     return f0, f1, (pos[1] + b).astype(np.intp), np.minimum(np.maximum(c, 0.0), 1.0)
 
 
-def paint_spans(f0: np.ndarray, f1: np.ndarray, B: int, lo, hi, dtype) -> np.ndarray:
-    """Runs of B values: ``hi`` on the union of each run's spans [f0, f1) (R, P), ``lo``
-    elsewhere. Returns shape (R * B,), ``dtype`` (run r at r * B ...)."""
-    R, P = f0.shape
+def paint_spans(f0: np.ndarray, f1: np.ndarray, B: int, vals: np.ndarray) -> np.ndarray:
+    """Runs of B values: the union of each run's spans [f0, f1) (P, R) painted ``vals[1]``,
+    the rest ``vals[0]``; ``vals`` from :func:`span_values`. Returns (R * B,), run r at r * B."""
+    P, R = f0.shape
     # the spans in order along the run, each cut to what the ones before it leave uncovered
-    a, b = np.divmod(np.sort(f0 * (B + 1) + f1, axis=1), B + 1)
-    ends = np.zeros((R, 2 * P + 2), np.intp)                          # 0, s_0, e_0, s_1, e_1 ..., B
-    ends[:, -1] = B
-    np.maximum.accumulate(b, axis=1, out=ends[:, 2:-1:2])
-    np.maximum(a, ends[:, 0:-2:2], out=ends[:, 1:-1:2])
-    counts = ends[:, 1:] - ends[:, :-1]
-    return np.repeat(_alternating(lo, hi, np.dtype(dtype), R * (2 * P + 1), 2 * P + 1), counts.reshape(-1))
+    key = f0 * (B + 1) + f1
+    key.sort(axis=0)
+    a, b = np.divmod(key, B + 1)
+    ends = np.empty((2 * P + 2, R), np.intp)                          # 0, s_0, e_0, s_1, e_1 ..., B
+    ends[0] = 0
+    ends[-1] = B
+    np.maximum.accumulate(b, axis=0, out=ends[2:-1:2])
+    np.maximum(a, ends[0:-2:2], out=ends[1:-1:2])
+    return vals.repeat((ends[1:] - ends[:-1]).T.reshape(-1))
 
 
-@functools.lru_cache(maxsize=16)
-def _alternating(lo, hi, dtype: np.dtype, n: int, period: int) -> np.ndarray:
-    """lo, hi, lo, ... lo in periods of ``period`` (odd), n values in all (read-only)."""
-    out = np.tile(np.resize(np.array([lo, hi], dtype), period), n // period)
-    out.setflags(write=False)
-    return out
+def span_values(lo, hi, dtype, P: int, R: int) -> np.ndarray:
+    """What :func:`paint_spans` repeats: lo, hi, lo, ... lo (2 P + 1 per run), R runs."""
+    return np.tile(np.resize(np.array([lo, hi], dtype), 2 * P + 1), R)
 
 
 def crossed_cover(q: np.ndarray, c: np.ndarray, size: int) -> np.ndarray:
@@ -468,7 +457,7 @@ def run_coverage(E: np.ndarray, sign: np.ndarray, run_v: np.ndarray, first: np.n
     """
     R, P = np.shape(sign)
     f0, f1, q, c = run_pieces(edge_table(E, sign), RunTable(np.arange(R * P).reshape(R, P), run_v, first, B))
-    out = paint_spans(f0, f1, B, 0.0, 1.0, float)
+    out = paint_spans(f0, f1, B, span_values(0.0, 1.0, float, P, R))
     if q.size:
         out[q] = np.maximum(out.take(q), crossed_cover(q, c, R * B))
     return out.reshape(R, B)

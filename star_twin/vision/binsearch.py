@@ -29,6 +29,8 @@ CODES = 1 << SUBTREE
 #: Ends of a fused step: the sub-tree's 2^K paths.
 PATHS = 1 << K
 _BIT = (1 << np.arange(SUBTREE)).astype(np.uint8)
+#: The same, and no weight for the two ends read with the first step's samples.
+_BIT_ENDS = np.r_[_BIT, 0, 0].astype(np.uint8)
 
 
 def _paths() -> np.ndarray:
@@ -127,9 +129,8 @@ class SearchTables:
         order: node j reads dark -> child 2 j + 1, bright -> 2 j + 2), shape (S, SUBTREE),
         int; ``probe_image`` is None when no scan table indices were given.
     root_strip, root_image : np.ndarray
-        The same rows for each scan's first entry node, shape (N, SUBTREE), int.
-    ends_strip, ends_image : np.ndarray
-        Flat index of each scan's dark and bright end, shape (N, 2), int.
+        The same rows for each scan's first entry node, then the flat index of the scan's
+        dark and bright end (one gather reads them all), shape (N, SUBTREE + 2), int.
     next : np.ndarray
         Entry node reached from entry node e by the sub-tree's path p (0..PATHS - 1, the
         code's ``_PATH``), times ``PATHS``, at index ``e * PATHS + p``, shape (S PATHS,),
@@ -146,8 +147,6 @@ class SearchTables:
     probe_image: np.ndarray | None
     root_strip: np.ndarray
     root_image: np.ndarray | None
-    ends_strip: np.ndarray
-    ends_image: np.ndarray | None
     next: np.ndarray
     position: np.ndarray
     steps: int
@@ -167,18 +166,17 @@ class SearchTables:
         ends_strip = np.arange(len(lo0))[:, None] * length + np.stack([lo0, hi0], 1)
         img = None if flat_index is None else np.asarray(flat_index).reshape(-1)
         probe_image = None if img is None else img[probe_strip]
-        return SearchTables(root * PATHS, probe_strip, probe_image, probe_strip[root],
-                            None if img is None else probe_image[root], ends_strip,
-                            None if img is None else img[ends_strip], nxt, position, steps)
+        root_strip = np.hstack([probe_strip[root], ends_strip])
+        return SearchTables(root * PATHS, probe_strip, probe_image, root_strip,
+                            None if img is None else img[root_strip], nxt, position, steps)
 
     def walk(self, flat: np.ndarray, threshold: int, image: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """Search ``flat`` (the strips (N, L), or with ``image`` the full frame, flattened,
         uint8): edge positions (N,) px (where not found: an arbitrary value) and found (N,) bool."""
-        probe, rows, ends = ((self.probe_image, self.root_image, self.ends_image) if image else
-                             (self.probe_strip, self.root_strip, self.ends_strip))
-        e = flat.take(ends) >= threshold
-        found = e[:, 1] > e[:, 0]                       # dark end dark, bright end bright
-        node = self.next.take(self.root + _PATH.take((flat.take(rows) >= threshold) @ _BIT))
+        probe, rows = (self.probe_image, self.root_image) if image else (self.probe_strip, self.root_strip)
+        first = flat.take(rows) >= threshold
+        found = first[:, -1] > first[:, -2]             # dark end dark, bright end bright
+        node = self.next.take(self.root + _PATH.take(first @ _BIT_ENDS))
         for _ in range(self.steps - 1):
             code = (flat.take(probe.take(node >> _SHIFT, axis=0)) >= threshold) @ _BIT
             node = self.next.take(node + _PATH.take(code))
