@@ -13,7 +13,7 @@ time; the cases take turns, ``--rounds`` times, and the table gives the best rou
 - closed loop, strips only, with the analytic strip camera (``camera = "analytic"``,
   ``--camera analytic``; star_twin.twin.analytic_camera);
 - the camera and the estimate alone (no physics), with each camera: what the camera
-  itself costs.
+  itself costs; and the analytic camera's strips without the estimate (the breakdown).
 
 Targets (issue 3): >= 500x physics only and >= 10x closed-loop shaped; issue 29: >= 150x
 closed loop with the analytic camera. Ratios are against the MuJoCo camera in the same
@@ -41,6 +41,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _doc import DOC, REPO, machine, write_section  # noqa: E402
 
 SECTION = "twin-bench"
+#: the breakdown row: the analytic camera's strips alone (the estimate left out)
+NO_ESTIMATE = "of which the analytic camera's strips alone, no physics, no estimate"
 CASES = [  # label, camera (None: none), full_every, physics, target
     ("physics only", None, 0, True, 500.0),
     ("render + estimate + physics, full 640x480 image every step", "mujoco", 1, True, 10.0),
@@ -49,12 +51,14 @@ CASES = [  # label, camera (None: none), full_every, physics, target
     ("same, strips only, analytic strip camera (`--camera analytic`)", "analytic", 0, True, 150.0),
     ("MuJoCo camera strips + estimate, no physics", "mujoco", 0, False, None),
     ("analytic camera strips + estimate, no physics", "analytic", 0, False, None),
+    (NO_ESTIMATE, "analytic", 0, False, None),
 ]
 CAMERAS = {"mujoco": SimCamera, "analytic": AnalyticCamera}
 
 
-def one_case(cfg, est, cmds, camera, full_every, physics=True) -> float:
-    """Real-time factor of one case: simulated s / wall s."""
+def one_case(cfg, est, cmds, camera, full_every, physics=True, estimate=True) -> float:
+    """Real-time factor of one case: simulated s / wall s (``estimate``: the strips go
+    through ``est.from_strips``, as the flight computer does)."""
     tw = Twin(cfg)
     cam = None
     if camera is not None:
@@ -68,7 +72,9 @@ def one_case(cfg, est, cmds, camera, full_every, physics=True) -> float:
             tw.set_body_state(cmds[k][:6] * 2e-5)
             t0 = time.perf_counter()
         if cam is not None:
-            est.from_strips(cam.grab().strips)
+            frame = cam.grab()
+            if estimate:
+                est.from_strips(frame.strips)
         if physics:
             tw.motors.command(cmds[k])
             tw.advance()
@@ -81,7 +87,7 @@ def one_case(cfg, est, cmds, camera, full_every, physics=True) -> float:
     return len(cmds) * cfg.period_s / wall
 
 
-def table(best, median, seconds, rounds, mach) -> str:
+def table(best, median, seconds, rounds, mach, period_s) -> str:
     lines = [
         "## Twin: real-time factor (benchmarks/bench_twin.py)",
         "",
@@ -101,6 +107,8 @@ def table(best, median, seconds, rounds, mach) -> str:
               f"**{median[4] / median[3]:.2f}x** closed loop, **{median[6] / median[5]:.1f}x** for the camera "
               f"and estimate alone. Closed loop the physics bounds it: physics alone runs at "
               f"{median[0]:.0f}x, so no camera can take the loop past that.",
+              f"Per frame, no physics (median): analytic camera and estimate {1e6 * period_s / median[6]:.0f} us, "
+              f"of which the camera's strips {1e6 * period_s / median[7]:.0f} us.",
               "", f"Machine: {mach}."]
     return "\n".join(lines)
 
@@ -119,9 +127,9 @@ def main(argv=None) -> int:
     rtf = np.empty((max(1, a.rounds), len(CASES)))
     for r in range(rtf.shape[0]):
         for i, (label, camera, full_every, physics, _) in enumerate(CASES):
-            rtf[r, i] = one_case(cfg, est, cmds, camera, full_every, physics)
+            rtf[r, i] = one_case(cfg, est, cmds, camera, full_every, physics, label != NO_ESTIMATE)
             print(f"round {r + 1}: {rtf[r, i]:8.1f}x  {label}", flush=True)
-    t = table(rtf.max(axis=0), np.median(rtf, axis=0), a.seconds, rtf.shape[0], mach)
+    t = table(rtf.max(axis=0), np.median(rtf, axis=0), a.seconds, rtf.shape[0], mach, cfg.period_s)
     print(t)
     if a.write:
         write_section(SECTION, t)
