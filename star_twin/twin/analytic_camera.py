@@ -108,9 +108,12 @@ def faces_camera(data, cam_id: int, ids: np.ndarray, local: np.ndarray) -> np.nd
     Camera frame: X_c right, Y_c down, Z_c along the optical axis (DESIGN.md); MuJoCo's
     camera looks along its -z with y up, so R_wc = cam_xmat diag(1, -1, -1).
     """
-    R_wc = data.cam_xmat[cam_id].reshape(3, 3) * np.array([1.0, -1.0, -1.0])
+    R_wc = data.cam_xmat[cam_id].reshape(3, 3) * _FLIP_YZ
     P_w = data.geom_xpos[ids][:, None, :] + local @ data.geom_xmat[ids].reshape(-1, 3, 3).transpose(0, 2, 1)
     return (P_w - data.cam_xpos[cam_id]) @ R_wc
+
+
+_FLIP_YZ = np.array([1.0, -1.0, -1.0])
 
 
 def square_faces_camera(twin: Twin) -> np.ndarray:

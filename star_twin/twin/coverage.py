@@ -175,7 +175,9 @@ def polygon_edge_array(polygons) -> tuple[np.ndarray, np.ndarray]:
 
 
 #: rows of an edge table (:func:`edge_table`)
-_XA, _YA, _XB, _YB, _DXDY, _YLO, _YHI, _SLOPE, _SIGN = range(9)
+#: (the first five are what the extents read: :func:`run_pieces` gathers only those per pair)
+_XA, _YA, _DXDY, _YLO, _YHI, _XB, _YB, _SLOPE, _SIGN = range(9)
+_EXTENT_ROWS = 5
 
 
 def edge_table(E: np.ndarray, sign: np.ndarray) -> np.ndarray:
@@ -192,10 +194,10 @@ def edge_table(E: np.ndarray, sign: np.ndarray) -> np.ndarray:
     Returns
     -------
     np.ndarray
-        Shape (9, V, K): xa, ya, xb, yb (px); dx/dy (0 where the edge is level); the
-        edge's lowest and highest y, px (+inf and -inf where it is level, or its polygon
-        is left out: it crosses no row); dy/dx (0 where it is vertical); the polygon's
-        orientation s (module docstring).
+        Shape (9, V, K): xa, ya (px); dx/dy (0 where the edge is level); the edge's
+        lowest and highest y, px (+inf and -inf where it is level, or its polygon is left
+        out: it crosses no row); xb, yb (px); dy/dx (0 where it is vertical); the
+        polygon's orientation s (module docstring).
     """
     V = E.shape[-2]
     xa, ya, xb, yb = np.moveaxis(np.asarray(E, float).reshape(-1, V, 4), 2, 0)    # (K, V) each
@@ -206,15 +208,15 @@ def edge_table(E: np.ndarray, sign: np.ndarray) -> np.ndarray:
     ylo = np.where(level, np.inf, np.minimum(ya, yb))
     yhi = np.where(level, -np.inf, np.maximum(ya, yb))
     slope = np.divide(dy, dx, out=np.zeros_like(dx), where=dx != 0.0)
-    return np.ascontiguousarray(np.stack([xa, ya, xb, yb, dxdy, ylo, yhi, slope, s]).transpose(0, 2, 1))
+    return np.ascontiguousarray(np.stack([xa, ya, dxdy, ylo, yhi, xb, yb, slope, s]).transpose(0, 2, 1))
 
 
 #: (source, component) of every row of :func:`row_column_table` for runs along rows
 #: (the polygons as they are) and along columns (u and v swapped); sources: 0 a (the
 #: edge's start), 1 b (its end), 2 the ratios (dx/dy, dy/dx), 3 lowest, 4 highest
 #: coordinate, 5 the orientation
-_ROWS = ((0, 0), (0, 1), (1, 0), (1, 1), (2, 0), (3, 1), (4, 1), (2, 1), (5, 0))
-_COLUMNS = ((0, 1), (0, 0), (1, 1), (1, 0), (2, 1), (3, 0), (4, 0), (2, 0), (5, 1))
+_ROWS = ((0, 0), (0, 1), (2, 0), (3, 1), (4, 1), (1, 0), (1, 1), (2, 1), (5, 0))
+_COLUMNS = ((0, 1), (0, 0), (2, 1), (3, 0), (4, 0), (1, 1), (1, 0), (2, 0), (5, 1))
 
 
 @functools.lru_cache(maxsize=8)
@@ -304,7 +306,7 @@ _FAR = 1e9
 def _extents(g: np.ndarray, y: np.ndarray) -> np.ndarray:
     """x-extents of each run's convex polygons in its row's band [v - 0.5, v + 0.5].
 
-    g (9, V, Q): edge-table rows of the Q (polygon, run) pairs' polygons; y (2, 1, Q) the
+    g (5, V, Q): edge-table rows of the Q (polygon, run) pairs' polygons; y (2, 1, Q) the
     bands' edges, px. Returns (4, Q), px: the highest x where the polygon spans the band's
     whole height, the lowest x it reaches in the band (crossings of the band's edges, and
     its vertices inside), the highest x it reaches, the lowest x where it spans the whole
@@ -334,7 +336,7 @@ def _terms(g: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     centres, px -> (M,), px^2 (the edges' terms summed in edge order).
     """
     x0 = u - 0.5
-    xlr = np.minimum(np.maximum(g[_XA:_XB + 1:2], x0), x0 + 1.0)     # (2, V, M): the clipped ends
+    xlr = np.minimum(np.maximum(g[_XA:_XB + 1:_XB - _XA], x0), x0 + 1.0)   # (2, V, M): the clipped ends
     tlr = g[_YA] + (xlr - g[_XA]) * g[_SLOPE] - (v - 0.5)              # the edge's height there
     tl, tr = tlr[0], tlr[1]
     dt = tr - tl
@@ -372,7 +374,7 @@ def run_pieces(tab: np.ndarray, runs: RunTable) -> tuple[np.ndarray, np.ndarray,
         Their coverage by that polygon, 0..1, shape (M,).
     """
     B = runs.B
-    w = _extents(tab.take(runs.kk, axis=2), runs.y)
+    w = _extents(tab[:_EXTENT_ROWS].take(runs.kk, axis=2), runs.y)
     w -= runs.first
     w += _HALF
     np.floor(w[:2], out=w[:2])
@@ -380,7 +382,7 @@ def run_pieces(tab: np.ndarray, runs: RunTable) -> tuple[np.ndarray, np.ndarray,
     np.ceil(w[2:], out=w[2:])
     np.minimum(np.maximum(w[1:3], 0.0, out=w[1:3]), B, out=w[1:3])   # t0, t1 within the run
     T = w.astype(np.intp)
-    f1, t0, t1, f0 = T
+    f1, t0, t1, f0 = T[0], T[1], T[2], T[3]
     np.maximum(t1, t0, out=t1)                                        # empty: the band misses it
     np.minimum(np.maximum(f0, t0), t1, out=f0)
     np.minimum(np.maximum(f1, f0), t1, out=f1)
