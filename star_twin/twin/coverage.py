@@ -425,9 +425,8 @@ def span_values(lo, hi, dtype, P: int, R: int) -> np.ndarray:
 def crossed_cover(q: np.ndarray, c: np.ndarray, size: int) -> np.ndarray:
     """Coverage of the crossed pixels ``q`` (M,) of :func:`run_pieces`: the sum of the
     polygons' ``c`` (M,) on each (in order), at most 1; shape (M,). ``size``: R * B."""
-    acc = np.zeros(size)
-    np.add.at(acc, q, c)
-    return np.minimum(acc.take(q), 1.0)
+    # bincount sums each pixel's contributions in their order, from zero (as np.add.at)
+    return np.minimum(np.bincount(q, c, size).take(q), 1.0)
 
 
 def run_coverage(E: np.ndarray, sign: np.ndarray, run_v: np.ndarray, first: np.ndarray, B: int) -> np.ndarray:
