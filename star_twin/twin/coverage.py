@@ -242,17 +242,19 @@ def row_column_table(polys: np.ndarray, ok: np.ndarray) -> np.ndarray:
     P, V, _ = polys.shape
     index, after = _row_column_index(P, V)
     src = np.empty((6, P, V, 2))
-    a, b, ratio, low, high, s = src
+    a, b, ratio, low, high, s = src[0], src[1], src[2], src[3], src[4], src[5]
     a[...] = polys
     a.take(after, axis=1, out=b)
     d = b - a                                                    # (dx, dy) of every edge
     # the orientation: the sign of the integral of y dx round each polygon; swapped, of x dy
-    np.multiply(np.sign((d * (a + b)[..., ::-1]).sum(axis=1)), ok[:, None], out=s[:, 0])
+    np.multiply(np.sign(np.add.reduce(d * (a + b)[..., ::-1], axis=1)), ok[:, None], out=s[:, 0])
     s[:, 1:] = s[:, :1]
     zero = d == 0.0
     ratio[...] = 0.0
     np.divide(d, d[..., ::-1], out=ratio, where=~zero[..., ::-1])     # dx/dy and dy/dx
-    level = zero | (s[:, :1] == 0.0)[..., ::-1]                 # crosses no run (or left out)
+    level = zero                                                 # crosses no run (or left out)
+    if not s[:, 0].all():
+        level = zero | (s[:, :1] == 0.0)[..., ::-1]
     np.minimum(a, b, out=low)
     np.maximum(a, b, out=high)
     low[level] = np.inf
