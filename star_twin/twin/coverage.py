@@ -315,15 +315,21 @@ def _extents(g: np.ndarray, y: np.ndarray) -> np.ndarray:
     height. Where the band misses it: +-_FAR (far outside, empty).
     """
     xa, ya = g[_XA], g[_YA]
-    x = xa + (y - ya) * g[_DXDY]                                       # (2, V, Q)
-    hit = (g[_YLO] <= y) & (y <= g[_YHI])
-    lo = _min(np.where(hit, x, _FAR), axis=1)                          # (2, Q)
-    hi = _max(np.where(hit, x, -_FAR), axis=1)
-    inband = (ya >= y[0]) & (ya <= y[1])                                # vertices in the band
-    out = np.empty((4,) + lo.shape[1:])
+    V, Q = xa.shape
+    # the candidates: each edge's crossing of the band's two edges, and each vertex
+    # (an edge's start) inside the band; (3, V, Q) values and whether each counts
+    x = np.empty((3, V, Q))
+    np.add(xa, (y - ya) * g[_DXDY], out=x[:2])
+    x[2] = xa
+    use = np.empty((3, V, Q), bool)
+    np.logical_and(g[_YLO] <= y, y <= g[_YHI], out=use[:2])
+    np.logical_and(ya >= y[0], ya <= y[1], out=use[2])
+    lo = _min(np.where(use, x, _FAR), axis=1)                          # (3, Q)
+    hi = _max(np.where(use, x, -_FAR), axis=1)
+    out = np.empty((4, Q))
     np.minimum(hi[0], hi[1], out=out[0])
-    np.minimum(np.minimum(lo[0], lo[1]), _min(np.where(inband, xa, _FAR), axis=0), out=out[1])
-    np.maximum(np.maximum(hi[0], hi[1]), _max(np.where(inband, xa, -_FAR), axis=0), out=out[2])
+    _min(lo, axis=0, out=out[1])
+    _max(hi, axis=0, out=out[2])
     np.maximum(lo[0], lo[1], out=out[3])
     return out
 
