@@ -49,8 +49,8 @@ from star_twin.core.frames import body_angles_from_camera_R, body_translation_fr
 from star_twin.vision.acquire import acquire
 from star_twin.vision.camera import CameraModel
 from star_twin.vision.edges import EdgeCounts
-from star_twin.vision.edgetrack import (AxisScans, Prediction, angles, edge_jacobian, median, normal_signs,
-                                        predict, rotation, scan)
+from star_twin.vision.edgetrack import (AxisScans, Prediction, angles, compose, edge_jacobian, extrinsic, homogeneous,
+                                        median, normal_signs, pose, project, scan)
 from star_twin.vision.sensitivity import MAX_CONDITION, normal_condition, solve_normal
 from star_twin.vision.target import R_aligned_to_nominal, target_edges
 
@@ -159,7 +159,11 @@ class TrackingEstimator:
         self._orient = normal_signs(np.ones(self.n))
         self._f = np.array([[self.cam.fu], [self.cam.fv]])                  # (2, 1) px
         self._c = np.array([[self.cam.u0], [self.cam.v0]])
-        n_axis = np.where(self._axis == 0, *self.predict(np.eye(3), np.zeros(3)).n)
+        self._f_inv = 1.0 / self._f
+        self._K = self.cam.K
+        #: the points (homogeneous) then the directions (last row 0), (4, 2N)
+        self._PH = homogeneous(self._PD_t)
+        n_axis = np.where(self._axis == 0, *self.predict(np.eye(3, 4)).n)
         self._orient = normal_signs(np.where(np.sign(n_axis) * self._sign < 0, -1.0, 1.0))
         sc = np.array([cfg.range_m] * 3 + [1.0] * 3)                      # metres ~ range
         self._cond_scale = np.outer(sc, sc)
@@ -175,10 +179,13 @@ class TrackingEstimator:
         self.x = None
 
     # --------------------------------------------------------------------- pieces
-    def predict(self, R: np.ndarray, t: np.ndarray) -> Prediction:
-        """The sample points' pixels, unit normals (dark -> bright) and camera-frame rays
-        from the camera pose (R_nc (3, 3), t (3,) m): :func:`edgetrack.predict`."""
-        return predict(self._PD_t, self._orient, R, t, self._f, self._c)
+    def predict(self, E: np.ndarray, xy: bool = False) -> Prediction:
+        """The sample points' pixels, unit normals (dark -> bright) and, when ``xy``, their
+        camera-frame rays, from the camera pose E = [R_nc^T | -R_nc^T t] (3, 4)
+        (:func:`edgetrack.extrinsic`): :func:`edgetrack.project`."""
+        if xy:
+            return project(self._K @ E, self._PH, self._orient, self._c, self._f_inv)
+        return project(self._K @ E, self._PH, self._orient)
 
     def _tables(self, cols: int) -> AxisScans:
         if self._scans is None or self._scans.cols != cols:
@@ -194,48 +201,47 @@ class TrackingEstimator:
         mad = 1.4826 * median(np.abs(rf - med))
         return found & (np.abs(r - med) <= max(3.0 * mad, 1.0))
 
-    def _steps(self, R, t, A, r, m, used):
-        """Gauss-Newton from (R, t) on the fixed measurements m (2, N): up to ``iterations`` steps.
+    def _steps(self, E, A, r, m, used):
+        """Gauss-Newton from the pose E (3, 4) on the fixed measurements m (2, N): up to
+        ``iterations`` steps.
 
         The Jacobian A (6, N) is the pass's first (its change over a step is about 1e-3 of
         it: a chord iteration). A step that moves no predicted point more than STEP_PX is
         the last: the residual after it is the linear model's, r - A^T delta (the
-        second-order rest is about 1e-3 of the step). Returns R, t, the residuals (N,) px
-        and the normal matrix (6, 6).
+        second-order rest is about 1e-3 of the step). Returns E, the residuals (N,) px and
+        the normal matrix (6, 6).
         """
         Aw = A * used
         N = Aw @ A.T                               # the 6 x 6 normal equations' matrix
         limit = 0.5 * self.cfg.range_m
         for it in range(self.iterations):
             if it:
-                p = self.predict(R, t)
+                p = self.predict(E)
                 r = _SUM(p.n * (m - p.uv), 0)
             # dr/d(delta) = n . d(u,v)/d(delta), eq. 2.9-2.15 at the current points;
             # Gauss-Newton step from the normal equations (Cholesky)
             delta = solve_normal(N, Aw @ r)
             if delta is None:
                 break
-            t = t + R @ delta[:3]                  # compose (camera.compose), on R and t
-            R = R @ rotation(delta[3], delta[4], delta[5])
-            tx, ty, tz = t.tolist()
+            E = compose(E, delta)                  # camera.compose, on E = [R^T | -R^T t]
+            tx, ty, tz = (E[:, :3].T @ E[:, 3]).tolist()             # -t
             if not (abs(tx) <= limit and abs(ty) <= limit and abs(tz) <= limit):
                 break                                                     # diverged (or NaN)
             moved = delta @ A
             if _MAX(np.abs(moved)) < STEP_PX:
                 r = r - moved
                 break
-        return R, t, r, N
+        return E, r, N
 
     def refine(self, image: np.ndarray, x_c: np.ndarray) -> TrackEstimate:
         """Scan and Gauss-Newton from ``x_c`` (module docstring); does not touch the prior."""
         img = np.ascontiguousarray(image)
         rows, cols = img.shape
         flat, sc = img.reshape(-1), self._tables(cols)
-        x0 = np.asarray(x_c, float)
-        R, t = rotation(x0[3], x0[4], x0[5]), x0[:3].copy()
+        E = extrinsic(np.asarray(x_c, float))
         A, N = np.empty((6, self.n)), np.zeros((6, 6))
         for ps in range(self.passes):
-            p = self.predict(R, t)
+            p = self.predict(E, xy=True)
             if not math.isfinite(p.uv.sum()):
                 m, used, r = p.uv, np.zeros(self.n, bool), np.full(self.n, np.nan)
                 break
@@ -251,14 +257,15 @@ class TrackingEstimator:
             # scan to a wrong crossing (an outlier)
             again = n_used < self.n and (n_used < np.count_nonzero(found)
                                          or _MAX(np.abs(r * used)) >= 0.5 * self.reach)
-            R, t, r, N = self._steps(R, t, edge_jacobian(p, self._f, A), r, m, used)
+            E, r, N = self._steps(E, edge_jacobian(p, self._f, A), r, m, used)
             if not again:
                 break
-        return self._verdict(R, t, r, N, m, used)
+        return self._verdict(E, r, N, m, used)
 
-    def _verdict(self, R, t, r, N, m, used) -> TrackEstimate:
-        """Lock or loss from the final residuals r (N,) px and the normal matrix N (6, 6)."""
-        edges = TrackEdges(used.copy(), np.where(used[:, None], m.T, np.nan))
+    def _verdict(self, E, r, N, m, used) -> TrackEstimate:
+        """Lock or loss of the pose E (3, 4) from the final residuals r (N,) px and the normal
+        matrix N (6, 6)."""
+        edges = TrackEdges(used, np.where(used[:, None], m.T, np.nan))
         nan = np.full(6, np.nan)
         n_used = int(np.count_nonzero(used))
         if n_used < MIN_USED_FRACTION * self.n:
@@ -269,6 +276,7 @@ class TrackingEstimator:
                                  f"the scans used do not fix the pose (condition {cond:.3g})")
         ru = r * used
         rms = math.sqrt(ru @ ru / n_used)
+        R, t = pose(E)
         a = angles(R)
         x = np.concatenate([t, a])
         if not math.isfinite(rms) or rms > MAX_RESIDUAL_PX or not math.isfinite(x.sum()):
