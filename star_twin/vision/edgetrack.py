@@ -42,42 +42,26 @@ def rotation(alpha: float, beta: float, gamma: float) -> np.ndarray:
     return np.array(_rotation_rows(alpha, beta, gamma))
 
 
-def rotation_T(alpha: float, beta: float, gamma: float) -> np.ndarray:
-    """R_nc^T of :func:`rotation`, shape (3, 3), C-contiguous."""
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = _rotation_rows(alpha, beta, gamma)
-    return np.array([[r00, r10, r20], [r01, r11, r21], [r02, r12, r22]])
-
-
-def extrinsic(x: np.ndarray) -> np.ndarray:
-    """E = [R_nc^T | -R_nc^T t], shape (3, 4), of the camera state x (6,) (m, rad): it maps
-    nominal-camera-frame points (homogeneous, (4, N)) into the displaced camera's frame
-    (camera.points_in_displaced_camera: R_nc^T (P_n - t))."""
+def extrinsic_rows(x: np.ndarray) -> list:
+    """The rows of E = [R_nc^T | -R_nc^T t] (3 x 4 nested lists) of the camera state x (6,)
+    (m, rad): E maps nominal-camera-frame points (homogeneous) into the displaced camera's
+    frame (camera.points_in_displaced_camera: R_nc^T (P_n - t)), R_nc from :func:`rotation`."""
     X, Y, Z, alpha, beta, gamma = x.tolist()
     (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = _rotation_rows(alpha, beta, gamma)
-    return np.array([[r00, r10, r20, -(r00 * X + r10 * Y + r20 * Z)],
-                     [r01, r11, r21, -(r01 * X + r11 * Y + r21 * Z)],
-                     [r02, r12, r22, -(r02 * X + r12 * Y + r22 * Z)]])
+    return [[r00, r10, r20, -(r00 * X + r10 * Y + r20 * Z)],
+            [r01, r11, r21, -(r01 * X + r11 * Y + r21 * Z)],
+            [r02, r12, r22, -(r02 * X + r12 * Y + r22 * Z)]]
 
 
-def compose(E: np.ndarray, delta: np.ndarray) -> np.ndarray:
-    """E (3, 4) of the camera displaced further by delta (6,) (m, rad) in its own axes
-    (camera.compose): t' = t + R_nc delta_t and R_nc' = R_nc R(delta_a), so
-    E' = R(delta_a)^T (E - [0 | delta_t]). Changes ``E``'s last column in place; returns E'."""
-    d = delta.tolist()
-    E[:, 3] -= delta[:3]
-    return rotation_T(d[3], d[4], d[5]) @ E
-
-
-def pose(E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(R_nc (3, 3), t (3,) m) of an extrinsic matrix E (3, 4) (:func:`extrinsic`)."""
-    R = E[:, :3].T
-    return R, -(R @ E[:, 3])
+def _angles_rows(r02: float, r10: float, r11: float, r12: float, r22: float) -> tuple[float, float, float]:
+    """(alpha, beta, gamma), rad, from the entries of R_nc that :func:`angles` reads."""
+    return math.atan2(r10, r11), math.asin(min(1.0, max(-1.0, -r12))), math.atan2(r02, r22)
 
 
 def angles(R: np.ndarray) -> np.ndarray:
     """Inverse of :func:`rotation`: (alpha, beta, gamma), rad, shape (3,) (frames.angles_from_R_nc)."""
     (_, _, r02), (r10, r11, r12), (_, _, r22) = R.tolist()
-    return np.array([math.atan2(r10, r11), math.asin(min(1.0, max(-1.0, -r12))), math.atan2(r02, r22)])
+    return np.array(_angles_rows(r02, r10, r11, r12, r22))
 
 
 class Prediction(NamedTuple):
@@ -93,35 +77,92 @@ class Prediction(NamedTuple):
     iz: np.ndarray
 
 
-def project(G: np.ndarray, PH: np.ndarray, orient: np.ndarray, c: np.ndarray | None = None,
-            f_inv: np.ndarray | None = None) -> Prediction:
-    """Project the sample points and their edges' directions through G = K E (3, 4).
+class Projector:
+    """The tracker's pose, kept in place, and the projection of its sample points from it.
+
+    The pose is H = [[R_nc^T, -R_nc^T t], [0, 0, 0, 1]] (4, 4): it maps nominal-camera-frame
+    points (homogeneous) into the displaced camera's frame. Everything a frame needs is
+    preallocated here, with its views, so that a projection is a handful of whole-row
+    operations (one tracker, one frame at a time).
 
     Parameters
     ----------
-    G : np.ndarray
-        K [R_nc^T | -R_nc^T t], shape (3, 4): the camera matrix K (px) times :func:`extrinsic`.
     PH : np.ndarray
         Shape (4, 2N): the N sample points (m, homogeneous: last row 1) then their edges'
-        unit directions (last row 0), nominal camera frame, as columns.
+        unit directions (last row 0), nominal camera frame, as columns (:func:`homogeneous`).
     orient : np.ndarray
         Shape (2, N): :func:`normal_signs`.
-    c, f_inv : np.ndarray, optional
-        The principal point (u0, v0) px and (S_x/f', S_y/f'), each (2, 1): given, the
-        prediction carries xy (for :func:`edge_jacobian`); else its xy is None.
+    K : np.ndarray
+        The camera matrix (3, 3), px (CameraModel.K).
     """
-    n = orient.shape[1]
-    Q = G @ PH                       # (3, 2N): K R^T (P - t) (Z in the last row), K R^T D
-    iz = 1.0 / Q[2, :n]
-    # eq. 2.1, 2.2 with eq. 3.1, 3.2: u = u0 + (f' X / Z) / S_x, as (K P)_u / Z
-    uv = Q[:2, :n] * iz
-    # image tangent of each edge, d(u, v) along D times Z: (K D)_uv - (u, v) (K D)_z
-    tg = Q[:2, n:] - uv * Q[2, n:]
-    # unit normal (-t_v, t_u) / |t|, turned dark -> bright: ``orient`` is (2, N), the signs of
-    # both components (edgetrack.normal_signs)
-    nrm = tg[::-1] * orient
-    nrm /= np.hypot(tg[0], tg[1])
-    return Prediction(uv, nrm, None if c is None else (uv - c) * f_inv, iz)
+
+    def __init__(self, PH: np.ndarray, orient: np.ndarray, K: np.ndarray):
+        n = orient.shape[1]
+        self.PH, self.orient = PH, orient
+        self.c = K[:2, 2:].copy()                            # (u0, v0), (2, 1) px
+        self.f_inv = 1.0 / np.array([[K[0, 0]], [K[1, 1]]])   # (S_x/f', S_y/f'), (2, 1)
+        self.K4 = np.hstack([K, np.zeros((3, 1))])           # [K | 0], (3, 4)
+        self.H = np.eye(4)
+        self._RT, self._h = self.H[:3, :3], self.H[:3, 3]     # R_nc^T and -R_nc^T t (views)
+        self._G = np.empty((3, 4))
+        Q = self._Q = np.empty((3, 2 * n))
+        self._Qp, self._Qz, self._Qd, self._Qdz = Q[:2, :n], Q[2, :n], Q[:2, n:], Q[2, n:]
+        tg = self._tg = np.empty((2, n))
+        self._tg_rev, self._tg0, self._tg1 = tg[::-1], tg[0], tg[1]
+
+    def set(self, x: np.ndarray) -> None:
+        """The pose of the camera state x (6,), m and rad (all of H: a NaN composed onto
+        the last frame's pose reaches its last row too)."""
+        self.H[...] = extrinsic_rows(x) + [[0.0, 0.0, 0.0, 1.0]]
+
+    def set_pose(self, R: np.ndarray, t: np.ndarray) -> None:
+        """The pose R_nc (3, 3), t (3,) m."""
+        self.H[...] = np.eye(4)
+        self._RT[...] = R.T
+        self._h[...] = -(R.T @ t)
+
+    def compose(self, delta: np.ndarray) -> tuple[float, float, float]:
+        """Displace the camera further by delta (6,) (m, rad) in its own axes (camera.compose):
+        t' = t + R_nc delta_t and R_nc' = R_nc R(delta_a), so H' = D H with
+        D = [[R(delta_a)^T, -R(delta_a)^T delta_t], [0, 1]]. Returns t' (m, floats)."""
+        dx, dy, dz, da, db, dg = delta.tolist()
+        (q00, q01, q02, h0), (q10, q11, q12, h1), (q20, q21, q22, h2), _ = self.H.tolist()
+        # t' = t + R delta_t = R (delta_t - h), h = -R^T t; R[i][j] = q[j][i]
+        ex, ey, ez = dx - h0, dy - h1, dz - h2
+        t = (q00 * ex + q10 * ey + q20 * ez, q01 * ex + q11 * ey + q21 * ez, q02 * ex + q12 * ey + q22 * ez)
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = _rotation_rows(da, db, dg)
+        D = np.array([[r00, r10, r20, -(r00 * dx + r10 * dy + r20 * dz)],
+                      [r01, r11, r21, -(r01 * dx + r11 * dy + r21 * dz)],
+                      [r02, r12, r22, -(r02 * dx + r12 * dy + r22 * dz)],
+                      [0.0, 0.0, 0.0, 1.0]])
+        np.matmul(D, self.H, out=self.H)
+        return t
+
+    def state(self) -> tuple[list, list]:
+        """The camera state [X, Y, Z, alpha, beta, gamma] (m, rad) of the pose, and R_nc
+        (3 x 3), as floats (t = -R_nc h; the angles as :func:`angles`)."""
+        (q00, q01, q02, h0), (q10, q11, q12, h1), (q20, q21, q22, h2), _ = self.H.tolist()
+        R = [[q00, q10, q20], [q01, q11, q21], [q02, q12, q22]]          # R_nc = (R_nc^T)^T
+        t = [-(q00 * h0 + q10 * h1 + q20 * h2), -(q01 * h0 + q11 * h1 + q21 * h2),
+             -(q02 * h0 + q12 * h1 + q22 * h2)]
+        return t + list(_angles_rows(q20, q01, q11, q21, q22)), R
+
+    def project(self, xy: bool = False) -> Prediction:
+        """The sample points' pixels, unit normals (dark -> bright), 1/Z and, when ``xy``,
+        X/Z and Y/Z, from the current pose (fresh arrays; :class:`Prediction`)."""
+        np.matmul(self.K4, self.H, out=self._G)
+        np.matmul(self._G, self.PH, out=self._Q)   # (3, 2N): K R^T (P - t) (last row Z), K R^T D
+        iz = 1.0 / self._Qz
+        # eq. 2.1, 2.2 with eq. 3.1, 3.2: u = u0 + (f' X / Z) / S_x, as (K P)_u / Z
+        uv = self._Qp * iz
+        # image tangent of each edge, d(u, v) along D times Z: (K D)_uv - (u, v) (K D)_z
+        np.multiply(uv, self._Qdz, out=self._tg)
+        np.subtract(self._Qd, self._tg, out=self._tg)
+        # unit normal (-t_v, t_u) / |t|, turned dark -> bright: ``orient`` is (2, N), the
+        # signs of both components (edgetrack.normal_signs)
+        nrm = self._tg_rev * self.orient
+        nrm /= np.hypot(self._tg0, self._tg1)
+        return Prediction(uv, nrm, (uv - self.c) * self.f_inv if xy else None, iz)
 
 
 def homogeneous(PD_t: np.ndarray) -> np.ndarray:
@@ -141,7 +182,7 @@ def camera_matrix(f: np.ndarray, c: np.ndarray) -> np.ndarray:
 def predict(PD_t: np.ndarray, orient: np.ndarray, R: np.ndarray, t: np.ndarray,
             f: np.ndarray, c: np.ndarray) -> Prediction:
     """Project the sample points and their edges' directions for camera pose (R, t)
-    (:func:`project` with the tables built on the spot: for tests and one-off use).
+    (:meth:`Projector.project` with a projector built on the spot: for tests and one-off use).
 
     Parameters
     ----------
@@ -156,8 +197,9 @@ def predict(PD_t: np.ndarray, orient: np.ndarray, R: np.ndarray, t: np.ndarray,
     f, c : np.ndarray
         (f'/S_x, f'/S_y) and the principal point (u0, v0), px, each shape (2, 1).
     """
-    E = np.hstack([R.T, -(R.T @ t)[:, None]])
-    return project(camera_matrix(f, c) @ E, homogeneous(PD_t), orient, c, 1.0 / f)
+    pr = Projector(homogeneous(PD_t), orient, camera_matrix(f, c))
+    pr.set_pose(R, t)
+    return pr.project(xy=True)
 
 
 def normal_signs(orient: np.ndarray) -> np.ndarray:
@@ -217,6 +259,8 @@ class AxisScans:
         self.j_of[prio] = np.arange(w - 1)
         self.s_of = np.zeros(w)
         self.s_of[prio] = s[:-1]
+        #: by priority: the pair's boundary s_j + 1/2 (0: no crossing), for integer crossings
+        self.s_half = np.where(np.arange(w) > 0, self.s_of + 0.5, 0.0)
         #: flat indices of pair 0's two pixels in the (N, W) gather, (N, 2)
         self.pair_px = (np.arange(n) * w)[:, None] + np.array([0, 1])
         self.uv_flat = np.array([1.0, self.cols])                      # (u, v) -> flat index
@@ -230,11 +274,13 @@ class AxisScans:
 
     def frac_table(self, threshold: float) -> np.ndarray:
         """(65536,) the crossing's fraction between a pair's pixels, (threshold - lo) /
-        max(hi - lo, 1), indexed by lo + 256 hi (the pair's two uint8 read as one '<u2')."""
+        (hi - lo), indexed by lo + 256 hi (the pair's two uint8 read as one '<u2'); 0 for a
+        pair that is no dark -> bright crossing (lo < threshold <= hi)."""
         T = self._frac.get(threshold)
         if T is None:
             lo, hi = np.meshgrid(np.arange(256.0), np.arange(256.0))      # T[hi, lo]
-            T = self._frac[threshold] = ((threshold - lo) / np.maximum(hi - lo, 1.0)).ravel()
+            T = np.where((lo < threshold) & (hi >= threshold), (threshold - lo) / np.maximum(hi - lo, 1.0), 0.0)
+            T = self._frac[threshold] = T.ravel()
         return T
 
     def limits(self, rows: int) -> tuple[np.ndarray, np.ndarray]:
@@ -284,17 +330,20 @@ def scan(flat: np.ndarray, rows: int, cols: int, sc: AxisScans, uv: np.ndarray,
     px = flat.take(idx, mode="clip")
     below = px < threshold
     pr = (below[:, :-1] > below[:, 1:]) * sc.prio    # first pixel dark, second bright: priority
-    if not (lo_[0] >= r and hi_[0] < cols - r and lo_[1] >= r and hi_[1] < rows - r):
+    inside = lo_[0] >= r and hi_[0] < cols - r and lo_[1] >= r and hi_[1] < rows - r
+    if not inside:
         pr *= _inside(sc, ruv, rows)                                  # a scan reaches out
     best = np.maximum.reduce(pr, 1)                  # the nearest crossing's priority, 0: none
     found = best > 0
     if subpixel:
-        # crossing between the pixels by linear interpolation (found: hi - lo >= 1)
+        # crossing between the pixels by linear interpolation (found: hi - lo >= 1); with
+        # none, pair 0 (no crossing when every pair is inside: fraction 0)
         pair = px.take(sc.pair_px + sc.j_of.take(best)[:, None])      # (N, 2) uint8: lo, hi
-        frac = sc.frac_table(threshold).take(pair.view("<u2")[:, 0])
+        off = sc.s_of.take(best) + sc.frac_table(threshold).take(pair.view("<u2")[:, 0])
+        if not inside:
+            off *= found                             # pair 0 may be a crossing left out
     else:
-        frac = 0.5                                   # the boundary between the two pixels
-    off = (sc.s_of.take(best) + frac) * found                          # along the scan, px
+        off = sc.s_half.take(best)                   # the boundary between the two pixels
     return ruv + sc.dir * off, found
 
 
@@ -310,5 +359,5 @@ def median(a: np.ndarray) -> float:
     return float((a[h - 1] + a[h]) / 2)
 
 
-__all__ = ["rotation", "rotation_T", "extrinsic", "compose", "pose", "angles", "normal_signs", "Prediction",
-           "project", "homogeneous", "camera_matrix", "predict", "edge_jacobian", "AxisScans", "scan", "median"]
+__all__ = ["rotation", "extrinsic_rows", "angles", "normal_signs", "Prediction", "Projector", "homogeneous",
+           "camera_matrix", "predict", "edge_jacobian", "AxisScans", "scan", "median"]

@@ -45,12 +45,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from star_twin.core.config import FlightConfig
-from star_twin.core.frames import body_angles_from_camera_R, body_translation_from_camera_pose, is_thesis_mount, mount_position
+from star_twin.core.frames import C_CB, body_angles_from_camera_R, is_thesis_mount, mount_position
 from star_twin.vision.acquire import acquire
 from star_twin.vision.camera import CameraModel
 from star_twin.vision.edges import EdgeCounts
-from star_twin.vision.edgetrack import (AxisScans, Prediction, angles, compose, edge_jacobian, extrinsic, homogeneous,
-                                        median, normal_signs, pose, project, scan)
+from star_twin.vision.edgetrack import (AxisScans, Prediction, Projector, angles, edge_jacobian, homogeneous, median,
+                                        normal_signs, scan)
 from star_twin.vision.sensitivity import MAX_CONDITION, normal_condition, solve_normal
 from star_twin.vision.target import R_aligned_to_nominal, target_edges
 
@@ -136,6 +136,8 @@ class TrackingEstimator:
         self.threshold = float(cfg.threshold)
         self.mount = mount_position(cfg.camera_body_m)
         self.C_cb = None if is_thesis_mount(cfg.C_cb) else cfg.C_cb   # None: the thesis's mount
+        C = C_CB if self.C_cb is None else np.asarray(self.C_cb, float)
+        self._C, self._Cc, self._c_m = C.tolist(), (C @ self.mount).tolist(), self.mount.tolist()
         R = R_aligned_to_nominal(cfg)
         n = int(cfg.samples_per_edge)
         frac = np.linspace(0.15, 0.85, n)                   # the central 70 % of each edge
@@ -159,12 +161,11 @@ class TrackingEstimator:
         self._orient = normal_signs(np.ones(self.n))
         self._f = np.array([[self.cam.fu], [self.cam.fv]])                  # (2, 1) px
         self._c = np.array([[self.cam.u0], [self.cam.v0]])
-        self._f_inv = 1.0 / self._f
-        self._K = self.cam.K
-        #: the points (homogeneous) then the directions (last row 0), (4, 2N)
-        self._PH = homogeneous(self._PD_t)
-        n_axis = np.where(self._axis == 0, *self.predict(np.eye(3, 4)).n)
+        n_axis = np.where(self._axis == 0, *Projector(homogeneous(self._PD_t), self._orient, self.cam.K).project().n)
         self._orient = normal_signs(np.where(np.sign(n_axis) * self._sign < 0, -1.0, 1.0))
+        #: the pose and the projection from it (preallocated; one frame at a time)
+        self._proj = Projector(homogeneous(self._PD_t), self._orient, self.cam.K)
+        self._A = np.empty((6, self.n))                                   # the edge Jacobian
         sc = np.array([cfg.range_m] * 3 + [1.0] * 3)                      # metres ~ range
         self._cond_scale = np.outer(sc, sc)
         self._scans: AxisScans | None = None
@@ -179,13 +180,12 @@ class TrackingEstimator:
         self.x = None
 
     # --------------------------------------------------------------------- pieces
-    def predict(self, E: np.ndarray, xy: bool = False) -> Prediction:
-        """The sample points' pixels, unit normals (dark -> bright) and, when ``xy``, their
-        camera-frame rays, from the camera pose E = [R_nc^T | -R_nc^T t] (3, 4)
-        (:func:`edgetrack.extrinsic`): :func:`edgetrack.project`."""
-        if xy:
-            return project(self._K @ E, self._PH, self._orient, self._c, self._f_inv)
-        return project(self._K @ E, self._PH, self._orient)
+    def predict(self, x_c: np.ndarray) -> Prediction:
+        """The sample points' pixels, unit normals (dark -> bright) and camera-frame rays
+        from the camera state x_c (6,) (:meth:`edgetrack.Projector.project`); sets the
+        tracker's working pose."""
+        self._proj.set(np.asarray(x_c, float))
+        return self._proj.project(xy=True)
 
     def _tables(self, cols: int) -> AxisScans:
         if self._scans is None or self._scans.cols != cols:
@@ -197,53 +197,54 @@ class TrackingEstimator:
         rf = r[found]
         if rf.shape[0] == 0:
             return found
-        med = median(rf)                   # (reorders rf: the MAD below needs only its values)
-        mad = 1.4826 * median(np.abs(rf - med))
-        return found & (np.abs(r - med) <= max(3.0 * mad, 1.0))
+        dev = np.abs(r - median(rf))       # (median reorders rf, a copy)
+        mad = 1.4826 * median(dev[found])
+        return found & (dev <= max(3.0 * mad, 1.0))
 
-    def _steps(self, E, A, r, m, used):
-        """Gauss-Newton from the pose E (3, 4) on the fixed measurements m (2, N): up to
-        ``iterations`` steps.
+    def _steps(self, A, r, m, used):
+        """Gauss-Newton from the working pose on the fixed measurements m (2, N): up to
+        ``iterations`` steps, composed onto the pose.
 
         The Jacobian A (6, N) is the pass's first (its change over a step is about 1e-3 of
         it: a chord iteration). A step that moves no predicted point more than STEP_PX is
         the last: the residual after it is the linear model's, r - A^T delta (the
-        second-order rest is about 1e-3 of the step). Returns E, the residuals (N,) px and
-        the normal matrix (6, 6).
+        second-order rest is about 1e-3 of the step). Returns the residuals (N,) px and the
+        normal matrix (6, 6).
         """
+        pr = self._proj
         Aw = A * used
         N = Aw @ A.T                               # the 6 x 6 normal equations' matrix
         limit = 0.5 * self.cfg.range_m
         for it in range(self.iterations):
             if it:
-                p = self.predict(E)
+                p = pr.project()
                 r = _SUM(p.n * (m - p.uv), 0)
             # dr/d(delta) = n . d(u,v)/d(delta), eq. 2.9-2.15 at the current points;
             # Gauss-Newton step from the normal equations (Cholesky)
             delta = solve_normal(N, Aw @ r)
             if delta is None:
                 break
-            E = compose(E, delta)                  # camera.compose, on E = [R^T | -R^T t]
-            tx, ty, tz = (E[:, :3].T @ E[:, 3]).tolist()             # -t
+            tx, ty, tz = pr.compose(delta)         # camera.compose, on the pose matrix
             if not (abs(tx) <= limit and abs(ty) <= limit and abs(tz) <= limit):
                 break                                                     # diverged (or NaN)
             moved = delta @ A
             if _MAX(np.abs(moved)) < STEP_PX:
                 r = r - moved
                 break
-        return E, r, N
+        return r, N
 
     def refine(self, image: np.ndarray, x_c: np.ndarray) -> TrackEstimate:
         """Scan and Gauss-Newton from ``x_c`` (module docstring); does not touch the prior."""
-        img = np.ascontiguousarray(image)
+        img = image if image.flags.c_contiguous else np.ascontiguousarray(image)
         rows, cols = img.shape
         flat, sc = img.reshape(-1), self._tables(cols)
-        E = extrinsic(np.asarray(x_c, float))
-        A, N = np.empty((6, self.n)), np.zeros((6, 6))
+        p = self.predict(x_c)
+        N = None
         for ps in range(self.passes):
-            p = self.predict(E, xy=True)
+            if ps:
+                p = self._proj.project(xy=True)
             if not math.isfinite(p.uv.sum()):
-                m, used, r = p.uv, np.zeros(self.n, bool), np.full(self.n, np.nan)
+                m, used, r, n_used = p.uv, np.zeros(self.n, bool), np.full(self.n, np.nan), 0
                 break
             m, found = scan(flat, rows, cols, sc, p.uv, self.threshold, self.subpixel)
             # residual: measured point's distance from the predicted edge line
@@ -257,34 +258,42 @@ class TrackingEstimator:
             # scan to a wrong crossing (an outlier)
             again = n_used < self.n and (n_used < np.count_nonzero(found)
                                          or _MAX(np.abs(r * used)) >= 0.5 * self.reach)
-            E, r, N = self._steps(E, edge_jacobian(p, self._f, A), r, m, used)
+            r, N = self._steps(edge_jacobian(p, self._f, self._A), r, m, used)
             if not again:
                 break
-        return self._verdict(E, r, N, m, used)
+        return self._verdict(r, N, m, used, int(n_used))
 
-    def _verdict(self, E, r, N, m, used) -> TrackEstimate:
-        """Lock or loss of the pose E (3, 4) from the final residuals r (N,) px and the normal
-        matrix N (6, 6)."""
+    def _verdict(self, r, N, m, used, n_used) -> TrackEstimate:
+        """Lock or loss of the working pose from the final residuals r (N,) px, the normal
+        matrix N (6, 6) (None: no step was taken) and the n_used scans used."""
         edges = TrackEdges(used, np.where(used[:, None], m.T, np.nan))
-        nan = np.full(6, np.nan)
-        n_used = int(np.count_nonzero(used))
         if n_used < MIN_USED_FRACTION * self.n:
-            return TrackEstimate(nan, nan, edges, False, f"only {n_used} of {self.n} scans found their edge")
+            return self._lost(edges, f"only {n_used} of {self.n} scans found their edge")
         cond = normal_condition(N, self._cond_scale)
         if cond > MAX_CONDITION:
-            return TrackEstimate(nan, nan, edges, False,
-                                 f"the scans used do not fix the pose (condition {cond:.3g})")
+            return self._lost(edges, f"the scans used do not fix the pose (condition {cond:.3g})")
         ru = r * used
         rms = math.sqrt(ru @ ru / n_used)
-        R, t = pose(E)
-        a = angles(R)
-        x = np.concatenate([t, a])
-        if not math.isfinite(rms) or rms > MAX_RESIDUAL_PX or not math.isfinite(x.sum()):
-            return TrackEstimate(nan, nan, edges, False, f"residual {rms:.2f} px > {MAX_RESIDUAL_PX} px")
+        x, R = self._proj.state()
+        if not math.isfinite(rms) or rms > MAX_RESIDUAL_PX or not math.isfinite(sum(x)):
+            return self._lost(edges, f"residual {rms:.2f} px > {MAX_RESIDUAL_PX} px")
         # frames.body_state_from_camera_state, from the matrix at hand
-        a_b = a if self.C_cb is None else body_angles_from_camera_R(R, self.C_cb)
-        x_b = np.concatenate([body_translation_from_camera_pose(R, t, self.mount, self.C_cb), a_b])
-        return TrackEstimate(x, x_b, edges, True, "", rms)
+        a_b = x[3:] if self.C_cb is None else body_angles_from_camera_R(np.array(R), self.C_cb).tolist()
+        return TrackEstimate(np.array(x), np.array(self._body_translation(R, x[:3]) + a_b), edges, True, "", rms)
+
+    def _body_translation(self, R: list, t: list) -> list:
+        """frames.body_translation_from_camera_pose on floats (R_nc 3 x 3, t 3, m):
+        d_b = C^T (t - R_nc C c) + c, C the mount's C_cb, c its position."""
+        (C00, C01, C02), (C10, C11, C12), (C20, C21, C22) = self._C
+        w0, w1, w2 = self._Cc                                            # C c
+        u = [t[i] - (R[i][0] * w0 + R[i][1] * w1 + R[i][2] * w2) for i in range(3)]
+        c0, c1, c2 = self._c_m
+        return [C00 * u[0] + C10 * u[1] + C20 * u[2] + c0, C01 * u[0] + C11 * u[1] + C21 * u[2] + c1,
+                C02 * u[0] + C12 * u[1] + C22 * u[2] + c2]
+
+    def _lost(self, edges: TrackEdges, why: str) -> TrackEstimate:
+        nan = np.full(6, np.nan)
+        return TrackEstimate(nan, nan, edges, False, why)
 
     # ---------------------------------------------------------------- estimator API
     def from_image(self, image: np.ndarray) -> TrackEstimate:
