@@ -102,8 +102,7 @@ class Projector:
         self.c = K[:2, 2:].copy()                            # (u0, v0), (2, 1) px
         self.f_inv = 1.0 / np.array([[K[0, 0]], [K[1, 1]]])   # (S_x/f', S_y/f'), (2, 1)
         self.K4 = np.hstack([K, np.zeros((3, 1))])           # [K | 0], (3, 4)
-        self.H = np.eye(4)
-        self._RT, self._h = self.H[:3, :3], self.H[:3, 3]     # R_nc^T and -R_nc^T t (views)
+        self.H, self._H2 = np.eye(4), np.eye(4)             # the pose and the next one (swapped)
         self._G = np.empty((3, 4))
         Q = self._Q = np.empty((3, 2 * n))
         self._Qp, self._Qz, self._Qd, self._Qdz = Q[:2, :n], Q[2, :n], Q[:2, n:], Q[2, n:]
@@ -118,8 +117,8 @@ class Projector:
     def set_pose(self, R: np.ndarray, t: np.ndarray) -> None:
         """The pose R_nc (3, 3), t (3,) m."""
         self.H[...] = np.eye(4)
-        self._RT[...] = R.T
-        self._h[...] = -(R.T @ t)
+        self.H[:3, :3] = R.T
+        self.H[:3, 3] = -(R.T @ t)
 
     def compose(self, delta: np.ndarray) -> tuple[float, float, float]:
         """Displace the camera further by delta (6,) (m, rad) in its own axes (camera.compose):
@@ -135,7 +134,8 @@ class Projector:
                       [r01, r11, r21, -(r01 * dx + r11 * dy + r21 * dz)],
                       [r02, r12, r22, -(r02 * dx + r12 * dy + r22 * dz)],
                       [0.0, 0.0, 0.0, 1.0]])
-        np.matmul(D, self.H, out=self.H)
+        np.matmul(D, self.H, out=self._H2)
+        self.H, self._H2 = self._H2, self.H
         return t
 
     def state(self) -> tuple[list, list]:
@@ -207,26 +207,52 @@ def normal_signs(orient: np.ndarray) -> np.ndarray:
     return np.array([[-1.0], [1.0]]) * orient[None, :]
 
 
-def edge_jacobian(p: Prediction, f: np.ndarray, out: np.ndarray) -> np.ndarray:
+class JacobianWork:
+    """Scratch rows of :func:`edge_jacobian` for N scans and the focal lengths f (2, 1) px,
+    made once: W' = (-a, -b, s, -a) and q = (x, y, 1, x), each (4, N), with their views."""
+
+    def __init__(self, n: int, f: np.ndarray):
+        self.f, self.nf = f, -f
+        self.W, self.q, self.T = np.empty((4, n)), np.ones((4, n)), np.empty((3, n))
+        W, q = self.W, self.q
+        self.W01, self.W2, self.W3, self.W0 = W[:2], W[2], W[3], W[0]
+        self.W03, self.W14, self.q01, self.q3, self.q03, self.q14 = W[:3], W[1:], q[:2], q[3], q[:3], q[1:]
+        self.T0, self.T1, self.T01 = self.T[0], self.T[1], self.T[:2]
+
+
+def edge_jacobian(p: Prediction, f: np.ndarray, out: np.ndarray, work: JacobianWork | None = None) -> np.ndarray:
     """d r_i / d(camera displacement), rows of ``out`` (6, N), px per m and px per rad.
 
     r_i = n_i . (m_i - p_i): the point sensitivities of eq. 2.9-2.15 (camera.point_jacobian_px)
     at the current camera-frame points, projected on the edge normals n_i, with
-    (a, b) = (n_u f'/S_x, n_v f'/S_y) and x, y = X/Z, Y/Z.
+    (a, b) = (n_u f'/S_x, n_v f'/S_y), x, y = X/Z, Y/Z and s = a x + b y. In rows of
+    w = (a, b, -s) and q = (x, y, 1): the translation rows are -w/Z, the rotation rows the
+    components (2, 0, 1) of w x q. ``work``: :class:`JacobianWork` of the same f (else made here).
     """
-    ab = p.n * f                                               # (2, N): a, b
-    x, y = p.xy
-    s = np.add.reduce(ab * p.xy, 0)                            # a x + b y
-    np.multiply(ab, -p.iz, out=out[:2])                        # eq. 2.9, 2.15: -a/Z, -b/Z
-    np.multiply(s, p.iz, out=out[2])                           # eq. 2.11: (a x + b y)/Z
-    np.subtract(ab[0] * y, ab[1] * x, out=out[3])              # eq. 2.12: a y - b x
-    np.add(s * y, ab[1], out=out[4])                           # eq. 2.13: a x y + b (1 + y^2)
-    np.negative(s * x + ab[0], out=out[5])                     # eq. 2.14: -a (1 + x^2) - b x y
+    w = JacobianWork(out.shape[1], f) if work is None else work
+    np.multiply(p.n, w.nf, out=w.W01)                          # -a, -b
+    np.multiply(w.W01, p.xy, out=w.T01)
+    np.add(w.T0, w.T1, out=w.W2)
+    np.negative(w.W2, out=w.W2)                                # s = a x + b y
+    np.copyto(w.W3, w.W0)
+    np.copyto(w.q01, p.xy)
+    np.copyto(w.q3, w.q01[0])
+    # eq. 2.9, 2.15: -a/Z, -b/Z; eq. 2.11: (a x + b y)/Z
+    np.multiply(w.W03, p.iz, out=out[:3])
+    # eq. 2.12: a y - b x; eq. 2.13: a x y + b (1 + y^2); eq. 2.14: -a (1 + x^2) - b x y:
+    # w_k q_(k+1) - w_(k+1) q_k for k = 0, 1, 2, with w = -W'
+    rot = out[3:]
+    np.multiply(w.W14, w.q03, out=rot)
+    np.multiply(w.W03, w.q14, out=w.T)
+    np.subtract(rot, w.T, out=rot)
     return out
 
 
 class AxisScans:
     """Index tables of the axis-aligned scans for one image width (module docstring).
+
+    Everything is laid out (W, N): W = 2 reach + 1 pixels of N scans, a scan per column, so
+    that the per-pixel work runs along whole rows of N.
 
     Parameters
     ----------
@@ -245,42 +271,48 @@ class AxisScans:
         s = np.arange(-self.reach, self.reach + 1)          # scan coordinates, dark -> bright
         w = self.width = len(s)
         step = (np.where(is_u, 1, self.cols) * rising).astype(np.intp)
-        #: flat-index offsets of each scan's W = 2 reach + 1 pixels from its centre, (N, W)
-        self.off = (s[None, :] * step[:, None]).astype(np.intp)
+        #: flat-index offsets of each scan's W pixels from its centre, (W, N)
+        self.off = (s[:, None] * step[None, :]).astype(np.intp)
         # pair j is (s_j, s_j + 1); its priority is W - 1 for the pair nearest the
         # prediction down to 1 for the farthest (the lower s first on a tie), so that the
         # largest priority among a scan's crossings is its nearest one
         order = np.argsort(np.abs(s[:-1] + 0.5), kind="stable")
         prio = np.empty(w - 1, np.intp)
         prio[order] = np.arange(w - 1, 0, -1)
-        self.prio = prio.astype(np.uint8 if w <= 256 else np.int32)     # (W - 1,)
-        #: by priority (0: no crossing): the pair's index j and its scan coordinate s_j
-        self.j_of = np.zeros(w, np.intp)
-        self.j_of[prio] = np.arange(w - 1)
+        dt = np.uint8 if w <= 256 else np.int32
+        self.prio = np.ascontiguousarray(np.broadcast_to(prio.astype(dt)[:, None], (w - 1, n)))  # (W - 1, N)
+        #: by priority (0: no crossing): the flat index of the pair's first row (j N) and
+        #: its scan coordinate s_j
+        j_of = np.zeros(w, np.intp)
+        j_of[prio] = np.arange(w - 1)
+        self.jN = j_of * n
         self.s_of = np.zeros(w)
         self.s_of[prio] = s[:-1]
         #: by priority: the pair's boundary s_j + 1/2 (0: no crossing), for integer crossings
         self.s_half = np.where(np.arange(w) > 0, self.s_of + 0.5, 0.0)
-        #: flat indices of pair 0's two pixels in the (N, W) gather, (N, 2)
-        self.pair_px = (np.arange(n) * w)[:, None] + np.array([0, 1])
+        #: the gather (W, N) uint8, made once, and its flat view
+        self.px = np.zeros((w, n), np.uint8)
+        self.px_flat = self.px.reshape(-1)
+        self.scan_ix = np.arange(n)
+        self.n = n
         self.uv_flat = np.array([1.0, self.cols])                      # (u, v) -> flat index
         #: pixels moved per scan px along u and v, (2, N)
         self.dir = np.vstack([np.where(is_u, rising, 0.0), np.where(is_u, 0.0, rising)])
         self.is_u = np.asarray(is_u, bool)
-        #: scan coordinate times direction sign: each pixel's offset along its axis, (N, W)
-        self.along = s[None, :] * np.where(self.is_u, self.dir[0], self.dir[1])[:, None]
+        #: scan coordinate times direction sign: each pixel's offset along its axis, (W, N)
+        self.along = s[:, None] * np.where(self.is_u, self.dir[0], self.dir[1])[None, :]
         self._frac: dict[float, np.ndarray] = {}
         self._lim: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
     def frac_table(self, threshold: float) -> np.ndarray:
-        """(65536,) the crossing's fraction between a pair's pixels, (threshold - lo) /
-        (hi - lo), indexed by lo + 256 hi (the pair's two uint8 read as one '<u2'); 0 for a
-        pair that is no dark -> bright crossing (lo < threshold <= hi)."""
+        """(256, 256) the crossing's fraction between a pair's pixels [lo, hi],
+        (threshold - lo) / (hi - lo); 0 for a pair that is no dark -> bright crossing
+        (lo < threshold <= hi)."""
         T = self._frac.get(threshold)
         if T is None:
-            lo, hi = np.meshgrid(np.arange(256.0), np.arange(256.0))      # T[hi, lo]
-            T = np.where((lo < threshold) & (hi >= threshold), (threshold - lo) / np.maximum(hi - lo, 1.0), 0.0)
-            T = self._frac[threshold] = T.ravel()
+            lo, hi = np.meshgrid(np.arange(256.0), np.arange(256.0), indexing="ij")
+            T = self._frac[threshold] = np.where((lo < threshold) & (hi >= threshold),
+                                                 (threshold - lo) / np.maximum(hi - lo, 1.0), 0.0)
         return T
 
     def limits(self, rows: int) -> tuple[np.ndarray, np.ndarray]:
@@ -292,20 +324,20 @@ class AxisScans:
 
 
 def _inside(sc: AxisScans, ruv: np.ndarray, rows: int) -> np.ndarray:
-    """Per-pair validity (N, W - 1) of scans that reach past the image border (a pair with
+    """Per-pair validity (W - 1, N) of scans that reach past the image border (a pair with
     a pixel outside the image finds no crossing); ``ruv`` the rounded centres (2, N)."""
     along, across = np.where(sc.is_u, ruv, ruv[::-1])
     lim_a, lim_x = sc.limits(rows)
-    pos = along[:, None] + sc.along                                   # (N, W) along the axis
-    ok = (pos >= 0) & (pos < lim_a[:, None]) & ((across >= 0) & (across < lim_x))[:, None]
-    return ok[:, :-1] & ok[:, 1:]
+    pos = along + sc.along                                            # (W, N) along the axis
+    ok = (pos >= 0) & (pos < lim_a) & ((across >= 0) & (across < lim_x))
+    return ok[:-1] & ok[1:]
 
 
 def scan(flat: np.ndarray, rows: int, cols: int, sc: AxisScans, uv: np.ndarray,
          threshold: float, subpixel: bool) -> tuple[np.ndarray, np.ndarray]:
     """Measured edge points along the axis scans centred on the predictions ``uv``.
 
-    One gather of the N x W pixels (W = 2 reach + 1, in scan order); the dark -> bright
+    One gather of the W x N pixels (W = 2 reach + 1, in scan order); the dark -> bright
     pairs weighted by their priority (nearest the prediction highest), the largest weight
     picks the crossing; sub-pixel by a table of the two pixels' values.
 
@@ -326,20 +358,19 @@ def scan(flat: np.ndarray, rows: int, cols: int, sc: AxisScans, uv: np.ndarray,
     ruv = np.rint(uv)
     lo_, hi_ = np.minimum.reduce(ruv, 1), np.maximum.reduce(ruv, 1)
     r = sc.reach
-    idx = (sc.uv_flat @ ruv).astype(np.intp)[:, None] + sc.off        # (N, W)
-    px = flat.take(idx, mode="clip")
+    px = flat.take(sc.off + (sc.uv_flat @ ruv).astype(np.intp), out=sc.px, mode="clip")   # (W, N)
     below = px < threshold
-    pr = (below[:, :-1] > below[:, 1:]) * sc.prio    # first pixel dark, second bright: priority
+    pr = (below[:-1] > below[1:]) * sc.prio          # first pixel dark, second bright: priority
     inside = lo_[0] >= r and hi_[0] < cols - r and lo_[1] >= r and hi_[1] < rows - r
     if not inside:
         pr *= _inside(sc, ruv, rows)                                  # a scan reaches out
-    best = np.maximum.reduce(pr, 1)                  # the nearest crossing's priority, 0: none
+    best = np.maximum.reduce(pr, 0)                  # the nearest crossing's priority, 0: none
     found = best > 0
     if subpixel:
         # crossing between the pixels by linear interpolation (found: hi - lo >= 1); with
         # none, pair 0 (no crossing when every pair is inside: fraction 0)
-        pair = px.take(sc.pair_px + sc.j_of.take(best)[:, None])      # (N, 2) uint8: lo, hi
-        off = sc.s_of.take(best) + sc.frac_table(threshold).take(pair.view("<u2")[:, 0])
+        i = sc.jN.take(best) + sc.scan_ix                             # the pair's first pixel
+        off = sc.s_of.take(best) + sc.frac_table(threshold)[sc.px_flat.take(i), sc.px_flat.take(i + sc.n)]
         if not inside:
             off *= found                             # pair 0 may be a crossing left out
     else:
@@ -360,4 +391,4 @@ def median(a: np.ndarray) -> float:
 
 
 __all__ = ["rotation", "extrinsic_rows", "angles", "normal_signs", "Prediction", "Projector", "homogeneous",
-           "camera_matrix", "predict", "edge_jacobian", "AxisScans", "scan", "median"]
+           "camera_matrix", "predict", "edge_jacobian", "JacobianWork", "AxisScans", "scan", "median"]

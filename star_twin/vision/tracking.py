@@ -49,8 +49,8 @@ from star_twin.core.frames import C_CB, body_angles_from_camera_R, is_thesis_mou
 from star_twin.vision.acquire import acquire
 from star_twin.vision.camera import CameraModel
 from star_twin.vision.edges import EdgeCounts
-from star_twin.vision.edgetrack import (AxisScans, Prediction, Projector, angles, edge_jacobian, homogeneous, median,
-                                        normal_signs, scan)
+from star_twin.vision.edgetrack import (AxisScans, JacobianWork, Prediction, Projector, edge_jacobian, homogeneous,
+                                        median, normal_signs, scan)
 from star_twin.vision.sensitivity import MAX_CONDITION, normal_condition, solve_normal
 from star_twin.vision.target import R_aligned_to_nominal, target_edges
 
@@ -166,6 +166,7 @@ class TrackingEstimator:
         #: the pose and the projection from it (preallocated; one frame at a time)
         self._proj = Projector(homogeneous(self._PD_t), self._orient, self.cam.K)
         self._A = np.empty((6, self.n))                                   # the edge Jacobian
+        self._jw = JacobianWork(self.n, self._f)
         sc = np.array([cfg.range_m] * 3 + [1.0] * 3)                      # metres ~ range
         self._cond_scale = np.outer(sc, sc)
         self._scans: AxisScans | None = None
@@ -258,7 +259,7 @@ class TrackingEstimator:
             # scan to a wrong crossing (an outlier)
             again = n_used < self.n and (n_used < np.count_nonzero(found)
                                          or _MAX(np.abs(r * used)) >= 0.5 * self.reach)
-            r, N = self._steps(edge_jacobian(p, self._f, self._A), r, m, used)
+            r, N = self._steps(edge_jacobian(p, self._f, self._A, self._jw), r, m, used)
             if not again:
                 break
         return self._verdict(r, N, m, used, int(n_used))
