@@ -110,9 +110,9 @@ class Projector:
         self._tg_rev, self._tg0, self._tg1 = tg[::-1], tg[0], tg[1]
 
     def set(self, x: np.ndarray) -> None:
-        """The pose of the camera state x (6,), m and rad (all of H: a NaN composed onto
-        the last frame's pose reaches its last row too)."""
-        self.H[...] = extrinsic_rows(x) + [[0.0, 0.0, 0.0, 1.0]]
+        """The pose of the camera state x (6,), m and rad (a new H: a NaN composed onto the
+        last frame's pose reaches its last row too)."""
+        self.H = np.array(extrinsic_rows(x) + [[0.0, 0.0, 0.0, 1.0]])
 
     def set_pose(self, R: np.ndarray, t: np.ndarray) -> None:
         """The pose R_nc (3, 3), t (3,) m."""
@@ -293,8 +293,8 @@ class AxisScans:
         #: the gather (W, N) uint8, made once, and its flat view
         self.px = np.zeros((w, n), np.uint8)
         self.px_flat = self.px.reshape(-1)
-        self.scan_ix = np.arange(n)
-        self.n = n
+        #: flat indices of scan i's pair 0 (rows 0 and 1 of column i), (N, 2)
+        self.pair0 = np.stack([np.arange(n), np.arange(n) + n], 1)
         self.uv_flat = np.array([1.0, self.cols])                      # (u, v) -> flat index
         #: pixels moved per scan px along u and v, (2, N)
         self.dir = np.vstack([np.where(is_u, rising, 0.0), np.where(is_u, 0.0, rising)])
@@ -305,14 +305,14 @@ class AxisScans:
         self._lim: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
     def frac_table(self, threshold: float) -> np.ndarray:
-        """(256, 256) the crossing's fraction between a pair's pixels [lo, hi],
-        (threshold - lo) / (hi - lo); 0 for a pair that is no dark -> bright crossing
-        (lo < threshold <= hi)."""
+        """(65536,) the crossing's fraction between a pair's pixels, (threshold - lo) /
+        (hi - lo), indexed by lo + 256 hi (the pair's two uint8 read as one '<u2'); 0 for a
+        pair that is no dark -> bright crossing (lo < threshold <= hi)."""
         T = self._frac.get(threshold)
         if T is None:
-            lo, hi = np.meshgrid(np.arange(256.0), np.arange(256.0), indexing="ij")
-            T = self._frac[threshold] = np.where((lo < threshold) & (hi >= threshold),
-                                                 (threshold - lo) / np.maximum(hi - lo, 1.0), 0.0)
+            lo, hi = np.meshgrid(np.arange(256.0), np.arange(256.0))      # T[hi, lo]
+            T = np.where((lo < threshold) & (hi >= threshold), (threshold - lo) / np.maximum(hi - lo, 1.0), 0.0)
+            T = self._frac[threshold] = T.ravel()
         return T
 
     def limits(self, rows: int) -> tuple[np.ndarray, np.ndarray]:
@@ -369,8 +369,8 @@ def scan(flat: np.ndarray, rows: int, cols: int, sc: AxisScans, uv: np.ndarray,
     if subpixel:
         # crossing between the pixels by linear interpolation (found: hi - lo >= 1); with
         # none, pair 0 (no crossing when every pair is inside: fraction 0)
-        i = sc.jN.take(best) + sc.scan_ix                             # the pair's first pixel
-        off = sc.s_of.take(best) + sc.frac_table(threshold)[sc.px_flat.take(i), sc.px_flat.take(i + sc.n)]
+        pair = sc.px_flat.take(sc.jN.take(best)[:, None] + sc.pair0)  # (N, 2) uint8: lo, hi
+        off = sc.s_of.take(best) + sc.frac_table(threshold).take(pair.view("<u2")[:, 0])
         if not inside:
             off *= found                             # pair 0 may be a crossing left out
     else:

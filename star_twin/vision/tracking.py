@@ -287,10 +287,13 @@ class TrackingEstimator:
         d_b = C^T (t - R_nc C c) + c, C the mount's C_cb, c its position."""
         (C00, C01, C02), (C10, C11, C12), (C20, C21, C22) = self._C
         w0, w1, w2 = self._Cc                                            # C c
-        u = [t[i] - (R[i][0] * w0 + R[i][1] * w1 + R[i][2] * w2) for i in range(3)]
+        (R00, R01, R02), (R10, R11, R12), (R20, R21, R22) = R
+        u0 = t[0] - (R00 * w0 + R01 * w1 + R02 * w2)
+        u1 = t[1] - (R10 * w0 + R11 * w1 + R12 * w2)
+        u2 = t[2] - (R20 * w0 + R21 * w1 + R22 * w2)
         c0, c1, c2 = self._c_m
-        return [C00 * u[0] + C10 * u[1] + C20 * u[2] + c0, C01 * u[0] + C11 * u[1] + C21 * u[2] + c1,
-                C02 * u[0] + C12 * u[1] + C22 * u[2] + c2]
+        return [C00 * u0 + C10 * u1 + C20 * u2 + c0, C01 * u0 + C11 * u1 + C21 * u2 + c1,
+                C02 * u0 + C12 * u1 + C22 * u2 + c2]
 
     def _lost(self, edges: TrackEdges, why: str) -> TrackEstimate:
         nan = np.full(6, np.nan)

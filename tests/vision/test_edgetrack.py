@@ -135,3 +135,48 @@ def test_body_translation_from_the_matrix_is_body_state_from_camera_state():
     for x in np.random.default_rng(5).uniform(-0.3, 0.3, (20, 6)):
         np.testing.assert_allclose(body_translation_from_camera_pose(rotation(*x[3:]), x[:3], mount),
                                    body_state_from_camera_state(x, mount)[:3], atol=1e-15)
+
+
+def test_projector_pose_compose_and_state_are_camera_compose():
+    """The tracker's pose matrix H: set from a camera state, composed with a displacement,
+    read back as floats: camera.compose's state, the projection of the composed pose, and
+    the returned t' (the divergence check's)."""
+    from star_twin.vision.camera import compose
+    from star_twin.vision.edgetrack import Projector, homogeneous
+
+    tr = TrackingEstimator(CFG)
+    pr = Projector(homogeneous(tr._PD_t), tr._orient, CAM.K)
+    rng = np.random.default_rng(6)
+    for _ in range(20):
+        x, d = rng.uniform(-0.08, 0.08, 6), rng.uniform(-0.02, 0.02, 6)
+        pr.set(x)
+        t_new = pr.compose(d)
+        want = compose(x, d)
+        state, R = pr.state()
+        np.testing.assert_allclose(state, want, atol=1e-14)
+        np.testing.assert_allclose(t_new, want[:3], atol=1e-15)
+        np.testing.assert_allclose(R, R_nc_from_angles(*want[3:]), atol=1e-15)
+        p = pr.project(xy=True)
+        np.testing.assert_allclose(p.uv.T, CAM.project(points_in_displaced_camera(tr.P_n, want)), atol=1e-9)
+
+
+@pytest.mark.parametrize("pitch_deg", [0.0, 3.0])
+def test_tracker_body_state_is_frames_body_state(pitch_deg):
+    """The verdict's body state (on floats, from the pose matrix) equals
+    frames.body_state_from_camera_state of its camera state: the thesis's mount and a
+    camera pitched 3 degrees down (C_cb)."""
+    from star_twin.core.frames import body_state_from_camera_state
+
+    th = np.radians(pitch_deg)
+    cfg = CFG if pitch_deg == 0 else load_config(
+        vehicle=CFG.vehicle.with_changes(**{"camera.look_body": [float(np.cos(th)), 0.0, float(np.sin(th))]}))
+    mount = mount_position(cfg.camera_body_m)
+    rng = np.random.default_rng(7)
+    for k in range(3):
+        x_b = np.r_[rng.uniform(-0.02, 0.02, 3), rng.uniform(-0.02, 0.02, 3)]
+        e = TrackingEstimator(cfg).from_image(render_target(cfg, camera_state_from_body_state(x_b, mount, cfg.C_cb),
+                                                            noise_std=2.0, rng=rng))
+        assert e.locked, e.why
+        np.testing.assert_allclose(e.state_body, body_state_from_camera_state(e.state_camera, mount, cfg.C_cb),
+                                   atol=1e-14)
+        assert np.abs(e.state_body - x_b).max() < 2e-3
