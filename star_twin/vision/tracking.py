@@ -167,6 +167,7 @@ class TrackingEstimator:
         self._proj = Projector(homogeneous(self._PD_t), self._orient, self.cam.K)
         self._A = np.empty((6, self.n))                                   # the edge Jacobian
         self._jw = JacobianWork(self.n, self._f)
+        self._limit = 0.5 * cfg.range_m           # |t| beyond this: the step diverged, m
         sc = np.array([cfg.range_m] * 3 + [1.0] * 3)                      # metres ~ range
         self._cond_scale = np.outer(sc, sc)
         self._scans: AxisScans | None = None
@@ -212,10 +213,9 @@ class TrackingEstimator:
         second-order rest is about 1e-3 of the step). Returns the residuals (N,) px and the
         normal matrix (6, 6).
         """
-        pr = self._proj
+        pr, limit = self._proj, self._limit
         Aw = A * used
         N = Aw @ A.T                               # the 6 x 6 normal equations' matrix
-        limit = 0.5 * self.cfg.range_m
         for it in range(self.iterations):
             if it:
                 p = pr.project()
@@ -238,12 +238,11 @@ class TrackingEstimator:
         """Scan and Gauss-Newton from ``x_c`` (module docstring); does not touch the prior."""
         img = image if image.flags.c_contiguous else np.ascontiguousarray(image)
         rows, cols = img.shape
-        flat, sc = img.reshape(-1), self._tables(cols)
-        p = self.predict(x_c)
+        flat, sc, pr = img.reshape(-1), self._tables(cols), self._proj
+        pr.set(np.asarray(x_c, float))
         N = None
         for ps in range(self.passes):
-            if ps:
-                p = self._proj.project(xy=True)
+            p = pr.project(xy=True)
             if not math.isfinite(p.uv.sum()):
                 m, used, r, n_used = p.uv, np.zeros(self.n, bool), np.full(self.n, np.nan), 0
                 break
