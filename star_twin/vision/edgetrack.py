@@ -98,21 +98,28 @@ class Projector:
 
     def __init__(self, PH: np.ndarray, orient: np.ndarray, K: np.ndarray):
         n = orient.shape[1]
-        self.PH, self.orient = PH, orient
-        self.c = K[:2, 2:].copy()                            # (u0, v0), (2, 1) px
-        self.f_inv = 1.0 / np.array([[K[0, 0]], [K[1, 1]]])   # (S_x/f', S_y/f'), (2, 1)
+        # the dark -> bright sign s folded into the directions: (-t_v, t_u) of s D's image
+        # tangent is the oriented normal (orient = normal_signs(s) = (-s, s))
+        self.PH = np.ascontiguousarray(np.hstack([PH[:, :n], PH[:, n:] * orient[1]]))
+        (fu, _, self.u0), (_, fv, self.v0), _ = K.tolist()
+        self.fu_inv, self.fv_inv = 1.0 / fu, 1.0 / fv
         self.K4 = np.hstack([K, np.zeros((3, 1))])           # [K | 0], (3, 4)
         self.H, self._H2 = np.eye(4), np.eye(4)             # the pose and the next one (swapped)
+        self._D = np.eye(4)                                  # a step's displacement
+        self._Df = self._D.reshape(-1)
         self._G = np.empty((3, 4))
         Q = self._Q = np.empty((3, 2 * n))
-        self._Qp, self._Qz, self._Qd, self._Qdz = Q[:2, :n], Q[2, :n], Q[:2, n:], Q[2, n:]
-        tg = self._tg = np.empty((2, n))
-        self._tg_rev, self._tg0, self._tg1 = tg[::-1], tg[0], tg[1]
+        (self._Qu, self._Qv, self._Qz), (self._Du, self._Dv, self._Dz) = Q[:, :n], Q[:, n:]
+        #: the projection's own rows (overwritten by the next projection): uv, n, xy (2, N), 1/Z
+        self._uv, self._n, self._xy, self._iz = np.empty((2, n)), np.empty((2, n)), np.empty((2, n)), np.empty(n)
+        (self._u, self._v), (self._n0, self._n1), (self._x, self._y) = self._uv, self._n, self._xy
+        self._tu, self._tv, self._h = np.empty(n), np.empty(n), np.empty(n)
 
     def set(self, x: np.ndarray) -> None:
-        """The pose of the camera state x (6,), m and rad (a new H: a NaN composed onto the
+        """The pose of the camera state x (6,), m and rad (all of H: a NaN composed onto the
         last frame's pose reaches its last row too)."""
-        self.H = np.array(extrinsic_rows(x) + [[0.0, 0.0, 0.0, 1.0]])
+        (a, b, c, d), (e, f, g, h), (i, j, k, l) = extrinsic_rows(x)
+        self.H.reshape(-1)[:] = [a, b, c, d, e, f, g, h, i, j, k, l, 0.0, 0.0, 0.0, 1.0]
 
     def set_pose(self, R: np.ndarray, t: np.ndarray) -> None:
         """The pose R_nc (3, 3), t (3,) m."""
@@ -130,11 +137,10 @@ class Projector:
         ex, ey, ez = dx - h0, dy - h1, dz - h2
         t = (q00 * ex + q10 * ey + q20 * ez, q01 * ex + q11 * ey + q21 * ez, q02 * ex + q12 * ey + q22 * ez)
         (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = _rotation_rows(da, db, dg)
-        D = np.array([[r00, r10, r20, -(r00 * dx + r10 * dy + r20 * dz)],
-                      [r01, r11, r21, -(r01 * dx + r11 * dy + r21 * dz)],
-                      [r02, r12, r22, -(r02 * dx + r12 * dy + r22 * dz)],
-                      [0.0, 0.0, 0.0, 1.0]])
-        np.matmul(D, self.H, out=self._H2)
+        self._Df[:12] = [r00, r10, r20, -(r00 * dx + r10 * dy + r20 * dz),
+                         r01, r11, r21, -(r01 * dx + r11 * dy + r21 * dz),
+                         r02, r12, r22, -(r02 * dx + r12 * dy + r22 * dz)]       # D's last row: 0 0 0 1
+        np.matmul(self._D, self.H, out=self._H2)
         self.H, self._H2 = self._H2, self.H
         return t
 
@@ -149,20 +155,32 @@ class Projector:
 
     def project(self, xy: bool = False) -> Prediction:
         """The sample points' pixels, unit normals (dark -> bright), 1/Z and, when ``xy``,
-        X/Z and Y/Z, from the current pose (fresh arrays; :class:`Prediction`)."""
+        X/Z and Y/Z, from the current pose (:class:`Prediction`). Its arrays are this
+        projector's own: the next projection overwrites them. Row by row, each operation on
+        whole contiguous rows."""
         np.matmul(self.K4, self.H, out=self._G)
-        np.matmul(self._G, self.PH, out=self._Q)   # (3, 2N): K R^T (P - t) (last row Z), K R^T D
-        iz = 1.0 / self._Qz
+        np.matmul(self._G, self.PH, out=self._Q)   # (3, 2N): K R^T (P - t) (last row Z), K R^T s D
+        u, v, iz, tu, tv, h = self._u, self._v, self._iz, self._tu, self._tv, self._h
+        np.divide(1.0, self._Qz, out=iz)
         # eq. 2.1, 2.2 with eq. 3.1, 3.2: u = u0 + (f' X / Z) / S_x, as (K P)_u / Z
-        uv = self._Qp * iz
-        # image tangent of each edge, d(u, v) along D times Z: (K D)_uv - (u, v) (K D)_z
-        np.multiply(uv, self._Qdz, out=self._tg)
-        np.subtract(self._Qd, self._tg, out=self._tg)
-        # unit normal (-t_v, t_u) / |t|, turned dark -> bright: ``orient`` is (2, N), the
-        # signs of both components (edgetrack.normal_signs)
-        nrm = self._tg_rev * self.orient
-        nrm /= np.hypot(self._tg0, self._tg1)
-        return Prediction(uv, nrm, (uv - self.c) * self.f_inv if xy else None, iz)
+        np.multiply(self._Qu, iz, out=u)
+        np.multiply(self._Qv, iz, out=v)
+        # image tangent of each edge, d(u, v) along s D times Z: (K s D)_uv - (u, v) (K s D)_z,
+        # its v component negated: (-t_v, t_u) / |t| is the normal, dark -> bright
+        np.multiply(u, self._Dz, out=tu)
+        np.subtract(self._Du, tu, out=tu)
+        np.multiply(v, self._Dz, out=tv)
+        np.subtract(tv, self._Dv, out=tv)
+        np.hypot(tu, tv, out=h)
+        np.divide(tv, h, out=self._n0)
+        np.divide(tu, h, out=self._n1)
+        if not xy:
+            return Prediction(self._uv, self._n, None, iz)
+        np.subtract(u, self.u0, out=self._x)
+        np.multiply(self._x, self.fu_inv, out=self._x)
+        np.subtract(v, self.v0, out=self._y)
+        np.multiply(self._y, self.fv_inv, out=self._y)
+        return Prediction(self._uv, self._n, self._xy, iz)
 
 
 def homogeneous(PD_t: np.ndarray) -> np.ndarray:
@@ -212,7 +230,7 @@ class JacobianWork:
     made once: W' = (-a, -b, s, -a) and q = (x, y, 1, x), each (4, N), with their views."""
 
     def __init__(self, n: int, f: np.ndarray):
-        self.f, self.nf = f, -f
+        self.f, self.nf = f, np.ascontiguousarray(np.broadcast_to(-f, (2, n)))
         self.W, self.q, self.T = np.empty((4, n)), np.ones((4, n)), np.empty((3, n))
         W, q = self.W, self.q
         self.W01, self.W2, self.W3, self.W0 = W[:2], W[2], W[3], W[0]
