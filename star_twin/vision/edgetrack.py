@@ -136,7 +136,11 @@ class Projector:
         # t' = t + R delta_t = R (delta_t - h), h = -R^T t; R[i][j] = q[j][i]
         ex, ey, ez = dx - h0, dy - h1, dz - h2
         t = (q00 * ex + q10 * ey + q20 * ez, q01 * ex + q11 * ey + q21 * ez, q02 * ex + q12 * ey + q22 * ez)
-        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = _rotation_rows(da, db, dg)
+        ca, sa, cb, sb, cg, sg = math.cos(da), math.sin(da), math.cos(db), math.sin(db), math.cos(dg), math.sin(dg)
+        # R(delta_a) = Ry(gamma) Rx(beta) Rz(alpha), as _rotation_rows
+        r00, r01, r02 = cg * ca + sg * sb * sa, sg * sb * ca - cg * sa, sg * cb
+        r10, r11, r12 = cb * sa, cb * ca, -sb
+        r20, r21, r22 = cg * sb * sa - sg * ca, sg * sa + cg * sb * ca, cg * cb
         self._Df[:12] = [r00, r10, r20, -(r00 * dx + r10 * dy + r20 * dz),
                          r01, r11, r21, -(r01 * dx + r11 * dy + r21 * dz),
                          r02, r12, r22, -(r02 * dx + r12 * dy + r22 * dz)]       # D's last row: 0 0 0 1
