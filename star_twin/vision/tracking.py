@@ -151,6 +151,7 @@ class TrackingEstimator:
                 rising.append(1.0 if e.rising else -1.0)
         #: sample points on the edges in the nominal camera frame, (N, 3), m
         self.P_n = np.array(pts)
+        self.n = len(self.P_n)                              #: number of scans
         D_n = np.array(dirs) / np.linalg.norm(dirs, axis=1)[:, None]
         #: the points then the edges' unit directions, as columns (3, 2N)
         self._PD_t = np.ascontiguousarray(np.vstack([self.P_n, D_n]).T)
@@ -172,10 +173,6 @@ class TrackingEstimator:
         self._cond_scale = np.outer(sc, sc)
         self._scans: AxisScans | None = None
         self.x: np.ndarray | None = None                                   # the prior (camera state)
-
-    @property
-    def n(self) -> int:
-        return len(self.P_n)
 
     def reset(self) -> None:
         """Forget the prior: the next frame acquires from the whole image."""
