@@ -43,14 +43,16 @@ def rotation(alpha: float, beta: float, gamma: float) -> np.ndarray:
 
 
 def extrinsic_rows(x: np.ndarray) -> list:
-    """The rows of E = [R_nc^T | -R_nc^T t] (3 x 4 nested lists) of the camera state x (6,)
-    (m, rad): E maps nominal-camera-frame points (homogeneous) into the displaced camera's
-    frame (camera.points_in_displaced_camera: R_nc^T (P_n - t)), R_nc from :func:`rotation`."""
+    """H = [[R_nc^T, -R_nc^T t], [0, 0, 0, 1]] of the camera state x (6,) (m, rad), its 16
+    entries row by row as floats: H maps nominal-camera-frame points (homogeneous) into the
+    displaced camera's frame (camera.points_in_displaced_camera: R_nc^T (P_n - t)), R_nc
+    from :func:`rotation`."""
     X, Y, Z, alpha, beta, gamma = x.tolist()
     (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = _rotation_rows(alpha, beta, gamma)
-    return [[r00, r10, r20, -(r00 * X + r10 * Y + r20 * Z)],
-            [r01, r11, r21, -(r01 * X + r11 * Y + r21 * Z)],
-            [r02, r12, r22, -(r02 * X + r12 * Y + r22 * Z)]]
+    return [r00, r10, r20, -(r00 * X + r10 * Y + r20 * Z),
+            r01, r11, r21, -(r01 * X + r11 * Y + r21 * Z),
+            r02, r12, r22, -(r02 * X + r12 * Y + r22 * Z),
+            0.0, 0.0, 0.0, 1.0]
 
 
 def _angles_rows(r02: float, r10: float, r11: float, r12: float, r22: float) -> tuple[float, float, float]:
@@ -118,8 +120,7 @@ class Projector:
     def set(self, x: np.ndarray) -> None:
         """The pose of the camera state x (6,), m and rad (all of H: a NaN composed onto the
         last frame's pose reaches its last row too)."""
-        (a, b, c, d), (e, f, g, h), (i, j, k, l) = extrinsic_rows(x)
-        self.H.reshape(-1)[:] = [a, b, c, d, e, f, g, h, i, j, k, l, 0.0, 0.0, 0.0, 1.0]
+        self.H.reshape(-1)[:] = extrinsic_rows(x)
 
     def set_pose(self, R: np.ndarray, t: np.ndarray) -> None:
         """The pose R_nc (3, 3), t (3,) m."""

@@ -236,7 +236,7 @@ class TrackingEstimator:
         img = image if image.flags.c_contiguous else np.ascontiguousarray(image)
         rows, cols = img.shape
         flat, sc, pr = img.reshape(-1), self._tables(cols), self._proj
-        pr.set(np.asarray(x_c, float))
+        pr.set(x_c if isinstance(x_c, np.ndarray) else np.asarray(x_c, float))
         N = None
         for ps in range(self.passes):
             p = pr.project(xy=True)
