@@ -1,13 +1,17 @@
 """Array kernels of the tracking estimator (:mod:`star_twin.vision.tracking`).
 
 Written for few numpy calls per frame: the tracker runs on 84 scans, where each numpy
-call costs about as much as its arithmetic, so every function here works on whole
-(N,) rows and fills preallocated arrays.
+call costs about as much as its arithmetic (and a call on a broadcast or strided operand
+about twice one on whole contiguous rows of the same shape), so every function here
+works on whole contiguous (N,) rows and fills arrays made once.
 
 - :func:`rotation`: R_nc = Ry(gamma) Rx(beta) Rz(alpha) in closed form (the product of
   :func:`star_twin.core.frames.R_nc_from_angles`, multiplied out).
-- :func:`predict`: the sample points' pixels, the edges' unit image normals (dark ->
-  bright) and the points' camera-frame coordinates, for a camera pose (R_nc, t).
+- :class:`Projector`: the tracker's pose as H = [[R_nc^T, -R_nc^T t], [0, 1]] (4, 4),
+  composed in place with each Gauss-Newton step (camera.compose as one 4 x 4 product),
+  and the projection of the sample points and their edges' directions from it through
+  [K | 0] H: the points' pixels, the edges' unit image normals (dark -> bright) and the
+  points' camera-frame coordinates. :func:`predict` is the same for a pose (R_nc, t).
 - :func:`edge_jacobian`: d r / d(displacement of the current camera), r the distance
   of a measured point from its predicted edge line, eq. 2.9-2.15 projected on the normal.
 - :class:`AxisScans` and :func:`scan`: each scan runs along an image axis (rows for
@@ -15,7 +19,7 @@ call costs about as much as its arithmetic, so every function here works on whol
   +-reach whole pixels about the predicted point, dark to bright; the threshold
   crossing nearest the prediction is taken (sub-pixel by linear interpolation between
   the two pixels, or their boundary). Whole pixels are read: no interpolation of the
-  image, one gather per table.
+  image, one gather of (2 reach + 1) x N pixels, laid out a scan per column.
 
 Imports: numpy and math only (flight code).
 """

@@ -28,8 +28,11 @@ does that:
    used, the used scans determine all six degrees of freedom, and the residual RMS is small.
 
 The arithmetic is arranged for few numpy calls per frame (the array kernels in
-:mod:`star_twin.vision.edgetrack`; the 6 x 6 solve and the condition number by LAPACK
-directly): on 84 scans a numpy call costs about as much as its arithmetic.
+:mod:`star_twin.vision.edgetrack`, on arrays the tracker makes once: the pose matrix and
+the projection in an :class:`~star_twin.vision.edgetrack.Projector`, the Jacobian's and
+the scans' scratch; the 6 x 6 solve and the condition number by LAPACK directly; the
+camera and body state of the verdict on floats): on 84 scans a numpy call costs about as
+much as its arithmetic. One tracker handles one frame at a time.
 
 With no prior (the first image, or after a loss) :func:`star_twin.vision.acquire.acquire`
 finds the three squares in the whole image and initialises the tracker.
