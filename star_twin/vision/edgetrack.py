@@ -116,6 +116,7 @@ class Projector:
         self._G = np.empty((3, 4))
         Q = self._Q = np.empty((3, 2 * n))
         (self._Qu, self._Qv, self._Qz), (self._Du, self._Dv, self._Dz) = Q[:, :n], Q[:, n:]
+        self._Qp = Q[:2, :n]
         #: the projection's own rows (overwritten by the next projection): uv, n, xy (2, N), 1/Z
         self._uv, self._n, self._xy, self._iz = np.empty((2, n)), np.empty((2, n)), np.empty((2, n)), np.empty(n)
         (self._u, self._v), (self._n0, self._n1), (self._x, self._y) = self._uv, self._n, self._xy
@@ -163,17 +164,20 @@ class Projector:
         return t + list(_angles_rows(q20, q01, q11, q21, q22)), R
 
     def project(self, xy: bool = False) -> Prediction:
-        """The sample points' pixels, unit normals (dark -> bright), 1/Z and, when ``xy``,
+        """The sample points' pixels, unit normals (dark -> bright) and, when ``xy``, 1/Z,
         X/Z and Y/Z, from the current pose (:class:`Prediction`). Its arrays are this
         projector's own: the next projection overwrites them. Row by row, each operation on
         whole contiguous rows."""
         np.matmul(self.K4, self.H, out=self._G)
         np.matmul(self._G, self.PH, out=self._Q)   # (3, 2N): K R^T (P - t) (last row Z), K R^T s D
         u, v, iz, tu, tv, h = self._u, self._v, self._iz, self._tu, self._tv, self._h
-        np.divide(1.0, self._Qz, out=iz)
         # eq. 2.1, 2.2 with eq. 3.1, 3.2: u = u0 + (f' X / Z) / S_x, as (K P)_u / Z
-        np.multiply(self._Qu, iz, out=u)
-        np.multiply(self._Qv, iz, out=v)
+        if xy:
+            np.divide(1.0, self._Qz, out=iz)
+            np.multiply(self._Qu, iz, out=u)
+            np.multiply(self._Qv, iz, out=v)
+        else:
+            np.divide(self._Qp, self._Qz, out=self._uv)
         # image tangent of each edge, d(u, v) along s D times Z: (K s D)_uv - (u, v) (K s D)_z,
         # its v component negated: (-t_v, t_u) / |t| is the normal, dark -> bright
         np.multiply(u, self._Dz, out=tu)
@@ -184,7 +188,7 @@ class Projector:
         np.divide(tv, h, out=self._n0)
         np.divide(tu, h, out=self._n1)
         if not xy:
-            return Prediction(self._uv, self._n, None, iz)
+            return Prediction(self._uv, self._n, None, None)
         np.subtract(u, self.u0, out=self._x)
         np.multiply(self._x, self.fu_inv, out=self._x)
         np.subtract(v, self.v0, out=self._y)
