@@ -104,6 +104,7 @@ class Projector:
 
     def __init__(self, PH: np.ndarray, orient: np.ndarray, K: np.ndarray):
         n = orient.shape[1]
+        self._args = (PH, orient, K)
         # the dark -> bright sign s folded into the directions: (-t_v, t_u) of s D's image
         # tangent is the oriented normal (orient = normal_signs(s) = (-s, s))
         self.PH = np.ascontiguousarray(np.hstack([PH[:, :n], PH[:, n:] * orient[1]]))
@@ -121,6 +122,10 @@ class Projector:
         self._uv, self._n, self._xy, self._iz = np.empty((2, n)), np.empty((2, n)), np.empty((2, n)), np.empty(n)
         (self._u, self._v), (self._n0, self._n1), (self._x, self._y) = self._uv, self._n, self._xy
         self._tu, self._tv, self._h = np.empty(n), np.empty(n), np.empty(n)
+
+    def __reduce__(self):
+        # a copy or a pickle is built afresh: its rows and their views stay one array
+        return type(self), self._args
 
     def set(self, x: np.ndarray) -> None:
         """The pose of the camera state x (6,), m and rad (all of H: a NaN composed onto the
@@ -243,12 +248,16 @@ class JacobianWork:
     made once: W' = (-a, -b, s, -a) and q = (x, y, 1, x), each (4, N), with their views."""
 
     def __init__(self, n: int, f: np.ndarray):
+        self._args = (n, f)
         self.f, self.nf = f, np.ascontiguousarray(np.broadcast_to(-f, (2, n)))
         self.W, self.q, self.T = np.empty((4, n)), np.ones((4, n)), np.empty((3, n))
         W, q = self.W, self.q
         self.W01, self.W2, self.W3, self.W0 = W[:2], W[2], W[3], W[0]
         self.W03, self.W14, self.q01, self.q3, self.q03, self.q14 = W[:3], W[1:], q[:2], q[3], q[:3], q[1:]
         self.T0, self.T1, self.T01 = self.T[0], self.T[1], self.T[:2]
+
+    def __reduce__(self):
+        return type(self), self._args                    # built afresh (views of one array)
 
 
 def edge_jacobian(p: Prediction, f: np.ndarray, out: np.ndarray, work: JacobianWork | None = None) -> np.ndarray:
@@ -298,6 +307,7 @@ class AxisScans:
     """
 
     def __init__(self, is_u: np.ndarray, rising: np.ndarray, reach: int, cols: int):
+        self._args = (is_u, rising, reach, cols)
         n, self.reach, self.cols = len(is_u), int(reach), int(cols)
         s = np.arange(-self.reach, self.reach + 1)          # scan coordinates, dark -> bright
         w = self.width = len(s)
@@ -334,6 +344,9 @@ class AxisScans:
         self.along = s[:, None] * np.where(self.is_u, self.dir[0], self.dir[1])[None, :]
         self._frac: dict[float, np.ndarray] = {}
         self._lim: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def __reduce__(self):
+        return type(self), self._args                    # built afresh (the gather and its view)
 
     def frac_table(self, threshold: float) -> np.ndarray:
         """(65536,) the crossing's fraction between a pair's pixels, (threshold - lo) /

@@ -180,3 +180,20 @@ def test_tracker_body_state_is_frames_body_state(pitch_deg):
         np.testing.assert_allclose(e.state_body, body_state_from_camera_state(e.state_camera, mount, cfg.C_cb),
                                    atol=1e-14)
         assert np.abs(e.state_body - x_b).max() < 2e-3
+
+
+def test_a_copied_or_pickled_tracker_tracks_the_same():
+    """The tracker's arrays made once (pose, projection rows, scan gather) and their views
+    survive copy.deepcopy and pickle as one array each: the copy refines to the same state."""
+    import copy
+    import pickle
+
+    x_c = camera_state_from_body_state(np.array([0.02, -0.01, 0.01, 0.01, -0.02, 0.02]), mount_position(CFG.camera_body_m))
+    img = render_target(CFG, x_c, noise_std=2.0, rng=np.random.default_rng(8))
+    tr = TrackingEstimator(CFG)
+    want = tr.refine(img, x_c + 0.003)
+    assert want.locked
+    for other in (copy.deepcopy(tr), pickle.loads(pickle.dumps(tr))):
+        got = other.refine(img, x_c + 0.003)
+        np.testing.assert_array_equal(got.state_camera, want.state_camera)
+        np.testing.assert_array_equal(got.edges.found, want.edges.found)
