@@ -331,9 +331,17 @@ class AxisScans:
         self.s_of[prio] = s[:-1]
         #: by priority: the pair's boundary s_j + 1/2 (0: no crossing), for integer crossings
         self.s_half = np.where(np.arange(w) > 0, self.s_of + 0.5, 0.0)
-        #: the gather (W, N) uint8, made once, and its flat view
+        #: the gather (W, N) uint8, made once, and its flat view; the scratch of scan():
+        #: its indices, the pixels below the threshold, the dark -> bright pairs (also read
+        #: as uint8) and their priorities
         self.px = np.zeros((w, n), np.uint8)
         self.px_flat = self.px.reshape(-1)
+        self.idx = np.empty((w, n), np.intp)
+        self.below = np.empty((w, n), bool)
+        self.below_lo, self.below_hi = self.below[:-1], self.below[1:]
+        self.up = np.empty((w - 1, n), bool)
+        self.up_u8 = self.up.view(np.uint8)
+        self.pr = np.empty((w - 1, n), self.prio.dtype)
         #: flat indices of scan i's pair 0 (rows 0 and 1 of column i), (N, 2)
         self.pair0 = np.stack([np.arange(n), np.arange(n) + n], 1)
         self.uv_flat = np.array([1.0, self.cols])                      # (u, v) -> flat index
@@ -400,15 +408,16 @@ def scan(flat: np.ndarray, rows: int, cols: int, sc: AxisScans, uv: np.ndarray,
         (N,) bool.
     """
     ruv = np.rint(uv)
-    lo_, hi_ = np.minimum.reduce(ruv, 1), np.maximum.reduce(ruv, 1)
+    (u_lo, v_lo), (u_hi, v_hi) = np.minimum.reduce(ruv, 1).tolist(), np.maximum.reduce(ruv, 1).tolist()
     r = sc.reach
-    px = flat.take(sc.off + (sc.uv_flat @ ruv).astype(np.intp), out=sc.px, mode="clip")   # (W, N)
-    below = px < threshold
-    pr = (below[:-1] > below[1:]) * sc.prio          # first pixel dark, second bright: priority
-    inside = lo_[0] >= r and hi_[0] < cols - r and lo_[1] >= r and hi_[1] < rows - r
+    px = flat.take(np.add(sc.off, (sc.uv_flat @ ruv).astype(np.intp), out=sc.idx), out=sc.px, mode="clip")  # (W, N)
+    np.less(px, threshold, out=sc.below)
+    np.greater(sc.below_lo, sc.below_hi, out=sc.up)  # first pixel dark, second bright
+    pr = np.multiply(sc.up_u8, sc.prio, out=sc.pr)    # their priorities
+    inside = u_lo >= r and u_hi < cols - r and v_lo >= r and v_hi < rows - r
     if not inside:
         pr *= _inside(sc, ruv, rows)                                  # a scan reaches out
-    best = np.maximum.reduce(pr, 0)                  # the nearest crossing's priority, 0: none
+    best = pr.max(0)                                 # the nearest crossing's priority, 0: none
     found = best > 0
     if subpixel:
         # crossing between the pixels by linear interpolation (found: hi - lo >= 1); with
