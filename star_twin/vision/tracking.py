@@ -28,8 +28,11 @@ does that:
    used, the used scans determine all six degrees of freedom, and the residual RMS is small.
 
 The arithmetic is arranged for few numpy calls per frame (the array kernels in
-:mod:`star_twin.vision.edgetrack`; the 6 x 6 solve and the condition number by LAPACK
-directly): on 84 scans a numpy call costs about as much as its arithmetic.
+:mod:`star_twin.vision.edgetrack`, on arrays the tracker makes once: the pose matrix and
+the projection in an :class:`~star_twin.vision.edgetrack.Projector`, the Jacobian's and
+the scans' scratch; the 6 x 6 solve and the condition number by LAPACK directly; the
+camera and body state of the verdict on floats): on 84 scans a numpy call costs about as
+much as its arithmetic. One tracker handles one frame at a time.
 
 With no prior (the first image, or after a loss) :func:`star_twin.vision.acquire.acquire`
 finds the three squares in the whole image and initialises the tracker.
@@ -45,12 +48,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from star_twin.core.config import FlightConfig
-from star_twin.core.frames import body_angles_from_camera_R, body_translation_from_camera_pose, is_thesis_mount, mount_position
+from star_twin.core.frames import C_CB, body_angles_from_camera_R, is_thesis_mount, mount_position
 from star_twin.vision.acquire import acquire
 from star_twin.vision.camera import CameraModel
 from star_twin.vision.edges import EdgeCounts
-from star_twin.vision.edgetrack import (AxisScans, Prediction, angles, edge_jacobian, median, normal_signs,
-                                        predict, rotation, scan)
+from star_twin.vision.edgetrack import (AxisScans, JacobianWork, Prediction, Projector, edge_jacobian, homogeneous,
+                                        median, normal_signs, scan)
 from star_twin.vision.sensitivity import MAX_CONDITION, normal_condition, solve_normal
 from star_twin.vision.target import R_aligned_to_nominal, target_edges
 
@@ -136,6 +139,8 @@ class TrackingEstimator:
         self.threshold = float(cfg.threshold)
         self.mount = mount_position(cfg.camera_body_m)
         self.C_cb = None if is_thesis_mount(cfg.C_cb) else cfg.C_cb   # None: the thesis's mount
+        C = C_CB if self.C_cb is None else np.asarray(self.C_cb, float)
+        self._C, self._Cc, self._c_m = C.tolist(), (C @ self.mount).tolist(), self.mount.tolist()
         R = R_aligned_to_nominal(cfg)
         n = int(cfg.samples_per_edge)
         frac = np.linspace(0.15, 0.85, n)                   # the central 70 % of each edge
@@ -149,6 +154,7 @@ class TrackingEstimator:
                 rising.append(1.0 if e.rising else -1.0)
         #: sample points on the edges in the nominal camera frame, (N, 3), m
         self.P_n = np.array(pts)
+        self.n = len(self.P_n)                              #: number of scans
         D_n = np.array(dirs) / np.linalg.norm(dirs, axis=1)[:, None]
         #: the points then the edges' unit directions, as columns (3, 2N)
         self._PD_t = np.ascontiguousarray(np.vstack([self.P_n, D_n]).T)
@@ -159,26 +165,29 @@ class TrackingEstimator:
         self._orient = normal_signs(np.ones(self.n))
         self._f = np.array([[self.cam.fu], [self.cam.fv]])                  # (2, 1) px
         self._c = np.array([[self.cam.u0], [self.cam.v0]])
-        n_axis = np.where(self._axis == 0, *self.predict(np.eye(3), np.zeros(3)).n)
+        n_axis = np.where(self._axis == 0, *Projector(homogeneous(self._PD_t), self._orient, self.cam.K).project().n)
         self._orient = normal_signs(np.where(np.sign(n_axis) * self._sign < 0, -1.0, 1.0))
+        #: the pose and the projection from it (preallocated; one frame at a time)
+        self._proj = Projector(homogeneous(self._PD_t), self._orient, self.cam.K)
+        self._A = np.empty((6, self.n))                                   # the edge Jacobian
+        self._jw = JacobianWork(self.n, self._f)
+        self._limit = 0.5 * cfg.range_m           # |t| beyond this: the step diverged, m
         sc = np.array([cfg.range_m] * 3 + [1.0] * 3)                      # metres ~ range
         self._cond_scale = np.outer(sc, sc)
         self._scans: AxisScans | None = None
         self.x: np.ndarray | None = None                                   # the prior (camera state)
-
-    @property
-    def n(self) -> int:
-        return len(self.P_n)
 
     def reset(self) -> None:
         """Forget the prior: the next frame acquires from the whole image."""
         self.x = None
 
     # --------------------------------------------------------------------- pieces
-    def predict(self, R: np.ndarray, t: np.ndarray) -> Prediction:
+    def predict(self, x_c: np.ndarray) -> Prediction:
         """The sample points' pixels, unit normals (dark -> bright) and camera-frame rays
-        from the camera pose (R_nc (3, 3), t (3,) m): :func:`edgetrack.predict`."""
-        return predict(self._PD_t, self._orient, R, t, self._f, self._c)
+        from the camera state x_c (6,) (:meth:`edgetrack.Projector.project`); sets the
+        tracker's working pose."""
+        self._proj.set(np.asarray(x_c, float))
+        return self._proj.project(xy=True)
 
     def _tables(self, cols: int) -> AxisScans:
         if self._scans is None or self._scans.cols != cols:
@@ -190,54 +199,52 @@ class TrackingEstimator:
         rf = r[found]
         if rf.shape[0] == 0:
             return found
-        med = median(rf)                   # (reorders rf: the MAD below needs only its values)
-        mad = 1.4826 * median(np.abs(rf - med))
-        return found & (np.abs(r - med) <= max(3.0 * mad, 1.0))
+        dev = np.abs(r - median(rf))       # (median reorders rf, a copy)
+        mad = 1.4826 * median(dev[found])
+        return found & (dev <= max(3.0 * mad, 1.0))
 
-    def _steps(self, R, t, A, r, m, used):
-        """Gauss-Newton from (R, t) on the fixed measurements m (2, N): up to ``iterations`` steps.
+    def _steps(self, A, r, m, used):
+        """Gauss-Newton from the working pose on the fixed measurements m (2, N): up to
+        ``iterations`` steps, composed onto the pose.
 
         The Jacobian A (6, N) is the pass's first (its change over a step is about 1e-3 of
         it: a chord iteration). A step that moves no predicted point more than STEP_PX is
         the last: the residual after it is the linear model's, r - A^T delta (the
-        second-order rest is about 1e-3 of the step). Returns R, t, the residuals (N,) px
-        and the normal matrix (6, 6).
+        second-order rest is about 1e-3 of the step). Returns the residuals (N,) px and the
+        normal matrix (6, 6).
         """
+        pr, limit = self._proj, self._limit
         Aw = A * used
         N = Aw @ A.T                               # the 6 x 6 normal equations' matrix
-        limit = 0.5 * self.cfg.range_m
         for it in range(self.iterations):
             if it:
-                p = self.predict(R, t)
+                p = pr.project()
                 r = _SUM(p.n * (m - p.uv), 0)
             # dr/d(delta) = n . d(u,v)/d(delta), eq. 2.9-2.15 at the current points;
             # Gauss-Newton step from the normal equations (Cholesky)
             delta = solve_normal(N, Aw @ r)
             if delta is None:
                 break
-            t = t + R @ delta[:3]                  # compose (camera.compose), on R and t
-            R = R @ rotation(delta[3], delta[4], delta[5])
-            tx, ty, tz = t.tolist()
+            tx, ty, tz = pr.compose(delta)         # camera.compose, on the pose matrix
             if not (abs(tx) <= limit and abs(ty) <= limit and abs(tz) <= limit):
                 break                                                     # diverged (or NaN)
             moved = delta @ A
             if _MAX(np.abs(moved)) < STEP_PX:
                 r = r - moved
                 break
-        return R, t, r, N
+        return r, N
 
     def refine(self, image: np.ndarray, x_c: np.ndarray) -> TrackEstimate:
         """Scan and Gauss-Newton from ``x_c`` (module docstring); does not touch the prior."""
-        img = np.ascontiguousarray(image)
+        img = image if image.flags.c_contiguous else np.ascontiguousarray(image)
         rows, cols = img.shape
-        flat, sc = img.reshape(-1), self._tables(cols)
-        x0 = np.asarray(x_c, float)
-        R, t = rotation(x0[3], x0[4], x0[5]), x0[:3].copy()
-        A, N = np.empty((6, self.n)), np.zeros((6, 6))
+        flat, sc, pr = img.reshape(-1), self._tables(cols), self._proj
+        pr.set(x_c if isinstance(x_c, np.ndarray) else np.asarray(x_c, float))
+        N = None
         for ps in range(self.passes):
-            p = self.predict(R, t)
+            p = pr.project(xy=True)
             if not math.isfinite(p.uv.sum()):
-                m, used, r = p.uv, np.zeros(self.n, bool), np.full(self.n, np.nan)
+                m, used, r, n_used = p.uv, np.zeros(self.n, bool), np.full(self.n, np.nan), 0
                 break
             m, found = scan(flat, rows, cols, sc, p.uv, self.threshold, self.subpixel)
             # residual: measured point's distance from the predicted edge line
@@ -251,32 +258,45 @@ class TrackingEstimator:
             # scan to a wrong crossing (an outlier)
             again = n_used < self.n and (n_used < np.count_nonzero(found)
                                          or _MAX(np.abs(r * used)) >= 0.5 * self.reach)
-            R, t, r, N = self._steps(R, t, edge_jacobian(p, self._f, A), r, m, used)
+            r, N = self._steps(edge_jacobian(p, self._f, self._A, self._jw), r, m, used)
             if not again:
                 break
-        return self._verdict(R, t, r, N, m, used)
+        return self._verdict(r, N, m, used, int(n_used))
 
-    def _verdict(self, R, t, r, N, m, used) -> TrackEstimate:
-        """Lock or loss from the final residuals r (N,) px and the normal matrix N (6, 6)."""
-        edges = TrackEdges(used.copy(), np.where(used[:, None], m.T, np.nan))
-        nan = np.full(6, np.nan)
-        n_used = int(np.count_nonzero(used))
+    def _verdict(self, r, N, m, used, n_used) -> TrackEstimate:
+        """Lock or loss of the working pose from the final residuals r (N,) px, the normal
+        matrix N (6, 6) (None: no step was taken) and the n_used scans used."""
+        edges = TrackEdges(used, np.where(used[:, None], m.T, np.nan))
         if n_used < MIN_USED_FRACTION * self.n:
-            return TrackEstimate(nan, nan, edges, False, f"only {n_used} of {self.n} scans found their edge")
+            return self._lost(edges, f"only {n_used} of {self.n} scans found their edge")
         cond = normal_condition(N, self._cond_scale)
         if cond > MAX_CONDITION:
-            return TrackEstimate(nan, nan, edges, False,
-                                 f"the scans used do not fix the pose (condition {cond:.3g})")
+            return self._lost(edges, f"the scans used do not fix the pose (condition {cond:.3g})")
         ru = r * used
         rms = math.sqrt(ru @ ru / n_used)
-        a = angles(R)
-        x = np.concatenate([t, a])
-        if not math.isfinite(rms) or rms > MAX_RESIDUAL_PX or not math.isfinite(x.sum()):
-            return TrackEstimate(nan, nan, edges, False, f"residual {rms:.2f} px > {MAX_RESIDUAL_PX} px")
+        x, R = self._proj.state()
+        if not math.isfinite(rms) or rms > MAX_RESIDUAL_PX or not math.isfinite(sum(x)):
+            return self._lost(edges, f"residual {rms:.2f} px > {MAX_RESIDUAL_PX} px")
         # frames.body_state_from_camera_state, from the matrix at hand
-        a_b = a if self.C_cb is None else body_angles_from_camera_R(R, self.C_cb)
-        x_b = np.concatenate([body_translation_from_camera_pose(R, t, self.mount, self.C_cb), a_b])
-        return TrackEstimate(x, x_b, edges, True, "", rms)
+        a_b = x[3:] if self.C_cb is None else body_angles_from_camera_R(np.array(R), self.C_cb).tolist()
+        return TrackEstimate(np.array(x), np.array(self._body_translation(R, x[:3]) + a_b), edges, True, "", rms)
+
+    def _body_translation(self, R: list, t: list) -> list:
+        """frames.body_translation_from_camera_pose on floats (R_nc 3 x 3, t 3, m):
+        d_b = C^T (t - R_nc C c) + c, C the mount's C_cb, c its position."""
+        (C00, C01, C02), (C10, C11, C12), (C20, C21, C22) = self._C
+        w0, w1, w2 = self._Cc                                            # C c
+        (R00, R01, R02), (R10, R11, R12), (R20, R21, R22) = R
+        u0 = t[0] - (R00 * w0 + R01 * w1 + R02 * w2)
+        u1 = t[1] - (R10 * w0 + R11 * w1 + R12 * w2)
+        u2 = t[2] - (R20 * w0 + R21 * w1 + R22 * w2)
+        c0, c1, c2 = self._c_m
+        return [C00 * u0 + C10 * u1 + C20 * u2 + c0, C01 * u0 + C11 * u1 + C21 * u2 + c1,
+                C02 * u0 + C12 * u1 + C22 * u2 + c2]
+
+    def _lost(self, edges: TrackEdges, why: str) -> TrackEstimate:
+        nan = np.full(6, np.nan)
+        return TrackEstimate(nan, nan, edges, False, why)
 
     # ---------------------------------------------------------------- estimator API
     def from_image(self, image: np.ndarray) -> TrackEstimate:
