@@ -94,28 +94,38 @@ def _crossings(cam: CameraModel, segments: list[tuple[np.ndarray, np.ndarray]], 
     """Where the image of each 3-D segment (a, b) crosses image line ``line`` (a row when
     ``ax`` = 0, a column when ``ax`` = 1): coordinates along axis ``ax``, px; segments
     parallel to the line or not reaching it are left out."""
+    return _crossings_px(_projected(cam, segments), ax, line)
+
+
+def _projected(cam: CameraModel, segments) -> np.ndarray:
+    """The image of each segment's two ends, shape (S, 2, 2) px: [segment, end a/b, (u, v)]."""
+    return cam.project(np.array([(a, b) for a, b in segments], float).reshape(-1, 2, 3))
+
+
+def _crossings_px(ends_px: np.ndarray, ax: int, line: int) -> np.ndarray:
+    """:func:`_crossings` from the segments' projected ends (:func:`_projected`): the same
+    arithmetic, element by element, on all segments at once."""
     other = 1 - ax
-    out = []
-    for a, b in segments:
-        ua, ub = cam.project(a), cam.project(b)
-        da, db = ua[other] - line, ub[other] - line
-        if da == db or da * db > 0:
-            continue
-        lam = da / (da - db)
-        out.append(ua[ax] + lam * (ub[ax] - ua[ax]))
-    return np.array(out)
+    ua, ub = ends_px[:, 0], ends_px[:, 1]
+    da, db = ua[:, other] - line, ub[:, other] - line
+    keep = ~((da == db) | (da * db > 0))
+    da, db, ua, ub = da[keep], db[keep], ua[keep], ub[keep]
+    lam = da / (da - db)
+    return ua[:, ax] + lam * (ub[:, ax] - ua[:, ax])
 
 
 def geometric_reach(cam: CameraModel, segments, ax: int, line: int, nom: float, own: int,
-                    sgn: int) -> tuple[int, int]:
+                    sgn: int, ends_px: np.ndarray | None = None) -> tuple[int, int]:
     """(dark side, bright side) reach of one scan from its nominal sample, px.
 
     Half-way to the nearest other edge crossing the same line at the nominal pose, or
     to the image border; ``own`` is the index of the scan's own edge in ``segments``
     and ``sgn`` (+1 / -1) the direction of increasing brightness along axis ``ax``.
+    ``ends_px``: the segments' projected ends (:func:`_projected`), when the caller has them.
     """
     c0 = int(np.rint(nom))
-    cross = _crossings(cam, [s for k, s in enumerate(segments) if k != own], ax, line)
+    ends_px = _projected(cam, segments) if ends_px is None else ends_px
+    cross = _crossings_px(np.delete(ends_px, own, axis=0), ax, line)
     limit = (cam.cols if ax == 0 else cam.rows) - 1
     up = cross[cross > nom] - nom
     down = nom - cross[cross < nom]
@@ -141,6 +151,7 @@ def build_scan_table(cfg: FlightConfig, cam: CameraModel | None = None) -> ScanT
     rows = dict(edge=[], is_u=[], line=[], nom=[], pt=[], tan=[], c0=[], sgn=[], reach=[])
     edges = target_edges(cfg)
     segments = [(R @ e.a, R @ e.b) for e in edges]
+    ends_px = _projected(cam, segments)      # every scan's reach looks at the other edges' images
     for k, e in enumerate(edges):
         a, b = segments[k]
         d3 = b - a
@@ -163,7 +174,7 @@ def build_scan_table(cfg: FlightConfig, cam: CameraModel | None = None) -> ScanT
             sgn = 1 if e.rising else -1       # |nominal roll| <= 0.5 rad keeps polarity
             limit = cam.cols if ax == 0 else cam.rows
             c0 = int(np.rint(nom))
-            r_dark, r_bright = geometric_reach(cam, segments, ax, line, nom, k, sgn)
+            r_dark, r_bright = geometric_reach(cam, segments, ax, line, nom, k, sgn, ends_px)
             if w is not None:
                 r_dark, r_bright = min(r_dark, w), min(r_bright, w)
             if min(r_dark, r_bright) < 1 or not 0 <= c0 <= limit - 1:

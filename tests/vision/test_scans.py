@@ -174,3 +174,36 @@ def test_target_shift_within_reach_keeps_lock():
             assert est.from_image(render_target(BASE, x)).locked, (d, sign)
             x[d] = 1.6 * sign * r
             assert not est.from_image(render_target(BASE, x)).locked, (d, sign)
+
+
+def _crossings_one_by_one(cam, segments, ax, line):
+    """The reach's crossings as first written: each segment projected and tested on its own."""
+    other, out = 1 - ax, []
+    for a, b in segments:
+        ua, ub = cam.project(a), cam.project(b)
+        da, db = ua[other] - line, ub[other] - line
+        if da == db or da * db > 0:
+            continue
+        lam = da / (da - db)
+        out.append(ua[ax] + lam * (ub[ax] - ua[ax]))
+    return np.array(out)
+
+
+def test_crossings_of_all_segments_at_once_equal_one_by_one_bit_for_bit(setup):
+    """The scan table projects every edge once and crosses all of them per scan line
+    (3x faster table, built for every run of a campaign): the same numbers, bit for bit,
+    on random segments through the image, parallel, touching and missing ones included."""
+    from star_twin.vision.scans import _crossings
+    cfg, cam, scans, _ = setup
+    rng = np.random.default_rng(5)
+    segs = [(np.array([*rng.uniform(-0.5, 0.5, 2), rng.uniform(0.8, 1.2)]),
+             np.array([*rng.uniform(-0.5, 0.5, 2), rng.uniform(0.8, 1.2)])) for _ in range(40)]
+    segs.append((np.array([0.1, 0.0, 1.0]), np.array([-0.1, 0.0, 1.0])))     # along row v0
+    found = 0
+    for ax in (0, 1):
+        for line in list(range(0, 480, 7)) + [278]:
+            want = _crossings_one_by_one(cam, segs, ax, line)
+            got = _crossings(cam, segs, ax, line)
+            assert got.shape == want.shape and got.tobytes() == want.tobytes(), (ax, line)
+            found += want.size
+    assert found > 1000                       # most lines cross many of the segments
