@@ -102,7 +102,6 @@ def run_sim(scenario: Scenario, cfg: FlightConfig, gains: Gains, out_dir: Path |
     replaces a run already in ``out_dir`` (else that is refused); ``plots=False``
     skips the PNGs (campaigns).
     """
-    from star_twin.analysis.plots import plot_response, plot_thrust
     from star_twin.twin.devices import SimRateSensor, SimThrusters
     check_flown_vehicle(scenario, cfg)
     duration = run_duration(scenario, duration_s, cfg.period_s)
@@ -142,6 +141,8 @@ def run_sim(scenario: Scenario, cfg: FlightConfig, gains: Gains, out_dir: Path |
     metrics = book.finish(scenario.name, scenario.reference, extra, scenario.end_effector_body_m,
                           scenario.near_command())
     log = book.final_log
+    if plots:           # matplotlib only when drawing: its import is 0.5-0.7 s of a worker's first run
+        from star_twin.analysis.plots import plot_response, plot_thrust
     pngs = [plot_response(log, run_file(out, "response.png"), f"{scenario.name}: state and command"),
             plot_thrust(log, run_file(out, "thrust.png"), f"{scenario.name}: thrusters")] if plots else []
     mark_finished(out)

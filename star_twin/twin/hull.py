@@ -10,7 +10,6 @@ cages about 4 ft x 3.75 ft x 3 ft; read from ``vehicles/star.toml``'s ``[hull]``
 from __future__ import annotations
 
 import numpy as np
-from scipy.integrate import quad
 
 from star_twin.core.vehicle import DEFAULT_VEHICLE, load_vehicle
 
@@ -41,6 +40,9 @@ def lamb_integrals(a: float, b: float, c: float) -> np.ndarray:
     Lamb, *Hydrodynamics* (1932) sec. 114: alpha0 = a b c int_0^inf dl / ((a^2+l) Delta),
     Delta = sqrt((a^2+l)(b^2+l)(c^2+l)).
     """
+    from scipy.integrate import quad      # here: importing scipy.integrate costs 0.4 s, and
+                                          # every run imports this module (params' RHO)
+
     def one(s2):
         f = lambda lam: a * b * c / ((s2 + lam) * np.sqrt((a * a + lam) * (b * b + lam) * (c * c + lam)))  # noqa: E731
         return quad(f, 0.0, np.inf, epsabs=1e-13, epsrel=1e-11)[0]

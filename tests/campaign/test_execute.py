@@ -196,3 +196,23 @@ def test_ctrl_c_says_how_to_resume(tmp_path):
     hint = [ln for ln in err.splitlines() if "continue with:" in ln]
     assert len(hint) == 1 and f"star-twin sweep {sweep_file} --out {out} --resume --samples 6 --workers 1" \
         in hint[0], err[-2000:]
+
+
+def test_a_worker_flies_a_run_without_importing_matplotlib_or_scipy_integrate(tmp_path):
+    """A campaign worker pays for what its runs use: no plots (matplotlib, 0.5-0.7 s to
+    import) and no hull derivation (scipy.integrate, 0.4 s) on the way to its first row."""
+    sweep = _sweep(tmp_path, n=1)
+    code = ("import sys\n"
+            "from pathlib import Path\n"
+            "from dataclasses import replace\n"
+            "from star_twin.campaign.spec import load_sweep\n"
+            "from star_twin.campaign.execute import fly_run, jobs_of\n"
+            f"sw = replace(load_sweep({str(sweep)!r}), duration_s=0.5, camera='analytic')\n"
+            f"row = fly_run(jobs_of(sw, Path({str(tmp_path / 'c')!r}))[0])\n"
+            "assert row['status'] == 'ok', row\n"
+            "print(sorted(m for m in sys.modules if m.split('.')[0] == 'matplotlib' "
+            "or m.startswith('scipy.integrate')))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]"
+    assert (tmp_path / "c" / "runs" / "00000-y_step-g0" / "log.csv").is_file()
