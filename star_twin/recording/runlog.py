@@ -36,10 +36,8 @@ def per_thruster(log: dict, name: str) -> np.ndarray:
     return np.stack([log[f"{name}_{i}"] for i in range(1, thruster_count(log) + 1)], axis=1)
 
 
-def _cells(a) -> list[str]:
-    if a is None:
-        return [""] * 6                     # a missing 6-vector (true state without a twin)
-    return ["" if not np.isfinite(v) else repr(float(v)) for v in np.asarray(a, float)]
+_NAN6 = np.full(6, np.nan)      # a missing 6-vector (true state without a twin): six empty cells
+_EOL = csv.get_dialect("excel").lineterminator     # csv.writer's default dialect: "\r\n"
 
 
 class CsvLog:
@@ -55,10 +53,16 @@ class CsvLog:
         self._fh.flush()
 
     def write(self, t, ref, meas, true, rates, thrust_cmd, rpm, locked: bool) -> None:
-        """One row. ``true`` may be None (no twin attached): those cells stay empty."""
-        self._w.writerow([repr(float(t))] + _cells(ref) + _cells(meas) + _cells(true)
-                         + _cells(rates) + _cells(thrust_cmd) + _cells(rpm)
-                         + ["1" if locked else "0"])
+        """One row. ``true`` may be None (no twin attached): those cells stay empty.
+
+        Each cell is ``repr`` of the float, empty when it is not finite; joined in one
+        pass (no cell needs quoting), the bytes ``csv.writer`` writes for the same cells.
+        """
+        vals = np.concatenate([np.asarray(a, float).reshape(-1) for a in
+                               (ref, meas, _NAN6 if true is None else true, rates, thrust_cmd, rpm)]).tolist()
+        # v - v == 0 exactly when v is finite (inf - inf and nan - nan are nan)
+        self._fh.write(",".join([repr(float(t)), *[repr(v) if v - v == 0.0 else "" for v in vals],
+                                 "1" if locked else "0"]) + _EOL)
         self._fh.flush()
 
     def close(self) -> None:

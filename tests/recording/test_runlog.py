@@ -74,3 +74,31 @@ def test_a_six_thruster_log_has_six_thrust_and_speed_columns_and_reads_back(tmp_
     back = read_log(p)
     assert thruster_count(back) == 6 and list(back) == columns(6)
     assert back["thrust_cmd_6"][0] == 5.0 and back["rpm_6"][0] == -5.0
+
+
+def test_rows_are_the_bytes_csv_writer_gives_for_the_repr_cells(tmp_path):
+    """A row is joined in one pass: the same bytes as csv.writer on the per-cell repr
+    (empty where not finite), NaN, +-inf, -0.0, tiny and huge values, float32 and int
+    inputs and a missing true state included."""
+    import csv
+    import io
+
+    def cells(a):
+        return [""] * 6 if a is None else ["" if not np.isfinite(v) else repr(float(v)) for v in np.asarray(a, float)]
+
+    rng = np.random.default_rng(3)
+    special = np.array([np.nan, np.inf, -np.inf, -0.0, 0.0, 5e-324, 1.7976931348623157e308, 1e-7, 0.1, 1 / 3])
+    log, want = CsvLog(tmp_path / "log.csv", 8), io.StringIO(newline="")
+    w = csv.writer(want)
+    w.writerow(COLUMNS)
+    for k in range(60):
+        v = np.where(rng.random(37) < 0.3, rng.choice(special, 37), rng.normal(size=37) * 10.0 ** rng.integers(-9, 9, 37))
+        ref, true, rates = v[:6], None if k % 5 == 0 else v[12:18], v[18:21]
+        meas = rng.normal(size=6).astype(np.float32) if k % 2 else v[6:12]
+        thrust, rpm = v[21:29], rng.integers(-3200, 3201, 8) if k % 3 == 0 else v[29:37]
+        log.write(k * 0.1, ref, meas, true, rates, thrust, rpm, k % 2 == 0)
+        w.writerow([repr(float(k * 0.1))] + cells(ref) + cells(meas) + cells(true) + cells(rates)
+                   + cells(thrust) + cells(rpm) + ["1" if k % 2 == 0 else "0"])
+    log.close()
+    assert (tmp_path / "log.csv").read_bytes() == want.getvalue().encode()
+    assert ",,,,,," in want.getvalue() and "inf" not in want.getvalue()
