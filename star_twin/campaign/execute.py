@@ -19,7 +19,7 @@ import socket
 import sys
 import time
 import uuid
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from star_twin.campaign.spec import Sweep, draw_sample, overrides, vehicle_changes
@@ -221,11 +221,15 @@ def jobs_of(sweep: Sweep, out: Path, done: set | frozenset = frozenset(),
 # ------------------------------------------------------------------------------ driver
 @dataclass
 class CampaignResult:
+    """What :func:`run_campaign` did. ``timing``: :func:`dask_map`'s phases (empty when
+    nothing was left to fly)."""
+
     out_dir: Path
     rows: list[dict]
     ran: int
     wall_s: float
     where: str
+    timing: dict = field(default_factory=dict)
 
 
 def probe_scheduler(scheduler: str | None, timeout_s: float = 5.0) -> None:
@@ -277,7 +281,7 @@ def _client(workers: int, scheduler: str | None):
 
 
 def dask_map(fn, jobs: list, *, workers: int, scheduler: str | None, on_result, label: str,
-             stream=None, on_error=None) -> str:
+             stream=None, on_error=None, timing: dict | None = None) -> str:
     """Run ``fn(job)`` for every job on Dask; call ``on_result(result)`` as each comes back.
 
     A task that raised, or whose worker died, gives ``on_result(on_error(job, exc))``;
@@ -286,6 +290,11 @@ def dask_map(fn, jobs: list, *, workers: int, scheduler: str | None, on_result, 
     arrive in completion order; on any exception (Ctrl-C included) the remaining tasks
     are cancelled and the cluster is closed before it propagates.
 
+    ``timing``, when given, receives the phases' wall times, s (``time.monotonic``):
+    ``start_s`` (the cluster started or the scheduler reached, the client ready),
+    ``runs_s`` (from then to the last result handled) and ``close_s`` (the client and
+    a local cluster closed).
+
     Returns
     -------
     str
@@ -293,7 +302,9 @@ def dask_map(fn, jobs: list, *, workers: int, scheduler: str | None, on_result, 
     """
     from distributed import as_completed
 
+    t0 = time.monotonic()
     client, cluster, where = _client(workers, scheduler)
+    t_ready = time.monotonic()
     stream = stream or sys.stderr
     tag = uuid.uuid4().hex[:8]
     futures = []
@@ -312,11 +323,14 @@ def dask_map(fn, jobs: list, *, workers: int, scheduler: str | None, on_result, 
     except BaseException:                  # SIGINT / SIGTERM (or an error): stop now, quietly
         _stop_local(client, cluster)
         raise
+    t_last = time.monotonic()
     for f in futures:
         f.cancel()
     client.close()
     if cluster is not None:
         cluster.close()
+    if timing is not None:
+        timing.update(start_s=t_ready - t0, runs_s=t_last - t_ready, close_s=time.monotonic() - t_last)
     return where
 
 
@@ -407,6 +421,7 @@ def run_campaign(sweep: Sweep, out: str | Path, *, workers: int = 2, scheduler: 
     stream = stream or sys.stderr
     t0 = time.monotonic()
     where = "nothing left to fly"
+    timing: dict = {}
     try:
         if jobs:
             print(f"sweep {sweep.name}: {len(jobs)} runs to fly ({len(done)} already in {table.path})",
@@ -420,7 +435,7 @@ def run_campaign(sweep: Sweep, out: str | Path, *, workers: int = 2, scheduler: 
 
             try:
                 where = dask_map(fly_run, jobs, workers=workers, scheduler=scheduler, on_result=keep,
-                                 label="sweep", stream=stream, on_error=error_row)
+                                 label="sweep", stream=stream, on_error=error_row, timing=timing)
             except UserError:                       # e.g. no scheduler there: leave nothing behind
                 if not resume and not table.rows:
                     table.close()
@@ -434,7 +449,7 @@ def run_campaign(sweep: Sweep, out: str | Path, *, workers: int = 2, scheduler: 
         raise
     finally:
         table.close()
-    return CampaignResult(out, table.rows, len(jobs), time.monotonic() - t0, where)
+    return CampaignResult(out, table.rows, len(jobs), time.monotonic() - t0, where, timing)
 
 
 __all__ = ["fly_run", "jobs_of", "run_campaign", "dask_map", "CampaignResult", "header",
