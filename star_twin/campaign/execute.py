@@ -291,7 +291,7 @@ def dask_map(fn, jobs: list, *, workers: int, scheduler: str | None, on_result, 
     are cancelled and the cluster is closed before it propagates.
 
     ``timing``, when given, receives the phases' wall times, s (``time.monotonic``):
-    ``start_s`` (the cluster started or the scheduler reached, the client ready),
+    ``start_s`` (Dask imported, the cluster started or the scheduler reached, the client ready),
     ``runs_s`` (from then to the last result handled) and ``close_s`` (the client and
     a local cluster closed).
 
@@ -300,9 +300,9 @@ def dask_map(fn, jobs: list, *, workers: int, scheduler: str | None, on_result, 
     str
         Where the jobs ran, in words.
     """
+    t0 = time.monotonic()
     from distributed import as_completed
 
-    t0 = time.monotonic()
     client, cluster, where = _client(workers, scheduler)
     t_ready = time.monotonic()
     stream = stream or sys.stderr

@@ -216,3 +216,21 @@ def test_a_worker_flies_a_run_without_importing_matplotlib_or_scipy_integrate(tm
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "[]"
     assert (tmp_path / "c" / "runs" / "00000-y_step-g0" / "log.csv").is_file()
+
+
+def test_dask_map_times_the_cluster_start_the_runs_and_the_close_apart():
+    """bench_sweep reads a campaign's one-off cluster start and close apart from its runs
+    (``timing``): three phases, in order, adding up to the call's own wall time."""
+    import math
+
+    from star_twin.campaign.execute import dask_map
+
+    got, timing = [], {}
+    t0 = time.monotonic()
+    where = dask_map(math.sqrt, [1.0, 4.0, 9.0], workers=1, scheduler=None, on_result=got.append,
+                     label="timing", timing=timing)
+    wall = time.monotonic() - t0
+    assert sorted(got) == [1.0, 2.0, 3.0] and "1 worker process" in where
+    assert set(timing) == {"start_s", "runs_s", "close_s"}
+    assert all(v > 0 for v in timing.values())
+    assert sum(timing.values()) <= wall and sum(timing.values()) > 0.9 * wall
