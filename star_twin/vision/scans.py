@@ -123,16 +123,35 @@ def geometric_reach(cam: CameraModel, segments, ax: int, line: int, nom: float, 
     and ``sgn`` (+1 / -1) the direction of increasing brightness along axis ``ax``.
     ``ends_px``: the segments' projected ends (:func:`_projected`), when the caller has them.
     """
-    c0 = int(np.rint(nom))
     ends_px = _projected(cam, segments) if ends_px is None else ends_px
-    cross = _crossings_px(np.delete(ends_px, own, axis=0), ax, line)
+    r = _reaches(cam, ends_px, own, ax, np.array([line]), np.array([nom], float), sgn)
+    return int(r[0, 0]), int(r[0, 1])
+
+
+def _reaches(cam: CameraModel, ends_px: np.ndarray, own: int, ax: int, lines: np.ndarray,
+             noms: np.ndarray, sgn: int) -> np.ndarray:
+    """:func:`geometric_reach` of several scans of one edge at once: scan lines ``lines``
+    (n,) int, nominal crossings ``noms`` (n,) px; (dark, bright) reaches, shape (n, 2) int.
+    Element by element the arithmetic of :func:`_crossings_px` and of one scan's reach."""
+    other = 1 - ax
+    ends = np.delete(ends_px, own, axis=0)
+    ua, ub = ends[None, :, 0], ends[None, :, 1]                     # (1, S, 2)
+    da, db = ua[..., other] - lines[:, None], ub[..., other] - lines[:, None]     # (n, S)
+    keep = ~((da == db) | (da * db > 0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lam = da / (da - db)
+    cross = ua[..., ax] + lam * (ub[..., ax] - ua[..., ax])
+    nom = noms[:, None]
+    up = np.where(keep & (cross > nom), cross - nom, np.inf).min(axis=1)
+    down = np.where(keep & (cross < nom), nom - cross, np.inf).min(axis=1)
+    c0 = np.rint(noms).astype(int)
     limit = (cam.cols if ax == 0 else cam.rows) - 1
-    up = cross[cross > nom] - nom
-    down = nom - cross[cross < nom]
-    # short of the half-way point to a neighbour, so two neighbours never share a pixel
-    r_up = min(int(np.ceil(nom + up.min() / 2 - c0)) - 1 if up.size else limit, limit - c0)
-    r_down = min(int(np.ceil(c0 - (nom - down.min() / 2))) - 1 if down.size else limit, c0)
-    return (r_down, r_up) if sgn > 0 else (r_up, r_down)
+    with np.errstate(invalid="ignore"):
+        # short of the half-way point to a neighbour, so two neighbours never share a pixel
+        r_up = np.where(np.isfinite(up), np.ceil(noms + up / 2 - c0), limit + 1.0).astype(int) - 1
+        r_down = np.where(np.isfinite(down), np.ceil(c0 - (noms - down / 2)), limit + 1.0).astype(int) - 1
+    r_up, r_down = np.minimum(r_up, limit - c0), np.minimum(r_down, c0)
+    return np.stack([r_down, r_up] if sgn > 0 else [r_up, r_down], axis=1)
 
 
 def build_scan_table(cfg: FlightConfig, cam: CameraModel | None = None) -> ScanTable:
@@ -162,19 +181,20 @@ def build_scan_table(cfg: FlightConfig, cam: CameraModel | None = None) -> ScanT
         other = 1 - ax                       # coordinate fixed by the scan line
         f_other = cam.fv if other == 1 else cam.fu
         c_other = cam.v0 if other == 1 else cam.u0
-        for s in offs:
-            p = mid + s * d3 / np.linalg.norm(d3)
-            line = int(np.rint(cam.project(p)[other]))
-            # point of the 3-D edge whose image lies on the scan line:
-            # (line - c) Z(lam) = f * P_other(lam), P(lam) = a + lam d3
-            q = line - c_other
-            lam = (f_other * a[other] - q * a[2]) / (q * d3[2] - f_other * d3[other])
-            P = a + lam * d3
-            nom = float(cam.project(P)[ax])
-            sgn = 1 if e.rising else -1       # |nominal roll| <= 0.5 rad keeps polarity
-            limit = cam.cols if ax == 0 else cam.rows
+        # the edge's n scans at once (element by element the arithmetic of one scan)
+        ps = mid + offs[:, None] * d3 / np.linalg.norm(d3)
+        lines = np.rint(cam.project(ps)[:, other]).astype(int)
+        # point of the 3-D edge whose image lies on the scan line:
+        # (line - c) Z(lam) = f * P_other(lam), P(lam) = a + lam d3
+        q = lines - c_other
+        lam = (f_other * a[other] - q * a[2]) / (q * d3[2] - f_other * d3[other])
+        Ps = a + lam[:, None] * d3
+        noms = cam.project(Ps)[:, ax]
+        sgn = 1 if e.rising else -1           # |nominal roll| <= 0.5 rad keeps polarity
+        limit = cam.cols if ax == 0 else cam.rows
+        for line, nom, P, (r_dark, r_bright) in zip(lines.tolist(), noms.tolist(), Ps,
+                                                     _reaches(cam, ends_px, k, ax, lines, noms, sgn).tolist()):
             c0 = int(np.rint(nom))
-            r_dark, r_bright = geometric_reach(cam, segments, ax, line, nom, k, sgn, ends_px)
             if w is not None:
                 r_dark, r_bright = min(r_dark, w), min(r_bright, w)
             if min(r_dark, r_bright) < 1 or not 0 <= c0 <= limit - 1:
@@ -196,15 +216,13 @@ def build_scan_table(cfg: FlightConfig, cam: CameraModel | None = None) -> ScanT
     Rmax = int(reach.min(axis=1).max())
     reach = np.minimum(reach, Rmax)
     j = np.arange(2 * Rmax + 1) - Rmax                 # sample offset from the nominal sample
-    idx = []
-    for ax_u, line, c0, sgn, (r_dark, r_bright) in zip(rows["is_u"], rows["line"], rows["c0"],
-                                                       rows["sgn"], reach):
-        # samples beyond the scan's reach repeat its end pixel
-        coords = c0 + sgn * np.clip(j, -r_dark, r_bright)
-        idx.append(line * cam.cols + coords if ax_u else coords * cam.cols + line)
+    is_u, line, c0 = np.array(rows["is_u"]), np.array(rows["line"]), np.array(rows["c0"])
+    # samples beyond the scan's reach repeat its end pixel
+    coords = c0[:, None] + np.array(rows["sgn"])[:, None] * np.clip(j[None, :], -reach[:, :1], reach[:, 1:])
+    idx = np.where(is_u[:, None], line[:, None] * cam.cols + coords, coords * cam.cols + line[:, None])
     sgn = np.array(rows["sgn"], float)
     return ScanTable(
-        edge=np.array(rows["edge"]), is_u=np.array(rows["is_u"]), line_px=np.array(rows["line"]),
+        edge=np.array(rows["edge"]), is_u=is_u, line_px=line,
         nominal_px=np.array(rows["nom"]), point_n=np.array(rows["pt"]),
-        tangent_px=np.array(rows["tan"]), flat_index=np.array(idx, dtype=np.intp),
+        tangent_px=np.array(rows["tan"]), flat_index=idx.astype(np.intp),
         start_px=np.array(rows["c0"], float) - sgn * Rmax, step=sgn, reach_px=reach)

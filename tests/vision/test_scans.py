@@ -207,3 +207,33 @@ def test_crossings_of_all_segments_at_once_equal_one_by_one_bit_for_bit(setup):
             assert got.shape == want.shape and got.tobytes() == want.tobytes(), (ax, line)
             found += want.size
     assert found > 1000                       # most lines cross many of the segments
+
+
+def _reach_one_by_one(cam, segments, ax, line, nom, own, sgn):
+    """One scan's reach as first written (a scalar per scan), for the test below."""
+    c0 = int(np.rint(nom))
+    cross = _crossings_one_by_one(cam, [s for k, s in enumerate(segments) if k != own], ax, line)
+    limit = (cam.cols if ax == 0 else cam.rows) - 1
+    up = cross[cross > nom] - nom
+    down = nom - cross[cross < nom]
+    r_up = min(int(np.ceil(nom + up.min() / 2 - c0)) - 1 if up.size else limit, limit - c0)
+    r_down = min(int(np.ceil(c0 - (nom - down.min() / 2))) - 1 if down.size else limit, c0)
+    return (r_down, r_up) if sgn > 0 else (r_up, r_down)
+
+
+@pytest.mark.parametrize("changes", [{}, {"nominal_roll_rad": 0.45}, {"range_m": 6.0}], ids=["nominal", "roll0.45", "far"])
+def test_reaches_of_an_edges_scans_at_once_equal_one_scan_at_a_time(changes):
+    """The table computes the 7 scans of an edge together: every reach equals the
+    scan-by-scan computation (then capped at R, as the table does)."""
+    cfg = BASE.with_changes(**changes)
+    cam = CameraModel.from_config(cfg)
+    scans = build_scan_table(cfg, cam)
+    R = R_aligned_to_nominal(cfg)
+    edges = target_edges(cfg)
+    segs = [(R @ e.a, R @ e.b) for e in edges]
+    Rmax = (scans.length - 1) // 2
+    for i in range(scans.n):
+        e = edges[scans.edge[i]]
+        want = _reach_one_by_one(cam, segs, 0 if scans.is_u[i] else 1, int(scans.line_px[i]),
+                                 float(scans.nominal_px[i]), int(scans.edge[i]), 1 if e.rising else -1)
+        assert tuple(min(r, Rmax) for r in want) == tuple(scans.reach_px[i]), i
