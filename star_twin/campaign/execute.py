@@ -37,39 +37,74 @@ def metric_keys() -> list[str]:
     return [f"{d}.{m}" for d in DOFS for m in DOF_METRICS] + list(RUN_METRICS)
 
 
-def envelope_keys(sweep: Sweep) -> list[str]:
+def envelope_keys(sweep: Sweep, campaign: str | None = None) -> list[str]:
     """``<scenario>/<key>`` for every envelope of every scenario of the sweep."""
     keys = []
     for path in sweep.scenarios:
-        sc = _scenario(path)
+        sc = _scenario(path, campaign)
         keys += [f"{sc.name}/{k}" for k in sc.acceptance]
     return keys
 
 
-def header(sweep: Sweep) -> list[str]:
-    return columns(sweep.columns, envelope_keys(sweep), metric_keys())
+def header(sweep: Sweep, campaign: str | None = None) -> list[str]:
+    return columns(sweep.columns, envelope_keys(sweep, campaign), metric_keys())
 
 
 # ------------------------------------------------------------------------------ worker
-@functools.lru_cache(maxsize=None)
-def _config(path: str | None):
+#: How many (file, campaign) entries each per-process cache keeps. A worker of a remote
+#: cluster lives on from campaign to campaign: the caches are keyed on the campaign as
+#: well as the path, so that a gain file, scenario or configuration edited between two
+#: campaigns is read again (within one campaign the files are read once per process).
+CACHE_ENTRIES = 32
+
+
+@functools.lru_cache(maxsize=CACHE_ENTRIES)
+def _config_of(path: str | None, campaign: str):
     from star_twin.core.config import load_config
 
     return load_config(path)
 
 
-@functools.lru_cache(maxsize=None)
-def _gains(path: str):
+@functools.lru_cache(maxsize=CACHE_ENTRIES)
+def _gains_of(path: str, campaign: str):
     from star_twin.control.gains import load_gains
 
     return load_gains(path)
 
 
-@functools.lru_cache(maxsize=None)
-def _scenario(path: str):
+@functools.lru_cache(maxsize=CACHE_ENTRIES)
+def _scenario_of(path: str, campaign: str):
     from star_twin.session.scenario import load_scenario
 
     return load_scenario(path)
+
+
+def _config(path: str | None, campaign: str | None = None):
+    """The flight configuration at ``path`` (None: the default), read once per process
+    and campaign; ``campaign`` None: read now (not cached)."""
+    if campaign is None:
+        from star_twin.core.config import load_config
+
+        return load_config(path)
+    return _config_of(path, campaign)
+
+
+def _gains(path: str, campaign: str | None = None):
+    """The gain file at ``path``, as :func:`_config`."""
+    if campaign is None:
+        from star_twin.control.gains import load_gains
+
+        return load_gains(path)
+    return _gains_of(path, campaign)
+
+
+def _scenario(path: str, campaign: str | None = None):
+    """The scenario at ``path``, as :func:`_config`."""
+    if campaign is None:
+        from star_twin.session.scenario import load_scenario
+
+        return load_scenario(path)
+    return _scenario_of(path, campaign)
 
 
 def one_thread() -> None:
@@ -111,10 +146,10 @@ def flown_scenario(job: dict):
 
     from star_twin.session.scenario import with_camera
 
-    sc = _scenario(job["scenario"])
+    sc = _scenario(job["scenario"], job.get("campaign"))
     params = apply_overrides(sc.params, job["overrides"], f"sample {job['index']}")
     if job.get("vehicle_changes"):
-        base = _config(job["config"]).vehicle
+        base = _config(job["config"], job.get("campaign")).vehicle
         params = replanted(params, base, base.with_changes(**job["vehicle_changes"]))
     flown = replace(sc, params=params, seed=sc.seed if job["seed"] is None else job["seed"])
     return with_camera(flown, job.get("camera"), "camera")
@@ -135,7 +170,7 @@ def replanted(params, old_vehicle, new_vehicle):
 
 def flight_config(job: dict):
     """The job's flight configuration: the campaign's, its vehicle with the sample's changes."""
-    cfg = _config(job["config"])
+    cfg = _config(job["config"], job.get("campaign"))
     if not job.get("vehicle_changes"):
         return cfg
     from star_twin.core.config import load_config
@@ -151,7 +186,8 @@ def fly_run(job: dict) -> dict:
     job : dict
         index (int), scenario (path), gains (path), config (path or None),
         overrides ({PlantParams field: value}), seed (int or None: the scenario's),
-        duration (s or None), out (run folder), params ({column: value}).
+        duration (s or None), out (run folder), params ({column: value}), campaign
+        (str or None: the key of the files' per-process caches, :data:`CACHE_ENTRIES`).
 
     Returns
     -------
@@ -164,12 +200,12 @@ def fly_run(job: dict) -> dict:
 
     one_thread()
     t0 = time.monotonic()
-    sc = _scenario(job["scenario"])
+    sc = _scenario(job["scenario"], job.get("campaign"))
     row = {"index": job["index"], "scenario": sc.name, "gains": job["gains"],
            "seed": sc.seed if job["seed"] is None else job["seed"], **job["params"]}
     try:
         flown = flown_scenario(job)
-        res = run_sim(flown, flight_config(job), _gains(job["gains"]), Path(job["out"]),
+        res = run_sim(flown, flight_config(job), _gains(job["gains"], job.get("campaign")), Path(job["out"]),
                       job["duration"], rrd=False, progress=False, force=True, plots=False)
     except Exception as e:  # noqa: BLE001 - a failed run is a row of the table
         text = str(e).strip().splitlines()[0] if str(e).strip() else ""
@@ -190,21 +226,23 @@ def fly_run(job: dict) -> dict:
 def error_row(job: dict, exc: BaseException) -> dict:
     """The row of a run whose task failed outside :func:`fly_run` (its worker died)."""
     text = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
-    return {"index": job["index"], "scenario": _scenario(job["scenario"]).name, "gains": job["gains"],
+    return {"index": job["index"], "scenario": _scenario(job["scenario"], job.get("campaign")).name,
+            "gains": job["gains"],
             "seed": job["seed"], **job["params"], "status": "error", "passed": False,
             "error": f"{type(exc).__name__}: {text}"}
 
 
 def jobs_of(sweep: Sweep, out: Path, done: set | frozenset = frozenset(),
-            samples: list[int] | None = None) -> list[dict]:
-    """The jobs of a campaign (each sample on each scenario and gain file), less ``done``."""
+            samples: list[int] | None = None, campaign: str | None = None) -> list[dict]:
+    """The jobs of a campaign (each sample on each scenario and gain file), less ``done``;
+    ``campaign``: the key its files are cached under (:func:`fly_run`)."""
     jobs = []
     config = None if sweep.config is None else str(sweep.config)
     for i in (range(sweep.n_samples) if samples is None else samples):
         s = draw_sample(sweep, i)
-        vch = vehicle_changes(_config(config).vehicle, sweep, s)
+        vch = vehicle_changes(_config(config, campaign).vehicle, sweep, s)
         for path in sweep.scenarios:
-            sc = _scenario(path)
+            sc = _scenario(path, campaign)
             ov = overrides(sc.params, sweep, s)
             for k, g in enumerate(sweep.gains):
                 if (i, sc.name, str(g)) in done:
@@ -213,7 +251,7 @@ def jobs_of(sweep: Sweep, out: Path, done: set | frozenset = frozenset(),
                              "config": None if sweep.config is None else str(sweep.config),
                              "overrides": ov, "vehicle_changes": vch, "seed": s.seed,
                              "duration": sweep.duration_s,
-                             "params": dict(zip(sweep.columns, s.values)), "camera": sweep.camera,
+                             "params": dict(zip(sweep.columns, s.values)), "camera": sweep.camera, "campaign": campaign,
                              "out": str(out / "runs" / f"{i:05d}-{sc.name}-g{k}")})
     return jobs
 
@@ -410,14 +448,15 @@ def run_campaign(sweep: Sweep, out: str | Path, *, workers: int = 2, scheduler: 
     out = Path(out)
     probe_scheduler(scheduler)
     created = open_campaign(out, sweep, resume)      # claimed; --resume: the same campaign only
+    campaign = uuid.uuid4().hex                      # its files are read once per process
     try:
-        table = ResultTable.open(run_file(out, "results.csv"), header(sweep), resume)
+        table = ResultTable.open(run_file(out, "results.csv"), header(sweep, campaign), resume)
     except UserError:
         if not resume:
             release(out, created)
         raise
     done = {run_key(r) for r in table.rows}
-    jobs = jobs_of(sweep, out, done)
+    jobs = jobs_of(sweep, out, done, campaign=campaign)
     stream = stream or sys.stderr
     t0 = time.monotonic()
     where = "nothing left to fly"

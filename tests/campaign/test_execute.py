@@ -234,3 +234,33 @@ def test_dask_map_times_the_cluster_start_the_runs_and_the_close_apart():
     assert set(timing) == {"start_s", "runs_s", "close_s"}
     assert all(v > 0 for v in timing.values())
     assert sum(timing.values()) <= wall and sum(timing.values()) > 0.9 * wall
+
+
+def test_a_worker_reads_the_files_again_for_each_campaign(tmp_path):
+    """A worker of a remote cluster flies campaign after campaign: its caches of the gain
+    file, scenario and configuration are keyed on the campaign, so a gain file edited
+    between two campaigns is flown as edited (within one campaign it is read once)."""
+    import shutil
+    from dataclasses import replace
+
+    from star_twin.campaign.execute import fly_run, jobs_of
+
+    gains = tmp_path / "gains.toml"
+    shutil.copy("config/gains.toml", gains)
+    p = tmp_path / "s.toml"
+    p.write_text(TINY.format(n=1).replace('scenarios = ["y_step"]', f'scenarios = ["y_step"]\ngains = ["{gains}"]'))
+    sweep = replace(load_sweep(p), duration_s=6.0, camera="analytic")
+
+    def fly(campaign, name):
+        row = fly_run(jobs_of(sweep, tmp_path / name, campaign=campaign)[0])
+        assert row["status"] == "ok", row["error"]
+        return row["m:y.max_abs_error"]
+
+    before = fly("one", "a")
+    text = gains.read_text()
+    assert "[translation.y]\nKp = 500.0" in text
+    gains.write_text(text.replace("[translation.y]\nKp = 500.0", "[translation.y]\nKp = 50.0"))
+    assert fly("one", "b") == before                 # the same campaign: read once
+    after = fly("two", "c")                          # the next campaign: read again
+    assert after != before and after > 2 * before    # a tenth of the Y stiffness: a larger Y error
+    assert fly(None, "d") == after                   # as a fresh read gives
