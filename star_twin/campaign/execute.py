@@ -19,7 +19,7 @@ import socket
 import sys
 import time
 import uuid
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from star_twin.campaign.spec import Sweep, draw_sample, overrides, vehicle_changes
@@ -37,39 +37,74 @@ def metric_keys() -> list[str]:
     return [f"{d}.{m}" for d in DOFS for m in DOF_METRICS] + list(RUN_METRICS)
 
 
-def envelope_keys(sweep: Sweep) -> list[str]:
+def envelope_keys(sweep: Sweep, campaign: str | None = None) -> list[str]:
     """``<scenario>/<key>`` for every envelope of every scenario of the sweep."""
     keys = []
     for path in sweep.scenarios:
-        sc = _scenario(path)
+        sc = _scenario(path, campaign)
         keys += [f"{sc.name}/{k}" for k in sc.acceptance]
     return keys
 
 
-def header(sweep: Sweep) -> list[str]:
-    return columns(sweep.columns, envelope_keys(sweep), metric_keys())
+def header(sweep: Sweep, campaign: str | None = None) -> list[str]:
+    return columns(sweep.columns, envelope_keys(sweep, campaign), metric_keys())
 
 
 # ------------------------------------------------------------------------------ worker
-@functools.lru_cache(maxsize=None)
-def _config(path: str | None):
+#: How many (file, campaign) entries each per-process cache keeps. A worker of a remote
+#: cluster lives on from campaign to campaign: the caches are keyed on the campaign as
+#: well as the path, so that a gain file, scenario or configuration edited between two
+#: campaigns is read again (within one campaign the files are read once per process).
+CACHE_ENTRIES = 32
+
+
+@functools.lru_cache(maxsize=CACHE_ENTRIES)
+def _config_of(path: str | None, campaign: str):
     from star_twin.core.config import load_config
 
     return load_config(path)
 
 
-@functools.lru_cache(maxsize=None)
-def _gains(path: str):
+@functools.lru_cache(maxsize=CACHE_ENTRIES)
+def _gains_of(path: str, campaign: str):
     from star_twin.control.gains import load_gains
 
     return load_gains(path)
 
 
-@functools.lru_cache(maxsize=None)
-def _scenario(path: str):
+@functools.lru_cache(maxsize=CACHE_ENTRIES)
+def _scenario_of(path: str, campaign: str):
     from star_twin.session.scenario import load_scenario
 
     return load_scenario(path)
+
+
+def _config(path: str | None, campaign: str | None = None):
+    """The flight configuration at ``path`` (None: the default), read once per process
+    and campaign; ``campaign`` None: read now (not cached)."""
+    if campaign is None:
+        from star_twin.core.config import load_config
+
+        return load_config(path)
+    return _config_of(path, campaign)
+
+
+def _gains(path: str, campaign: str | None = None):
+    """The gain file at ``path``, as :func:`_config`."""
+    if campaign is None:
+        from star_twin.control.gains import load_gains
+
+        return load_gains(path)
+    return _gains_of(path, campaign)
+
+
+def _scenario(path: str, campaign: str | None = None):
+    """The scenario at ``path``, as :func:`_config`."""
+    if campaign is None:
+        from star_twin.session.scenario import load_scenario
+
+        return load_scenario(path)
+    return _scenario_of(path, campaign)
 
 
 def one_thread() -> None:
@@ -111,10 +146,10 @@ def flown_scenario(job: dict):
 
     from star_twin.session.scenario import with_camera
 
-    sc = _scenario(job["scenario"])
+    sc = _scenario(job["scenario"], job.get("campaign"))
     params = apply_overrides(sc.params, job["overrides"], f"sample {job['index']}")
     if job.get("vehicle_changes"):
-        base = _config(job["config"]).vehicle
+        base = _config(job["config"], job.get("campaign")).vehicle
         params = replanted(params, base, base.with_changes(**job["vehicle_changes"]))
     flown = replace(sc, params=params, seed=sc.seed if job["seed"] is None else job["seed"])
     return with_camera(flown, job.get("camera"), "camera")
@@ -135,7 +170,7 @@ def replanted(params, old_vehicle, new_vehicle):
 
 def flight_config(job: dict):
     """The job's flight configuration: the campaign's, its vehicle with the sample's changes."""
-    cfg = _config(job["config"])
+    cfg = _config(job["config"], job.get("campaign"))
     if not job.get("vehicle_changes"):
         return cfg
     from star_twin.core.config import load_config
@@ -151,7 +186,8 @@ def fly_run(job: dict) -> dict:
     job : dict
         index (int), scenario (path), gains (path), config (path or None),
         overrides ({PlantParams field: value}), seed (int or None: the scenario's),
-        duration (s or None), out (run folder), params ({column: value}).
+        duration (s or None), out (run folder), params ({column: value}), campaign
+        (str or None: the key of the files' per-process caches, :data:`CACHE_ENTRIES`).
 
     Returns
     -------
@@ -164,12 +200,12 @@ def fly_run(job: dict) -> dict:
 
     one_thread()
     t0 = time.monotonic()
-    sc = _scenario(job["scenario"])
+    sc = _scenario(job["scenario"], job.get("campaign"))
     row = {"index": job["index"], "scenario": sc.name, "gains": job["gains"],
            "seed": sc.seed if job["seed"] is None else job["seed"], **job["params"]}
     try:
         flown = flown_scenario(job)
-        res = run_sim(flown, flight_config(job), _gains(job["gains"]), Path(job["out"]),
+        res = run_sim(flown, flight_config(job), _gains(job["gains"], job.get("campaign")), Path(job["out"]),
                       job["duration"], rrd=False, progress=False, force=True, plots=False)
     except Exception as e:  # noqa: BLE001 - a failed run is a row of the table
         text = str(e).strip().splitlines()[0] if str(e).strip() else ""
@@ -190,21 +226,23 @@ def fly_run(job: dict) -> dict:
 def error_row(job: dict, exc: BaseException) -> dict:
     """The row of a run whose task failed outside :func:`fly_run` (its worker died)."""
     text = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
-    return {"index": job["index"], "scenario": _scenario(job["scenario"]).name, "gains": job["gains"],
+    return {"index": job["index"], "scenario": _scenario(job["scenario"], job.get("campaign")).name,
+            "gains": job["gains"],
             "seed": job["seed"], **job["params"], "status": "error", "passed": False,
             "error": f"{type(exc).__name__}: {text}"}
 
 
 def jobs_of(sweep: Sweep, out: Path, done: set | frozenset = frozenset(),
-            samples: list[int] | None = None) -> list[dict]:
-    """The jobs of a campaign (each sample on each scenario and gain file), less ``done``."""
+            samples: list[int] | None = None, campaign: str | None = None) -> list[dict]:
+    """The jobs of a campaign (each sample on each scenario and gain file), less ``done``;
+    ``campaign``: the key its files are cached under (:func:`fly_run`)."""
     jobs = []
     config = None if sweep.config is None else str(sweep.config)
     for i in (range(sweep.n_samples) if samples is None else samples):
         s = draw_sample(sweep, i)
-        vch = vehicle_changes(_config(config).vehicle, sweep, s)
+        vch = vehicle_changes(_config(config, campaign).vehicle, sweep, s)
         for path in sweep.scenarios:
-            sc = _scenario(path)
+            sc = _scenario(path, campaign)
             ov = overrides(sc.params, sweep, s)
             for k, g in enumerate(sweep.gains):
                 if (i, sc.name, str(g)) in done:
@@ -213,7 +251,7 @@ def jobs_of(sweep: Sweep, out: Path, done: set | frozenset = frozenset(),
                              "config": None if sweep.config is None else str(sweep.config),
                              "overrides": ov, "vehicle_changes": vch, "seed": s.seed,
                              "duration": sweep.duration_s,
-                             "params": dict(zip(sweep.columns, s.values)), "camera": sweep.camera,
+                             "params": dict(zip(sweep.columns, s.values)), "camera": sweep.camera, "campaign": campaign,
                              "out": str(out / "runs" / f"{i:05d}-{sc.name}-g{k}")})
     return jobs
 
@@ -221,11 +259,15 @@ def jobs_of(sweep: Sweep, out: Path, done: set | frozenset = frozenset(),
 # ------------------------------------------------------------------------------ driver
 @dataclass
 class CampaignResult:
+    """What :func:`run_campaign` did. ``timing``: :func:`dask_map`'s phases (empty when
+    nothing was left to fly)."""
+
     out_dir: Path
     rows: list[dict]
     ran: int
     wall_s: float
     where: str
+    timing: dict = field(default_factory=dict)
 
 
 def probe_scheduler(scheduler: str | None, timeout_s: float = 5.0) -> None:
@@ -277,7 +319,7 @@ def _client(workers: int, scheduler: str | None):
 
 
 def dask_map(fn, jobs: list, *, workers: int, scheduler: str | None, on_result, label: str,
-             stream=None, on_error=None) -> str:
+             stream=None, on_error=None, timing: dict | None = None) -> str:
     """Run ``fn(job)`` for every job on Dask; call ``on_result(result)`` as each comes back.
 
     A task that raised, or whose worker died, gives ``on_result(on_error(job, exc))``;
@@ -286,14 +328,21 @@ def dask_map(fn, jobs: list, *, workers: int, scheduler: str | None, on_result, 
     arrive in completion order; on any exception (Ctrl-C included) the remaining tasks
     are cancelled and the cluster is closed before it propagates.
 
+    ``timing``, when given, receives the phases' wall times, s (``time.monotonic``):
+    ``start_s`` (Dask imported, the cluster started or the scheduler reached, the client ready),
+    ``runs_s`` (from then to the last result handled) and ``close_s`` (the client and
+    a local cluster closed).
+
     Returns
     -------
     str
         Where the jobs ran, in words.
     """
+    t0 = time.monotonic()
     from distributed import as_completed
 
     client, cluster, where = _client(workers, scheduler)
+    t_ready = time.monotonic()
     stream = stream or sys.stderr
     tag = uuid.uuid4().hex[:8]
     futures = []
@@ -312,11 +361,14 @@ def dask_map(fn, jobs: list, *, workers: int, scheduler: str | None, on_result, 
     except BaseException:                  # SIGINT / SIGTERM (or an error): stop now, quietly
         _stop_local(client, cluster)
         raise
+    t_last = time.monotonic()
     for f in futures:
         f.cancel()
     client.close()
     if cluster is not None:
         cluster.close()
+    if timing is not None:
+        timing.update(start_s=t_ready - t0, runs_s=t_last - t_ready, close_s=time.monotonic() - t_last)
     return where
 
 
@@ -396,17 +448,19 @@ def run_campaign(sweep: Sweep, out: str | Path, *, workers: int = 2, scheduler: 
     out = Path(out)
     probe_scheduler(scheduler)
     created = open_campaign(out, sweep, resume)      # claimed; --resume: the same campaign only
+    campaign = uuid.uuid4().hex                      # its files are read once per process
     try:
-        table = ResultTable.open(run_file(out, "results.csv"), header(sweep), resume)
+        table = ResultTable.open(run_file(out, "results.csv"), header(sweep, campaign), resume)
     except UserError:
         if not resume:
             release(out, created)
         raise
     done = {run_key(r) for r in table.rows}
-    jobs = jobs_of(sweep, out, done)
+    jobs = jobs_of(sweep, out, done, campaign=campaign)
     stream = stream or sys.stderr
     t0 = time.monotonic()
     where = "nothing left to fly"
+    timing: dict = {}
     try:
         if jobs:
             print(f"sweep {sweep.name}: {len(jobs)} runs to fly ({len(done)} already in {table.path})",
@@ -420,7 +474,7 @@ def run_campaign(sweep: Sweep, out: str | Path, *, workers: int = 2, scheduler: 
 
             try:
                 where = dask_map(fly_run, jobs, workers=workers, scheduler=scheduler, on_result=keep,
-                                 label="sweep", stream=stream, on_error=error_row)
+                                 label="sweep", stream=stream, on_error=error_row, timing=timing)
             except UserError:                       # e.g. no scheduler there: leave nothing behind
                 if not resume and not table.rows:
                     table.close()
@@ -434,7 +488,7 @@ def run_campaign(sweep: Sweep, out: str | Path, *, workers: int = 2, scheduler: 
         raise
     finally:
         table.close()
-    return CampaignResult(out, table.rows, len(jobs), time.monotonic() - t0, where)
+    return CampaignResult(out, table.rows, len(jobs), time.monotonic() - t0, where, timing)
 
 
 __all__ = ["fly_run", "jobs_of", "run_campaign", "dask_map", "CampaignResult", "header",

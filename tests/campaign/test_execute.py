@@ -196,3 +196,71 @@ def test_ctrl_c_says_how_to_resume(tmp_path):
     hint = [ln for ln in err.splitlines() if "continue with:" in ln]
     assert len(hint) == 1 and f"star-twin sweep {sweep_file} --out {out} --resume --samples 6 --workers 1" \
         in hint[0], err[-2000:]
+
+
+def test_a_worker_flies_a_run_without_importing_matplotlib_or_scipy_integrate(tmp_path):
+    """A campaign worker pays for what its runs use: no plots (matplotlib, 0.5-0.7 s to
+    import) and no hull derivation (scipy.integrate, 0.4 s) on the way to its first row."""
+    sweep = _sweep(tmp_path, n=1)
+    code = ("import sys\n"
+            "from pathlib import Path\n"
+            "from dataclasses import replace\n"
+            "from star_twin.campaign.spec import load_sweep\n"
+            "from star_twin.campaign.execute import fly_run, jobs_of\n"
+            f"sw = replace(load_sweep({str(sweep)!r}), duration_s=0.5, camera='analytic')\n"
+            f"row = fly_run(jobs_of(sw, Path({str(tmp_path / 'c')!r}))[0])\n"
+            "assert row['status'] == 'ok', row\n"
+            "print(sorted(m for m in sys.modules if m.split('.')[0] == 'matplotlib' "
+            "or m.startswith('scipy.integrate')))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]"
+    assert (tmp_path / "c" / "runs" / "00000-y_step-g0" / "log.csv").is_file()
+
+
+def test_dask_map_times_the_cluster_start_the_runs_and_the_close_apart():
+    """bench_sweep reads a campaign's one-off cluster start and close apart from its runs
+    (``timing``): three phases, in order, adding up to the call's own wall time."""
+    import math
+
+    from star_twin.campaign.execute import dask_map
+
+    got, timing = [], {}
+    t0 = time.monotonic()
+    where = dask_map(math.sqrt, [1.0, 4.0, 9.0], workers=1, scheduler=None, on_result=got.append,
+                     label="timing", timing=timing)
+    wall = time.monotonic() - t0
+    assert sorted(got) == [1.0, 2.0, 3.0] and "1 worker process" in where
+    assert set(timing) == {"start_s", "runs_s", "close_s"}
+    assert all(v > 0 for v in timing.values())
+    assert sum(timing.values()) <= wall and sum(timing.values()) > 0.9 * wall
+
+
+def test_a_worker_reads_the_files_again_for_each_campaign(tmp_path):
+    """A worker of a remote cluster flies campaign after campaign: its caches of the gain
+    file, scenario and configuration are keyed on the campaign, so a gain file edited
+    between two campaigns is flown as edited (within one campaign it is read once)."""
+    import shutil
+    from dataclasses import replace
+
+    from star_twin.campaign.execute import fly_run, jobs_of
+
+    gains = tmp_path / "gains.toml"
+    shutil.copy("config/gains.toml", gains)
+    p = tmp_path / "s.toml"
+    p.write_text(TINY.format(n=1).replace('scenarios = ["y_step"]', f'scenarios = ["y_step"]\ngains = ["{gains}"]'))
+    sweep = replace(load_sweep(p), duration_s=6.0, camera="analytic")
+
+    def fly(campaign, name):
+        row = fly_run(jobs_of(sweep, tmp_path / name, campaign=campaign)[0])
+        assert row["status"] == "ok", row["error"]
+        return row["m:y.max_abs_error"]
+
+    before = fly("one", "a")
+    text = gains.read_text()
+    assert "[translation.y]\nKp = 500.0" in text
+    gains.write_text(text.replace("[translation.y]\nKp = 500.0", "[translation.y]\nKp = 50.0"))
+    assert fly("one", "b") == before                 # the same campaign: read once
+    after = fly("two", "c")                          # the next campaign: read again
+    assert after != before and after > 2 * before    # a tenth of the Y stiffness: a larger Y error
+    assert fly(None, "d") == after                   # as a fresh read gives
