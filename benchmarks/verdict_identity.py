@@ -73,7 +73,7 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as d:
         got = fly_both(a.k, a.duration, Path(d))
     rows, differ = compare(got)
-    (sm, wm), (sa, wa) = got["mujoco"], got["analytic"]
+    (_, wm), (_, wa) = got["mujoco"], got["analytic"]
     n = len(rows)
     lines = ["## Validate verdicts: MuJoCo camera against the analytic strip camera "
              "(benchmarks/verdict_identity.py)", "",

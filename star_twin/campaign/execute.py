@@ -58,53 +58,45 @@ def header(sweep: Sweep, campaign: str | None = None) -> list[str]:
 CACHE_ENTRIES = 32
 
 
-@functools.lru_cache(maxsize=CACHE_ENTRIES)
-def _config_of(path: str | None, campaign: str):
-    from star_twin.core.config import load_config
+def _load(kind: str, path: str | None):
+    """Read the file of a kind ("config", "gains" or "scenario") now."""
+    if kind == "config":
+        from star_twin.core.config import load_config
 
-    return load_config(path)
+        return load_config(path)
+    if kind == "gains":
+        from star_twin.control.gains import load_gains
 
-
-@functools.lru_cache(maxsize=CACHE_ENTRIES)
-def _gains_of(path: str, campaign: str):
-    from star_twin.control.gains import load_gains
-
-    return load_gains(path)
-
-
-@functools.lru_cache(maxsize=CACHE_ENTRIES)
-def _scenario_of(path: str, campaign: str):
+        return load_gains(path)
     from star_twin.session.scenario import load_scenario
 
     return load_scenario(path)
 
 
-def _config(path: str | None, campaign: str | None = None):
-    """The flight configuration at ``path`` (None: the default), read once per process
-    and campaign; ``campaign`` None: read now (not cached)."""
-    if campaign is None:
-        from star_twin.core.config import load_config
+@functools.lru_cache(maxsize=CACHE_ENTRIES)
+def _cached(kind: str, path: str | None, campaign: str):
+    return _load(kind, path)
 
-        return load_config(path)
-    return _config_of(path, campaign)
+
+def _read(kind: str, path: str | None, campaign: str | None):
+    """The file of ``kind`` at ``path``, read once per process and campaign (``campaign``
+    None: read now, not cached)."""
+    return _load(kind, path) if campaign is None else _cached(kind, path, campaign)
+
+
+def _config(path: str | None, campaign: str | None = None):
+    """The flight configuration at ``path`` (None: the default), as :func:`_read`."""
+    return _read("config", path, campaign)
 
 
 def _gains(path: str, campaign: str | None = None):
-    """The gain file at ``path``, as :func:`_config`."""
-    if campaign is None:
-        from star_twin.control.gains import load_gains
-
-        return load_gains(path)
-    return _gains_of(path, campaign)
+    """The gain file at ``path``, as :func:`_read`."""
+    return _read("gains", path, campaign)
 
 
 def _scenario(path: str, campaign: str | None = None):
-    """The scenario at ``path``, as :func:`_config`."""
-    if campaign is None:
-        from star_twin.session.scenario import load_scenario
-
-        return load_scenario(path)
-    return _scenario_of(path, campaign)
+    """The scenario at ``path``, as :func:`_read`."""
+    return _read("scenario", path, campaign)
 
 
 def one_thread() -> None:

@@ -7,7 +7,6 @@ from star_twin.core.frames import mount_position
 from star_twin.twin.model import (MODELS, REQUIRED, ModelError, check_names, compile_file, load_model,
                                   principal_pixel_mujoco)
 from star_twin.twin.params import PlantParams
-from star_twin.twin.plant import Twin
 
 import mujoco
 
@@ -42,7 +41,7 @@ def test_files_agree_with_flight_configuration(cfg):
         np.testing.assert_allclose(m.geom_pos[g.id][1:], [y, 0.0])
         assert m.geom_pos[g.id][0] - m.geom_size[g.id][0] == pytest.approx(x_face, abs=1e-9)
     b = m.body("star")
-    R_nom, p_nom = load_model(cfg).R_nom_w, load_model(cfg).p_nom_w
+    p_nom = load_model(cfg).p_nom_w
     np.testing.assert_allclose(m.body_pos[b.id], p_nom, atol=1e-9)
 
 
