@@ -110,7 +110,7 @@ def report(res: dict, a) -> str:
     lines = ["## Campaigns: runs per hour on local Dask workers (benchmarks/bench_sweep.py)", "",
              f"Machine: {machine()}.", "",
              f"Campaign: y_step, {a.runs} runs of {a.duration:g} s each (strips only, no "
-             f"plots, no run.rrd), {a.rounds} rounds taking turns. Phases from the campaign's own "
+             f"plots, no run.rrd), {a.rounds} round{'s' * (a.rounds != 1)} taking turns. Phases from the campaign's own "
              "clock: the cluster's start and close are paid once per campaign; the runs phase is "
              "first task to last result.", "",
              "| workers | camera | runs per hour (median) | every round | runs phase alone, runs per hour "

@@ -51,52 +51,49 @@ def header(sweep: Sweep, campaign: str | None = None) -> list[str]:
 
 
 # ------------------------------------------------------------------------------ worker
-#: How many (file, campaign) entries each per-process cache keeps. A worker of a remote
-#: cluster lives on from campaign to campaign: the caches are keyed on the campaign as
-#: well as the path, so that a gain file, scenario or configuration edited between two
-#: campaigns is read again (within one campaign the files are read once per process).
-CACHE_ENTRIES = 32
+#: How many campaigns' files each worker process keeps. A worker of a remote cluster
+#: lives on from campaign to campaign: the files are cached per campaign, so that a gain
+#: file, scenario or configuration edited between two campaigns is read again, and within
+#: one campaign each file is read once per process, however many it names.
+CACHE_CAMPAIGNS = 4
 
 
-def _load(kind: str, path: str | None):
-    """Read the file of a kind ("config", "gains" or "scenario") now."""
-    if kind == "config":
-        from star_twin.core.config import load_config
-
-        return load_config(path)
-    if kind == "gains":
-        from star_twin.control.gains import load_gains
-
-        return load_gains(path)
-    from star_twin.session.scenario import load_scenario
-
-    return load_scenario(path)
+@functools.lru_cache(maxsize=CACHE_CAMPAIGNS)
+def _campaign_files(campaign: str) -> dict:
+    """The files read so far for ``campaign`` in this process: (loader, path) -> object."""
+    return {}
 
 
-@functools.lru_cache(maxsize=CACHE_ENTRIES)
-def _cached(kind: str, path: str | None, campaign: str):
-    return _load(kind, path)
-
-
-def _read(kind: str, path: str | None, campaign: str | None):
-    """The file of ``kind`` at ``path``, read once per process and campaign (``campaign``
-    None: read now, not cached)."""
-    return _load(kind, path) if campaign is None else _cached(kind, path, campaign)
+def _read(loader, path, campaign: str | None):
+    """``loader(path)``, once per process and campaign (``campaign`` None: read now)."""
+    if campaign is None:
+        return loader(path)
+    files = _campaign_files(campaign)
+    key = (loader.__module__, loader.__name__, path)
+    if key not in files:
+        files[key] = loader(path)
+    return files[key]
 
 
 def _config(path: str | None, campaign: str | None = None):
     """The flight configuration at ``path`` (None: the default), as :func:`_read`."""
-    return _read("config", path, campaign)
+    from star_twin.core.config import load_config
+
+    return _read(load_config, path, campaign)
 
 
 def _gains(path: str, campaign: str | None = None):
     """The gain file at ``path``, as :func:`_read`."""
-    return _read("gains", path, campaign)
+    from star_twin.control.gains import load_gains
+
+    return _read(load_gains, path, campaign)
 
 
 def _scenario(path: str, campaign: str | None = None):
     """The scenario at ``path``, as :func:`_read`."""
-    return _read("scenario", path, campaign)
+    from star_twin.session.scenario import load_scenario
+
+    return _read(load_scenario, path, campaign)
 
 
 def one_thread() -> None:
@@ -179,7 +176,7 @@ def fly_run(job: dict) -> dict:
         index (int), scenario (path), gains (path), config (path or None),
         overrides ({PlantParams field: value}), seed (int or None: the scenario's),
         duration (s or None), out (run folder), params ({column: value}), campaign
-        (str or None: the key of the files' per-process caches, :data:`CACHE_ENTRIES`).
+        (str or None: the key of the files' per-process caches, :data:`CACHE_CAMPAIGNS`).
 
     Returns
     -------

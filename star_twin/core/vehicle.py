@@ -266,11 +266,8 @@ class Vehicle:
                        for t in self.thrusters])
         kr = np.array([t.reverse_n / t.rpm_limit ** 2 if t.curve == "quadratic" else np.nan
                        for t in self.thrusters])
+        kf.flags.writeable = kr.flags.writeable = False
         return kf, kr, tuple(i for i, t in enumerate(self.thrusters) if t.curve == "table")
-
-    def _k(self) -> tuple[np.ndarray, np.ndarray]:
-        """Quadratic coefficients forward and reverse, shape (N,) each, N/rpm^2 (NaN: a table)."""
-        return self._curves[:2]
 
     def thrust_of(self, rpm, gain: float = 1.0) -> np.ndarray:
         """Thrust of every thruster at speeds ``rpm``, shape (..., N) rev/min -> (..., N) N.
@@ -288,13 +285,12 @@ class Vehicle:
         """Speeds that give ``thrust``, shape (..., N) N -> (..., N) rev/min, clamped to each
         thruster's limit (and the 3200 RPM ceiling); NaN -> 0."""
         f = np.nan_to_num(np.asarray(thrust, float))
-        kf, kr = self._k()
+        kf, kr, tables = self._curves
         k = np.where(f >= 0, kf, kr)
         with np.errstate(invalid="ignore"):
             rpm = np.sign(f) * np.sqrt(np.abs(f) / k)
-        for i, t in enumerate(self.thrusters):
-            if t.curve == "table":
-                rpm[..., i] = t.rpm_for(f[..., i])
+        for i in tables:
+            rpm[..., i] = self.thrusters[i].rpm_for(f[..., i])
         lim = np.minimum(self.rpm_limits, THRUSTER_RPM_LIMIT)
         return np.clip(np.nan_to_num(rpm, nan=0.0, posinf=THRUSTER_RPM_LIMIT,
                                      neginf=-THRUSTER_RPM_LIMIT), -lim, lim)

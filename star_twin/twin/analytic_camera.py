@@ -2,7 +2,9 @@
 
 It draws only the pixels the flight code reads (the scan strips: 84 x 109 samples,
 8,182 distinct pixels with the default scan table), each by the exact area of it that
-the projected white squares cover (:func:`star_twin.twin.coverage.run_coverage`): the three squares' front faces, the
+the projected white squares cover (:func:`star_twin.twin.coverage.run_pieces` and
+:func:`~star_twin.twin.coverage.paint_spans`; :func:`~star_twin.twin.coverage.run_coverage` is the
+same sum in one call, the tests' reference): the three squares' front faces, the
 centre one at its true height, on a black background. The camera model is the MuJoCo
 camera's: its pose is MuJoCo's own (``data.cam_xpos``, ``cam_xmat``: the kinematics the
 renderer draws), the squares are the scene's geoms where MuJoCo has them
@@ -114,12 +116,6 @@ def faces_camera(data, cam_id: int, ids: np.ndarray, local: np.ndarray) -> np.nd
 
 
 _FLIP_YZ = np.array([1.0, -1.0, -1.0])
-
-
-def square_faces_camera(twin: Twin) -> np.ndarray:
-    """The squares' front faces (toward the camera) in the camera frame, shape (3, 4, 3), m
-    (:func:`faces_camera` of the twin's current kinematics)."""
-    return faces_camera(twin.data, *square_faces_local(twin))
 
 
 def project_faces(f: np.ndarray, c: np.ndarray, faces_c: np.ndarray,

@@ -433,7 +433,8 @@ def span_values(lo, hi, dtype, P: int, R: int) -> np.ndarray:
 def crossed_cover(q: np.ndarray, c: np.ndarray, size: int) -> np.ndarray:
     """Coverage of the crossed pixels ``q`` (M,) of :func:`run_pieces`: the sum of the
     polygons' ``c`` (M,) on each (in order), at most 1; shape (M,). ``size``: R * B."""
-    # bincount sums each pixel's contributions in their order, from zero (as np.add.at)
+    # bincount sums each pixel's contributions in their order in q, from zero (polygon-major;
+    # with the three separate squares no pixel has more than two, so the sum is exact either way)
     return np.minimum(np.bincount(q, c, size).take(q), 1.0)
 
 

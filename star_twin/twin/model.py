@@ -253,7 +253,7 @@ def apply_params(model: mujoco.MjModel, params: PlantParams, names: Names, dt: f
         a.biasprm[:3] = (0.0, 0.0, -max(lam[i], 0.0))
     model.opt.timestep = dt
     if params.has_hydro():
-        # The twin's per-step solve (star_twin.twin.hydro.added_mass_qfrc) treats D_L
+        # The twin's per-step solve (star_twin.twin.hydro.added_mass_qfrc, as FossenSolve) treats D_L
         # implicitly itself and needs the step M qacc = f + F: MuJoCo 4's implicitfast
         # also takes the gyroscopic term implicitly, Euler does not. A plant without
         # these terms keeps the file's implicitfast (the pre-#23 plant, bit for bit).

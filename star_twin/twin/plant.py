@@ -365,11 +365,17 @@ class Twin:
         plant with these terms steps with MuJoCo's Euler integrator
         (:func:`star_twin.twin.model.apply_params`), whose step is M qacc = f + F.
 
+        Like :func:`mujoco.mj_forward` it evaluates the state (``mj_step1``) without
+        advancing it; ``qfrc_applied`` is left zero. Only a plant with these terms has the
+        solve (:meth:`PlantParams.has_hydro`).
+
         Returns
         -------
         F, qacc : np.ndarray
             Free-joint generalised force (6,) and the acceleration it gives (6,).
         """
+        if self._fossen is None:
+            raise ValueError("hydro_qfrc: this plant has no Fossen terms (M_A, D_Q, current all zero)")
         mujoco.mj_step1(self.model, self.data)
         f = self._own_forces()
         F = np.array(self._fossen.qfrc(self._xmat, self._qvel, f))

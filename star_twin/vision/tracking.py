@@ -235,7 +235,12 @@ class TrackingEstimator:
         return r, N
 
     def refine(self, image: np.ndarray, x_c: np.ndarray) -> TrackEstimate:
-        """Scan and Gauss-Newton from ``x_c`` (module docstring); does not touch the prior."""
+        """Scan and Gauss-Newton from ``x_c`` (module docstring); does not touch the prior.
+
+        ``image`` is 8-bit grey, (rows, cols) uint8 (the scans gather into uint8 buffers:
+        another dtype is refused, not cast)."""
+        if image.dtype != np.uint8:
+            raise ValueError(f"tracking: the image must be 8-bit grey (uint8), got {image.dtype}")
         img = image if image.flags.c_contiguous else np.ascontiguousarray(image)
         rows, cols = img.shape
         flat, sc, pr = img.reshape(-1), self._tables(cols), self._proj
@@ -269,7 +274,7 @@ class TrackingEstimator:
         edges = TrackEdges(used, np.where(used[:, None], m.T, np.nan))
         if n_used < MIN_USED_FRACTION * self.n:
             return self._lost(edges, f"only {n_used} of {self.n} scans found their edge")
-        cond = normal_condition(N, self._cond_scale)
+        cond = math.inf if N is None else normal_condition(N, self._cond_scale)
         if cond > MAX_CONDITION:
             return self._lost(edges, f"the scans used do not fix the pose (condition {cond:.3g})")
         ru = r * used

@@ -1,5 +1,7 @@
 """The analytic strip camera against the MuJoCo render (noise off: the comparison is geometric)."""
 import itertools
+from dataclasses import replace
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -14,6 +16,8 @@ from star_twin.twin.params import PlantParams
 from star_twin.twin.plant import Twin
 from star_twin.vision.estimator import LinearEstimator
 from tests.twin.test_camera_conventions import analytic_crossings
+
+DATA = Path(__file__).parent / "data"
 
 #: 5 x 5 x 3 body offsets: y and z over +-1.5 cm, three attitudes (roll offset, pitch, yaw)
 #: and x. Wider, a scan near a corner runs along the square's other edge, where no edge
@@ -141,3 +145,40 @@ def test_it_refuses_what_it_cannot_draw():
                          ("lens_distortion", (-0.05, 0, 0, 0, 0)), ("camera_agc_target", 128.0)):
         sc = SimpleNamespace(occluder=np.zeros((0, 3)), params=PlantParams(**{field: value}))
         assert field in cannot_draw(sc)
+
+
+#: Poses (body offsets) and plant variants of the golden images below
+GOLDEN_POSES = np.array([[0, 0, 0, 0, 0, 0], [0.04, -0.03, 0.02, 0.03, -0.02, 0.04],
+                         [-0.05, 0.05, -0.04, -0.05, 0.04, -0.03], [0.3, 0.1, -0.08, 0.0, 0.06, 0.02]])
+GOLDEN_VARIANTS = {"plain": {}, "noise": {"video_noise_std": 2.0}, "blur": {"video_blur_px": 1.2},
+                   "snell": {"refraction": "snell"},
+                   "gain": {"video_gain": 0.8, "video_offset": 12.0, "video_noise_std": 3.0}}
+
+
+def test_the_analytic_camera_draws_what_it_drew_before_it_was_made_faster():
+    """Issue 29's faster strips change no pixel: the strips (and, plain and blurred, the
+    full images) at four poses and five plant variants (noise, blur, flat-port refraction,
+    gain and offset) equal, bit for bit, what this same code drew at b02de5f, before the
+    rewrite of twin/coverage.py and twin/analytic_camera.py
+    (tests/twin/data/analytic_camera_b02de5f.npz, written there)."""
+    from dataclasses import replace
+
+    ref = np.load(DATA / "analytic_camera_b02de5f.npz")
+    cfg = load_config()
+    est = LinearEstimator(cfg)
+    seen = set()
+    for name, changes in GOLDEN_VARIANTS.items():
+        tw = Twin(cfg, replace(PlantParams.of(cfg.vehicle), **changes), seed=4)
+        cam = AnalyticCamera(tw, full_every=1 if name in ("plain", "blur") else 0)
+        cam.set_scan_table(est.scans.flat_index)
+        for k, x in enumerate(GOLDEN_POSES):
+            tw.set_body_state(x)
+            frame = cam.grab()
+            got = {f"{name}_{k}_strips": frame.strips}
+            if frame.image is not None:
+                got[f"{name}_{k}_image"] = frame.image
+            for key, arr in got.items():
+                np.testing.assert_array_equal(arr, ref[key], err_msg=key)
+                seen.add(key)
+        cam.close()
+    assert seen == set(ref.files)

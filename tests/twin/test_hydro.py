@@ -72,11 +72,22 @@ def test_each_physics_step_solves_the_coupled_acceleration():
                            current_fixed_mps=(0.1, -0.05, 0.02)))
     tw.motors.command(np.array([2500, -1800, 900, 2200, -2000, 1500, 800, -2400.0]))
     tw.advance(1.0)
-    F, qacc = tw.hydro_qfrc()
-    v0 = tw.data.qvel[:6].copy()
-    tw.data.qfrc_applied[:6] = F
-    mujoco.mj_step(tw.model, tw.data)
-    np.testing.assert_allclose((tw.data.qvel[:6] - v0) / tw.model.opt.timestep, qacc,
+    F, _ = tw.hydro_qfrc()
+    # the numpy form of the solve, from MuJoCo's own state and forces and the plant's numbers
+    m, d, p = tw.model, tw.data, tw.params
+    M = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, d, M)
+    R = d.body(tw.lm.names.body).xmat.reshape(3, 3)
+    J = hydro.qvel_jacobian(R)
+    f = d.qfrc_smooth[:6] + d.qfrc_constraint[:6]          # hydro_qfrc left qfrc_applied zero
+    e = hydro.explicit_wrench(M_A, p.drag(), np.array(p.drag_quadratic_diag), J @ d.qvel[:6],
+                              hydro.current_twist_body(R, R_WF @ np.array(p.current_fixed_mps)))
+    F_ref, qacc = hydro.added_mass_qfrc(M[:6, :6], p.drag(), m.opt.timestep, f, J, M_A, e)
+    np.testing.assert_allclose(F, F_ref, rtol=0, atol=1e-10 * np.abs(F_ref).max())
+    v0 = d.qvel[:6].copy()
+    d.qfrc_applied[:6] = F
+    mujoco.mj_step(m, d)
+    np.testing.assert_allclose((d.qvel[:6] - v0) / m.opt.timestep, qacc,
                                rtol=1e-9, atol=1e-12 * np.abs(qacc).max())
 
 

@@ -69,11 +69,15 @@ def _scan_reference(img, is_u, rising, reach, uv, threshold, subpixel):
     return m, found
 
 
+@pytest.mark.parametrize("reach, rows, cols", [(6, 60, 80), (130, 300, 400)],
+                         ids=["reach 6", "reach 130 (int32 priorities)"])
 @pytest.mark.parametrize("subpixel", [True, False])
-def test_axis_scan_equals_the_pixel_by_pixel_reference(subpixel):
-    """Random images (noise, several edges per scan) and scans, some reaching past the border."""
+def test_axis_scan_equals_the_pixel_by_pixel_reference(subpixel, reach, rows, cols):
+    """Random images (noise, several edges per scan) and scans, some reaching past the
+    border: the same crossings, bit for bit. Reach 130 makes a scan 261 px long, past the
+    priorities' 8-bit range."""
     rng = np.random.default_rng(2)
-    rows, cols, n, reach = 60, 80, 200, 6
+    n = 200
     is_u = rng.random(n) < 0.5
     rising = rng.choice([-1.0, 1.0], n)
     sc = AxisScans(is_u, rising, reach, cols)
@@ -86,7 +90,7 @@ def test_axis_scan_equals_the_pixel_by_pixel_reference(subpixel):
         m, found = scan(img.reshape(-1), rows, cols, sc, uv, 128, subpixel)
         m_ref, found_ref = _scan_reference(img, is_u, rising, reach, uv, 128, subpixel)
         np.testing.assert_array_equal(found, found_ref)
-        np.testing.assert_allclose(m, m_ref, atol=1e-12)
+        np.testing.assert_array_equal(m, m_ref)
 
 
 def test_median_solve_and_condition_match_numpy():
