@@ -215,7 +215,7 @@ def measure_campaign(runs: int, duration: float, tmp: Path, every: float) -> dic
             time.sleep(every)
     finally:
         _stop(p)
-    if p.returncode not in (0, 1):                     # 1: flown, the campaign's verdict is FAIL
+    if p.returncode not in (0, 1, 3):                  # 1 FAIL, 3 INCONCLUSIVE: flown all the same
         raise SystemExit(f"bench_memory: star-twin sweep exited {p.returncode}")
     procs = []
     for pid, s in series.items():
