@@ -79,8 +79,6 @@ def one(sweep, workers: int, tmp: Path, camera: str = "mujoco") -> dict:
     return {"workers": workers, "wall_s": wall, "runs": n, "runs_per_h": n / wall * 3600,
             "cost_s": statistics.median(cost), "mean_cost_s": sum(cost) / n,
             "start_s": tm["start_s"], "close_s": tm["close_s"], "runs_s": tm["runs_s"],
-            # the rest of the wall time: folder, table, jobs (client side, before the cluster)
-            "setup_s": wall - tm["start_s"] - tm["runs_s"] - tm["close_s"],
             "steady_per_h": n / tm["runs_s"] * 3600,
             "overhead_s": (tm["runs_s"] * workers - sum(cost)) / n,
             # the old figure (before the phases were timed): everything but the runs, per run

@@ -69,10 +69,9 @@ def _read(loader, path, campaign: str | None):
     if campaign is None:
         return loader(path)
     files = _campaign_files(campaign)
-    key = (loader.__module__, loader.__name__, path)
-    if key not in files:
-        files[key] = loader(path)
-    return files[key]
+    if (loader, path) not in files:
+        files[loader, path] = loader(path)
+    return files[loader, path]
 
 
 def _config(path: str | None, campaign: str | None = None):

@@ -118,17 +118,14 @@ def faces_camera(data, cam_id: int, ids: np.ndarray, local: np.ndarray) -> np.nd
 _FLIP_YZ = np.array([1.0, -1.0, -1.0])
 
 
-def project_faces(f: np.ndarray, c: np.ndarray, faces_c: np.ndarray,
-                  z_min: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
+def project_faces(cam: CameraModel, faces_c: np.ndarray, z_min: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
     """Pixel polygons of camera-frame faces (P, V, 3) -> (P, V, 2) px, and which are drawn (P,).
 
-    ``f`` = (f'/S_x, f'/S_y), ``c`` = (u0, v0), px (the camera model's). A face with a
-    corner closer than ``z_min`` (m) along the optical axis is not drawn.
+    A face with a corner closer than ``z_min`` (m) along the optical axis is not drawn.
     """
     ok = (faces_c[..., 2] > z_min).all(axis=-1)
     safe = faces_c if ok.all() else np.where(ok[:, None, None], faces_c, np.array([0.0, 0.0, 1.0]))
-    # eq. 2.1, 2.2 with eq. 3.1, 3.2 (CameraModel.project): u = u0 + (f' X / Z) / S_x
-    return f * safe[..., :2] / safe[..., 2:] + c, ok
+    return cam.project(safe), ok
 
 
 def scan_runs(flat: np.ndarray, cols: int, margin: int) -> list[dict]:
@@ -239,7 +236,6 @@ class AnalyticCamera:
         board = mujoco.mj_name2id(twin.model, mujoco.mjtObj.mjOBJ_GEOM, "board")
         self.black = surface_level(twin.model, twin.data, board, toward_camera) if board >= 0 else 0.0
         self._faces = square_faces_local(twin)
-        self._intrinsics = np.array([self.cam.fu, self.cam.fv]), np.array([self.cam.u0, self.cam.v0])
         # grey levels of coverage 0 and 1 (as _paraxial rounds any coverage)
         self._levels = tuple(np.rint(self.black + (self.white - self.black) * np.array([0.0, 1.0]))
                              .astype(np.uint8))
@@ -309,7 +305,7 @@ class AnalyticCamera:
         """The frame's projected squares as an edge table of 2 P polygons
         (:func:`~star_twin.twin.coverage.row_column_table`): the P squares in (u, v), then in
         (v, u) (for runs along a column)."""
-        return row_column_table(*project_faces(*self._intrinsics, faces_camera(self.twin.data, *self._faces)))
+        return row_column_table(*project_faces(self.cam, faces_camera(self.twin.data, *self._faces)))
 
     def _strips(self) -> np.ndarray:
         """The scan strips before the video chain, (N, L) uint8."""

@@ -66,16 +66,15 @@ class MotorBank:
     def stop(self) -> None:
         self.cmd = np.zeros_like(self.cmd)
 
-    def _target(self) -> tuple[np.ndarray, np.ndarray]:
-        """Speed each motor heads for (rev/min) and its time constant (s), shapes (n,)."""
+    def _target(self) -> np.ndarray:
+        """Speed each motor heads for, shape (n,), rev/min (its time constant: ``_tau``)."""
         duty = self.cmd / self.limit
         # the thesis's fix for stiction: any nonzero command is raised to the breakaway level
         a = np.where(np.abs(duty) > 0.01, np.maximum(np.abs(duty), self.breakaway), 0.0)
         running = np.abs(self.rpm) > 1.0
         engaged = np.where(running, a > self.deadband, a >= self.breakaway)
         pwm = np.where(engaged, np.sign(duty) * self.limit * (a - self.deadband) / (1 - self.deadband), 0.0)
-        target = np.where(self.open, pwm, self.cmd)
-        return target, self._tau
+        return np.where(self.open, pwm, self.cmd)
 
     def advance(self, dt: float) -> np.ndarray:
         """Advance dt seconds; return the mean thrust over the interval, shape (n,), N.
@@ -83,7 +82,7 @@ class MotorBank:
         The thrust is evaluated at the interval's midpoint speed of the exact
         first-order response.
         """
-        target = self._target()[0] if self._any_open else self.cmd
+        target = self._target() if self._any_open else self.cmd
         decay = self._decay.get(dt)
         if decay is None:
             decay = self._decay[dt] = (np.exp(-0.5 * dt / self._tau), np.exp(-dt / self._tau))

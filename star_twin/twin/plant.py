@@ -165,18 +165,15 @@ class Twin:
         self.pending_rpm: list[tuple[float, np.ndarray]] = []   # (time of effect, rpm) in order
         self._balance_error = self.params.has_steady_wrench()
         self._hydro = self.params.has_hydro()
-        self._M_A = p.added_mass()
-        self._D_L = p.drag()
-        self._D_Q = np.array(p.drag_quadratic_diag, float)
-        self._current_w = R_WF @ np.asarray(p.current_fixed_mps, float)
         self._M = np.zeros((self.model.nv, self.model.nv))
         # views into data for the per-step solve (MjData's arrays live as long as it does)
         self._xmat, self._qvel = self._body.xmat, self._joint.qvel
         self._qfrc_applied = self._joint.qfrc_applied
         self._qfrc_smooth, self._qfrc_constraint = self._joint.qfrc_smooth, self._joint.qfrc_constraint
         self.reset()
-        self._fossen = hydro.FossenSolve(self._mass_matrix_body(), self._M_A, self._D_L, self._D_Q,
-                                         self.model.opt.timestep, self._current_w) if self._hydro else None
+        self._fossen = hydro.FossenSolve(
+            self._mass_matrix_body(), p.added_mass(), p.drag(), np.array(p.drag_quadratic_diag, float),
+            self.model.opt.timestep, R_WF @ np.asarray(p.current_fixed_mps, float)) if self._hydro else None
 
     @classmethod
     def for_scenario(cls, scenario, cfg: FlightConfig) -> Twin:
@@ -345,16 +342,18 @@ class Twin:
         J = hydro.qvel_jacobian(R)
         return J @ self._M[v:v + 6, v:v + 6] @ J.T
 
-    def _own_forces(self) -> np.ndarray:
-        """MuJoCo's own generalised force on the free joint at this state (thrust, D_L,
-        bias, applied wrenches; no solve of the twin's), (6,), after :func:`mujoco.mj_step1`.
-        Leaves ``qfrc_applied`` zero."""
+    def _fossen_force(self) -> tuple[tuple, np.ndarray]:
+        """The twin's force F (6 floats) and MuJoCo's own generalised force f (6,) at this
+        state (thrust, D_L, bias, applied wrenches; no solve of the twin's): positions
+        and velocities evaluated (``mj_step1``), not advanced; ``qfrc_applied`` left zero."""
         m, d = self.model, self.data
+        mujoco.mj_step1(m, d)
         self._qfrc_applied[:] = 0.0
         mujoco.mj_fwdActuation(m, d)
         mujoco.mj_fwdAcceleration(m, d)
         mujoco.mj_fwdConstraint(m, d)
-        return self._qfrc_smooth + self._qfrc_constraint
+        f = self._qfrc_smooth + self._qfrc_constraint
+        return self._fossen.qfrc(self._xmat, self._qvel, f), f
 
     def hydro_qfrc(self) -> tuple[np.ndarray, np.ndarray]:
         """The hydrodynamic generalised force for the next physics step, and its qacc.
@@ -376,9 +375,8 @@ class Twin:
         """
         if self._fossen is None:
             raise ValueError("hydro_qfrc: this plant has no Fossen terms (M_A, D_Q, current all zero)")
-        mujoco.mj_step1(self.model, self.data)
-        f = self._own_forces()
-        F = np.array(self._fossen.qfrc(self._xmat, self._qvel, f))
+        F, f = self._fossen_force()
+        F = np.array(F)
         mujoco.mj_fullM(self.model, self.data, self._M)
         v = self._dof
         return F, np.linalg.solve(self._M[v:v + 6, v:v + 6], f + F)
@@ -387,10 +385,8 @@ class Twin:
         """One physics step of the full Fossen model: MuJoCo's step split around the solve
         (mj_step1: positions and velocities; the twin's force; mj_step2: accelerations and
         the Euler update), so the state is evaluated once."""
-        m, d = self.model, self.data
-        mujoco.mj_step1(m, d)
-        self._qfrc_applied[:] = self._fossen.qfrc(self._xmat, self._qvel, self._own_forces())
-        mujoco.mj_step2(m, d)
+        self._qfrc_applied[:] = self._fossen_force()[0]
+        mujoco.mj_step2(self.model, self.data)
 
     #: where the occluder waits when the scenario has none, world frame, m (far out of view)
     OCCLUDER_PARKED_W = np.array([0.0, 0.0, 20.0])

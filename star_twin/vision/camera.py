@@ -7,6 +7,7 @@ centred on (i, j) (OpenCV convention).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -60,11 +61,18 @@ class CameraModel:
             Pixel coordinates (u, v), shape (..., 2).
         """
         P_c = np.asarray(P_c, float)
-        Z = P_c[..., 2]
         # eq. 2.1, 2.2 with eq. 3.1, 3.2: u = u0 + (f' X / Z) / S_x
-        u = self.u0 + self.fu * P_c[..., 0] / Z
-        v = self.v0 + self.fv * P_c[..., 1] / Z
-        return np.stack([u, v], axis=-1)
+        return self._f * P_c[..., :2] / P_c[..., 2:] + self._c
+
+    @cached_property
+    def _f(self) -> np.ndarray:
+        """(f'/S_x, f'/S_y), shape (2,), px (the model is frozen: made once)."""
+        return np.array([self.fu, self.fv])
+
+    @cached_property
+    def _c(self) -> np.ndarray:
+        """(u0, v0), shape (2,), px."""
+        return np.array([self.u0, self.v0])
 
     def backproject_ray(self, uv: np.ndarray) -> np.ndarray:
         """Camera-frame ray direction (x/f', y/f', 1) of pixels, shape (..., 2) -> (..., 3)."""

@@ -142,19 +142,12 @@ class Projector:
         """Displace the camera further by delta (6,) (m, rad) in its own axes (camera.compose):
         t' = t + R_nc delta_t and R_nc' = R_nc R(delta_a), so H' = D H with
         D = [[R(delta_a)^T, -R(delta_a)^T delta_t], [0, 1]]. Returns t' (m, floats)."""
-        dx, dy, dz, da, db, dg = delta.tolist()
+        dx, dy, dz = delta[:3].tolist()
         (q00, q01, q02, h0), (q10, q11, q12, h1), (q20, q21, q22, h2), _ = self.H.tolist()
         # t' = t + R delta_t = R (delta_t - h), h = -R^T t; R[i][j] = q[j][i]
         ex, ey, ez = dx - h0, dy - h1, dz - h2
         t = (q00 * ex + q10 * ey + q20 * ez, q01 * ex + q11 * ey + q21 * ez, q02 * ex + q12 * ey + q22 * ez)
-        ca, sa, cb, sb, cg, sg = math.cos(da), math.sin(da), math.cos(db), math.sin(db), math.cos(dg), math.sin(dg)
-        # R(delta_a) = Ry(gamma) Rx(beta) Rz(alpha), as _rotation_rows
-        r00, r01, r02 = cg * ca + sg * sb * sa, sg * sb * ca - cg * sa, sg * cb
-        r10, r11, r12 = cb * sa, cb * ca, -sb
-        r20, r21, r22 = cg * sb * sa - sg * ca, sg * sa + cg * sb * ca, cg * cb
-        self._Df[:12] = [r00, r10, r20, -(r00 * dx + r10 * dy + r20 * dz),
-                         r01, r11, r21, -(r01 * dx + r11 * dy + r21 * dz),
-                         r02, r12, r22, -(r02 * dx + r12 * dy + r22 * dz)]       # D's last row: 0 0 0 1
+        self._Df[:12] = extrinsic_rows(delta)[:12]                  # D: H of delta; last row 0 0 0 1
         np.matmul(self._D, self.H, out=self._H2)
         self.H, self._H2 = self._H2, self.H
         return t

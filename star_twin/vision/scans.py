@@ -94,7 +94,8 @@ def _crossings(cam: CameraModel, segments: list[tuple[np.ndarray, np.ndarray]], 
     """Where the image of each 3-D segment (a, b) crosses image line ``line`` (a row when
     ``ax`` = 0, a column when ``ax`` = 1): coordinates along axis ``ax``, px; segments
     parallel to the line or not reaching it are left out."""
-    return _crossings_px(_projected(cam, segments), ax, line)
+    cross, keep = _line_crossings(_projected(cam, segments), ax, np.array([line]))
+    return cross[0][keep[0]]
 
 
 def _projected(cam: CameraModel, segments) -> np.ndarray:
@@ -102,45 +103,30 @@ def _projected(cam: CameraModel, segments) -> np.ndarray:
     return cam.project(np.array([(a, b) for a, b in segments], float).reshape(-1, 2, 3))
 
 
-def _crossings_px(ends_px: np.ndarray, ax: int, line: int) -> np.ndarray:
-    """:func:`_crossings` from the segments' projected ends (:func:`_projected`): the same
-    arithmetic, element by element, on all segments at once."""
+def _line_crossings(ends_px: np.ndarray, ax: int, lines: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Crossings of the segments' images (projected ends, :func:`_projected`, (S, 2, 2))
+    with the image lines ``lines`` (n,) int: along axis ``ax``, px, shape (n, S), and
+    whether the segment reaches the line at all (not parallel to it), (n, S) bool."""
     other = 1 - ax
-    ua, ub = ends_px[:, 0], ends_px[:, 1]
-    da, db = ua[:, other] - line, ub[:, other] - line
-    keep = ~((da == db) | (da * db > 0))
-    da, db, ua, ub = da[keep], db[keep], ua[keep], ub[keep]
-    lam = da / (da - db)
-    return ua[:, ax] + lam * (ub[:, ax] - ua[:, ax])
-
-
-def geometric_reach(cam: CameraModel, segments, ax: int, line: int, nom: float, own: int,
-                    sgn: int, ends_px: np.ndarray | None = None) -> tuple[int, int]:
-    """(dark side, bright side) reach of one scan from its nominal sample, px.
-
-    Half-way to the nearest other edge crossing the same line at the nominal pose, or
-    to the image border; ``own`` is the index of the scan's own edge in ``segments``
-    and ``sgn`` (+1 / -1) the direction of increasing brightness along axis ``ax``.
-    ``ends_px``: the segments' projected ends (:func:`_projected`), when the caller has them.
-    """
-    ends_px = _projected(cam, segments) if ends_px is None else ends_px
-    r = _reaches(cam, ends_px, own, ax, np.array([line]), np.array([nom], float), sgn)
-    return int(r[0, 0]), int(r[0, 1])
-
-
-def _reaches(cam: CameraModel, ends_px: np.ndarray, own: int, ax: int, lines: np.ndarray,
-             noms: np.ndarray, sgn: int) -> np.ndarray:
-    """:func:`geometric_reach` of several scans of one edge at once: scan lines ``lines``
-    (n,) int, nominal crossings ``noms`` (n,) px; (dark, bright) reaches, shape (n, 2) int.
-    Element by element the arithmetic of :func:`_crossings_px` and of one scan's reach."""
-    other = 1 - ax
-    ends = np.delete(ends_px, own, axis=0)
-    ua, ub = ends[None, :, 0], ends[None, :, 1]                     # (1, S, 2)
+    ua, ub = ends_px[None, :, 0], ends_px[None, :, 1]                 # (1, S, 2)
     da, db = ua[..., other] - lines[:, None], ub[..., other] - lines[:, None]     # (n, S)
     keep = ~((da == db) | (da * db > 0))
     with np.errstate(divide="ignore", invalid="ignore"):
         lam = da / (da - db)
-    cross = ua[..., ax] + lam * (ub[..., ax] - ua[..., ax])
+    return ua[..., ax] + lam * (ub[..., ax] - ua[..., ax]), keep
+
+
+def _reaches(cam: CameraModel, ends_px: np.ndarray, own: int, ax: int, lines: np.ndarray,
+             noms: np.ndarray, sgn: int) -> np.ndarray:
+    """(dark side, bright side) reaches of scans of one edge from their nominal samples,
+    px: scan lines ``lines`` (n,) int, nominal crossings ``noms`` (n,) px -> (n, 2) int.
+
+    Half-way to the nearest other edge crossing the same line at the nominal pose, or to
+    the image border; ``own`` is the index of the scans' own edge among the segments
+    (``ends_px``, :func:`_projected`) and ``sgn`` (+1 / -1) the direction of increasing
+    brightness along axis ``ax``.
+    """
+    cross, keep = _line_crossings(np.delete(ends_px, own, axis=0), ax, lines)
     nom = noms[:, None]
     up = np.where(keep & (cross > nom), cross - nom, np.inf).min(axis=1)
     down = np.where(keep & (cross < nom), nom - cross, np.inf).min(axis=1)

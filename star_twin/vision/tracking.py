@@ -52,7 +52,7 @@ from star_twin.core.frames import C_CB, body_angles_from_camera_R, is_thesis_mou
 from star_twin.vision.acquire import acquire
 from star_twin.vision.camera import CameraModel
 from star_twin.vision.edges import EdgeCounts
-from star_twin.vision.edgetrack import (AxisScans, JacobianWork, Prediction, Projector, edge_jacobian, homogeneous,
+from star_twin.vision.edgetrack import (AxisScans, JacobianWork, Projector, edge_jacobian, homogeneous,
                                         median, normal_signs, scan)
 from star_twin.vision.sensitivity import MAX_CONDITION, normal_condition, solve_normal
 from star_twin.vision.target import R_aligned_to_nominal, target_edges
@@ -182,13 +182,6 @@ class TrackingEstimator:
         self.x = None
 
     # --------------------------------------------------------------------- pieces
-    def predict(self, x_c: np.ndarray) -> Prediction:
-        """The sample points' pixels, unit normals (dark -> bright) and camera-frame rays
-        from the camera state x_c (6,) (:meth:`edgetrack.Projector.project`); sets the
-        tracker's working pose."""
-        self._proj.set(np.asarray(x_c, float))
-        return self._proj.project(xy=True)
-
     def _tables(self, cols: int) -> AxisScans:
         if self._scans is None or self._scans.cols != cols:
             self._scans = AxisScans(self._axis == 0, self._sign, self.reach, cols)

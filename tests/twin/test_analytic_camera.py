@@ -161,8 +161,6 @@ def test_the_analytic_camera_draws_what_it_drew_before_it_was_made_faster():
     gain and offset) equal, bit for bit, what this same code drew at b02de5f, before the
     rewrite of twin/coverage.py and twin/analytic_camera.py
     (tests/twin/data/analytic_camera_b02de5f.npz, written there)."""
-    from dataclasses import replace
-
     ref = np.load(DATA / "analytic_camera_b02de5f.npz")
     cfg = load_config()
     est = LinearEstimator(cfg)
